@@ -1,0 +1,241 @@
+"""rastray: raytracing vs rasterization, measured.
+
+Subcommands
+  run        plan a suite, render references, time and compare every renderer, one row per cell
+  scenes     list the suites and their scenes with the features each requires
+  render     render one scene with one renderer to an image
+  preview    draw a scene in 3D with pyvista (geometry, camera frustum, lights)
+  doctor     show Python, Warp, Mitsuba, the Mitsuba variant and libLLVM chosen, EGL status, cores
+  gate       check a run against thresholds (exit 0 pass, 1 warnings, 2 failure, 3 unusable input)
+  report     write the HTML/Markdown speed/quality report of a run
+  stability  run the numerical-stability sweeps into a run directory
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from harness import env
+
+
+def _parse_sets(items) -> dict:
+    """--set key=value (value parsed as JSON when it can be: 4, 1e-4, true, "x")."""
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise SystemExit(f"rastray: --set expects key=value, got {it!r}")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except ValueError:
+            out[k.strip()] = v
+    return out
+
+
+def _load_scene_arg(args):
+    if getattr(args, "generator", None):
+        from scenes.generators import make
+        return make(args.generator, **_parse_sets(getattr(args, "param", None)))
+    if not getattr(args, "scene", None):
+        raise SystemExit("rastray: give --scene FILE or --generator NAME")
+    from scenes.io import load_scene
+    return load_scene(args.scene)
+
+
+def _file_suite(paths: list[str]):
+    """A suite made of scene files given on the command line (defaults for every renderer)."""
+    from types import SimpleNamespace
+
+    from scenes.io import load_scene
+
+    items = []
+    for p in paths:
+        sc = load_scene(p)
+        items.append(SimpleNamespace(scene=sc, generator=None, params={}, file=str(Path(p).resolve())))
+    return SimpleNamespace(name="files", description="scene files from the command line", path="",
+                           scenes=tuple(items), renderers={}, reference={}, timing={})
+
+
+def cmd_run(args) -> int:
+    from harness.plan import build_plan
+    from harness.run import RunError, run_plan
+    from scenes.errors import SceneError
+
+    try:
+        if args.suite:
+            from scenes.suite import load_suite
+            suite = load_suite(args.suite)
+        else:
+            suite = _file_suite(args.scene)
+        plan = build_plan(suite, args.impl or None, source=getattr(suite, "path", ""))
+    except (SceneError, ValueError, KeyError, FileNotFoundError) as exc:
+        print(f"rastray run: {exc}", file=sys.stderr)
+        return 2
+    for k in ("repeats", "warmup"):
+        if getattr(args, k) is not None:
+            plan.timing[k] = getattr(args, k)
+    print(f"rastray: suite {plan.suite_name}: {len(plan.scenes)} scenes, {len(plan.cells)} cells, "
+          f"{len({r.ref_id for r in plan.refs})} references -> {args.out}", file=sys.stderr)
+    try:
+        s = run_plan(plan, args.out, resume=args.resume, retry_failed=args.retry_failed,
+                     command=["rastray", *sys.argv[1:]], timeout_s=args.timeout,
+                     progress=not args.no_progress, suite_path=getattr(suite, "path", ""))
+    except RunError as exc:
+        print(f"rastray run: {exc}", file=sys.stderr)
+        return 2
+    print(f"rastray: {s.cells} rows in {s.run_dir}/results.parquet ({', '.join(f'{k}: {v}' for k, v in sorted(s.by_status.items()))}); "
+          f"references rendered {s.refs_rendered}, cached {s.refs_cached}; {s.elapsed_s:.1f} s")
+    for e in s.ref_errors:
+        print(f"rastray: reference {e['ref']} failed: {e['message']}", file=sys.stderr)
+    return 0
+
+
+def cmd_scenes(args) -> int:
+    from scenes.suite import list_suites, load_suite
+
+    names = [args.suite] if args.suite else list_suites()
+    for n in names:
+        s = load_suite(n)
+        print(f"suite {s.name}: {s.description}")
+        for ss in s.scenes:
+            sc = ss.scene
+            print(f"  {sc.name:<32} {sc.camera.width}x{sc.camera.height:<5} tris={sc.num_triangles:<8} "
+                  f"{','.join(sorted(sc.requires))}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    import time
+
+    from harness import images
+    from impls import base
+
+    sc = _load_scene_arg(args)
+    cls = base.get(args.impl)
+    ok, why = cls.available()
+    if not ok:
+        print(f"rastray render: {args.impl} unavailable: {why}", file=sys.stderr)
+        return 2
+    settings = cls.Settings.from_dict(_parse_sets(args.set), source="--set")
+    r = cls(settings)
+    missing = r.supports(sc)
+    if missing:
+        print(f"rastray render: {args.impl} cannot model {', '.join(missing)}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    stages = r.setup(sc)
+    t1 = time.perf_counter()
+    r.render()
+    t2 = time.perf_counter()
+    f = r.frame()
+    r.close()
+    out = Path(args.out)
+    if f.rgb is not None:
+        images.write_preview(out, f.rgb)
+        images.write_exr(out.with_suffix(".exr"), f.rgb, f.depth)
+    else:
+        images.write_png(out, images.depth_preview(f.depth))
+    print(f"{sc.name}: setup {t1 - t0:.3f} s {stages}, render {t2 - t1:.4f} s -> {out}")
+    return 0
+
+
+def cmd_preview(args) -> int:
+    from reports.preview import preview_scene
+
+    sc = _load_scene_arg(args)
+    preview_scene(sc, args.out)
+    print(f"{sc.name} -> {args.out}")
+    return 0
+
+
+def cmd_doctor(args) -> int:
+    d = env.doctor()
+    if args.json:
+        print(json.dumps(d, indent=2, default=str))
+        return 0
+    from impls import base
+
+    print(f"python        {d['python']} ({d['executable']})")
+    for k in ("rastray", "warp-lang", "mitsuba", "drjit", "pyvista", "vtk", "numpy", "pandas"):
+        print(f"{k:<13} {d.get(k)}")
+    print(f"variant       {d['mitsuba_variant']}")
+    print(f"libLLVM       {d['llvm_path'] or '-'} (version {d['llvm_version'] or '-'})")
+    print(f"  why         {d['variant_reason']}")
+    print(f"  found       {', '.join(d['llvm_candidates']) or 'none'}")
+    print(f"pyvista/EGL   {'ok' if d['pyvista_offscreen'] else 'UNAVAILABLE'}: {d['pyvista_detail']}")
+    h = d["host"]
+    print(f"host          {h['hostname']}: {h['cpu']}, {h['cores']} cores, {h['os']}")
+    for n in base.names():
+        ok, why = base.get(n).available()
+        print(f"renderer      {n:<20} {'available' if ok else 'unavailable: ' + why}")
+    for n, why in base.broken().items():
+        print(f"renderer      {n:<20} failed to load: {why}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rastray", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    r = sub.add_parser("run", help="run a suite: references, timings, metrics, one row per cell")
+    src = r.add_mutually_exclusive_group(required=True)
+    src.add_argument("--suite", help="suite name (scenes/suites/NAME.toml) or path to a suite file")
+    src.add_argument("--scene", action="append", metavar="FILE", help="a scene file (repeatable)")
+    r.add_argument("--impl", action="append", metavar="NAME", help="renderer(s) to run (default: all)")
+    r.add_argument("--out", required=True, metavar="DIR", help="run directory to write")
+    r.add_argument("--resume", action="store_true", help="continue a run: skip cells already stored")
+    r.add_argument("--retry-failed", action="store_true", help="with --resume: rerun error/timeout cells")
+    r.add_argument("--timeout", type=float, metavar="S", help="per-cell timeout in seconds (suite default)")
+    r.add_argument("--repeats", type=int, help="timed renders per cell (suite default)")
+    r.add_argument("--warmup", type=int, help="untimed renders before timing (suite default)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("scenes", help="list suites and scenes with their features")
+    s.add_argument("--suite", help="only this suite")
+    s.set_defaults(func=cmd_scenes)
+
+    for name, fn, hlp in (("render", cmd_render, "render one scene with one renderer"),
+                          ("preview", cmd_preview, "pyvista view of a scene: geometry, frustum, lights")):
+        q = sub.add_parser(name, help=hlp)
+        q.add_argument("--scene", metavar="FILE", help="scene file (TOML/JSON)")
+        q.add_argument("--generator", metavar="NAME", help="or a generator name")
+        q.add_argument("--param", action="append", metavar="K=V", help="generator parameter (repeatable)")
+        if name == "render":
+            q.add_argument("--impl", required=True, help="renderer name")
+            q.add_argument("--set", action="append", metavar="K=V", help="renderer setting (repeatable)")
+        q.add_argument("--out", required=True, help="output PNG")
+        q.set_defaults(func=fn)
+
+    d = sub.add_parser("doctor", help="what runs here and why")
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=cmd_doctor)
+
+    for cmd, mod in (("gate", "harness.gates"), ("report", "reports.cli"),
+                     ("stability", "harness.stability")):
+        try:
+            module = __import__(mod, fromlist=["add_cli"])
+            module.add_cli(sub)
+        except (ImportError, AttributeError) as exc:
+            q = sub.add_parser(cmd, help=f"(unavailable: {exc})")
+            q.set_defaults(func=lambda a, e=exc: (print(f"rastray: unavailable: {e}", file=sys.stderr), 3)[1])
+    return p
+
+
+def main(argv=None) -> int:
+    env.prepare(quiet=True)
+    os.environ.setdefault("WARP_QUIET", "1")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
