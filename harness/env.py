@@ -65,15 +65,16 @@ def llvm_version_of(path: str) -> int | None:
 def find_libllvm() -> list[tuple[int, str]]:
     """Every libLLVM found, as (major version, path), newest first, one path per version."""
     seen: dict[int, str] = {}
-    extra = [os.environ["RASTRAY_LLVM_SEARCH"]] if os.environ.get("RASTRAY_LLVM_SEARCH") else []
-    for pat in (*extra, *_SEARCH):
+    # RASTRAY_LLVM_GLOB replaces the search (tests; unusual installs)
+    only = os.environ.get("RASTRAY_LLVM_GLOB")
+    for pat in ([only] if only else _SEARCH):
         for p in sorted(glob.glob(pat)):
             v = llvm_version_of(p)
             if v is None or not os.path.isfile(p):
                 continue
             # prefer the shortest name (libLLVM-19.so over libLLVM-19.so.1) for a version
             if v not in seen or len(p) < len(seen[v]):
-                seen[v] = os.path.realpath(p) if not os.path.exists(p) else p
+                seen[v] = p
     return sorted(seen.items(), reverse=True)
 
 
