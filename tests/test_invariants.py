@@ -1,0 +1,99 @@
+"""Invariants over every registered renderer (pbrt-v4 style): the Frame contract, determinism,
+settings documentation, and agreement of AOVs across sample counts. A new renderer registered
+through the entry point runs these without writing a test."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from impls import base
+from scenes.features import ALL_FEATURES
+
+REAL = [n for n in base.names() if not n.startswith("test_")]
+
+
+def _scenes():
+    from scenes.generators import make
+
+    return [make("spheres_checker", width=24, height=20, n_spheres=2),
+            make("vertex_color_triangle", width=20, height=20)]
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return _scenes()
+
+
+def test_the_real_renderers_are_registered():
+    assert {"warp_raytracer", "warp_rasterizer", "mitsuba_reference"} <= set(REAL), base.broken()
+
+
+@pytest.mark.parametrize("name", REAL)
+def test_settings_are_documented_and_validated(name):
+    cls = base.get(name)
+    s = cls.Settings()
+    doc = cls.Settings.__doc__ or ""
+    for f in dataclasses.fields(s):
+        assert f.name in doc, f"{name}.Settings docstring does not document {f.name!r}"
+    with pytest.raises(ValueError, match="nonexistent_knob"):
+        cls.Settings.from_dict({"nonexistent_knob": 1})
+    with pytest.raises(ValueError, match="spp"):
+        cls.Settings.from_dict({"spp": 3})
+    caps = cls.capabilities()
+    assert caps.features <= ALL_FEATURES and "visibility" in caps.features
+    assert caps.aovs <= set(base.AOVS)
+
+
+@pytest.mark.parametrize("name", REAL)
+def test_frame_contract_and_determinism(name, scenes):
+    cls = base.get(name)
+    ok, why = cls.available()
+    assert ok, why
+    for sc in scenes:
+        r = cls(cls.Settings())
+        assert not r.supports(sc), r.supports(sc)
+        r.setup(sc)
+        r.render()
+        f1 = r.frame().check(sc.camera.width, sc.camera.height)
+        r.render()
+        f2 = r.frame()
+        r.close()
+        for aov in cls.capabilities().aovs:
+            a = getattr(f1, aov)
+            assert a is not None, f"{name} claims {aov} but returned None"
+            np.testing.assert_array_equal(a, getattr(f2, aov), err_msg=f"{name} {aov} not deterministic")
+        if f1.prim_id is not None and f1.depth is not None:
+            miss = f1.prim_id == -1
+            assert 0 < miss.sum() < miss.size, "test scene must have hits and misses"
+            assert np.isinf(f1.depth[miss]).all() and np.isfinite(f1.depth[~miss]).all()
+            assert (f1.depth[~miss] > 0).all()
+            assert f1.prim_id.max() < sc.num_prims
+        if f1.normal is not None and f1.prim_id is not None:
+            hit = f1.prim_id >= 0
+            n = np.linalg.norm(f1.normal[hit], axis=-1)
+            np.testing.assert_allclose(n, 1.0, atol=1e-3)
+        if f1.rgb is not None:
+            assert np.isfinite(f1.rgb).all() and (f1.rgb >= 0).all()
+            assert f1.rgb.max() > 0
+
+
+@pytest.mark.parametrize("name", REAL)
+def test_aovs_do_not_depend_on_spp(name, scenes):
+    """With spp > 1 the AOVs are those of the pixel centre: comparable to the 1-spp reference."""
+    cls = base.get(name)
+    sc = scenes[0]
+    frames = []
+    for spp in (1, 4):
+        r = cls(cls.Settings.from_dict({"spp": spp}))
+        r.setup(sc)
+        r.render()
+        frames.append(r.frame())
+        r.close()
+    a, b = frames
+    if a.prim_id is not None:
+        assert (a.prim_id == b.prim_id).mean() >= 0.99
+    if a.rgb is not None:
+        assert not np.array_equal(a.rgb, b.rgb), "4 spp should anti-alias edges"
+        assert abs(float(a.rgb.mean()) - float(b.rgb.mean())) < 0.05 * max(float(a.rgb.mean()), 1e-3) + 0.01
