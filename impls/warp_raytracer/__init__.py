@@ -1,0 +1,1 @@
+"""Warp raytracer (work in progress)."""

@@ -1,0 +1,53 @@
+"""Scalar/vector types of one precision, and the Warp start-up every stage shares.
+
+Kernels and functions are built by factories keyed by these (``float32`` or ``float64``), so
+one source serves both precisions. Constants inside kernels are written ``real(...)`` because
+Warp does not mix float32 literals with float64 values.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+_READY = False
+
+
+def init() -> None:
+    global _READY
+    if not _READY:
+        wp.config.quiet = True
+        wp.init()
+        _READY = True
+
+
+@dataclass(frozen=True)
+class Types:
+    name: str          # "float32" | "float64"
+    sfx: str           # "f" | "d" (suffix of generated function names)
+    real: type
+    vec2: type
+    vec3: type
+    np: type
+    eps: float         # machine epsilon (2^-23 / 2^-52)
+    big: float         # "infinite" tmax used inside kernels
+
+
+F32 = Types("float32", "f", wp.float32, wp.vec2f, wp.vec3f, np.float32, 2.0 ** -23, 1e30)
+F64 = Types("float64", "d", wp.float64, wp.vec2d, wp.vec3d, np.float64, 2.0 ** -52, 1e300)
+
+
+def types_for(precision: str) -> Types:
+    if precision == "float32":
+        return F32
+    if precision == "float64":
+        return F64
+    raise ValueError(f"precision must be 'float32' or 'float64', got {precision!r}")
+
+
+def named(fn, name: str):
+    """Give a factory-made function a unique name (Warp keys functions by qualified name)."""
+    fn.__name__ = name
+    fn.__qualname__ = name
+    return fn

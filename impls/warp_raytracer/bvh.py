@@ -1,0 +1,327 @@
+"""Our own BVH (for Moller-Trumbore and float64, where wp.Mesh does not apply) and brute force.
+
+Build: on the host in numpy, level by level (no per-triangle Python loop): every node of a level
+sorts its triangles by centroid along its longest centroid axis (one ``lexsort`` for the whole
+level) and splits at the object median. Balanced by construction, so the depth is
+ceil(log2(n / LEAF)) (18 for 1e6 triangles) and a fixed 32-entry traversal stack suffices.
+
+Flattened nodes: ``lo``/``hi`` boxes (in the kernel's precision, computed from the vertices as
+the kernel sees them, so boxes contain their triangles exactly), ``a`` = left child or first leaf
+slot, ``b`` = right child, ``n`` = number of triangles (0 for an inner node), ``order`` = leaf
+slots -> triangle index.
+
+Traversal: nearer child first, the farther one on the stack; the slab test widens tmax by
+1 + 2 gamma(3) (Ize 2013) so rounding never culls a box the ray really enters.
+"""
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from ._types import Types, named
+from .intersect import triangle_test
+
+LEAF = 4
+STACK = 32
+
+
+@dataclass
+class HostBVH:
+    lo: np.ndarray      # (N, 3)
+    hi: np.ndarray      # (N, 3)
+    a: np.ndarray       # (N,) int32
+    b: np.ndarray       # (N,) int32
+    n: np.ndarray       # (N,) int32
+    order: np.ndarray   # (T,) int32
+    depth: int
+
+    @property
+    def num_nodes(self) -> int:
+        return len(self.n)
+
+
+def _seg_reduce(ufunc, values: np.ndarray, s: np.ndarray, e: np.ndarray, fill: float) -> np.ndarray:
+    """ufunc-reduce of values[s_i:e_i] for each segment (segments non-empty, increasing)."""
+    pad = np.vstack([values, np.full((1, values.shape[1]), fill)])
+    idx = np.stack([s, e], axis=1).ravel()
+    return ufunc.reduceat(pad, idx, axis=0)[::2]
+
+
+def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF) -> HostBVH:
+    """BVH over triangles ``triangles`` (T, 3) of ``positions`` (V, 3) (already in the kernel's
+    dtype: the boxes are computed from exactly those values)."""
+    p = np.asarray(positions)
+    tri = np.asarray(triangles, dtype=np.int64)
+    v0, v1, v2 = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    tlo = np.minimum(np.minimum(v0, v1), v2).astype(np.float64)
+    thi = np.maximum(np.maximum(v0, v1), v2).astype(np.float64)
+    cent = 0.5 * (tlo + thi)
+    ntri = len(tri)
+    perm = np.arange(ntri, dtype=np.int64)
+
+    lo_l, hi_l, a_l, b_l, n_l = [], [], [], [], []
+    s = np.array([0], dtype=np.int64)
+    e = np.array([ntri], dtype=np.int64)
+    base = 0
+    depth = 0
+    while len(s):
+        depth += 1
+        cnt = e - s
+        lo_l.append(_seg_reduce(np.minimum, tlo[perm], s, e, np.inf))
+        hi_l.append(_seg_reduce(np.maximum, thi[perm], s, e, -np.inf))
+        split = cnt > leaf_size
+        k = int(split.sum())
+        nxt = base + len(s)
+        a = np.where(split, 0, s).astype(np.int64)
+        b = np.zeros(len(s), dtype=np.int64)
+        rank = np.cumsum(split) - 1
+        a[split] = nxt + 2 * rank[split]
+        b[split] = nxt + 2 * rank[split] + 1
+        a_l.append(a)
+        b_l.append(b)
+        n_l.append(np.where(split, 0, cnt))
+        if k == 0:
+            break
+        ss, ee = s[split], e[split]
+        sc = ee - ss
+        clo = _seg_reduce(np.minimum, cent[perm], ss, ee, np.inf)
+        chi = _seg_reduce(np.maximum, cent[perm], ss, ee, -np.inf)
+        axis = np.argmax(chi - clo, axis=1)
+        seg = np.repeat(np.arange(k), sc)
+        first = np.repeat(np.cumsum(sc) - sc, sc)
+        slot = np.repeat(ss, sc) + (np.arange(len(seg)) - first)
+        members = perm[slot]
+        key = cent[members, axis[seg]]
+        order = np.lexsort((key, seg))
+        perm[slot] = members[order]
+        mid = ss + sc // 2
+        s = np.stack([ss, mid], axis=1).ravel()
+        e = np.stack([mid, ee], axis=1).ravel()
+        base = nxt
+    return HostBVH(lo=np.concatenate(lo_l), hi=np.concatenate(hi_l),
+                   a=np.concatenate(a_l).astype(np.int32), b=np.concatenate(b_l).astype(np.int32),
+                   n=np.concatenate(n_l).astype(np.int32), order=perm.astype(np.int32), depth=depth)
+
+
+@functools.lru_cache(maxsize=None)
+def box_test(T: Types):
+    real, vec3 = T.real, T.vec3
+    widen = 1.0 + 2.0 * (3.0 * T.eps / 2.0) / (1.0 - 3.0 * T.eps / 2.0)  # 1 + 2 gamma(3)
+
+    def fn(lo: vec3, hi: vec3, o: vec3, inv: vec3, tmin: real, tmax: real):
+        t0 = wp.cw_mul(lo - o, inv)
+        t1 = wp.cw_mul(hi - o, inv)
+        tn = wp.max(wp.max(wp.min(t0[0], t1[0]), wp.min(t0[1], t1[1])), wp.min(t0[2], t1[2]))
+        tf = wp.min(wp.min(wp.max(t0[0], t1[0]), wp.max(t0[1], t1[1])), wp.max(t0[2], t1[2]))
+        tf = tf * real(widen)
+        return tn <= tf and tf >= tmin and tn <= tmax, tn
+
+    return wp.func(named(fn, f"rt_box_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def safe_inverse(T: Types):
+    real, vec3 = T.real, T.vec3
+    tiny = 1e-20 if T.name == "float32" else 1e-200
+
+    def fn(d: vec3):
+        # a zero component would give 0 * inf = NaN in the slab test: use a tiny one instead
+        x = d[0]
+        y = d[1]
+        z = d[2]
+        if wp.abs(x) < real(tiny):
+            x = wp.where(x < real(0.0), real(-tiny), real(tiny))
+        if wp.abs(y) < real(tiny):
+            y = wp.where(y < real(0.0), real(-tiny), real(tiny))
+        if wp.abs(z) < real(tiny):
+            z = wp.where(z < real(0.0), real(-tiny), real(tiny))
+        return vec3(real(1.0) / x, real(1.0) / y, real(1.0) / z)
+
+    return wp.func(named(fn, f"rt_safe_inv_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def closest(T: Types, intersector: str):
+    """bvh_closest(pos, tri, lo, hi, a, b, n, order, o, d, tmin, tmax) -> (hit, t, tri, u, v)."""
+    real, vec3 = T.real, T.vec3
+    tri_fn = triangle_test(T, intersector)
+    box = box_test(T)
+    sinv = safe_inverse(T)
+    stack_t = wp.types.vector(length=STACK, dtype=wp.int32)
+
+    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), lo: wp.array(dtype=vec3),
+           hi: wp.array(dtype=vec3), na: wp.array(dtype=wp.int32), nb: wp.array(dtype=wp.int32),
+           nn: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32), o: vec3, d: vec3,
+           tmin: real, tmax: real):
+        inv = sinv(d)
+        stack = stack_t()
+        sp = int(0)
+        node = int(0)
+        best = tmax
+        found = int(-1)
+        bu = real(0.0)
+        bv = real(0.0)
+        hroot, troot = box(lo[0], hi[0], o, inv, tmin, best)
+        if not hroot:
+            return False, best, found, bu, bv
+        while True:
+            cnt = nn[node]
+            if cnt > 0:
+                first = na[node]
+                for k in range(first, first + cnt):
+                    ti = order[k]
+                    f = tri[ti]
+                    h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
+                    if h:
+                        best = t
+                        found = ti
+                        bu = u
+                        bv = v
+                if sp == 0:
+                    break
+                sp -= 1
+                node = stack[sp]
+            else:
+                left = na[node]
+                right = nb[node]
+                hl, tl = box(lo[left], hi[left], o, inv, tmin, best)
+                hr, tr = box(lo[right], hi[right], o, inv, tmin, best)
+                if hl and hr:
+                    if tl <= tr:
+                        stack[sp] = right
+                        node = left
+                    else:
+                        stack[sp] = left
+                        node = right
+                    sp += 1
+                elif hl:
+                    node = left
+                elif hr:
+                    node = right
+                else:
+                    if sp == 0:
+                        break
+                    sp -= 1
+                    node = stack[sp]
+        return found >= 0, best, found, bu, bv
+
+    return wp.func(named(fn, f"rt_bvh_closest_{intersector}_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def any_hit(T: Types, intersector: str):
+    """bvh_any(pos, tri, lo, hi, a, b, n, order, o, d, tmin, tmax) -> bool (shadow rays)."""
+    real, vec3 = T.real, T.vec3
+    tri_fn = triangle_test(T, intersector)
+    box = box_test(T)
+    sinv = safe_inverse(T)
+    stack_t = wp.types.vector(length=STACK, dtype=wp.int32)
+
+    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), lo: wp.array(dtype=vec3),
+           hi: wp.array(dtype=vec3), na: wp.array(dtype=wp.int32), nb: wp.array(dtype=wp.int32),
+           nn: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32), o: vec3, d: vec3,
+           tmin: real, tmax: real):
+        inv = sinv(d)
+        stack = stack_t()
+        sp = int(0)
+        node = int(0)
+        hroot, troot = box(lo[0], hi[0], o, inv, tmin, tmax)
+        if not hroot:
+            return False
+        while True:
+            cnt = nn[node]
+            if cnt > 0:
+                first = na[node]
+                for k in range(first, first + cnt):
+                    f = tri[order[k]]
+                    h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, tmax)
+                    if h:
+                        return True
+                if sp == 0:
+                    break
+                sp -= 1
+                node = stack[sp]
+            else:
+                left = na[node]
+                right = nb[node]
+                hl, tl = box(lo[left], hi[left], o, inv, tmin, tmax)
+                hr, tr = box(lo[right], hi[right], o, inv, tmin, tmax)
+                if hl and hr:
+                    stack[sp] = right
+                    sp += 1
+                    node = left
+                elif hl:
+                    node = left
+                elif hr:
+                    node = right
+                else:
+                    if sp == 0:
+                        break
+                    sp -= 1
+                    node = stack[sp]
+        return False
+
+    return wp.func(named(fn, f"rt_bvh_any_{intersector}_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def brute_closest(T: Types, intersector: str):
+    """brute_closest(pos, tri, ntri, o, d, tmin, tmax) -> (hit, t, tri, u, v): every triangle."""
+    real, vec3 = T.real, T.vec3
+    tri_fn = triangle_test(T, intersector)
+
+    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), ntri: int, o: vec3, d: vec3,
+           tmin: real, tmax: real):
+        best = tmax
+        found = int(-1)
+        bu = real(0.0)
+        bv = real(0.0)
+        for ti in range(ntri):
+            f = tri[ti]
+            h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
+            if h:
+                best = t
+                found = ti
+                bu = u
+                bv = v
+        return found >= 0, best, found, bu, bv
+
+    return wp.func(named(fn, f"rt_brute_closest_{intersector}_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def brute_any(T: Types, intersector: str):
+    real, vec3 = T.real, T.vec3
+    tri_fn = triangle_test(T, intersector)
+
+    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), ntri: int, o: vec3, d: vec3,
+           tmin: real, tmax: real):
+        for ti in range(ntri):
+            f = tri[ti]
+            h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, tmax)
+            if h:
+                return True
+        return False
+
+    return wp.func(named(fn, f"rt_brute_any_{intersector}_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def brute_count(T: Types, intersector: str):
+    """Number of triangles the ray crosses with t > tmin (double hits on shared edges count twice)."""
+    real, vec3 = T.real, T.vec3
+    tri_fn = triangle_test(T, intersector)
+    big = T.big
+
+    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), ntri: int, o: vec3, d: vec3,
+           tmin: real):
+        n = int(0)
+        for ti in range(ntri):
+            f = tri[ti]
+            h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, real(big))
+            if h:
+                n += 1
+        return n
+
+    return wp.func(named(fn, f"rt_brute_count_{intersector}_{T.sfx}"))

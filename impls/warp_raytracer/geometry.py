@@ -1,0 +1,266 @@
+"""Upload: a scene's shapes as flat device arrays (one ``Geom`` struct per precision), the
+acceleration structure for the chosen knobs, and the scene-level ``closest`` / ``occluded``
+queries (triangles through the chosen accel + intersector, spheres brute force: few of them).
+
+Accel modes (``accel_mode``): "mesh" = wp.Mesh (its BVH and its watertight Woop test, float32
+only), "bvh" = our BVH (bvh.py), "none" = brute force over every triangle.
+"""
+import functools
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from . import bvh as bvh_mod
+from ._types import Types, named
+from .intersect import sphere_test
+
+
+def accel_mode(T: Types, intersector: str, accel: str) -> str:
+    if accel == "none":
+        return "none"
+    if intersector == "watertight" and T.name == "float32":
+        return "mesh"
+    return "bvh"
+
+
+@functools.lru_cache(maxsize=None)
+def geom_struct(T: Types):
+    vec3, real = T.vec3, T.real
+
+    class Geom:
+        pos: wp.array(dtype=vec3)
+        tri: wp.array(dtype=wp.vec3i)
+        tri_prim: wp.array(dtype=wp.int32)
+        ntri: int
+        mesh: wp.uint64
+        lo: wp.array(dtype=vec3)
+        hi: wp.array(dtype=vec3)
+        na: wp.array(dtype=wp.int32)
+        nb: wp.array(dtype=wp.int32)
+        nn: wp.array(dtype=wp.int32)
+        order: wp.array(dtype=wp.int32)
+        sph_c: wp.array(dtype=vec3)
+        sph_r: wp.array(dtype=real)
+        sph_prim: wp.array(dtype=wp.int32)
+        nsph: int
+
+    named(Geom, f"RtGeom_{T.sfx}")
+    return wp.struct(Geom)
+
+
+@dataclass
+class GeomData:
+    """Host side of an upload: the struct, the arrays it points to (kept alive) and timings."""
+    T: Types
+    mode: str
+    struct: object
+    keep: list = field(default_factory=list)
+    build_s: float = 0.0
+    ntri: int = 0
+    nsph: int = 0
+    bvh_depth: int = 0
+
+
+def _arr(a, dtype, device="cpu"):
+    return wp.array(a, dtype=dtype, device=device)
+
+
+def upload(T: Types, intersector: str, accel: str, positions=None, triangles=None, tri_prim=None,
+           centers=None, radii=None, sph_prim=None) -> GeomData:
+    """Upload triangles (positions (V,3), triangles (T,3), global prim ids (T,)) and spheres
+    (centers (S,3), radii (S,), prim ids (S,)); build the accel the knobs ask for."""
+    mode = accel_mode(T, intersector, accel)
+    G = geom_struct(T)()
+    keep = []
+    ntri = 0 if triangles is None else len(triangles)
+    nsph = 0 if centers is None else len(centers)
+    if ntri:
+        pos = np.ascontiguousarray(positions, dtype=T.np)
+        tri = np.ascontiguousarray(triangles, dtype=np.int32)
+        prim = np.ascontiguousarray(tri_prim if tri_prim is not None else np.arange(ntri), dtype=np.int32)
+    else:  # dummies: Warp structs want real arrays
+        pos = np.zeros((3, 3), dtype=T.np)
+        tri = np.array([[0, 1, 2]], dtype=np.int32)
+        prim = np.zeros(1, dtype=np.int32)
+    G.pos = _arr(pos, T.vec3)
+    G.tri = _arr(tri, wp.vec3i)
+    G.tri_prim = _arr(prim, wp.int32)
+    G.ntri = ntri
+    G.mesh = wp.uint64(0)
+    t0 = time.perf_counter()
+    depth = 0
+    host = None
+    if ntri and mode == "mesh":
+        m = wp.Mesh(points=G.pos, indices=_arr(tri.ravel(), wp.int32))
+        keep.append(m)
+        G.mesh = m.id
+    elif ntri and mode == "bvh":
+        host = bvh_mod.build(pos, tri)
+        depth = host.depth
+    build_s = time.perf_counter() - t0
+    if host is None:
+        host = bvh_mod.HostBVH(lo=np.zeros((1, 3)), hi=np.zeros((1, 3)), a=np.zeros(1, np.int32),
+                               b=np.zeros(1, np.int32), n=np.ones(1, np.int32),
+                               order=np.zeros(1, np.int32), depth=0)
+    G.lo = _arr(host.lo.astype(T.np), T.vec3)
+    G.hi = _arr(host.hi.astype(T.np), T.vec3)
+    G.na = _arr(host.a, wp.int32)
+    G.nb = _arr(host.b, wp.int32)
+    G.nn = _arr(host.n, wp.int32)
+    G.order = _arr(host.order, wp.int32)
+    if nsph:
+        c = np.ascontiguousarray(centers, dtype=T.np).reshape(-1, 3)
+        r = np.ascontiguousarray(radii, dtype=T.np).ravel()
+        sp = np.ascontiguousarray(sph_prim if sph_prim is not None else np.arange(nsph), dtype=np.int32)
+    else:
+        c, r, sp = np.zeros((1, 3), T.np), np.ones(1, T.np), np.zeros(1, np.int32)
+    G.sph_c = _arr(c, T.vec3)
+    G.sph_r = _arr(r, T.real)
+    G.sph_prim = _arr(sp, wp.int32)
+    G.nsph = nsph
+    keep.append(G.pos)
+    return GeomData(T=T, mode=mode, struct=G, keep=keep, build_s=build_s, ntri=ntri, nsph=nsph,
+                    bvh_depth=depth)
+
+
+def scene_arrays(scene):
+    """Merged host arrays of a scene: triangles with global prim ids, spheres with theirs."""
+    from scenes import Mesh, Sphere
+
+    offs = scene.prim_offsets
+    pos, tri, tprim, tshape = [], [], [], []
+    cen, rad, sprim, sshape = [], [], [], []
+    vbase = 0
+    for k, s in enumerate(scene.shapes):
+        if isinstance(s, Mesh):
+            pos.append(s.positions)
+            tri.append(s.indices + vbase)
+            tprim.append(offs[k] + np.arange(s.num_triangles))
+            tshape.append(np.full(s.num_triangles, k))
+            vbase += len(s.positions)
+        elif isinstance(s, Sphere):
+            cen.append(s.center)
+            rad.append(s.radius)
+            sprim.append(offs[k])
+            sshape.append(k)
+    out = {}
+    if tri:
+        out.update(positions=np.concatenate(pos), triangles=np.concatenate(tri),
+                   tri_prim=np.concatenate(tprim), tri_shape=np.concatenate(tshape))
+    if cen:
+        out.update(centers=np.array(cen, dtype=np.float64), radii=np.array(rad, dtype=np.float64),
+                   sph_prim=np.array(sprim), sph_shape=np.array(sshape))
+    return out
+
+
+def upload_scene(scene, T: Types, intersector: str, accel: str) -> tuple[GeomData, dict]:
+    arrs = scene_arrays(scene)
+    g = upload(T, intersector, accel, positions=arrs.get("positions"), triangles=arrs.get("triangles"),
+               tri_prim=arrs.get("tri_prim"), centers=arrs.get("centers"), radii=arrs.get("radii"),
+               sph_prim=arrs.get("sph_prim"))
+    return g, arrs
+
+
+@functools.lru_cache(maxsize=None)
+def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
+    """(closest, occluded) wp.funcs for one specialisation.
+
+    closest(g, o, d, tmin, tmax) -> (t, kind, idx, u, v): kind 0 triangle (idx = merged
+    triangle), 1 sphere (idx = sphere slot), -1 miss. occluded(g, o, d, tmin, tmax) -> bool.
+    """
+    real, vec3 = T.real, T.vec3
+    G = geom_struct(T)
+    sph = sphere_test(T)
+    if mode == "bvh":
+        tri_closest, tri_any = bvh_mod.closest(T, intersector), bvh_mod.any_hit(T, intersector)
+    else:
+        tri_closest, tri_any = bvh_mod.brute_closest(T, intersector), bvh_mod.brute_any(T, intersector)
+    MESH = mode == "mesh"
+    BVH = mode == "bvh"
+    TRIS = tris
+    SPH = spheres
+    tag = f"{intersector}_{mode}_{int(tris)}{int(spheres)}_{T.sfx}"
+
+    def closest(g: G, o: vec3, d: vec3, tmin: real, tmax: real):
+        best = tmax
+        kind = int(-1)
+        idx = int(-1)
+        bu = real(0.0)
+        bv = real(0.0)
+        if wp.static(TRIS):
+            if wp.static(MESH):
+                # wp.Mesh has no tmin: start the query at o + tmin d. Its (u, v) weight A and B.
+                q = wp.mesh_query_ray(g.mesh, o + tmin * d, d, best - tmin)
+                if q.result:
+                    best = q.t + tmin
+                    kind = 0
+                    idx = q.face
+                    bu = q.v
+                    bv = real(1.0) - q.u - q.v
+            elif wp.static(BVH):
+                h, t, f, u, v = tri_closest(g.pos, g.tri, g.lo, g.hi, g.na, g.nb, g.nn, g.order,
+                                            o, d, tmin, best)
+                if h:
+                    best = t
+                    kind = 0
+                    idx = f
+                    bu = u
+                    bv = v
+            else:
+                h, t, f, u, v = tri_closest(g.pos, g.tri, g.ntri, o, d, tmin, best)
+                if h:
+                    best = t
+                    kind = 0
+                    idx = f
+                    bu = u
+                    bv = v
+        if wp.static(SPH):
+            for s in range(g.nsph):
+                h, t = sph(g.sph_c[s], g.sph_r[s], o, d, tmin, best)
+                if h:
+                    best = t
+                    kind = 1
+                    idx = s
+        return best, kind, idx, bu, bv
+
+    def occluded(g: G, o: vec3, d: vec3, tmin: real, tmax: real):
+        if wp.static(SPH):
+            for s in range(g.nsph):
+                h, t = sph(g.sph_c[s], g.sph_r[s], o, d, tmin, tmax)
+                if h:
+                    return True
+        if wp.static(TRIS):
+            if wp.static(MESH):
+                return wp.mesh_query_ray_anyhit(g.mesh, o + tmin * d, d, tmax - tmin)
+            elif wp.static(BVH):
+                return tri_any(g.pos, g.tri, g.lo, g.hi, g.na, g.nb, g.nn, g.order, o, d, tmin, tmax)
+            else:
+                return tri_any(g.pos, g.tri, g.ntri, o, d, tmin, tmax)
+        return False
+
+    return (wp.func(named(closest, f"rt_closest_{tag}")),
+            wp.func(named(occluded, f"rt_occluded_{tag}")))
+
+
+@functools.lru_cache(maxsize=None)
+def counter(T: Types, intersector: str, tris: bool, spheres: bool):
+    """count(g, o, d, tmin) -> int: every crossing with t > tmin (brute force)."""
+    real, vec3 = T.real, T.vec3
+    G = geom_struct(T)
+    cnt = bvh_mod.brute_count(T, intersector)
+    from .intersect import sphere_crossings
+    scnt = sphere_crossings(T)
+    TRIS, SPH = tris, spheres
+
+    def count(g: G, o: vec3, d: vec3, tmin: real):
+        n = int(0)
+        if wp.static(TRIS):
+            n += cnt(g.pos, g.tri, g.ntri, o, d, tmin)
+        if wp.static(SPH):
+            for s in range(g.nsph):
+                n += scnt(g.sph_c[s], g.sph_r[s], o, d, tmin)
+        return n
+
+    return wp.func(named(count, f"rt_count_{intersector}_{int(tris)}{int(spheres)}_{T.sfx}"))

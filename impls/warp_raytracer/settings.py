@@ -1,0 +1,48 @@
+"""Settings of the Warp raytracer: the knobs, their defaults, what each one trades."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from impls.base import Settings, choice
+
+
+@dataclass(frozen=True)
+class RaytracerSettings(Settings):
+    """Settings of ``warp_raytracer`` (and of :func:`impls.warp_raytracer.trace`).
+
+    ===========  =====  ============  ==============================================================
+    field        type   default       what it trades
+    ===========  =====  ============  ==============================================================
+    spp          int    1             samples per pixel on the shared n x n pattern (anti-aliasing
+                                      for time); AOVs come from one extra pixel-centre ray if > 1
+    threads      int    0             row-band worker threads (0 = every core)
+    max_depth    int    8             mirror bounces followed; a path needing more returns 0
+                                      (deeper mirror-in-mirror for time)
+    intersector  str    "watertight"  "watertight" (Woop et al. 2013: no ray leaks through shared
+                                      edges/vertices) or "moller_trumbore" (Cramer's rule on
+                                      [D, B-A, C-A]: a little cheaper, can leak on edges)
+    accel        str    "bvh"         "bvh" (wp.Mesh for watertight float32, else our own median
+                                      BVH) or "none" (brute force: validation and tiny scenes)
+    precision    str    "float32"     "float64" computes rays, hits and shading in double: stays
+                                      accurate far from the origin, at about 2x the time
+    ray_offset   str    "scale_aware" how shadow/reflection rays leave a surface: "epsilon" moves
+                                      the origin ``ray_epsilon`` along the normal (scale dependent:
+                                      acne or light leaks); "scale_aware" moves it by a few ulps of
+                                      the hit point (Wachter & Binder, Ray Tracing Gems ch. 6)
+    ray_epsilon  float  1e-4          the fixed offset of ``ray_offset="epsilon"`` (world units)
+    ===========  =====  ============  ==============================================================
+    """
+
+    max_depth: int = 8
+    intersector: str = choice("watertight", {"watertight", "moller_trumbore"})
+    accel: str = choice("bvh", {"bvh", "none"})
+    precision: str = choice("float32", {"float32", "float64"})
+    ray_offset: str = choice("scale_aware", {"epsilon", "scale_aware"})
+    ray_epsilon: float = 1e-4
+
+    def validate(self) -> None:
+        super().validate()
+        if self.max_depth < 0:
+            raise ValueError(f"RaytracerSettings.max_depth: must be >= 0, got {self.max_depth}")
+        if not self.ray_epsilon >= 0:
+            raise ValueError(f"RaytracerSettings.ray_epsilon: must be >= 0, got {self.ray_epsilon}")
