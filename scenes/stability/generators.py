@@ -1,0 +1,258 @@
+"""Scene generators of the stability sweeps (4, 5, 7, 9, 10, 11) and the clip-space quads of the
+fill-rule sweep (8). Each takes the swept quantity as its first argument and returns a frozen
+``Scene`` (``meta`` holds the generator name and parameters) or plain arrays."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..camera import Camera
+from ..errors import SceneError
+from ..light import DirectionalLight
+from ..material import Diffuse
+from ..mesh import Mesh
+from ..scene import Scene
+from ..sphere import Sphere
+from ..texture import ImageTexture
+from .rays import icosphere
+
+
+def _quad(corners, **kw) -> Mesh:
+    return Mesh(np.asarray(corners, np.float64), np.array([[0, 1, 2], [0, 2, 3]]), **kw)
+
+
+# ------------------------------------------------------------------ 4: far from the origin
+def far_scene(offset: float, res: int = 32) -> Scene:
+    """A tessellated sphere, an analytic sphere and a ground quad, unlit, the whole scene (camera
+    included) translated by (offset, offset, offset); offset 0 is the untranslated scene."""
+    pos, idx = icosphere(2)
+    shapes = (
+        _quad([[-2, 0, -2], [-2, 0, 2], [2, 0, 2], [2, 0, -2]], material=Diffuse((0.2, 0.6, 0.2)),
+              name="ground"),
+        Mesh(pos * 0.6 + [-0.55, 0.6, 0], idx, material=Diffuse((0.8, 0.2, 0.2)), name="ball"),
+        Sphere((0.75, 0.5, 0.3), 0.5, material=Diffuse((0.2, 0.3, 0.9)), name="sphere"),
+    )
+    cam = Camera(eye=(0, 1.4, 3.6), target=(0, 0.45, 0), fov_y=40, width=res, height=res,
+                 near=0.1, far=100)
+    sc = Scene("stability_far", cam, shapes, meta={"generator": "far_scene", "offset": offset})
+    return sc.translated((offset, offset, offset)) if offset else sc
+
+
+# ------------------------------------------------------------------ 5: shadow acne / peter-panning
+SHADOW_AZIMUTH = 35.0
+
+
+def shadow_scene(scale: float, elevation_deg: float, res: int = 48) -> Scene:
+    """A lit 8x8 ground quad (y = 0) and an open-bottomed unit box standing on it (its walls touch
+    the ground: contact shadows), one directional light at ``elevation_deg`` above the horizon,
+    everything (camera included) scaled by ``scale``. Shape 0 is the ground (prims 0, 1)."""
+    s = float(scale)
+    g = _quad(np.array([[-4, 0, -4], [-4, 0, 4], [4, 0, 4], [4, 0, -4]]) * s,
+              material=Diffuse((0.8, 0.8, 0.8)), name="ground")
+    b = np.array([[-.5, 0, -.5], [.5, 0, -.5], [.5, 0, .5], [-.5, 0, .5],
+                  [-.5, 1, -.5], [.5, 1, -.5], [.5, 1, .5], [-.5, 1, .5]]) * s
+    box_idx = np.array([[0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6],
+                        [3, 0, 4], [3, 4, 7], [4, 5, 6], [4, 6, 7]])
+    box = Mesh(b, box_idx, material=Diffuse((0.5, 0.5, 0.5)), name="box")
+    e, a = math.radians(elevation_deg), math.radians(SHADOW_AZIMUTH)
+    light = DirectionalLight(direction=(-math.cos(e) * math.cos(a), -math.sin(e),
+                                        -math.cos(e) * math.sin(a)), irradiance=(math.pi,) * 3)
+    cam = Camera(eye=(2.6 * s, 3.2 * s, 4.2 * s), target=(-0.6 * s, 0, -0.3 * s), fov_y=45,
+                 width=res, height=res, near=0.01 * s, far=100 * s)
+    return Scene("stability_shadow", cam, (g, box), (light,),
+                 meta={"generator": "shadow_scene", "scale": s, "elevation_deg": elevation_deg})
+
+
+# ------------------------------------------------------------------ 7: coplanar surfaces
+def depth_resolution(depth_format: str, z: float, near: float, far: float) -> float:
+    """Predicted smallest resolvable depth step at view depth ``z`` (world units).
+
+    Standard z (unorm24, float32 in [0, 1]): dd * z^2 (f - n) / (f n) with dd = 2^-24 (6e-8);
+    reversed float32: 1.2e-7 * z (one float32 ulp, relative); float64: 2^-53 * z^2 (f - n)/(f n).
+    """
+    k = (far - near) / (far * near)
+    if depth_format in ("unorm24", "float32"):
+        return 2.0 ** -24 * z * z * k
+    if depth_format == "reversed_float32":
+        return 1.2e-7 * z
+    if depth_format == "float64":
+        return 2.0 ** -53 * z * z * k
+    raise ValueError(f"unknown depth format {depth_format!r}")
+
+
+def coplanar_scene(z: float, gap: float, *, front_first: bool = False, res: int = 32,
+                   near: float = 0.1, spread: float = 0.0) -> Scene:
+    """Two parallel quads filling the view, the front one at view depth ``z`` and the back one
+    ``gap`` behind it; both tilted so the depth varies by ``spread`` (world units) from the bottom
+    to the top of the image, which spreads the pixels over many depth buckets. Back quad =
+    prims 0-1 unless ``front_first`` (then the front quad is shape 0)."""
+    far = 100.0 * (z + gap)
+    fov = 40.0
+    h = 1.3 * (z + gap + spread) * math.tan(math.radians(fov / 2))
+    slope = spread / (2 * h)
+
+    def quad(d, albedo, name):
+        c = [[-h, -h, -(d - slope * h)], [h, -h, -(d - slope * h)], [h, h, -(d + slope * h)],
+             [-h, h, -(d + slope * h)]]
+        return _quad(c, material=Diffuse(albedo), name=name)
+
+    back = quad(z + gap, (0.1, 0.1, 0.9), "back")
+    front = quad(z, (0.9, 0.1, 0.1), "front")
+    cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), fov_y=fov, width=res, height=res, near=near,
+                 far=far)
+    shapes = (front, back) if front_first else (back, front)
+    return Scene("stability_coplanar", cam, shapes,
+                 meta={"generator": "coplanar_scene", "z": z, "gap": gap, "front_first": front_first})
+
+
+# ------------------------------------------------------------------ 9: near plane
+def near_plane_scene(w: float, res: int = 32, near: float = 0.05) -> Scene:
+    """One triangle: two vertices at view depth 1.5, the third at view depth ``w`` (its clip w),
+    which may be behind the near plane or behind the eye. Camera at the origin looking down -z."""
+    p = [[-0.6, -0.5, -1.5], [0.6, -0.5, -1.5], [0.0, 0.3, -float(w)]]
+    tri = Mesh(np.array(p), np.array([[0, 1, 2]]), material=Diffuse((0.7, 0.7, 0.7)), name="tri")
+    cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), fov_y=40, width=res, height=res, near=near,
+                 far=10.0)
+    return Scene("stability_near", cam, (tri,), meta={"generator": "near_plane_scene", "w": w})
+
+
+# ------------------------------------------------------------------ 10: affine interpolation
+UV_LO, UV_HI = 0.05, 0.95
+
+
+def uv_ramp_texture(size: int = 512) -> ImageTexture:
+    """Texels (row i, col j) = ((j + .5)/size, (i + .5)/size, 0): bilinear lookup returns (u, v)
+    exactly for u, v in [0.5/size, 1 - 0.5/size], so an unlit render's rgb *is* its uv."""
+    c = (np.arange(size) + 0.5) / size
+    px = np.zeros((size, size, 3), np.float32)
+    px[..., 0] = c[None, :]
+    px[..., 1] = c[:, None]
+    return ImageTexture(px)
+
+
+def floor_scene(ratio: float, res: int = 64, texture: ImageTexture | None = None) -> Scene:
+    """A textured floor whose near edge is at view depth 1 and far edge at ``ratio``; it projects
+    to the same screen square for every ratio (only the depth changes). uv spans [0.05, 0.95]
+    (v along depth). Unlit, so rgb = (u, v, 0). Predicted maximum affine uv error along a line
+    from the near to the far edge: span * (sqrt(r) - 1) / (sqrt(r) + 1)."""
+    t = math.tan(math.radians(20.0))
+    def corner(sx, sy, z):
+        return [sx * t * z, sy * t * z, -z]
+    r = float(ratio)
+    pos = np.array([corner(-0.8, -0.8, 1), corner(0.8, -0.8, 1), corner(0.8, 0.8, r),
+                    corner(-0.8, 0.8, r)])
+    uv = np.array([[UV_LO, UV_LO], [UV_HI, UV_LO], [UV_HI, UV_HI], [UV_LO, UV_HI]])
+    tex = texture if texture is not None else uv_ramp_texture()
+    floor = Mesh(pos, np.array([[0, 1, 2], [0, 2, 3]]), material=Diffuse(tex), uvs=uv,
+                 name="floor")
+    cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), fov_y=40, width=res, height=res, near=0.5,
+                 far=2 * r + 2)
+    return Scene("stability_floor", cam, (floor,), meta={"generator": "floor_scene", "ratio": r})
+
+
+def affine_uv_error(ratio: float) -> float:
+    """(sqrt(r) - 1) / (sqrt(r) + 1): the largest affine error of a parameter that runs 0 -> 1
+    from depth z to depth r z, as a share of its span."""
+    s = math.sqrt(ratio)
+    return (s - 1) / (s + 1)
+
+
+# ------------------------------------------------------------------ 8: fill rule
+def shared_edge_quads(angle_deg: float, n: int = 4, width: int = 48, height: int = 48,
+                      w_range: tuple[float, float] | None = (0.1, 4.0), seed: int = 0):
+    """An n x n grid of quads (2 triangles each) sharing every inner edge, rotated by
+    ``angle_deg`` about the image centre, in clip space (x, y, z, w): each vertex gets its own w
+    (random in ``w_range``, or 1) and x, y, z scaled by it, so NDC positions are unchanged.
+    Returns (positions_clip (V, 4) float64, indices (T, 3), ndc (V, 2)); the union covers the
+    rotated square of half-size 0.7 (NDC)."""
+    rng = np.random.default_rng(seed)
+    g = np.linspace(-0.7, 0.7, n + 1)
+    gx, gy = np.meshgrid(g, g, indexing="xy")
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+    # jitter inner vertices so edges take many slopes (inner edges stay shared)
+    inner = (np.abs(xy) < 0.69).all(axis=1)
+    xy[inner] += rng.uniform(-0.3, 0.3, (inner.sum(), 2)) * (1.4 / n)
+    a = math.radians(angle_deg)
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    ndc = xy @ rot.T
+    w = rng.uniform(*w_range, len(ndc)) if w_range else np.ones(len(ndc))
+    z = rng.uniform(-0.5, 0.5, len(ndc))
+    clip = np.column_stack([ndc[:, 0] * w, ndc[:, 1] * w, z * w, w])
+    tris = []
+    for j in range(n):
+        for i in range(n):
+            v00, v10 = j * (n + 1) + i, j * (n + 1) + i + 1
+            v01, v11 = v00 + n + 1, v10 + n + 1
+            if (i + j) % 2:
+                tris += [(v00, v10, v11), (v00, v11, v01)]
+            else:
+                tris += [(v00, v10, v01), (v10, v11, v01)]
+    return clip, np.array(tris, np.int64), ndc
+
+
+# ------------------------------------------------------------------ 11: degenerate input
+def degenerate_cases(res: int = 16):
+    """(name, build) pairs; ``build()`` returns a Scene (valid but nasty input that must render
+    without NaN) or raises ``SceneError`` (invalid input that must be refused with a message)."""
+    cam = Camera(eye=(0, 0, 3), target=(0, 0, 0), fov_y=40, width=res, height=res)
+    good = np.array([[-1, -1, 0], [1, -1, 0], [0, 1, 0]], np.float64)
+
+    def mesh_scene(pos, idx, camera=cam):
+        return Scene("degenerate", camera, (Mesh(np.asarray(pos, np.float64), np.asarray(idx)),))
+
+    def collinear():
+        p = np.vstack([good, [[-1, 0.5, 0], [0, 0.5, 0], [1, 0.5, 0]]])
+        return mesh_scene(p, [[0, 1, 2], [3, 4, 5]])
+
+    def duplicate():
+        p = np.vstack([good, good[:1]])
+        return mesh_scene(p, [[0, 1, 2], [0, 0, 1], [0, 3, 1], [3, 1, 2]])
+
+    def all_collinear():
+        return mesh_scene([[0, 0, 0], [1, 1, 1], [2, 2, 2]], [[0, 1, 2]])
+
+    def nan_pos():
+        p = good.copy()
+        p[1, 0] = np.nan
+        return mesh_scene(p, [[0, 1, 2]])
+
+    def inf_pos():
+        p = good.copy()
+        p[2, 1] = np.inf
+        return mesh_scene(p, [[0, 1, 2]])
+
+    def nan_camera():
+        return mesh_scene(good, [[0, 1, 2]], Camera(eye=(0, np.nan, 3), width=res, height=res))
+
+    def axis_aligned():
+        # an axis-aligned box seen straight down an axis: primary rays with zero components
+        b = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
+                      [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], np.float64) * 0.5
+        idx = [[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6], [0, 4, 5], [0, 5, 1],
+               [1, 5, 6], [1, 6, 2], [2, 6, 7], [2, 7, 3], [3, 7, 4], [3, 4, 0]]
+        return mesh_scene(b, idx, Camera(eye=(0, 0, 3), target=(0, 0, 0), width=res + 1,
+                                         height=res + 1))
+
+    def eye_on_surface():
+        # the eye lies exactly on the quad z = 0 (primary rays start on a surface)
+        return Scene("degenerate", Camera(eye=(0, 0, 0), target=(0.3, 0.2, -1), width=res,
+                                          height=res),
+                     (_quad([[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]]),
+                      _quad([[-2, -2, -2], [2, -2, -2], [2, 2, -2], [-2, 2, -2]])),
+                     (DirectionalLight((0.2, -0.3, -1.0)),))
+
+    def zero_area_sliver():
+        # a triangle 1e-30 thick next to a normal one
+        p = np.vstack([good, [[-1, 0, 0.5], [1, 0, 0.5], [0, 1e-30, 0.5]]])
+        return mesh_scene(p, [[0, 1, 2], [3, 4, 5]])
+
+    return [("collinear_triangle", collinear), ("duplicate_vertices", duplicate),
+            ("zero_area_sliver", zero_area_sliver), ("axis_aligned_rays", axis_aligned),
+            ("eye_on_surface", eye_on_surface), ("all_collinear", all_collinear),
+            ("nan_position", nan_pos), ("inf_position", inf_pos), ("nan_camera", nan_camera)]
+
+
+__all__ = ["far_scene", "shadow_scene", "coplanar_scene", "depth_resolution", "near_plane_scene",
+           "floor_scene", "uv_ramp_texture", "affine_uv_error", "shared_edge_quads",
+           "degenerate_cases", "SceneError", "UV_LO", "UV_HI", "SHADOW_AZIMUTH"]
