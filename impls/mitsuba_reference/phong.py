@@ -76,12 +76,6 @@ def register(mi, dr) -> None:
         def eval_diffuse_reflectance(self, si, active=True):
             return self.kd.eval(si, active)
 
-        def traverse(self, callback):
-            callback.put_parameter("exponent", self.exponent, mi.ParamFlags.NonDifferentiable)
-
-        def parameters_changed(self, keys):
-            pass
-
         def to_string(self):
             return f"PhongBSDF[exponent={self.exponent}]"
 
