@@ -116,3 +116,37 @@ def trace_scene(scene, origins, directions, settings=None, *, tmin: float = 0.0,
     u = np.where(tri, r["u"], 0.0)
     v = np.where(tri, r["v"], 0.0)
     return dict(t=r["t"], prim=prim, u=u, v=v, hits=r["hits"])
+
+
+@functools.lru_cache(maxsize=None)
+def _spawn_kernel(T: Types, offset: str):
+    from .shade import spawn
+    sp = spawn(T, offset)
+    vec3, real = T.vec3, T.real
+
+    def k(p: wp.array(dtype=vec3), n: wp.array(dtype=vec3), d: wp.array(dtype=vec3), eps: real,
+          out: wp.array(dtype=vec3)):
+        tid = wp.tid()
+        out[tid] = sp(p[tid], n[tid], d[tid], eps)
+
+    named(k, f"rt_spawn_kernel_{offset}_{T.sfx}")
+    return wp.kernel(k, module="unique")
+
+
+def spawn_offset(p, n, d, settings=None) -> np.ndarray:
+    """Origins (N, 3) of rays leaving points ``p`` (geometric normals ``n``) in directions ``d``,
+    computed by the very function the renderer uses for shadow and mirror rays (the settings'
+    ``ray_offset``, ``ray_epsilon`` and ``precision``): the origin moves to d's side of the surface."""
+    from .settings import RaytracerSettings
+
+    init()
+    s = settings or RaytracerSettings()
+    T = types_for(s.precision)
+    p, n, d = (np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, 3), dtype=T.np)
+               for a in (p, n, d))
+    out = wp.zeros(len(p), dtype=T.vec3, device="cpu")
+    wp.launch(_spawn_kernel(T, s.ray_offset), dim=len(p),
+              inputs=[wp.array(p, dtype=T.vec3, device="cpu"), wp.array(n, dtype=T.vec3, device="cpu"),
+                      wp.array(d, dtype=T.vec3, device="cpu"), T.real(s.ray_epsilon), out], device="cpu")
+    wp.synchronize_device("cpu")
+    return out.numpy().astype(np.float64)

@@ -1,0 +1,183 @@
+"""``WarpRaytracer``: the Renderer (impls.base protocol) around the stage kernels.
+
+setup() uploads the scene, builds the accel (build_s), creates the kernel for this scene's
+specialisation and forces its compile with one 1x1 launch (compile_s), allocates the frame
+buffers and records one launch per row band (impls.tiles.TilePool). render() only replays
+those launches on the pool (Warp releases the GIL, so bands run on every core).
+"""
+import functools
+import math
+import time
+
+import numpy as np
+import warp as wp
+
+from impls.base import Capabilities, Frame, Renderer, RenderError
+
+from ._types import Types, init, named, types_for
+from .camera import cam_struct, make_cam, offsets_array, primary_ray
+from .geometry import geom_struct, queries, upload_scene
+from .settings import RaytracerSettings
+from .shade import Spec, lights_struct, make_lights, make_mats, mats_struct, radiance_func, surface_func
+
+
+@functools.lru_cache(maxsize=None)
+def render_kernel(spec: Spec):
+    T = spec.T
+    real, vec3 = T.real, T.vec3
+    G, M, LS, C = geom_struct(T), mats_struct(T), lights_struct(T), cam_struct(T)
+    ray = primary_ray(T)
+    radiance = radiance_func(spec)
+    closest, _ = queries(T, spec.intersector, spec.mode, spec.tris, spec.spheres)
+    surface = surface_func(spec)
+    MULTI = spec.multi
+    big = T.big
+
+    def k(g: G, m: M, lights: LS, cam: C, offs: wp.array(dtype=T.vec2), spp: int, max_depth: int,
+          eps: real, y0: int, rgb: wp.array2d(dtype=wp.vec3f), depth: wp.array2d(dtype=wp.float32),
+          normal: wp.array2d(dtype=wp.vec3f), prim: wp.array2d(dtype=wp.int32),
+          rays: wp.array2d(dtype=wp.int32)):
+        i, j = wp.tid()
+        y = i + y0
+        x = j
+        acc = vec3(real(0.0), real(0.0), real(0.0))
+        nr = int(0)
+        t0 = real(big)
+        kind0 = int(-1)
+        idx0 = int(-1)
+        n0 = vec3(real(0.0), real(0.0), real(0.0))
+        d0 = cam.fwd
+        for s in range(spp):
+            off = offs[s]
+            d = ray(cam, real(x) + off[0], real(y) + off[1])
+            L, t, kind, idx, n, r = radiance(g, m, lights, cam.eye, d, max_depth, eps)
+            acc = acc + L
+            nr += r
+            if wp.static(not MULTI):
+                t0 = t
+                kind0 = kind
+                idx0 = idx
+                n0 = n
+                d0 = d
+        if wp.static(MULTI):
+            # AOVs at the pixel centre, comparable to the 1-spp visibility reference
+            d0 = ray(cam, real(x) + real(0.5), real(y) + real(0.5))
+            nr += 1
+            tc, kc, ic, uc, vc = closest(g, cam.eye, d0, real(0.0), real(big))
+            t0 = tc
+            kind0 = kc
+            idx0 = ic
+            if kc >= 0:
+                p, ng, ns, uv, shape, vcol = surface(g, m, kc, ic, uc, vc, cam.eye, d0, tc)
+                n0 = ns
+        acc = acc / real(spp)
+        rgb[y, x] = wp.vec3f(wp.float32(acc[0]), wp.float32(acc[1]), wp.float32(acc[2]))
+        rays[y, x] = nr
+        if kind0 < 0:
+            depth[y, x] = wp.inf
+            normal[y, x] = wp.vec3f(0.0, 0.0, 0.0)
+            prim[y, x] = -1
+        else:
+            depth[y, x] = wp.float32(t0 * wp.dot(d0, cam.fwd))
+            normal[y, x] = wp.vec3f(wp.float32(n0[0]), wp.float32(n0[1]), wp.float32(n0[2]))
+            if kind0 == 0:
+                prim[y, x] = g.tri_prim[idx0]
+            else:
+                prim[y, x] = g.sph_prim[idx0]
+
+    named(k, f"rt_render_{spec.tag}")
+    return wp.kernel(k, module="unique")
+
+
+class WarpRaytracer(Renderer):
+    """Whitted raytracer in Warp kernels on the CPU (see the package docstring)."""
+
+    name = "warp_raytracer"
+    Settings = RaytracerSettings
+
+    def __init__(self, settings=None):
+        super().__init__(settings)
+        self._ready = False
+        self._pool = None
+
+    @classmethod
+    def capabilities(cls) -> Capabilities:
+        from scenes.features import ALL_FEATURES
+        return Capabilities(features=frozenset(ALL_FEATURES))
+
+    @classmethod
+    def available(cls):
+        try:
+            import warp  # noqa: F401
+        except Exception as exc:  # pragma: no cover - depends on the machine
+            return False, f"warp-lang not importable: {exc}"
+        return True, ""
+
+    def setup(self, scene) -> dict:
+        from impls.tiles import TilePool
+
+        init()
+        self.close()
+        s = self.settings
+        T = types_for(s.precision)
+        cam = scene.camera
+        W, H = cam.width, cam.height
+        self.scene = scene
+        self.geom, arrs = upload_scene(scene, T, s.intersector, s.accel)
+        self.spec = Spec.of(scene, T, s.intersector, self.geom.mode, s.ray_offset, s.spp)
+        self.mats = make_mats(T, scene, arrs)
+        self.lights = make_lights(T, scene)
+        self.cam = make_cam(T, cam)
+        self.offs = offsets_array(T, s.spp)
+        dev = "cpu"
+        self.rgb = wp.zeros((H, W), dtype=wp.vec3f, device=dev)
+        self.depth = wp.zeros((H, W), dtype=wp.float32, device=dev)
+        self.normal = wp.zeros((H, W), dtype=wp.vec3f, device=dev)
+        self.prim = wp.zeros((H, W), dtype=wp.int32, device=dev)
+        self.rays = wp.zeros((H, W), dtype=wp.int32, device=dev)
+        self.kernel = render_kernel(self.spec)
+
+        def inputs(y0):
+            return [self.geom.struct, self.mats, self.lights, self.cam, self.offs, s.spp, s.max_depth,
+                    T.real(s.ray_epsilon), y0, self.rgb, self.depth, self.normal, self.prim, self.rays]
+
+        t0 = time.perf_counter()
+        wp.launch(self.kernel, dim=(1, 1), inputs=inputs(0), device=dev)  # compiles (or loads) it
+        wp.synchronize_device(dev)
+        compile_s = time.perf_counter() - t0
+        self._pool = TilePool(H, s.num_threads)
+        self._cmds = {(y0, y1): wp.launch(self.kernel, dim=(y1 - y0, W), inputs=inputs(y0), device=dev,
+                                          record_cmd=True)
+                      for y0, y1 in self._pool.bands}
+        self._ready = True
+        self._rendered = False
+        return {"compile_s": compile_s, "build_s": self.geom.build_s}
+
+    def render(self) -> None:
+        if not self._ready:
+            raise RenderError("warp_raytracer: render() before setup()")
+        cmds = self._cmds
+        self._pool.run(lambda y0, y1: cmds[(y0, y1)].launch())
+        wp.synchronize_device("cpu")
+        self._rendered = True
+
+    def frame(self) -> Frame:
+        if not self._ready or not self._rendered:
+            raise RenderError("warp_raytracer: frame() before render()")
+        c = self.scene.camera
+        return Frame(rgb=self.rgb.numpy().reshape(c.height, c.width, 3).astype(np.float32),
+                     depth=self.depth.numpy().astype(np.float32),
+                     normal=self.normal.numpy().reshape(c.height, c.width, 3).astype(np.float32),
+                     prim_id=self.prim.numpy().astype(np.int32)).check(c.width, c.height)
+
+    def stats(self) -> dict:
+        if not self._ready or not self._rendered:
+            return {}
+        return {"rays": int(self.rays.numpy().astype(np.int64).sum()), "accel": self.geom.mode,
+                "bvh_depth": self.geom.bvh_depth, "kernel": self.kernel.key}
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+        self._ready = False
