@@ -1,10 +1,36 @@
 """Accuracy metrics: pure functions over arrays, reference first (scikit-image style).
 
-``cell_metrics`` is what the run calls for every finished cell; it returns flat columns.
+Image metrics work on linear radiance unless named otherwise; every one takes an optional bool
+``mask`` (H, W) so the same function gives the whole-image and the per-region value
+(``harness.regions``). A non-finite test pixel is an error of ``NONFINITE`` (it must never pass).
+
+==========================  ==========================================================================
+function                    measures
+==========================  ==========================================================================
+rmse, psnr                  root mean squared error; PSNR = 20 log10(peak / rmse), peak 1.0
+relative_mse                mean over pixels and channels of (test - ref)^2 / (ref^2 + eps)
+ssim                        SSIM (scikit-image) on tone-mapped sRGB in [0, 1]; ``full`` gives the map
+flip                        NVIDIA FLIP (flip-evaluator): 'ldr' on tone-mapped sRGB, 'hdr' on linear;
+                            inputs validated first (its API calls ``sys.exit`` on bad input)
+max_error                   largest per-pixel error (max over channels of |test - ref|) and its pixel
+pixel_errors                per-pixel absolute and relative error maps (what per-pixel gates read)
+prim_id_agreement           share of pixels with the reference's primitive id
+depth_abs_err/rel_err       median and max depth error over pixels both hit
+normal_angle_err            mean and max angle (degrees) between normals over pixels both hit
+z_test                      per-pixel two-sided Z-test against a noisy reference (Mitsuba's render
+                            tests: Sidak-corrected alpha, 99.75 % of pixels must pass)
+==========================  ==========================================================================
+
+``cell_metrics`` is what the run calls for every finished cell; it returns flat columns
+(``metric`` whole image, ``metric@region`` per region, ``px@region`` region sizes).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+NONFINITE = 1e3  # error value of a NaN / inf test pixel
 
 
 def _check_pair(ref: np.ndarray, test: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -17,17 +43,169 @@ def _check_pair(ref: np.ndarray, test: np.ndarray, name: str) -> tuple[np.ndarra
     return ref, test
 
 
-def rmse(image_true: np.ndarray, image_test: np.ndarray) -> float:
-    """Root mean squared error on linear radiance (non-finite test pixels count as error 1e3)."""
+def _check_mask(mask, shape, name: str):
+    if mask is None:
+        return None
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != tuple(shape[:2]):
+        raise ValueError(f"{name}: mask shape {mask.shape} does not match image {shape[:2]}")
+    return mask
+
+
+def _sanitize(test: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(test), test, NONFINITE).astype(np.float64)
+
+
+def _masked(x: np.ndarray, mask) -> np.ndarray:
+    return x if mask is None else x[mask]
+
+
+def rmse(image_true: np.ndarray, image_test: np.ndarray, *, mask: np.ndarray | None = None) -> float:
+    """Root mean squared error on linear radiance (non-finite test pixels count as error 1e3);
+    nan for an empty mask."""
     a, b = _check_pair(image_true, image_test, "rmse")
-    b = np.where(np.isfinite(b), b, 1e3).astype(np.float64)
-    return float(np.sqrt(np.mean((a.astype(np.float64) - b) ** 2)))
+    mask = _check_mask(mask, a.shape, "rmse")
+    d = _masked((a.astype(np.float64) - _sanitize(b)) ** 2, mask)
+    return float(np.sqrt(np.mean(d))) if d.size else float("nan")
 
 
-def psnr(image_true: np.ndarray, image_test: np.ndarray, *, peak: float = 1.0) -> float:
+def psnr(image_true: np.ndarray, image_test: np.ndarray, *, peak: float = 1.0,
+         mask: np.ndarray | None = None) -> float:
     """Peak signal-to-noise ratio in dB on linear radiance; inf for identical images."""
-    e = rmse(image_true, image_test)
+    e = rmse(image_true, image_test, mask=mask)
+    if math.isnan(e):
+        return e
     return float("inf") if e == 0 else float(20.0 * np.log10(peak / e))
+
+
+def psnr_from_rmse(e: float, peak: float = 1.0) -> float:
+    if math.isnan(e):
+        return e
+    return float("inf") if e == 0 else float(20.0 * math.log10(peak / e))
+
+
+def relative_mse(image_true: np.ndarray, image_test: np.ndarray, *, eps: float = 1e-2,
+                 mask: np.ndarray | None = None) -> float:
+    """Mean of (test - ref)^2 / (ref^2 + eps) over pixels and channels (relMSE, as in the
+    denoising literature); ``eps`` keeps black reference pixels finite."""
+    a, b = _check_pair(image_true, image_test, "relative_mse")
+    mask = _check_mask(mask, a.shape, "relative_mse")
+    a = a.astype(np.float64)
+    r = ((_sanitize(b) - a) ** 2) / (a * a + eps)
+    r = _masked(r, mask)
+    return float(np.mean(r)) if r.size else float("nan")
+
+
+def pixel_errors(image_true: np.ndarray, image_test: np.ndarray, *, rel_floor: float = 1e-2
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel (absolute, relative) error maps (H, W): max over channels of |test - ref|, and
+    that divided by max(max-channel |ref|, ``rel_floor``)."""
+    a, b = _check_pair(image_true, image_test, "pixel_errors")
+    a = a.astype(np.float64)
+    d = np.abs(_sanitize(b) - a)
+    if d.ndim == 3:
+        d = d.max(axis=-1)
+        mag = np.abs(a).max(axis=-1)
+    else:
+        mag = np.abs(a)
+    return d, d / np.maximum(mag, rel_floor)
+
+
+def max_error(image_true: np.ndarray, image_test: np.ndarray, *, mask: np.ndarray | None = None
+              ) -> tuple[float, tuple[int, int] | None]:
+    """(largest per-pixel absolute error, its pixel (x, y)) inside ``mask``; (nan, None) if empty."""
+    d, _ = pixel_errors(image_true, image_test)
+    mask = _check_mask(mask, d.shape, "max_error")
+    if mask is not None:
+        d = np.where(mask, d, -np.inf)
+    if d.size == 0 or not np.isfinite(d).any():
+        return float("nan"), None
+    k = int(np.argmax(d))
+    y, x = divmod(k, d.shape[1])
+    return float(d[y, x]), (x, y)
+
+
+def _srgb(rgb: np.ndarray) -> np.ndarray:
+    """Linear -> sRGB in [0, 1] as float: the same operator as harness.images.tonemap (clip to
+    [0, 1], NaN black, +inf white, sRGB OETF), without the 8-bit rounding."""
+    try:
+        from harness.images import linear_to_srgb
+    except ImportError:  # harness.images not there: the same formula here
+        def linear_to_srgb(x):
+            x = np.clip(np.nan_to_num(np.asarray(x, dtype=np.float64), nan=0.0, posinf=1.0,
+                                      neginf=0.0), 0, 1)
+            return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return linear_to_srgb(rgb)
+
+
+def ssim(image_true: np.ndarray, image_test: np.ndarray, *, tonemapped: bool = True,
+         data_range: float | None = None, full: bool = False, **kwargs):
+    """Structural similarity (scikit-image ``structural_similarity``).
+
+    ``tonemapped`` (default) compares the sRGB tone-mapped images (what a viewer sees, range 1);
+    otherwise the arrays as given with ``data_range`` (required for float input). Colour images
+    (H, W, 3) use ``channel_axis=-1``. Extra keywords go to scikit-image (e.g.
+    ``gaussian_weights``). With ``full`` returns (mean, map (H, W)); the map lets a region mean
+    be taken."""
+    from skimage.metrics import structural_similarity
+
+    a, b = _check_pair(image_true, image_test, "ssim")
+    if tonemapped:
+        a, b, data_range = _srgb(a), _srgb(b), 1.0
+    elif a.dtype.kind == "f" and data_range is None:
+        raise ValueError("ssim: data_range is required for float images that are not tone-mapped")
+    if min(a.shape[:2]) < 7:
+        raise ValueError(f"ssim: images must be at least 7x7, got {a.shape[:2]}")
+    kw = dict(data_range=data_range, **kwargs)
+    if a.ndim == 3:
+        kw["channel_axis"] = -1
+    if full:
+        m, smap = structural_similarity(a, b, full=True, **kw)
+        if smap.ndim == 3:
+            smap = smap.mean(axis=-1)
+        return float(m), smap
+    return float(structural_similarity(a, b, **kw))
+
+
+def _flip_validate(a: np.ndarray, b: np.ndarray, mode: str) -> None:
+    if mode not in ("ldr", "hdr"):
+        raise ValueError(f"flip: mode must be 'ldr' or 'hdr', got {mode!r}")
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise ValueError(f"flip: expected (H, W, 3) images, got {a.shape}")
+
+
+def flip(image_true: np.ndarray, image_test: np.ndarray, *, mode: str = "ldr", ppd: float = 67.0,
+         full: bool = False):
+    """NVIDIA FLIP mean error (0 = identical, 1 = maximal) between linear radiance images.
+
+    'ldr' tone-maps both with :func:`_srgb` (the report's operator) and runs LDR-FLIP on sRGB;
+    'hdr' runs HDR-FLIP on linear radiance (negative and non-finite values are clamped first).
+    flip-evaluator calls ``sys.exit`` on input it dislikes, so everything is validated here: an
+    all-black reference has no HDR exposure range and yields nan. With ``full`` returns
+    (mean, error map (H, W))."""
+    import flip_evaluator
+
+    a, b = _check_pair(image_true, image_test, "flip")
+    mode = str(mode).lower()
+    _flip_validate(a, b, mode)
+    if not (isinstance(ppd, (int, float)) and ppd > 0 and math.isfinite(ppd)):
+        raise ValueError(f"flip: ppd must be a positive number, got {ppd!r}")
+    if mode == "ldr":
+        ra = np.ascontiguousarray(_srgb(a), dtype=np.float32)
+        tb = np.ascontiguousarray(_srgb(b), dtype=np.float32)
+    else:
+        ra = np.ascontiguousarray(np.clip(np.nan_to_num(a, nan=0.0, posinf=NONFINITE), 0, None),
+                                  dtype=np.float32)
+        tb = np.ascontiguousarray(np.clip(np.nan_to_num(b, nan=NONFINITE, posinf=NONFINITE,
+                                                        neginf=0.0), 0, None), dtype=np.float32)
+        if not float(ra.max()) > 1e-12:  # flip's automatic exposure needs a non-black reference
+            nan = float("nan")
+            return (nan, np.full(a.shape[:2], nan, np.float32)) if full else nan
+    emap, mean, _ = flip_evaluator.evaluate(ra, tb, mode.upper(), inputsRGB=(mode == "ldr"),
+                                            applyMagma=False, computeMeanError=True,
+                                            parameters={"ppd": float(ppd)})
+    emap = np.asarray(emap, dtype=np.float32).reshape(a.shape[:2])
+    return (float(mean), emap) if full else float(mean)
 
 
 def prim_id_agreement(prim_true: np.ndarray, prim_test: np.ndarray, mask: np.ndarray | None = None) -> float:
@@ -39,31 +217,198 @@ def prim_id_agreement(prim_true: np.ndarray, prim_test: np.ndarray, mask: np.nda
     return float(eq.mean()) if eq.size else float("nan")
 
 
-def depth_rel_err(depth_true: np.ndarray, depth_test: np.ndarray) -> tuple[float, float]:
-    """(median, max) relative depth error over pixels that both hit (finite depth)."""
-    a, b = _check_pair(depth_true, depth_test, "depth_rel_err")
+def _both_hit(depth_true, depth_test, mask):
+    a, b = _check_pair(depth_true, depth_test, "depth")
     both = np.isfinite(a) & np.isfinite(b) & (a > 0)
+    if mask is not None:
+        both &= mask
+    return a, b, both
+
+
+def depth_rel_err(depth_true: np.ndarray, depth_test: np.ndarray, mask: np.ndarray | None = None
+                  ) -> tuple[float, float]:
+    """(median, max) relative depth error over pixels that both hit (finite depth)."""
+    a, b, both = _both_hit(depth_true, depth_test, mask)
     if not both.any():
         return float("nan"), float("nan")
     r = np.abs(b[both].astype(np.float64) - a[both]) / a[both]
     return float(np.median(r)), float(r.max())
 
 
+def depth_abs_err(depth_true: np.ndarray, depth_test: np.ndarray, mask: np.ndarray | None = None
+                  ) -> tuple[float, float]:
+    """(median, max) absolute depth error (scene units) over pixels that both hit."""
+    a, b, both = _both_hit(depth_true, depth_test, mask)
+    if not both.any():
+        return float("nan"), float("nan")
+    r = np.abs(b[both].astype(np.float64) - a[both])
+    return float(np.median(r)), float(r.max())
+
+
+def normal_angle_err(normal_true: np.ndarray, normal_test: np.ndarray, mask: np.ndarray | None = None
+                     ) -> tuple[float, float]:
+    """(mean, max) angle in degrees between the normals over pixels where both are non-zero.
+    Orientation counts: the Frame's normal is the geometry's, not flipped toward the viewer."""
+    a, b = _check_pair(normal_true, normal_test, "normal_angle_err")
+    a = a.astype(np.float64)
+    b = np.nan_to_num(b.astype(np.float64))
+    la, lb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
+    both = (la > 0.5) & (lb > 0)
+    if mask is not None:
+        both &= mask
+    if not both.any():
+        return float("nan"), float("nan")
+    c = np.einsum("ij,ij->i", a[both], b[both]) / (la[both] * lb[both])
+    ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    return float(ang.mean()), float(ang.max())
+
+
+def z_test(ref_mean: np.ndarray, ref_var: np.ndarray, image_test: np.ndarray, *,
+           test_var: np.ndarray | None = None, significance: float = 0.01,
+           var_floor: float = 1e-8) -> tuple[np.ndarray, float]:
+    """Per-pixel two-sided Z-test of ``image_test`` against a noisy reference mean.
+
+    ``ref_var`` (and ``test_var``) are variances *of the mean* per pixel and channel. z =
+    |test - ref| / sqrt(var_ref + var_test) (variance floored at ``var_floor``); p = 2 (1 - Phi(z)).
+    As in Mitsuba's render tests the per-pixel level is Sidak-corrected for the number of
+    pixel-channels n: alpha = 1 - (1 - significance)^(1/n), and a pixel-channel passes when
+    p >= alpha. Returns (pass map (H, W) bool: every channel passes, alpha)."""
+    from scipy.special import erfc
+
+    a, b = _check_pair(ref_mean, image_test, "z_test")
+    v = np.asarray(ref_var, dtype=np.float64)
+    if v.shape != a.shape:
+        raise ValueError(f"z_test: variance shape {v.shape} differs from the image {a.shape}")
+    if test_var is not None:
+        v = v + np.asarray(test_var, dtype=np.float64)
+    v = np.maximum(np.nan_to_num(v, nan=var_floor), var_floor)
+    z = np.abs(_sanitize(b) - a.astype(np.float64)) / np.sqrt(v)
+    p = erfc(z / math.sqrt(2.0))
+    n = max(int(a.size), 1)
+    alpha = 1.0 - (1.0 - significance) ** (1.0 / n)
+    ok = p >= alpha
+    if ok.ndim == 3:
+        ok = ok.all(axis=-1)
+    return ok, float(alpha)
+
+
+ZTEST_PASS_SHARE = 0.9975  # Mitsuba's render tests: 99.75 % of the pixels must pass
+
+
+# ------------------------------------------------------------------------------ cell metrics
+def _region_items(masks: dict):
+    yield "", None
+    for name, m in masks.items():
+        yield f"@{name}", m
+
+
+def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_perceptual: bool) -> None:
+    """rmse/psnr/rel_mse/max error (+ ssim, flip) whole and per region, keys prefixed."""
+    a = np.asarray(ref_rgb, dtype=np.float64)
+    b = _sanitize(np.asarray(rgb))
+    sq = ((a - b) ** 2).mean(axis=-1)
+    rel = (((a - b) ** 2) / (a * a + 1e-2)).mean(axis=-1)
+    absd = np.abs(a - b).max(axis=-1)
+    maps = {}
+    if with_perceptual:
+        if min(a.shape[:2]) >= 7:
+            out[f"{prefix}ssim"], maps["ssim"] = ssim(ref_rgb, rgb, full=True)
+        out[f"{prefix}flip"], maps["flip"] = flip(ref_rgb, rgb, mode="ldr", full=True)
+    for suffix, m in _region_items(masks):
+        if m is not None and not m.any():
+            continue  # empty region: no columns (px@region says 0)
+        s = sq if m is None else sq[m]
+        e = float(np.sqrt(s.mean()))
+        if suffix:
+            out[f"{prefix}rmse{suffix}"] = e
+        else:
+            out[f"{prefix}rmse"] = e
+        out[f"{prefix}psnr{suffix}"] = psnr_from_rmse(e)
+        out[f"{prefix}rel_mse{suffix}"] = float((rel if m is None else rel[m]).mean())
+        d = absd if m is None else np.where(m, absd, -np.inf)
+        k = int(np.argmax(d))
+        y, x = divmod(k, d.shape[1])
+        out[f"{prefix}max_abs_err{suffix}"] = float(d[y, x])
+        out[f"{prefix}max_err_px{suffix}"] = f"{x},{y}"
+        if suffix:
+            for name, mp in maps.items():
+                out[f"{prefix}{name}{suffix}"] = float(mp[m].mean())
+
+
 def cell_metrics(refs: dict, frame, scene=None) -> dict:
     """Metric columns of one cell. ``refs`` maps a reference name ('visibility', 'whitted',
     'whitted_hi', 'path') to an ``impls.mitsuba_reference.Reference``; ``frame`` is the cell's
-    ``impls.base.Frame``. Keys absent from ``refs`` produce no columns."""
+    ``impls.base.Frame``. Keys absent from ``refs`` produce no columns.
+
+    Cost at 256x256 (measured): LDR-FLIP 0.06 s, SSIM 0.03 s, regions 0.03 s (once per scene),
+    the rest < 0.02 s. HDR-FLIP runs one LDR-FLIP per exposure (22 on a dark image: 1.2 s), so
+    it is not a column: ``harness.gates`` computes ``flip_hdr`` from the frames when a rule asks.
+
+    Columns: against 'whitted' ``rmse psnr rel_mse ssim flip max_abs_err max_err_px``
+    (``x,y``) and per region ``rmse@R psnr@R rel_mse@R max_abs_err@R ssim@R flip@R``; region sizes
+    ``px@R``; against 'visibility' ``prim_id_agreement depth_abs_err(_max) depth_rel_err(_max)
+    normal_angle_err(_max)`` (+ ``@R``); against 'whitted_hi' ``rmse_hi psnr_hi`` and the
+    reference's own aliasing floor ``ref_alias_rmse`` (whitted vs whitted_hi); against 'path'
+    ``path_rmse path_psnr path_rel_mse`` beside the reference's noise floor ``path_noise_rmse``
+    (RMS standard error of its mean) and the Z-test ``path_ztest_pass`` (share of pixels) and
+    ``path_ztest_ok`` (1 when >= 99.75 %), each also per region."""
+    from harness.regions import REGIONS, cached_region_masks
+
     out: dict = {}
-    img_ref = refs.get("whitted")
-    if img_ref is not None and frame.rgb is not None and img_ref.frame.rgb is not None:
-        out["rmse"] = rmse(img_ref.frame.rgb, frame.rgb)
-        out["psnr"] = psnr(img_ref.frame.rgb, frame.rgb)
     vis = refs.get("visibility")
+    img_ref = refs.get("whitted")
+    region_src = vis if vis is not None else img_ref
+    masks: dict = {}
+    if region_src is not None:
+        masks, notes = cached_region_masks(region_src.frame, scene)
+        for r in REGIONS:
+            if r in masks:
+                out[f"px@{r}"] = int(masks[r].sum())
+        if notes:
+            out["region_notes"] = "; ".join(f"{k}: {v}" for k, v in sorted(notes.items()))
+    rgb = frame.rgb
+    if img_ref is not None and rgb is not None and img_ref.frame.rgb is not None:
+        _image_columns(out, "", img_ref.frame.rgb, rgb, masks, with_perceptual=True)
+        out["noise_floor_rmse"] = 0.0  # the Whitted reference is deterministic
+    hi = refs.get("whitted_hi")
+    if hi is not None and rgb is not None and hi.frame.rgb is not None:
+        out["rmse_hi"] = rmse(hi.frame.rgb, rgb)
+        out["psnr_hi"] = psnr_from_rmse(out["rmse_hi"])
+        if img_ref is not None and img_ref.frame.rgb is not None:
+            out["ref_alias_rmse"] = rmse(hi.frame.rgb, img_ref.frame.rgb)
+    path = refs.get("path")
+    if path is not None and rgb is not None and path.frame.rgb is not None:
+        sub: dict = {}
+        _image_columns(sub, "path_", path.frame.rgb, rgb, masks, with_perceptual=False)
+        out.update({k: v for k, v in sub.items() if not k.startswith("path_max_")})
+        var = getattr(path, "variance", None)
+        if var is not None:
+            var = np.asarray(var, dtype=np.float64)
+            if var.ndim == 2:
+                var = np.repeat(var[..., None], 3, axis=-1)
+            vmean = var.mean(axis=-1)
+            ok, alpha = z_test(path.frame.rgb, var, rgb)
+            out["path_ztest_alpha"] = alpha
+            for suffix, m in _region_items(masks):
+                if m is not None and not m.any():
+                    continue
+                out[f"path_noise_rmse{suffix}"] = float(np.sqrt(vmean.mean() if m is None else vmean[m].mean()))
+                share = float(ok.mean() if m is None else ok[m].mean())
+                out[f"path_ztest_pass{suffix}"] = share
+            out["path_ztest_ok"] = int(out["path_ztest_pass"] >= ZTEST_PASS_SHARE)
     if vis is not None:
-        if frame.prim_id is not None:
-            out["prim_id_agreement"] = prim_id_agreement(vis.frame.prim_id, frame.prim_id)
-        if frame.depth is not None:
-            med, mx = depth_rel_err(vis.frame.depth, frame.depth)
-            out["depth_rel_err"] = med
-            out["depth_rel_err_max"] = mx
+        vf = vis.frame
+        for suffix, m in _region_items({k: v for k, v in masks.items() if k != "background"}):
+            if m is not None and not m.any():
+                continue
+            if frame.prim_id is not None and vf.prim_id is not None:
+                out[f"prim_id_agreement{suffix}"] = prim_id_agreement(vf.prim_id, frame.prim_id, m)
+            if frame.depth is not None and vf.depth is not None:
+                med, mx = depth_rel_err(vf.depth, frame.depth, m)
+                out[f"depth_rel_err{suffix}"], out[f"depth_rel_err_max{suffix}"] = med, mx
+                med, mx = depth_abs_err(vf.depth, frame.depth, m)
+                out[f"depth_abs_err{suffix}"], out[f"depth_abs_err_max{suffix}"] = med, mx
+            if frame.normal is not None and vf.normal is not None:
+                mean, mx = normal_angle_err(vf.normal, frame.normal, m)
+                out[f"normal_angle_err{suffix}"], out[f"normal_angle_err_max{suffix}"] = mean, mx
     return out
