@@ -61,6 +61,10 @@ class Worker:
         if self.proc is None or not self.proc.is_alive():
             self.start()
         try:
+            self._log_start = self.log_path.stat().st_size
+        except OSError:
+            self._log_start = 0
+        try:
             self.conn.send((kind, job))
         except (BrokenPipeError, OSError):
             self.kill()
@@ -94,9 +98,12 @@ class Worker:
 
     def _log_tail(self) -> str:
         try:
-            lines = [ln for ln in self.log_path.read_text(errors="replace").splitlines() if ln.strip()]
+            with open(self.log_path, "rb") as fh:
+                fh.seek(getattr(self, "_log_start", 0))
+                text = fh.read().decode(errors="replace")
         except OSError:
             return ""
+        lines = [ln for ln in text.splitlines() if ln.strip()]
         lines = [ln for ln in lines if not ln.startswith("--- ")]
         return " | ".join(lines[-2:])[-300:]
 
