@@ -584,3 +584,38 @@ def test_renderer_protocol_matches_render_reference():
     p.render()
     fr = p.frame().check(24, 24)
     assert fr.rgb.max() > 0.05 and np.isfinite(fr.rgb).all()
+
+
+_SCALAR_SCRIPT = r"""
+import sys
+from harness import env; env.prepare(quiet=True)
+sys.path.insert(0, sys.argv[1])
+from test_reference import _mixed_scene
+from impls.mitsuba_reference import render_reference, save_reference, _mi
+assert _mi.variant() == "scalar_rgb", _mi.variant()
+save_reference(render_reference(_mixed_scene(12), "whitted", 4, max_depth=3), sys.argv[2])
+"""
+
+
+def test_scalar_variant_agrees_with_llvm(tmp_path):
+    """The scalar_rgb fallback (per-ray loop) gives the LLVM variant's answers."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = tmp_path / "scalar.npz"
+    env = dict(os.environ, RASTRAY_MITSUBA_VARIANT="scalar_rgb")
+    env.pop("RASTRAY_ENV_DONE", None)
+    r = subprocess.run([sys.executable, "-c", _SCALAR_SCRIPT, str(Path(__file__).parent), str(out)],
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = load_reference(out)
+    v = render_reference(_mixed_scene(12), "whitted", 4, max_depth=3)
+    assert s.meta["variant"] == "scalar_rgb" and v.meta["variant"] != "scalar_rgb"
+    assert np.array_equal(s.frame.prim_id, v.frame.prim_id)
+    assert np.abs(s.frame.rgb - v.frame.rgb).max() < 1e-4 * max(1.0, float(v.frame.rgb.max()))
+    assert v.frame.rgb.max() > 0.1
+    fin = np.isfinite(v.frame.depth)
+    assert np.array_equal(fin, np.isfinite(s.frame.depth))
+    assert rel_err(s.frame.depth[fin], v.frame.depth[fin]).max() < 1e-5

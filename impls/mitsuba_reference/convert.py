@@ -86,16 +86,18 @@ def mesh_object(mesh: Mesh, name: str):
     props["bsdf"] = mi.load_dict(bsdf_dict(mesh.material))
     m = mi.Mesh(name, len(mesh.positions), mesh.num_triangles, props,
                 mesh.normals is not None, mesh.uvs is not None)
-    if mesh.colors is not None:
-        m.add_attribute("vertex_color", 3, mi.Float(mesh.colors.astype(np.float32).ravel()))
     p = mi.traverse(m)
-    p["vertex_positions"] = mi.Float(mesh.positions.astype(np.float32).ravel())
-    p["faces"] = mi.UInt32(mesh.indices.astype(np.uint32).ravel())
+    # the buffer types differ between variants (mi.Float in llvm, dynamic arrays in scalar)
+    fbuf, ubuf = type(p["vertex_positions"]), type(p["faces"])
+    p["vertex_positions"] = fbuf(mesh.positions.astype(np.float32).ravel())
+    p["faces"] = ubuf(mesh.indices.astype(np.uint32).ravel())
     if mesh.normals is not None:
-        p["vertex_normals"] = mi.Float(mesh.normals.astype(np.float32).ravel())
+        p["vertex_normals"] = fbuf(mesh.normals.astype(np.float32).ravel())
     if mesh.uvs is not None:
-        p["vertex_texcoords"] = mi.Float(mesh.uvs.astype(np.float32).ravel())
+        p["vertex_texcoords"] = fbuf(mesh.uvs.astype(np.float32).ravel())
     p.update()
+    if mesh.colors is not None:
+        m.add_attribute("vertex_color", 3, fbuf(mesh.colors.astype(np.float32).ravel()))
     return m
 
 

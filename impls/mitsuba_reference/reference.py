@@ -102,6 +102,9 @@ def _aovs(built: Built, ray, si, camera) -> tuple[Frame, np.ndarray]:
 
 def visibility(built: Built, camera) -> tuple[Frame, np.ndarray]:
     """Frame (rgb None) and uv from the pixel-centre rays."""
+    if not _mi.is_vectorized():
+        from .scalar import visibility_scalar
+        return visibility_scalar(built, camera)
     ray = sample_rays(built, camera, 1)
     si = built.mi_scene.ray_intersect(ray)
     return _aovs(built, ray, si, camera)
@@ -152,6 +155,9 @@ def trace_whitted(built: Built, ray, max_depth: int, lit: bool):
 
 def whitted(built: Built, scene, spp: int, max_depth: int):
     """(Frame with rgb and AOVs, uv)."""
+    if not _mi.is_vectorized():
+        from .scalar import whitted_scalar
+        return whitted_scalar(built, scene, spp, max_depth)
     cam = scene.camera
     ray = sample_rays(built, cam, spp)
     L, si0 = trace_whitted(built, ray, max_depth, bool(scene.lights))
@@ -203,9 +209,6 @@ def render_reference(scene, mode: str, spp: int = 1, *, max_depth: int = 16,
             raise ValueError(f"spp must be a perfect square for {mode}, got {spp}")
     elif spp < 1:
         raise ValueError(f"spp must be >= 1, got {spp}")
-    if not _mi.is_vectorized() and mode != "path":
-        from .scalar import render_scalar
-        return render_scalar(scene, mode, spp, max_depth=max_depth)
     t0 = time.perf_counter()
     integ = path_integrator(max_depth) if mode == "path" else None
     built = build(scene, integrator=integ)

@@ -62,9 +62,6 @@ class MitsubaReference(Renderer):
             dr.set_thread_count(s.threads)
         self._scene = scene
         self._frame: Frame | None = None
-        if not _mi.is_vectorized() and s.mode == "whitted":
-            self._built = None
-            return {"build_s": 0.0}
         integ = R.path_integrator(s.max_depth) if s.mode == "path" else None
         self._built = build(scene, integrator=integ)
         t0 = time.perf_counter()
@@ -76,10 +73,7 @@ class MitsubaReference(Renderer):
 
         s = self.settings
         try:
-            if self._built is None:  # scalar variant: per-ray Python loop
-                self._frame = R.render_reference(self._scene, "whitted", s.spp,
-                                                 max_depth=s.max_depth).frame
-            elif s.mode == "whitted":
+            if s.mode == "whitted":
                 self._frame, _ = R.whitted(self._built, self._scene, s.spp, s.max_depth)
             else:
                 rgb, _, _ = R.path(self._built, self._scene, s.spp, seed=0)
