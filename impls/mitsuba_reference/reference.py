@@ -11,7 +11,8 @@
   plain mean over the shared ``spp`` samples; AOVs come from the pixel-centre ray.
   Deterministic: no random numbers are drawn.
 * **path**: Mitsuba's ``path`` integrator, ``mi.render`` in ``batches`` independent batches
-  (seeds ``seed * 1000 + b``) on Mitsuba's own (independent, uniform) sample positions with a box
+  (seeds ``(seed * 1000 + b) * 1000 + pass``; a batch is split into passes of at most
+  ``MAX_LANES`` samples) on Mitsuba's own (independent, uniform) sample positions with a box
   filter. Returns the mean and the per-pixel variance *of that mean* (sample variance of the batch
   means / batches). Mitsuba's ``max_depth`` counts path vertices, so ours (mirror bounces) maps to
   ``max_depth + 2`` (k bounces, then the lit surface and its light); ``meta['mitsuba_max_depth']``
@@ -34,6 +35,7 @@ from .convert import Built, build
 
 MODES = ("visibility", "whitted", "path")
 PATH_BATCHES = 8
+MAX_LANES = 1 << 19  # rays (whitted) or samples (path) per Dr.Jit launch: bounds memory
 
 
 @dataclass
@@ -59,10 +61,10 @@ def film_positions(camera, spp: int) -> np.ndarray:
     return np.stack([pos[:, 0] / camera.width, pos[:, 1] / camera.height], axis=1)
 
 
-def sample_rays(built: Built, camera, spp: int):
-    """Mitsuba rays through exactly our sample positions (one wide Dr.Jit array)."""
+def sample_rays(built: Built, camera, spp: int, lo: int = 0, hi: int | None = None):
+    """Mitsuba rays through exactly our sample positions ``[lo:hi]`` (one wide Dr.Jit array)."""
     mi, dr = _mi.load()
-    fp = film_positions(camera, spp)
+    fp = film_positions(camera, spp)[lo:hi]
     n = len(fp)
     film = mi.Point2f(mi.Float(fp[:, 0].astype(np.float32)), mi.Float(fp[:, 1].astype(np.float32)))
     ray, _ = built.sensor.sample_ray(dr.zeros(mi.Float, n), dr.full(mi.Float, 0.5, n), film,
@@ -159,10 +161,15 @@ def whitted(built: Built, scene, spp: int, max_depth: int):
         from .scalar import whitted_scalar
         return whitted_scalar(built, scene, spp, max_depth)
     cam = scene.camera
-    ray = sample_rays(built, cam, spp)
-    L, si0 = trace_whitted(built, ray, max_depth, bool(scene.lights))
-    rgb = np.asarray(L, dtype=np.float64).T.reshape(cam.height, cam.width, spp, 3).mean(axis=2)
-    if spp == 1:
+    total = cam.width * cam.height * spp
+    step = max(1, MAX_LANES // spp) * spp  # whole pixels per chunk
+    parts = []
+    for lo in range(0, total, step):
+        ray = sample_rays(built, cam, spp, lo, min(total, lo + step))
+        L, si0 = trace_whitted(built, ray, max_depth, bool(scene.lights))
+        parts.append(np.asarray(L, dtype=np.float64).T)
+    rgb = np.concatenate(parts).reshape(cam.height, cam.width, spp, 3).mean(axis=2)
+    if spp == 1 and len(parts) == 1:
         frame, uv = _aovs(built, ray, si0, cam)
     else:
         frame, uv = visibility(built, cam)
@@ -185,10 +192,17 @@ def path(built: Built, scene, spp: int, seed: int, batches: int = PATH_BATCHES):
     """(mean rgb (H,W,3) float32, variance of the mean or None, total spp)."""
     mi, dr = _mi.load()
     nb, per = path_batches(spp, batches)
+    cam = scene.camera
+    per_pass = max(1, MAX_LANES // (cam.width * cam.height))
     imgs = []
     for b in range(nb):
-        img = mi.render(built.mi_scene, spp=per, seed=seed * 1000 + b)
-        imgs.append(np.asarray(img, dtype=np.float64)[..., :3])
+        acc, done, j = 0.0, 0, 0
+        while done < per:  # a batch in passes of at most MAX_LANES samples
+            k = min(per_pass, per - done)
+            img = mi.render(built.mi_scene, spp=k, seed=(seed * 1000 + b) * 1000 + j)
+            acc = acc + np.asarray(img, dtype=np.float64)[..., :3] * k
+            done, j = done + k, j + 1
+        imgs.append(acc / per)
     stack = np.stack(imgs)
     mean = stack.mean(axis=0)
     var = stack.var(axis=0, ddof=1) / nb if nb > 1 else None

@@ -58,8 +58,8 @@ class MitsubaReference(Renderer):
 
         mi, dr = _mi.load()
         s = self.settings
-        if s.threads and _mi.is_vectorized():
-            dr.set_thread_count(s.threads)
+        if _mi.is_vectorized():  # process-wide in Dr.Jit: set it for every setup
+            dr.set_thread_count(s.num_threads)
         self._scene = scene
         self._frame: Frame | None = None
         integ = R.path_integrator(s.max_depth) if s.mode == "path" else None
