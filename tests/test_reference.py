@@ -619,3 +619,15 @@ def test_scalar_variant_agrees_with_llvm(tmp_path):
     fin = np.isfinite(v.frame.depth)
     assert np.array_equal(fin, np.isfinite(s.frame.depth))
     assert rel_err(s.frame.depth[fin], v.frame.depth[fin]).max() < 1e-5
+
+
+def test_albedo_above_one_is_rendered_not_refused():
+    # the scene model allows non-physical albedo > 1; Mitsuba's plain 'rgb' would refuse it
+    cam = Camera(eye=(0.0, -1.0, 3.0), target=(0, 0, 0), width=16, height=16)
+    alb = (1.5, 0.5, 2.0)
+    unlit = Scene("hi", cam, (quad(half=5.0, material=Diffuse(alb)),))
+    assert np.allclose(render_reference(unlit, "whitted").frame.rgb, alb, atol=1e-6)
+    lit = unlit.replace(lights=(PointLight((0.2, 0.1, 1.0), (3.0, 3.0, 3.0)),))
+    p, _ = plane_hits(cam)
+    want = lambert_point(p, np.array([0, 0, 1.0]), alb, (0.2, 0.1, 1.0), (3, 3, 3))
+    assert rel_err(render_reference(lit, "whitted").frame.rgb, want).max() < 1e-4

@@ -47,7 +47,11 @@ class Built:
 
 
 def _rgb(c) -> dict:
-    return {"type": "rgb", "value": [float(x) for x in c]}
+    v = [float(x) for x in c]
+    if max(v) <= 1.0:
+        return {"type": "rgb", "value": v}
+    # Mitsuba refuses reflectances above 1; the scene model allows them (non-physical)
+    return {"type": "srgb", "color": v, "unbounded": True}
 
 
 def texture_dict(tex) -> dict:
