@@ -123,9 +123,11 @@ def load_mesh(path, *, material=None, name: str | None = None) -> Mesh:
         import trimesh
 
         obj = trimesh.load(str(p), process=False)
-    except IndexError as exc:  # trimesh's loaders index faces into vertices
-        raise SceneError(f"face index out of range ({exc})", source=src, field="indices") from exc
     except Exception as exc:  # trimesh raises many types for unreadable files
+        if isinstance(exc, IndexError) and "out of bounds" in str(exc):
+            # numpy's error when trimesh indexes the vertices with a face's corner
+            raise SceneError(f"face index out of range ({exc})", source=src,
+                             field="indices") from exc
         raise SceneError(f"cannot read mesh: {type(exc).__name__}: {exc}", source=src,
                          field="file") from exc
     parts = _trimesh_parts(obj)
@@ -272,13 +274,14 @@ class _Reader:
                            f"unknown key {unknown[0]!r}; valid keys: {', '.join(valid)}")
 
     def text(self, d: dict, key: str, field: str, required=True) -> str | None:
+        where = f"{field}.{key}" if field else key
         if key not in d:
             if required:
-                raise self.err(f"{field}.{key}", f"missing key {key!r}")
+                raise self.err(where, f"missing key {key!r}")
             return None
         v = d[key]
         if not isinstance(v, str):
-            raise self.err(f"{field}.{key}", f"expected a string, got {type(v).__name__} {v!r}")
+            raise self.err(where, f"expected a string, got {type(v).__name__} {v!r}")
         return v
 
     def numbers(self, value, field: str, width: int | None = None) -> np.ndarray:
