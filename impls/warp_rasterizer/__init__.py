@@ -1,0 +1,31 @@
+"""``warp_rasterizer``: a triangle rasterizer written as Warp kernels on the CPU.
+
+One file per stage: ``vertex`` (model -> view -> clip; matrices; sphere tessellation), ``clip``
+(homogeneous near plane + guard band), ``raster`` (setup, edge functions with the top-left rule,
+z-buffer / visibility buffer), ``interpolate`` (perspective-correct or affine weights, depth
+formats), ``shade`` (Whitted shading per pixel), ``shadow_map``, ``reflections`` (planar passes,
+cube maps), ``settings`` (the knobs, table in ``RasterizerSettings``), ``renderer``.
+
+Public API (kept stable; the stability suite uses the low-level call)::
+
+    WarpRasterizer(RasterizerSettings(...))      # the Renderer "warp_rasterizer"
+    rasterize(positions_clip, indices, width, height, settings=None, *, count_writes=True,
+              near=0.01, far=1000.0, threads=None) -> RasterResult
+        # clip-space (N, 4) positions (OpenGL: x_ndc = x/w, y up, z_ndc in [-1, 1]), (T, 3)
+        # indices, the shared samples of settings.spp; RasterResult arrays are (H, W, S):
+        # count (fragments generated per sample: 1 everywhere a closed surface is drawn once),
+        # depth (view depth decoded from the z-buffer, inf where empty), stored (raw z-buffer),
+        # prim (triangle index, -1 empty), weights (H, W, S, 3) and stats (clipped, dropped,
+        # fragments).
+
+Conventions: sample k of pixel (x, y) at (x + ox_k, y + oy_k) (scenes.camera.sample_offsets),
+NDC x = 2 sx / W - 1, y = 1 - 2 sy / H: exactly the rays of scenes.Camera. With spp > 1 one
+extra fragment per pixel at the centre gives the AOVs. Depth AOV = view depth decoded from the
+chosen depth format (so its error is that format's resolution); prim_id global (a tessellated
+sphere reports its sphere's id); normal = interpolated/face normal, a sphere's analytic one.
+"""
+from .raster import RasterResult, rasterize
+from .renderer import WarpRasterizer
+from .settings import RasterizerSettings
+
+__all__ = ["WarpRasterizer", "RasterizerSettings", "rasterize", "RasterResult"]

@@ -1,0 +1,359 @@
+"""Raster stage: triangle setup, edge functions with the top-left fill rule, z-buffer.
+
+One kernel thread per triangle (one CPU launch runs serially, so the read-compare-write of the
+z-buffer has no race); the renderer launches it once per screen row band [y0, y1), bands on
+different threads, each triangle touching only the rows of its band. Per triangle:
+
+1. clip (clip.py) against the near plane (``clipping='near'``) and, when needed, the guard band;
+   ``clipping='none'`` divides by w as is (a vertex behind the eye folds onto the image; a
+   triangle with non-finite or huge coordinates is dropped and counted);
+2. fan-triangulate the polygon; per sub-triangle: snap to 1/2^bits pixel (``subpixel_bits`` > 0:
+   edge functions are then exact integers held in float64) or keep float32 (bits 0); orient it so
+   the area is positive; bounding box capped to the image and the band;
+3. a sample is inside when each edge function is > 0, or == 0 on a top or left edge. Edge
+   functions are evaluated with the endpoints in a canonical order, so the two triangles that
+   share an edge get exactly opposite values: every sample on a shared edge belongs to one;
+4. visibility buffer per sample: stored depth (interpolate.py), triangle index, and the two
+   barycentric weights (perspective or affine) of the original triangle.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from .clip import GUARD_PX, all_outside, clip_polygon, needs_clip, vec9
+from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
+
+FAR = 1.0e300  # the cleared z-buffer value
+
+
+@wp.func
+def edge_fn(ax: Any, ay: Any, bx: Any, by: Any, px: Any, py: Any):
+    # (b - a) x (p - a) with the endpoints in canonical order: shared edges give exact negatives
+    if ax < bx or (ax == bx and ay < by):
+        return (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+    return -((ax - bx) * (py - by) - (ay - by) * (px - bx))
+
+
+@wp.func
+def top_left(ax: Any, ay: Any, bx: Any, by: Any) -> int:
+    # y points down; with positive area the interior is on the side where edge_fn > 0
+    dy = by - ay
+    if dy < ay - ay:
+        return 1  # left edge
+    if dy == ay - ay and bx > ax:
+        return 1  # top edge
+    return 0
+
+
+@wp.func
+def inside(e: Any, tl: int) -> int:
+    if e > e - e:
+        return 1
+    if e == e - e and tl == 1:
+        return 1
+    return 0
+
+
+@wp.kernel
+def clear_band(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32), start: int):
+    tid = wp.tid()
+    zbuf[start + tid] = wp.float64(FAR)
+    tbuf[start + tid] = -1
+
+
+@lru_cache(maxsize=None)
+def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: bool,
+                  count: bool):
+    """The raster kernel specialised on the settings that change its code."""
+    CT = wp.float64 if subpixel_bits > 0 else wp.float32
+    SCALE = float(2 ** subpixel_bits)
+    INV_SCALE = 1.0 / SCALE
+    # largest |coordinate| accepted without clipping: keeps snapped values below 2^24 units
+    SAFE = float(2 ** 24) / SCALE if subpixel_bits > 0 else 1.0e7
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
+               tri_shape: wp.array(dtype=wp.int32), world: wp.array(dtype=wp.vec3),
+               exclude_shape: int, use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
+               offsets: wp.array(dtype=wp.vec2), S: int, width: int, height: int, y0: int, y1: int,
+               near: wp.float64, far: wp.float64, ortho: int,
+               zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
+               bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
+               stats: wp.array(dtype=wp.int32), band: int):
+        t = wp.tid()
+        if tri_shape[t] == exclude_shape:
+            return
+        iv = tri[t]
+        c0 = clip[iv[0]]
+        c1 = clip[iv[1]]
+        c2 = clip[iv[2]]
+        W = float(width)
+        H = float(height)
+        gx = 1.0 + 2.0 * float(GUARD_PX) / W
+        gy = 1.0 + 2.0 * float(GUARD_PX) / H
+        x = vec9()
+        y = vec9()
+        z = vec9()
+        w = vec9()
+        x[0] = c0[0]
+        x[1] = c1[0]
+        x[2] = c2[0]
+        y[0] = c0[1]
+        y[1] = c1[1]
+        y[2] = c2[1]
+        z[0] = c0[2]
+        z[1] = c1[2]
+        z[2] = c2[2]
+        w[0] = c0[3]
+        w[1] = c1[3]
+        w[2] = c2[3]
+        n = int(3)
+        if wp.static(clip_near):
+            # trivial reject: the whole triangle outside one plane
+            for k in range(5):
+                if all_outside(k, x, y, z, w, gx, gy) == 1:
+                    return
+            clipped = int(0)
+            for k in range(5):
+                if n >= 3:
+                    if needs_clip(k, x, y, z, w, n, gx, gy) == 1:
+                        x, y, z, w, n = clip_polygon(k, x, y, z, w, n, gx, gy)
+                        clipped = 1
+            if clipped == 1:
+                stats[band * 4 + 0] += 1
+            if n < 3:
+                return
+        # triangle setup in float64: M^-1 of the original triangle's (x, y, w) columns
+        m = wp.mat33d(wp.float64(c0[0]), wp.float64(c1[0]), wp.float64(c2[0]),
+                      wp.float64(c0[1]), wp.float64(c1[1]), wp.float64(c2[1]),
+                      wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
+        minv, det = inverse33(m)
+        if det == wp.float64(0.0):
+            return
+        Zs = wp.vec3d(wp.float64(c0[2]), wp.float64(c1[2]), wp.float64(c2[2]))
+        Ws = wp.vec3d(wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
+        p0 = world[iv[0]]
+        p1 = world[iv[1]]
+        p2 = world[iv[2]]
+        # project (the divide by w) and snap
+        sx = vec9()
+        sy = vec9()
+        for j in range(n):
+            iw = 1.0 / w[j]
+            fx = (x[j] * iw * 0.5 + 0.5) * W
+            fy = (0.5 - 0.5 * y[j] * iw) * H
+            if not (wp.abs(fx) < float(SAFE) and wp.abs(fy) < float(SAFE)):
+                stats[band * 4 + 1] += 1  # only reachable with clipping='none'
+                return
+            sx[j] = fx
+            sy[j] = fy
+        for j in range(1, n - 1):
+            a0 = CT(sx[0])
+            b0 = CT(sy[0])
+            a1 = CT(sx[j])
+            b1 = CT(sy[j])
+            a2 = CT(sx[j + 1])
+            b2 = CT(sy[j + 1])
+            # clip-space (x, y, w) of the sub-triangle's vertices, for affine weights
+            h0 = wp.vec3d(wp.float64(x[0]), wp.float64(y[0]), wp.float64(w[0]))
+            h1 = wp.vec3d(wp.float64(x[j]), wp.float64(y[j]), wp.float64(w[j]))
+            h2 = wp.vec3d(wp.float64(x[j + 1]), wp.float64(y[j + 1]), wp.float64(w[j + 1]))
+            if wp.static(subpixel_bits > 0):
+                a0 = wp.floor(a0 * CT(SCALE) + CT(0.5))
+                b0 = wp.floor(b0 * CT(SCALE) + CT(0.5))
+                a1 = wp.floor(a1 * CT(SCALE) + CT(0.5))
+                b1 = wp.floor(b1 * CT(SCALE) + CT(0.5))
+                a2 = wp.floor(a2 * CT(SCALE) + CT(0.5))
+                b2 = wp.floor(b2 * CT(SCALE) + CT(0.5))
+            area = edge_fn(a0, b0, a1, b1, a2, b2)
+            if area == CT(0.0):
+                continue
+            if area < CT(0.0):
+                ta = a1
+                tb = b1
+                a1 = a2
+                b1 = b2
+                a2 = ta
+                b2 = tb
+                th = h1
+                h1 = h2
+                h2 = th
+                area = -area
+            tl0 = top_left(a1, b1, a2, b2)
+            tl1 = top_left(a2, b2, a0, b0)
+            tl2 = top_left(a0, b0, a1, b1)
+            inv_scale = float(INV_SCALE)
+            xmin = float(wp.min(wp.min(a0, a1), a2)) * inv_scale
+            xmax = float(wp.max(wp.max(a0, a1), a2)) * inv_scale
+            ymin = float(wp.min(wp.min(b0, b1), b2)) * inv_scale
+            ymax = float(wp.max(wp.max(b0, b1), b2)) * inv_scale
+            ix0 = wp.max(int(wp.floor(xmin)) - 1, 0)
+            ix1 = wp.min(int(wp.floor(xmax)) + 1, width - 1)
+            iy0 = wp.max(int(wp.floor(ymin)) - 1, y0)
+            iy1 = wp.min(int(wp.floor(ymax)) + 1, y1 - 1)
+            B0 = wp.vec3d()
+            B1 = wp.vec3d()
+            B2 = wp.vec3d()
+            if wp.static(affine):
+                B0 = persp_weights(minv, h0[0], h0[1], h0[2])
+                B1 = persp_weights(minv, h1[0], h1[1], h1[2])
+                B2 = persp_weights(minv, h2[0], h2[1], h2[2])
+            farea = wp.float64(area)
+            for py in range(iy0, iy1 + 1):
+                for px in range(ix0, ix1 + 1):
+                    for k in range(S):
+                        o = offsets[k]
+                        qx = CT(float(px) + o[0])
+                        qy = CT(float(py) + o[1])
+                        if wp.static(subpixel_bits > 0):
+                            qx = wp.floor(qx * CT(SCALE) + CT(0.5))
+                            qy = wp.floor(qy * CT(SCALE) + CT(0.5))
+                        e0 = edge_fn(a1, b1, a2, b2, qx, qy)
+                        e1 = edge_fn(a2, b2, a0, b0, qx, qy)
+                        e2 = edge_fn(a0, b0, a1, b1, qx, qy)
+                        if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
+                            continue
+                        idx = (py * width + px) * S + k
+                        if wp.static(count):
+                            cnt[idx] = cnt[idx] + 1
+                        nx = wp.float64(2.0) * (wp.float64(px) + wp.float64(o[0])) / wp.float64(W) - wp.float64(1.0)
+                        ny = wp.float64(1.0) - wp.float64(2.0) * (wp.float64(py) + wp.float64(o[1])) / wp.float64(H)
+                        beta = persp_weights(minv, nx, ny, wp.float64(1.0))
+                        Wp = wp.dot(beta, Ws)
+                        zn = wp.dot(beta, Zs) / Wp
+                        if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
+                            continue  # depth clip (far plane; near with clipping='none')
+                        zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+                        if wp.static(depth_code == 4):
+                            if ortho == 1:
+                                Wp = near + zw * (far - near)
+                        q = encode_depth(depth_code, zw, Wp, near, far)
+                        if use_plane == 1:
+                            pw = wp.vec3(float(beta[0]), float(beta[1]), float(beta[2]))
+                            pp = pw[0] * p0 + pw[1] * p1 + pw[2] * p2
+                            sd = wp.dot(wp.vec3(plane[0], plane[1], plane[2]), pp) - plane[3]
+                            if sd * plane_side <= plane_eps:
+                                continue
+                        if q < zbuf[idx]:
+                            zbuf[idx] = q
+                            if wp.static(depth_code == 4):
+                                continue  # shadow maps keep depth only
+                            tbuf[idx] = t
+                            if wp.static(affine):
+                                l0 = wp.float64(e0) / farea
+                                l1 = wp.float64(e1) / farea
+                                l2 = wp.float64(e2) / farea
+                                beta = l0 * B0 + l1 * B1 + l2 * B2
+                            bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
+                        stats[band * 4 + 2] += 1
+
+    return raster
+
+
+
+class RasterTarget:
+    """The visibility buffer of one view: per sample stored depth, triangle index, weights
+    (and a write counter when ``count``). Allocated once; ``band`` clears and rasterises rows."""
+
+    def __init__(self, width: int, height: int, offsets: np.ndarray, *, count: bool = False,
+                 depth_only: bool = False, zbuf=None):
+        self.width, self.height = int(width), int(height)
+        self.S = len(offsets)
+        n = self.width * self.height * self.S
+        self.offsets = wp.array(np.asarray(offsets, np.float32), dtype=wp.vec2)
+        self.zbuf = zbuf if zbuf is not None else wp.empty(n, dtype=wp.float64)
+        self.tbuf = wp.empty(1 if depth_only else n, dtype=wp.int32)
+        self.bbuf = wp.empty(1 if depth_only else n, dtype=wp.vec2)
+        self.cnt = wp.zeros(n if count else 1, dtype=wp.int32)
+        self.depth_only = depth_only
+
+    def clear(self, y0: int, y1: int) -> None:
+        per_row = self.width * self.S
+        if self.depth_only:
+            self.zbuf[y0 * per_row:y1 * per_row].fill_(FAR)
+            return
+        wp.launch(clear_band, dim=(y1 - y0) * per_row, inputs=[self.zbuf, self.tbuf, y0 * per_row])
+
+    def raster(self, kernel, clip, tri, tri_shape, world, y0: int, y1: int, *, near: float,
+               far: float, stats, band: int, ortho: int = 0, exclude_shape: int = -2,
+               plane=(0.0, 0.0, 0.0, 0.0), plane_side: float = 0.0, plane_eps: float = 0.0) -> None:
+        wp.launch(kernel, dim=tri.shape[0], inputs=[
+            clip, tri, tri_shape, world, int(exclude_shape), int(plane_side != 0.0),
+            wp.vec4(*[float(v) for v in plane]), float(plane_side), float(plane_eps), self.offsets,
+            self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho),
+            self.zbuf, self.tbuf, self.bbuf, self.cnt, stats, int(band)])
+
+
+@dataclass
+class RasterResult:
+    """What :func:`rasterize` returns; arrays are (H, W, S) with S samples per pixel."""
+
+    count: np.ndarray | None   # fragments generated per sample (coverage writes), int32
+    depth: np.ndarray          # view depth decoded from the z-buffer (inf: nothing drawn)
+    stored: np.ndarray         # the raw stored z-buffer values (format-ordered float64)
+    prim: np.ndarray           # index of the triangle kept per sample, -1 if none
+    weights: np.ndarray        # (H, W, S, 3) barycentric weights of that triangle
+    stats: dict
+
+
+def rasterize(positions_clip, indices, width: int, height: int, settings=None, *,
+              count_writes: bool = True, near: float = 0.01, far: float = 1000.0,
+              threads: int | None = None) -> RasterResult:
+    """Rasterise triangles given in clip space (OpenGL convention, (N, 4) positions, (T, 3)
+    indices) into a width x height image with the samples of ``settings.spp`` (shared pattern),
+    honouring ``depth_format``, ``interpolation``, ``subpixel_bits``, ``clipping``.
+    ``near``/``far`` are the projection's planes (to decode depth). The stability suite relies on
+    this signature: keep it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from scenes import sample_offsets
+
+    from .interpolate import decode_np
+    from .settings import RasterizerSettings
+
+    s = settings if settings is not None else RasterizerSettings()
+    pc = np.ascontiguousarray(np.asarray(positions_clip, np.float32).reshape(-1, 4))
+    idx = np.ascontiguousarray(np.asarray(indices, np.int32).reshape(-1, 3))
+    if len(idx) and (idx.min() < 0 or idx.max() >= len(pc)):
+        raise ValueError("indices out of range")
+    offs = sample_offsets(s.spp)
+    tgt = RasterTarget(width, height, offs, count=count_writes)
+    code = DEPTH_CODES[s.depth_format]
+    kern = raster_kernel(code, s.interpolation == "affine", s.subpixel_bits,
+                         s.clipping == "near", bool(count_writes))
+    clip = wp.array(pc, dtype=wp.vec4)
+    tri = wp.array(idx, dtype=wp.vec3i)
+    shape = wp.zeros(len(idx), dtype=wp.int32)
+    world = wp.zeros(len(pc), dtype=wp.vec3)
+    from .. import tiles
+    nthreads = threads or s.num_threads
+    bands = tiles.split_rows(height, nthreads * (4 if nthreads > 1 else 1))
+    stats = wp.zeros(4 * len(bands), dtype=wp.int32)
+
+    def job(i):
+        y0, y1 = bands[i]
+        tgt.clear(y0, y1)
+        tgt.raster(kern, clip, tri, shape, world, y0, y1, near=near, far=far, stats=stats, band=i)
+
+    if len(idx):
+        with ThreadPoolExecutor(nthreads) as ex:
+            list(ex.map(job, range(len(bands))))
+    else:
+        for y0, y1 in bands:
+            tgt.clear(y0, y1)
+    S = tgt.S
+    shp = (height, width, S)
+    stored = tgt.zbuf.numpy().reshape(shp)
+    prim = tgt.tbuf.numpy().reshape(shp)
+    b = tgt.bbuf.numpy().reshape(shp + (2,))
+    weights = np.concatenate([1.0 - b.sum(-1, keepdims=True), b], axis=-1)
+    depth = np.where(stored >= FAR, np.inf, decode_np(code, stored, near, far))
+    st = stats.numpy().reshape(-1, 4).sum(0)
+    return RasterResult(count=tgt.cnt.numpy().reshape(shp) if count_writes else None,
+                        depth=depth, stored=stored, prim=prim, weights=weights,
+                        stats={"clipped": int(st[0]), "dropped": int(st[1]), "fragments": int(st[2])})

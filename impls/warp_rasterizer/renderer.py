@@ -1,0 +1,426 @@
+"""WarpRasterizer: the pipeline put together (registered as ``warp_rasterizer``).
+
+Per frame, ``render()`` only launches, in this order (each pass = vertex stage, then per row band
+on the thread pool: clear, raster, shade): shadow maps of every light (depth only), cube maps of
+curved mirrors, planar-reflection passes, the main view. Passes exist only when the scene
+requires them (no shadow pass without lights and occluders, no reflection pass without mirrors),
+and the kernels are specialised on ``scene.requires``.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import warp as wp
+
+from impls.base import Capabilities, Frame, Renderer, RenderError, register
+from impls.tiles import TilePool, split_rows
+from scenes import sample_offsets
+from scenes.features import ALL_FEATURES
+from scenes.material import Mirror, Phong, base_texture
+from scenes.mesh import Mesh
+from scenes.texture import Checker, ImageTexture, VertexColors
+
+from .interpolate import DEPTH_CODES
+from .raster import RasterTarget, raster_kernel
+from .reflections import Mirrors, mirror_centre, mirror_plane
+from .settings import RasterizerSettings
+from .shade import Geometry, Materials, shade_kernel
+from .shadow_map import Lights, shadow_faces
+from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices
+
+_WP_READY = False
+
+
+def _init_warp() -> None:
+    global _WP_READY
+    if not _WP_READY:
+        wp.config.quiet = True
+        wp.init()
+        _WP_READY = True
+
+
+def _arr(a, dtype, empty_shape=1):
+    a = np.asarray(a)
+    if a.size == 0:
+        return wp.zeros(empty_shape, dtype=dtype)
+    return wp.array(np.ascontiguousarray(a), dtype=dtype)
+
+
+class _Pass:
+    """One view: a world -> clip matrix, its clip-space vertices and its visibility buffer."""
+
+    def __init__(self, kind, matrix, width, height, offsets, near, far, *, eye, shade=None,
+                 ortho=0, exclude_shape=-2, plane=None, zbuf=None, nverts=1):
+        self.kind = kind  # 'shadow', 'aux', 'planar', 'main'
+        self.matrix = wp.mat44(*np.asarray(matrix, np.float64).astype(np.float32).reshape(-1))
+        self.width, self.height = width, height
+        self.near, self.far = float(near), float(far)
+        self.eye = wp.vec3(*[float(v) for v in eye])
+        self.ortho = ortho
+        self.exclude_shape = exclude_shape
+        self.plane = plane  # (n, d, side) for planar passes
+        self.clip = wp.empty(nverts, dtype=wp.vec4)
+        self.target = RasterTarget(width, height, offsets, depth_only=(kind == "shadow"), zbuf=zbuf)
+        self.shade = shade
+        self.bands = []
+
+
+@register
+class WarpRasterizer(Renderer):
+    """Triangle rasterizer in Warp kernels on the CPU (see the package docstring)."""
+
+    name = "warp_rasterizer"
+    Settings = RasterizerSettings
+
+    @classmethod
+    def capabilities(cls) -> Capabilities:
+        return Capabilities(features=frozenset(ALL_FEATURES))
+
+    @classmethod
+    def available(cls) -> tuple[bool, str]:
+        try:
+            import warp  # noqa: F401
+        except Exception as exc:  # pragma: no cover - depends on the install
+            return False, f"warp not importable: {exc}"
+        return True, ""
+
+    # ------------------------------------------------------------------ setup
+    def setup(self, scene) -> dict[str, float]:
+        _init_warp()
+        t0 = time.perf_counter()
+        s = self.settings
+        self.scene = scene
+        cam = scene.camera
+        req = set(scene.requires)
+        self._build_geometry(scene)
+        self._build_materials(scene)
+        W, H = cam.width, cam.height
+        spp = s.spp
+        offs = sample_offsets(spp)
+        if spp > 1:  # one extra centre sample for the AOVs
+            offs = np.concatenate([offs, [[0.5, 0.5]]])
+        self.spp, self.S = spp, len(offs)
+        self.aov_slot = self.S - 1 if spp > 1 else 0
+        lo, hi = scene.bounds()
+        extent = float(np.linalg.norm(hi - lo)) + 1e-6
+        self.code = DEPTH_CODES[s.depth_format]
+        affine = s.interpolation == "affine"
+        kr = raster_kernel(self.code, affine, s.subpixel_bits, s.clipping == "near", False)
+        ks = raster_kernel(4, False, s.subpixel_bits, s.clipping == "near", False)
+        nv = self.nverts
+        self.passes = []
+
+        # shadow maps
+        use_shadows = s.shadows == "shadow_map" and "shadows" in req and "direct_light" in req
+        faces = []
+        face0 = []
+        for li in scene.lights:
+            if use_shadows:
+                face0.append(len(faces))
+                faces.extend(shadow_faces(scene, li, s.shadow_map_size))
+            else:
+                face0.append(-1)
+        sz = s.shadow_map_size
+        sm_depth = wp.empty(max(1, len(faces)) * sz * sz, dtype=wp.float64)
+        one = np.array([[0.5, 0.5]])
+        for i, f in enumerate(faces):
+            p = _Pass("shadow", f["matrix"], sz, sz, one, f["near"], f["far"], eye=f["eye"],
+                      ortho=f["ortho"], zbuf=sm_depth[i * sz * sz:(i + 1) * sz * sz], nverts=nv)
+            p.raster_k = ks
+            self.passes.append(p)
+        self._build_lights(scene, faces, face0, sm_depth)
+        feats = set(req)
+        if faces:
+            feats.add("shadow_map")
+
+        # mirrors
+        mirror_kind, mirror_slot = [], []
+        planar_list, cube_list = [], []
+        refl = s.reflections
+        for si, shp in enumerate(scene.shapes):
+            if not isinstance(shp.material, Mirror):
+                continue
+            planar = isinstance(shp, Mesh) and shp.is_planar()
+            kind = 0
+            if s.max_depth >= 1:
+                if planar and refl in ("planar", "auto"):
+                    kind = 1
+                elif refl == "cube_map" or (not planar and refl == "auto"):
+                    kind = 2
+            mirror_kind.append(kind)
+            if kind == 1:
+                mirror_slot.append(len(planar_list))
+                planar_list.append(si)
+            elif kind == 2:
+                mirror_slot.append(len(cube_list))
+                cube_list.append(si)
+            else:
+                mirror_slot.append(0)
+        if planar_list or cube_list:
+            feats.add("mirror_lookup")
+        aux_feats = frozenset(feats)
+        shade_aux = shade_kernel(aux_feats, "aux", False, self.code, False)
+        cs = s.cube_map_size
+        cube_rgb = wp.zeros(max(1, len(cube_list)) * 6 * cs * cs, dtype=wp.vec3)
+        cube_mats, cube_centres = [], []
+        for ci, si in enumerate(cube_list):
+            c, r = mirror_centre(scene.shapes[si])
+            near = max(0.5 * r, 1e-4 * extent)
+            far = float(np.linalg.norm(np.maximum(np.abs(hi - c), np.abs(lo - c)))) * 2.0 + near
+            for fi, m in enumerate(cube_face_matrices(c, near, far)):
+                p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv)
+                p.raster_k, p.shade_k = kr, shade_aux
+                o = (ci * 6 + fi) * cs * cs
+                p.rgb = cube_rgb[o:o + cs * cs]
+                cube_mats.append(m)
+                cube_centres.append(c)
+                self.passes.append(p)
+        npix = W * H * self.S
+        planar_rgb = wp.zeros(max(1, len(planar_list)) * npix if planar_list else 1, dtype=wp.vec3)
+        view_proj = cam.projection_matrix() @ cam.view_matrix()
+        shade_planar = shade_kernel(aux_feats, "planar", False, self.code, True)
+        for pi, si in enumerate(planar_list):
+            n, d = mirror_plane(scene.shapes[si])
+            side = 1.0 if float(n @ np.asarray(cam.eye)) - d >= 0 else -1.0
+            p = _Pass("planar", view_proj @ reflection(n, d), W, H, offs, cam.near, cam.far,
+                      eye=cam.eye, plane=(n, d, side), nverts=nv)
+            p.raster_k, p.shade_k = kr, shade_planar
+            p.rgb = wp.empty(W * H, dtype=wp.vec3)
+            p.srgb = planar_rgb[pi * npix:(pi + 1) * npix]
+            p.plane_eps = 1e-6 * extent
+            self.passes.append(p)
+        m = Mirrors()
+        m.kind = _arr(np.array(mirror_kind, np.int32), wp.int32)
+        m.slot = _arr(np.array(mirror_slot, np.int32), wp.int32)
+        m.npix = npix
+        m.planar_rgb = planar_rgb
+        m.cube_rgb = cube_rgb
+        m.cube_mat = _arr(np.array(cube_mats, np.float32).reshape(-1, 4, 4), wp.mat44)
+        m.cube_center = _arr(np.array(cube_centres, np.float32).reshape(-1, 3), wp.vec3)
+        m.cube_size = cs
+        self.mirrors = m
+
+        # the main view
+        main = _Pass("main", view_proj, W, H, offs, cam.near, cam.far, eye=cam.eye, nverts=nv)
+        main.raster_k = kr
+        main.shade_k = shade_kernel(frozenset(feats), "main", affine, self.code, False)
+        main.rgb = wp.empty(W * H, dtype=wp.vec3)
+        self.depth = wp.empty(W * H, dtype=wp.float32)
+        self.normal = wp.empty(W * H, dtype=wp.vec3)
+        self.prim = wp.empty(W * H, dtype=wp.int32)
+        self.passes.append(main)
+        self.main = main
+        self.features = frozenset(feats)
+
+        threads = s.num_threads
+        per = 4 if threads > 1 else 1
+        self.pool = TilePool(H, threads)
+        nb = 0
+        for p in self.passes:
+            p.bands = [(nb + i, y0, y1) for i, (y0, y1) in enumerate(split_rows(p.height, threads * per))]
+            nb += len(p.bands)
+        self.stats_arr = wp.zeros(4 * nb, dtype=wp.int32)
+        self.dummy_f = wp.zeros(1, dtype=wp.float32)
+        self.dummy_v = wp.zeros(1, dtype=wp.vec3)
+        self.dummy_i = wp.zeros(1, dtype=wp.int32)
+        build_s = time.perf_counter() - t0
+
+        # compile: one serial warm-up frame loads every kernel this scene uses (the module hash
+        # is final only after the first launch, and loading from one thread avoids a race)
+        t1 = time.perf_counter()
+        self.render(serial=True)
+        compile_s = time.perf_counter() - t1
+        self._rendered = False
+        return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
+
+    def _build_geometry(self, scene) -> None:
+        s = self.settings
+        pos, nrm, uv, col, tri, tshape, tprim, tfn = [], [], [], [], [], [], [], []
+        kind, mat, centre, mirror_of = [], [], [], []
+        base = 0
+        mirror_i = 0
+        self._materials = []
+        for si, (shp, off) in enumerate(zip(scene.shapes, scene.prim_offsets)):
+            if isinstance(shp, Mesh):
+                p = shp.positions
+                f = shp.indices
+                nv = len(p)
+                pos.append(p)
+                nrm.append(shp.normals if shp.normals is not None else np.zeros((nv, 3)))
+                uv.append(shp.uvs if shp.uvs is not None else np.zeros((nv, 2)))
+                col.append(shp.colors if shp.colors is not None else np.zeros((nv, 3)))
+                tprim.append(off + np.arange(len(f)))
+                tfn.append(shp.face_normals())
+                kind.append(1 if shp.normals is not None else 0)
+                centre.append((0.0, 0.0, 0.0))
+            else:
+                v, f = icosphere(s.tessellation)
+                nv = len(v)
+                pos.append(np.asarray(shp.center) + shp.radius * v)
+                nrm.append(v)
+                uv.append(np.zeros((nv, 2)))
+                col.append(np.zeros((nv, 3)))
+                tprim.append(np.full(len(f), off))
+                tfn.append(np.zeros((len(f), 3)))
+                kind.append(2)
+                centre.append(shp.center)
+            tri.append(f + base)
+            tshape.append(np.full(len(f), si))
+            base += nv
+            mat.append(si)  # one material slot per shape
+            if isinstance(shp.material, Mirror):
+                mirror_of.append(mirror_i)
+                mirror_i += 1
+            else:
+                mirror_of.append(-1)
+        g = Geometry()
+        g.pos = _arr(np.concatenate(pos).astype(np.float32), wp.vec3)
+        g.nrm = _arr(np.concatenate(nrm).astype(np.float32), wp.vec3)
+        g.uv = _arr(np.concatenate(uv).astype(np.float32), wp.vec2)
+        g.col = _arr(np.concatenate(col).astype(np.float32), wp.vec3)
+        g.tri = _arr(np.concatenate(tri).astype(np.int32), wp.vec3i)
+        g.tri_shape = _arr(np.concatenate(tshape).astype(np.int32), wp.int32)
+        g.tri_prim = _arr(np.concatenate(tprim).astype(np.int32), wp.int32)
+        g.tri_fn = _arr(np.concatenate(tfn).astype(np.float32), wp.vec3)
+        g.shape_kind = _arr(np.array(kind, np.int32), wp.int32)
+        g.shape_mat = _arr(np.array(mat, np.int32), wp.int32)
+        g.shape_center = _arr(np.array(centre, np.float32), wp.vec3)
+        g.shape_mirror = _arr(np.array(mirror_of, np.int32), wp.int32)
+        self.geo = g
+        self.nverts = base
+        self.ntris = int(g.tri.shape[0])
+
+    def _build_materials(self, scene) -> None:
+        n = len(scene.shapes)
+        kind = np.zeros(n, np.int32)
+        kd = np.zeros((n, 3), np.float32)
+        ks = np.zeros((n, 3), np.float32)
+        ex = np.ones(n, np.float32)
+        tint = np.zeros((n, 3), np.float32)
+        tex = np.zeros(n, np.int32)
+        c1 = np.zeros((n, 3), np.float32)
+        scale = np.ones(n, np.float32)
+        img = np.zeros((n, 3), np.int32)
+        texels = []
+        toff = 0
+        for i, shp in enumerate(scene.shapes):
+            m = shp.material
+            if isinstance(m, Mirror):
+                kind[i] = 2
+                tint[i] = m.tint
+                continue
+            if isinstance(m, Phong):
+                kind[i] = 1
+                ks[i] = m.ks
+                ex[i] = m.exponent
+            t = base_texture(m)
+            if isinstance(t, Checker):
+                tex[i], kd[i], c1[i], scale[i] = 1, t.color0, t.color1, t.scale
+            elif isinstance(t, ImageTexture):
+                h, w = t.pixels.shape[:2]
+                tex[i] = 2
+                img[i] = (toff, w, h)
+                texels.append(t.pixels.reshape(-1, 3))
+                toff += w * h
+            elif isinstance(t, VertexColors):
+                tex[i] = 3
+            else:
+                kd[i] = t
+        mt = Materials()
+        mt.kind, mt.kd, mt.ks = _arr(kind, wp.int32), _arr(kd, wp.vec3), _arr(ks, wp.vec3)
+        mt.exponent, mt.tint, mt.tex = _arr(ex, wp.float32), _arr(tint, wp.vec3), _arr(tex, wp.int32)
+        mt.c1, mt.scale, mt.img = _arr(c1, wp.vec3), _arr(scale, wp.float32), _arr(img, wp.vec3i)
+        mt.texels = _arr(np.concatenate(texels).astype(np.float32) if texels else np.zeros((0, 3)), wp.vec3)
+        self.mats = mt
+
+    def _build_lights(self, scene, faces, face0, sm_depth) -> None:
+        from scenes import PointLight
+
+        s = self.settings
+        lt = Lights()
+        lt.count = len(scene.lights)
+        lt.kind = _arr(np.array([0 if isinstance(li, PointLight) else 1 for li in scene.lights], np.int32), wp.int32)
+        lt.pos = _arr(np.array([li.position if isinstance(li, PointLight) else li.direction
+                                for li in scene.lights], np.float32).reshape(-1, 3), wp.vec3)
+        lt.value = _arr(np.array([li.intensity if isinstance(li, PointLight) else li.irradiance
+                                  for li in scene.lights], np.float32).reshape(-1, 3), wp.vec3)
+        lt.face0 = _arr(np.array(face0, np.int32), wp.int32)
+        lt.sm_mat = _arr(np.array([f["matrix"] for f in faces], np.float32).reshape(-1, 4, 4), wp.mat44)
+        lt.sm_eye = _arr(np.array([f["eye"] for f in faces], np.float32).reshape(-1, 3), wp.vec3)
+        lt.sm_fwd = _arr(np.array([f["fwd"] for f in faces], np.float32).reshape(-1, 3), wp.vec3)
+        lt.sm_texel = _arr(np.array([f["texel"] for f in faces], np.float32), wp.float32)
+        lt.sm_size = s.shadow_map_size
+        lt.sm_depth = sm_depth
+        lt.bias = float(s.shadow_bias)
+        lt.pcf = int(s.pcf)
+        self.lights = lt
+
+    # ------------------------------------------------------------------ render
+    def _band(self, p: _Pass, band: int, y0: int, y1: int) -> None:
+        g = self.geo
+        tgt = p.target
+        tgt.clear(y0, y1)
+        if p.plane is not None:
+            n, d, side = p.plane
+            tgt.raster(p.raster_k, p.clip, g.tri, g.tri_shape, g.pos, y0, y1, near=p.near, far=p.far,
+                       stats=self.stats_arr, band=band, plane=(*n, d), plane_side=side,
+                       plane_eps=p.plane_eps)
+        else:
+            tgt.raster(p.raster_k, p.clip, g.tri, g.tri_shape, g.pos, y0, y1, near=p.near, far=p.far,
+                       stats=self.stats_arr, band=band, ortho=p.ortho, exclude_shape=p.exclude_shape)
+        if p.kind == "shadow":
+            return
+        main = p.kind == "main"
+        plane = wp.vec4(0.0, 0.0, 0.0, 0.0)
+        if p.plane is not None:
+            n, d, _ = p.plane
+            plane = wp.vec4(float(n[0]), float(n[1]), float(n[2]), float(d))
+        S = tgt.S
+        wp.launch(p.shade_k, dim=(y1 - y0) * p.width, inputs=[
+            g, self.mats, self.lights, self.mirrors, tgt.zbuf, tgt.tbuf, tgt.bbuf, p.clip,
+            S, self.spp if p.kind != "aux" else 1, self.aov_slot if main else 0, p.width, y0,
+            p.eye, plane, p.near, p.far, p.rgb,
+            p.srgb if p.kind == "planar" else self.dummy_v,
+            self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
+            self.prim if main else self.dummy_i])
+
+    def render(self, serial: bool = False) -> None:
+        g = self.geo
+        for p in self.passes:
+            wp.launch(transform_vertices, dim=self.nverts, inputs=[g.pos, p.matrix, p.clip])
+        self.stats_arr.zero_()
+        order = ("shadow", "aux", "planar", "main")
+        for kind in order:
+            jobs = [(p, b) for p in self.passes if p.kind == kind for b in p.bands]
+            if serial:
+                for p, b in jobs:
+                    self._band(p, *b)
+            elif jobs:
+                self.pool.map(lambda j: self._band(j[0], *j[1]), jobs)
+        self._rendered = True
+
+    def frame(self) -> Frame:
+        if not self._rendered:
+            raise RenderError("frame() before render()")
+        cam = self.scene.camera
+        H, W = cam.height, cam.width
+        return Frame(rgb=self.main.rgb.numpy().reshape(H, W, 3).astype(np.float32),
+                     depth=self.depth.numpy().reshape(H, W).astype(np.float32),
+                     normal=self.normal.numpy().reshape(H, W, 3).astype(np.float32),
+                     prim_id=self.prim.numpy().reshape(H, W).astype(np.int32)).check(W, H)
+
+    def stats(self) -> dict:
+        st = self.stats_arr.numpy().reshape(-1, 4).sum(0) if self._rendered else np.zeros(4, int)
+        return {"triangles": self.ntris, "passes": len(self.passes),
+                "shadow_faces": sum(p.kind == "shadow" for p in self.passes),
+                "cube_faces": sum(p.kind == "aux" for p in self.passes),
+                "planar_passes": sum(p.kind == "planar" for p in self.passes),
+                "triangles_clipped": int(st[0]), "triangles_dropped": int(st[1]),
+                "fragments": int(st[2]), "features": sorted(self.features)}
+
+    def close(self) -> None:
+        pool = getattr(self, "pool", None)
+        if pool is not None:
+            pool.close()
+            self.pool = None

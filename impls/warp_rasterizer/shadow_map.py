@@ -1,0 +1,99 @@
+"""Shadow mapping: depth maps rendered from each light, looked up per shaded point.
+
+* directional light: one orthographic map whose box bounds the whole scene, seen along the
+  light's direction; stored depth = distance along that direction from the box's eye;
+* point light: a cube of six 90-degree perspective faces at the light; stored depth = view depth
+  along the face's axis (the face is picked by the major axis of p - light).
+
+A point is lit by a texel when ``depth(p) - bias <= stored``. The bias is constant plus
+slope-scaled, in texels (``shadow_bias``): ``bias * footprint * (1 + min(tan theta, 10)) *
+(pcf + 1) / 2`` with ``footprint`` the world size of one texel at p. PCF averages the binary test
+over ``pcf x pcf`` texels around p's texel (clamped at the map's edges).
+"""
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .vertex import CUBE_FACES, cube_face_matrices, look_at, orthographic
+
+
+@wp.struct
+class Lights:
+    count: int
+    kind: wp.array(dtype=wp.int32)        # 0 point, 1 directional
+    pos: wp.array(dtype=wp.vec3)          # point: position; directional: travel direction
+    value: wp.array(dtype=wp.vec3)        # intensity or irradiance
+    face0: wp.array(dtype=wp.int32)       # first shadow-map face, -1 without one
+    sm_mat: wp.array(dtype=wp.mat44)      # world -> clip per face
+    sm_eye: wp.array(dtype=wp.vec3)
+    sm_fwd: wp.array(dtype=wp.vec3)
+    sm_texel: wp.array(dtype=wp.float32)  # texel footprint: per unit depth (point) or absolute
+    sm_size: int
+    sm_depth: wp.array(dtype=wp.float64)  # all faces, size * size each
+    bias: float
+    pcf: int
+
+
+def shadow_faces(scene, light, size: int) -> list[dict]:
+    """The depth-map views of one light: dicts with matrix, eye, fwd, texel, ortho, near, far."""
+    from scenes import PointLight
+
+    lo, hi = scene.bounds()
+    centre = 0.5 * (lo + hi)
+    radius = float(np.linalg.norm(hi - lo)) * 0.5 + 1e-6
+    if isinstance(light, PointLight):
+        lp = np.asarray(light.position, np.float64)
+        far = float(np.linalg.norm(lp - centre)) + 2.0 * radius
+        near = max(far * 1e-5, 1e-4)
+        mats = cube_face_matrices(lp, near, far)
+        return [dict(matrix=m, eye=lp, fwd=np.asarray(f, np.float64), texel=2.0 / size, ortho=0,
+                     near=near, far=far) for m, (f, _) in zip(mats, CUBE_FACES)]
+    d = np.asarray(light.direction, np.float64)
+    eye = centre - d * (2.0 * radius)
+    up = (0.0, 1.0, 0.0) if abs(d[1]) < 0.9 else (1.0, 0.0, 0.0)
+    near, far = radius * 0.5, radius * 3.5
+    m = orthographic(radius, radius, near, far) @ look_at(eye, centre, up)
+    return [dict(matrix=m, eye=eye, fwd=d, texel=2.0 * radius / size, ortho=1, near=near, far=far)]
+
+
+@wp.func
+def shadow_visibility(lights: Lights, li: int, p: wp.vec3, cos_theta: float) -> float:
+    f0 = lights.face0[li]
+    face = f0
+    depth_scale = float(1.0)
+    if lights.kind[li] == 0:
+        d = p - lights.pos[li]
+        ax = int(0)
+        if wp.abs(d[1]) > wp.abs(d[0]):
+            ax = 1
+        if wp.abs(d[2]) > wp.abs(d[ax]):
+            ax = 2
+        face = f0 + 2 * ax
+        if d[ax] < 0.0:
+            face = face + 1
+    c = wp.mul(lights.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
+    size = lights.sm_size
+    fs = float(size)
+    tx = (c[0] / c[3] * 0.5 + 0.5) * fs
+    ty = (0.5 - 0.5 * c[1] / c[3]) * fs
+    D = wp.dot(p - lights.sm_eye[face], lights.sm_fwd[face])
+    if lights.kind[li] == 0:
+        depth_scale = D
+    texel = lights.sm_texel[face] * depth_scale
+    cs = wp.max(cos_theta, 1.0e-4)
+    tan_t = wp.min(wp.sqrt(wp.max(1.0 - cs * cs, 0.0)) / cs, 10.0)
+    pcf = lights.pcf
+    bias = lights.bias * texel * (1.0 + tan_t) * float(pcf + 1) * 0.5
+    ix = int(wp.floor(tx)) - pcf / 2
+    iy = int(wp.floor(ty)) - pcf / 2
+    lit = float(0.0)
+    base = face * size * size
+    Db = wp.float64(D - bias)
+    for dy in range(pcf):
+        for dx in range(pcf):
+            X = wp.clamp(ix + dx, 0, size - 1)
+            Y = wp.clamp(iy + dy, 0, size - 1)
+            if Db <= lights.sm_depth[base + Y * size + X]:
+                lit += 1.0
+    return lit / float(pcf * pcf)
