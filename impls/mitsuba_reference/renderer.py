@@ -69,6 +69,8 @@ class MitsubaReference(Renderer):
         return {"build_s": self._built.build_s, "compile_s": time.perf_counter() - t0}
 
     def render(self) -> None:
+        # Dr.Jit evaluates lazily: the host copy at the end is what forces the work, so it is
+        # part of the timed render here (a numpy copy of the frame, cheap next to the tracing).
         from . import reference as R
 
         s = self.settings
