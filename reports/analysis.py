@@ -1,0 +1,248 @@
+"""The numbers behind the report's figures: pure functions over arrays and tables.
+
+Pareto fronts, cheapest settings, log-log slope fits, crossovers, run-to-run comparisons and the
+per-region split of an image error. Unit-tested on known inputs (tests/test_report.py); the
+figures in ``reports.figures`` only draw what these return.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+
+def pareto_front(cost, error) -> np.ndarray:
+    """Mask of the points no other point dominates, minimising both ``cost`` and ``error``.
+
+    A point is dominated when another is no worse in both and strictly better in one. Points with
+    a non-finite coordinate are never on the front. Duplicates of a front point are all kept.
+    """
+    c = np.asarray(cost, dtype=np.float64)
+    e = np.asarray(error, dtype=np.float64)
+    if c.shape != e.shape or c.ndim != 1:
+        raise ValueError(f"pareto_front: cost {c.shape} and error {e.shape} must be equal 1-d shapes")
+    ok = np.isfinite(c) & np.isfinite(e)
+    front = np.zeros(c.shape, dtype=bool)
+    idx = np.flatnonzero(ok)
+    for i in idx:
+        no_worse = (c[idx] <= c[i]) & (e[idx] <= e[i])
+        better = (c[idx] < c[i]) | (e[idx] < e[i])
+        front[i] = not np.any(no_worse & better)
+    return front
+
+
+def cheapest_reaching(df: pd.DataFrame, *, quality: str, target: float, higher_is_better: bool = True,
+                      cost: str = "render_s", by: str = "impl") -> pd.DataFrame:
+    """Per ``by`` group, the cheapest row whose ``quality`` reaches ``target`` (one row per group
+    that has one; groups that never reach it are absent)."""
+    if df.empty or quality not in df or cost not in df:
+        return df.iloc[0:0]
+    q = pd.to_numeric(df[quality], errors="coerce")
+    ok = (q >= target) if higher_is_better else (q <= target)
+    ok &= pd.to_numeric(df[cost], errors="coerce").notna()
+    hit = df[ok]
+    if hit.empty:
+        return hit
+    return hit.loc[hit.groupby(by)[cost].idxmin()].sort_values(by)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """log10(y) = intercept + slope * log10(x), least squares."""
+
+    slope: float
+    intercept: float
+    n: int
+    r2: float
+    xmin: float
+    xmax: float
+
+    def __call__(self, x):
+        return 10.0 ** (self.intercept + self.slope * np.log10(np.asarray(x, dtype=np.float64)))
+
+
+def fit_loglog(x, y) -> Fit | None:
+    """Power-law fit y ~ a x^slope over positive finite points; None with fewer than two distinct
+    x values."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0)
+    x, y = x[ok], y[ok]
+    if len(np.unique(x)) < 2:
+        return None
+    lx, ly = np.log10(x), np.log10(y)
+    slope, intercept = np.polyfit(lx, ly, 1)
+    pred = intercept + slope * lx
+    ss_res = float(np.sum((ly - pred) ** 2))
+    ss_tot = float(np.sum((ly - ly.mean()) ** 2))
+    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0
+    return Fit(float(slope), float(intercept), int(len(x)), r2, float(x.min()), float(x.max()))
+
+
+def crossover(a: Fit, b: Fit, *, extrapolate: float = 1.0) -> float | None:
+    """The x where the fitted costs of ``a`` and ``b`` are equal, if it lies inside the range both
+    fits cover (widened by the factor ``extrapolate`` on each side); else None."""
+    if a is None or b is None or math.isclose(a.slope, b.slope, abs_tol=1e-12):
+        return None
+    lx = (b.intercept - a.intercept) / (a.slope - b.slope)
+    x = 10.0 ** lx
+    lo = max(a.xmin, b.xmin) / extrapolate
+    hi = min(a.xmax, b.xmax) * extrapolate
+    return float(x) if lo <= x <= hi else None
+
+
+def relative_spread(median, iqr) -> float:
+    """Run-to-run spread of one timing as a fraction of its median (IQR / median), NaN if unknown."""
+    try:
+        m, q = float(median), float(iqr)
+    except (TypeError, ValueError):
+        return float("nan")
+    return q / m if m > 0 and np.isfinite(q) else float("nan")
+
+
+def compare_runs(new: pd.DataFrame, old: pd.DataFrame, *, same_host: bool = True,
+                 min_spread: float = 0.05, quality: str = "psnr", quality_tol: float = 0.1) -> pd.DataFrame:
+    """Cells present in both runs, matched on ``cell_id``: time ratio (new / old, < 1 = faster),
+    quality change, and whether each change exceeds the run-to-run spread.
+
+    A time change is significant when |log(ratio)| exceeds log(1 + s), s the larger relative IQR
+    of the two runs (at least ``min_spread``). Across hosts times are not compared (DESIGN.md).
+    """
+    cols = ["cell_id", "scene", "impl", "settings_label", "render_s", "render_iqr_s", quality]
+    a = new[[c for c in cols if c in new]].copy()
+    b = old[[c for c in cols if c in old]].copy()
+    m = a.merge(b, on="cell_id", suffixes=("", "_old"), how="inner")
+    if m.empty:
+        return pd.DataFrame(columns=["cell_id", "scene", "impl", "settings_label", "time_ratio",
+                                     "time_spread", "time_verdict", "quality_delta", "quality_verdict"])
+    t_new = pd.to_numeric(m.get("render_s"), errors="coerce")
+    t_old = pd.to_numeric(m.get("render_s_old"), errors="coerce")
+    ratio = t_new / t_old
+    spread = []
+    for tn, qn, to, qo in zip(t_new, m.get("render_iqr_s", [np.nan] * len(m)), t_old,
+                              m.get("render_iqr_s_old", [np.nan] * len(m))):
+        s = np.nanmax([relative_spread(tn, qn), relative_spread(to, qo), min_spread])
+        spread.append(float(s))
+    spread = np.asarray(spread)
+    verdict = []
+    for r, s in zip(ratio, spread):
+        if not same_host:
+            verdict.append("different host")
+        elif not np.isfinite(r) or r <= 0:
+            verdict.append("n/a")
+        elif abs(math.log(r)) <= math.log1p(s):
+            verdict.append("within spread")
+        else:
+            verdict.append("faster" if r < 1 else "slower")
+    out = pd.DataFrame({"cell_id": m["cell_id"], "scene": m.get("scene"), "impl": m.get("impl"),
+                        "settings_label": m.get("settings_label"),
+                        "time_new": t_new, "time_old": t_old,
+                        "time_ratio": ratio if same_host else np.nan, "time_spread": spread,
+                        "time_verdict": verdict})
+    if quality in m and f"{quality}_old" in m:
+        qn = pd.to_numeric(m[quality], errors="coerce")
+        qo = pd.to_numeric(m[f"{quality}_old"], errors="coerce")
+        d = qn - qo
+        out["quality_new"], out["quality_old"], out["quality_delta"] = qn, qo, d
+        out["quality_verdict"] = ["n/a" if not np.isfinite(x) else "within spread" if abs(x) <= quality_tol
+                                  else "better" if x > 0 else "worse" for x in d]
+    else:
+        out["quality_delta"] = np.nan
+        out["quality_verdict"] = "n/a"
+    return out.reset_index(drop=True)
+
+
+def region_table(row, regions, *, pixels: int) -> pd.DataFrame:
+    """Per region of one cell (from the ``rmse@R`` / ``px@R`` / ``psnr@R`` columns the harness
+    writes): pixel share, PSNR inside it, and its share of the cell's total squared error
+    (SE_R = rmse@R^2 px@R; regions may overlap, so shares need not sum to 1)."""
+    total = _se(row.get("rmse"), pixels)
+    out = []
+    for r in regions:
+        px = _f(row.get(f"px@{r}"))
+        if not np.isfinite(px):
+            continue
+        se = _se(row.get(f"rmse@{r}"), px) if px > 0 else 0.0
+        out.append({"region": r, "pixels": int(px), "pixel_share": px / pixels if pixels else np.nan,
+                    "psnr": _f(row.get(f"psnr@{r}")), "sq_error": se,
+                    "error_share": se / total if total > 0 else (0.0 if total == 0 else np.nan)})
+    return pd.DataFrame(out, columns=["region", "pixels", "pixel_share", "psnr", "sq_error", "error_share"])
+
+
+def excess_split(worse, better, regions, *, pixels: int) -> dict:
+    """How far ``worse`` (a cell row) is below ``better`` and where its extra squared error sits:
+    {'db': PSNR gap, 'shares': {region: share of (SE_worse - SE_better) inside it}}."""
+    gap = _f(better.get("psnr")) - _f(worse.get("psnr"))
+    extra = _se(worse.get("rmse"), pixels) - _se(better.get("rmse"), pixels)
+    shares = {}
+    for r in regions:
+        px = _f(worse.get(f"px@{r}"))
+        if not np.isfinite(px) or px <= 0 or extra <= 0:
+            continue
+        d = _se(worse.get(f"rmse@{r}"), px) - _se(better.get(f"rmse@{r}"), px)
+        if np.isfinite(d):
+            shares[r] = d / extra
+    return {"db": gap, "shares": shares}
+
+
+def _f(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _se(rmse, n) -> float:
+    """Sum over ``n`` pixels of the per-pixel (channel-mean) squared error, from an RMSE."""
+    return _f(rmse) ** 2 * _f(n)
+
+
+def baseline_rows(results: pd.DataFrame) -> pd.DataFrame:
+    """One row per (scene, impl): the default-settings cell when there is one, else the first
+    settings point in label order. Only cells that finished (status ok)."""
+    ok = results[results["status"].astype(str) == "ok"]
+    if ok.empty:
+        return ok
+    ok = ok.assign(_d=(ok["settings_label"] != "default").astype(int)).sort_values(
+        ["scene", "impl", "_d", "settings_label"], kind="stable")
+    return ok.groupby(["scene", "impl"], sort=False).head(1).drop(columns="_d")
+
+
+def speedups(results: pd.DataFrame) -> pd.Series:
+    """Per cell: warm time of the fastest *other* renderer's baseline cell in the same scene
+    divided by this cell's warm time (> 1: this cell is faster). NaN when there is no other."""
+    base = baseline_rows(results)
+    out = pd.Series(np.nan, index=results.index, dtype=float)
+    others = {}
+    for (scene, impl), t in zip(zip(base["scene"], base["impl"]), base["render_s"]):
+        others.setdefault(scene, []).append((impl, t))
+    for i, (scene, impl, t) in enumerate(zip(results["scene"], results["impl"], results.get("render_s"))):
+        cand = [ot for oi, ot in others.get(scene, []) if oi != impl and np.isfinite(ot) and ot > 0]
+        if cand and t is not None and np.isfinite(t) and t > 0:
+            out.iloc[i] = min(cand) / t
+    return out
+
+
+def growth_series(results: pd.DataFrame, axis: str, *, hold: str) -> pd.DataFrame:
+    """Baseline cells for a cost-growth plot along ``axis`` (``num_triangles`` or ``pixels``),
+    holding ``hold`` fixed at the value whose group spans the most distinct ``axis`` values (so
+    triangle scaling is not confounded by resolution, and vice versa). Empty when no group has
+    two distinct values."""
+    base = baseline_rows(results)
+    if base.empty or axis not in base or "render_s" not in base:
+        return base.iloc[0:0]
+    base = base[pd.to_numeric(base[axis], errors="coerce") > 0]
+    if hold not in base:
+        groups = {None: base}
+    else:
+        groups = {k: g for k, g in base.groupby(hold)}
+    best, best_n = None, 1
+    for k, g in groups.items():
+        n = g[axis].nunique()
+        if n > best_n or (n == best_n and best is not None and len(g) > len(groups[best])):
+            best, best_n = k, n
+    if best_n < 2:
+        return base.iloc[0:0]
+    return groups[best].sort_values([axis, "impl"])

@@ -1,0 +1,91 @@
+"""Pictures for the report grid: tone-mapped frames, absolute-error heatmaps, FLIP maps.
+
+Every frame is shown through ``harness.images.tonemap`` (the one operator rastray uses
+everywhere). Error heatmaps use one matplotlib colormap with a scale shared by the renderers of a
+scene, so two heatmaps side by side compare. FLIP (flip-evaluator) runs on the tone-mapped LDR
+images; its inputs are validated first because bad input can end the process.
+"""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+HEATMAP = "inferno"
+
+
+def tonemap(rgb: np.ndarray) -> np.ndarray:
+    from harness.images import tonemap as _tm
+
+    return _tm(rgb)
+
+
+def abs_error(ref_rgb: np.ndarray, test_rgb: np.ndarray) -> np.ndarray:
+    """Per-pixel mean absolute error over the channels, on linear radiance (H, W) float64."""
+    ref = np.asarray(ref_rgb, dtype=np.float64)
+    test = np.nan_to_num(np.asarray(test_rgb, dtype=np.float64), nan=1e3, posinf=1e3, neginf=1e3)
+    if ref.shape != test.shape:
+        raise ValueError(f"abs_error: shapes differ, reference {ref.shape} vs test {test.shape}")
+    return np.abs(ref - test).mean(axis=-1)
+
+
+def heatmap(err: np.ndarray, vmax: float) -> np.ndarray:
+    """uint8 RGB of ``err`` / ``vmax`` through the colormap (0 black-ish, vmax bright)."""
+    from matplotlib import colormaps
+
+    x = np.clip(np.asarray(err, dtype=np.float64) / (vmax if vmax > 0 else 1.0), 0, 1)
+    return (colormaps[HEATMAP](x)[..., :3] * 255 + 0.5).astype(np.uint8)
+
+
+def colorbar_png(vmax: float, label: str = "|error|") -> bytes:
+    """A small horizontal colour bar as PNG bytes (matplotlib, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import Normalize
+    from matplotlib.cm import ScalarMappable
+
+    fig, ax = plt.subplots(figsize=(3.2, 0.45), dpi=100)
+    fig.subplots_adjust(bottom=0.55, top=0.95, left=0.05, right=0.95)
+    fig.colorbar(ScalarMappable(norm=Normalize(0, vmax or 1.0), cmap=HEATMAP), cax=ax,
+                 orientation="horizontal")
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel(label, fontsize=7, labelpad=1)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def flip_map(ref_rgb: np.ndarray, test_rgb: np.ndarray) -> tuple[np.ndarray, float]:
+    """(uint8 magma FLIP map, mean FLIP) of the tone-mapped images. Raises ValueError on input
+    flip-evaluator could choke on."""
+    a = tonemap(ref_rgb).astype(np.float32) / 255.0
+    b = tonemap(test_rgb).astype(np.float32) / 255.0
+    if a.shape != b.shape or a.ndim != 3 or a.shape[2] != 3 or min(a.shape[:2]) < 1:
+        raise ValueError(f"FLIP needs two equal (H, W, 3) images, got {a.shape} and {b.shape}")
+    import flip_evaluator as flip
+
+    m, mean, _ = flip.evaluate(np.ascontiguousarray(a), np.ascontiguousarray(b), "LDR")
+    m = np.asarray(m)
+    if m.ndim == 3 and m.shape[2] == 1:
+        m = np.repeat(m, 3, axis=2)
+    return (np.clip(m, 0, 1) * 255 + 0.5).astype(np.uint8), float(mean)
+
+
+def ssim(ref_rgb: np.ndarray, test_rgb: np.ndarray) -> float:
+    """SSIM (scikit-image) of the tone-mapped images, channel axis last."""
+    from skimage.metrics import structural_similarity
+
+    a, b = tonemap(ref_rgb), tonemap(test_rgb)
+    if min(a.shape[:2]) < 7:
+        return float("nan")
+    return float(structural_similarity(a, b, channel_axis=2, data_range=255))
+
+
+def save_png(path: Path, img: np.ndarray) -> None:
+    from harness.images import write_png
+
+    write_png(path, np.ascontiguousarray(img))

@@ -1,0 +1,185 @@
+"""3-D previews of a scene with pyvista, rendered off-screen: meshes and spheres in their albedo,
+the camera as a frustum of lines, point lights as yellow spheres, directional lights as arrows.
+
+VTK can crash the process (no EGL/OSMesa, driver trouble), so the report builder calls
+:func:`render_previews`, which runs the previews in a child process (``python -m reports.preview
+--jobs FILE``) and turns any failure into "preview unavailable: reason".
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+PREVIEW_TIMEOUT_S = 120.0
+
+
+def _colour(material) -> tuple:
+    from scenes import Mirror
+    from scenes.material import base_texture
+
+    if isinstance(material, Mirror):
+        return (0.85, 0.88, 0.95)
+    tex = base_texture(material)
+    if isinstance(tex, tuple):
+        c = np.clip(np.asarray(tex, dtype=np.float64), 0, 1)
+        return tuple(float(x) for x in np.maximum(c, 0.08))
+    return (0.75, 0.75, 0.75)  # textured: neutral grey
+
+
+def frustum_lines(camera, length: float) -> np.ndarray:
+    """Segments (N, 2, 3): eye to the four image corners at ``length`` along forward, and the
+    far rectangle."""
+    f, r, u = camera.basis()
+    eye = np.asarray(camera.eye, dtype=np.float64)
+    t = camera.tan_half_fov
+    corners = [eye + length * (f + sx * t * camera.aspect * r + sy * t * u)
+               for sx, sy in ((-1, 1), (1, 1), (1, -1), (-1, -1))]
+    segs = [(eye, c) for c in corners]
+    segs += [(corners[i], corners[(i + 1) % 4]) for i in range(4)]
+    return np.asarray(segs)
+
+
+def preview_scene(scene, path, *, size=(640, 480)) -> Path:
+    """Draw ``scene`` with pyvista off-screen and write a PNG to ``path``; returns the path."""
+    import pyvista as pv
+    from scenes import DirectionalLight, Mesh
+
+    pv.OFF_SCREEN = True
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lo, hi = scene.bounds()
+    eye = np.asarray(scene.camera.eye, dtype=np.float64)
+    extent = float(np.linalg.norm(hi - lo)) or 1.0
+    centre = 0.5 * (lo + hi)
+    p = pv.Plotter(off_screen=True, window_size=(int(size[0]), int(size[1])))
+    p.set_background("white")
+    for s in scene.shapes:
+        if isinstance(s, Mesh):
+            faces = np.hstack([np.full((s.num_triangles, 1), 3), s.indices]).ravel()
+            mesh = pv.PolyData(np.asarray(s.positions, dtype=np.float64), faces)
+            p.add_mesh(mesh, color=_colour(s.material), smooth_shading=s.normals is not None,
+                       show_edges=s.num_triangles <= 400, edge_color="#555555", line_width=0.5)
+        else:
+            sph = pv.Sphere(radius=s.radius, center=tuple(s.center), theta_resolution=32,
+                            phi_resolution=16)
+            p.add_mesh(sph, color=_colour(s.material), smooth_shading=True)
+    # the frustum reaches to the scene's far side so it reads at any scale
+    length = float(np.linalg.norm(centre - eye))
+    segs = frustum_lines(scene.camera, length)
+    pts = segs.reshape(-1, 3)
+    lines = np.hstack([[2, 2 * i, 2 * i + 1] for i in range(len(segs))])
+    p.add_mesh(pv.PolyData(pts, lines=lines), color="#1f77b4", line_width=2)
+    p.add_mesh(pv.Sphere(radius=0.02 * extent, center=tuple(eye)), color="#1f77b4")
+    for li in scene.lights:
+        if isinstance(li, DirectionalLight):
+            d = np.asarray(li.direction)
+            start = centre - d * 0.9 * extent
+            p.add_mesh(pv.Arrow(start=tuple(start), direction=tuple(d), scale=0.4 * extent),
+                       color="#ff9f1c")
+        else:
+            p.add_mesh(pv.Sphere(radius=0.03 * extent, center=tuple(li.position)), color="#ffd60a")
+            p.add_mesh(pv.PolyData(np.asarray([li.position, centre], dtype=np.float64),
+                                   lines=[2, 0, 1]), color="#ffd60a", line_width=1)
+    # look at everything (scene, camera, lights) from above and beside the camera
+    pts_all = [lo, hi, eye] + [np.asarray(li.position) for li in scene.lights
+                               if not isinstance(li, DirectionalLight)]
+    allp = np.asarray(pts_all)
+    c_all = 0.5 * (allp.min(0) + allp.max(0))
+    r_all = float(np.linalg.norm(allp.max(0) - allp.min(0))) or 1.0
+    f, r, u = scene.camera.basis()
+    view = -f * 0.6 + r * 0.8 + u * 0.7
+    view /= np.linalg.norm(view)
+    p.camera_position = [tuple(c_all + view * 1.6 * r_all), tuple(c_all), tuple(u)]
+    p.camera.view_angle = 40.0
+    p.screenshot(str(path))
+    p.close()
+    return path
+
+
+def scene_from_row(generator, scene_params):
+    """Rebuild a scene from the results columns ``generator`` and ``scene_params``."""
+    gen = "" if generator is None else str(generator)
+    params = scene_params
+    if isinstance(params, str):
+        params = json.loads(params) if params.strip() else {}
+    if gen.startswith("file:") or (isinstance(params, str) and params.startswith("file:")):
+        from scenes.io import load_scene
+
+        return load_scene(gen[5:] if gen.startswith("file:") else params[5:])
+    from scenes.generators import make
+
+    return make(gen, **(params or {}))
+
+
+def _run_jobs(jobs: list[dict]) -> list[dict]:
+    out = []
+    for job in jobs:
+        try:
+            scene = scene_from_row(job["generator"], job["scene_params"])
+            preview_scene(scene, job["path"], size=tuple(job.get("size", (640, 480))))
+            out.append({"path": job["path"], "ok": True, "reason": ""})
+        except Exception as exc:
+            out.append({"path": job["path"], "ok": False, "reason": f"{type(exc).__name__}: {exc}"})
+    return out
+
+
+def render_previews(jobs: list[dict], *, timeout: float = PREVIEW_TIMEOUT_S) -> list[dict]:
+    """Render ``jobs`` ({generator, scene_params, path, size}) in one child process.
+
+    Returns one {path, ok, reason} per job; a crash or timeout of the child marks every job it
+    did not finish as unavailable with the reason, and the report goes on."""
+    if not jobs:
+        return []
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="rastray-preview-") as td:
+        jf, rf = Path(td) / "jobs.json", Path(td) / "results.json"
+        jf.write_text(json.dumps(jobs))
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        try:
+            r = subprocess.run([sys.executable, "-m", "reports.preview", "--jobs", str(jf),
+                                "--results", str(rf)], capture_output=True, text=True,
+                               timeout=timeout, env=env)
+            why = "" if r.returncode == 0 else (
+                f"preview process exited with status {r.returncode}: "
+                + ((r.stderr or r.stdout).strip().splitlines() or [""])[-1][:300])
+        except subprocess.TimeoutExpired:
+            why = f"preview process timed out after {timeout:.0f} s"
+        try:
+            done = {d["path"]: d for d in json.loads(rf.read_text())}
+        except (OSError, ValueError):
+            done = {}
+    return [done.get(j["path"]) or {"path": j["path"], "ok": False, "reason": why or "no result"}
+            for j in jobs]
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m reports.preview",
+                                 description="Render scene previews (used by the report builder).")
+    ap.add_argument("--jobs", required=True)
+    ap.add_argument("--results", required=True)
+    a = ap.parse_args(argv)
+    from harness import env
+
+    env.prepare(quiet=True)
+    jobs = json.loads(Path(a.jobs).read_text())
+    res = []
+    for job in jobs:  # results are written after every job so a crash keeps the finished ones
+        res += _run_jobs([job])
+        tmp = Path(a.results).with_suffix(".tmp")
+        tmp.write_text(json.dumps(res))
+        os.replace(tmp, a.results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

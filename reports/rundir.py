@@ -1,0 +1,150 @@
+"""Reading a run directory (docs/run-directory.md) into what the report needs.
+
+Tolerant on purpose: a report of a half-finished or older run is still worth reading, so a missing
+optional file (gates, stability, frames) becomes an empty table, never an exception.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+#: statuses, worst last (a cell's gate status is the worst of its rules)
+GATE_ORDER = ("pass", "warn", "fail")
+
+
+@dataclass
+class Run:
+    path: Path
+    manifest: dict
+    results: pd.DataFrame
+    gates: pd.DataFrame = field(default_factory=pd.DataFrame)
+    stability: pd.DataFrame = field(default_factory=pd.DataFrame)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def resolve(self, rel, *folders: str) -> Path | None:
+        """A path from a results column, relative to the run directory (or one of ``folders``)."""
+        if rel is None or (isinstance(rel, float) and np.isnan(rel)) or str(rel) == "":
+            return None
+        p = Path(str(rel))
+        for cand in (p if p.is_absolute() else self.path / p,
+                     *(self.path / f / p.name for f in folders)):
+            if cand.is_file():
+                return cand
+        return None
+
+    def host_key(self) -> str:
+        """What timings depend on (DESIGN.md: reports never mix timings across hosts)."""
+        h = self.manifest.get("host") or self.manifest.get("host_fingerprint") or {}
+        if isinstance(h, dict):
+            return f"{h.get('cpu', '?')}|{h.get('cores', '?')}|{h.get('hostname', '?')}"
+        return str(h)
+
+
+def _read_table(path: Path) -> pd.DataFrame:
+    pq, csv = path.with_suffix(".parquet"), path.with_suffix(".csv")
+    if pq.is_file():
+        return pd.read_parquet(pq)
+    if csv.is_file():
+        return pd.read_csv(csv)
+    return pd.DataFrame()
+
+
+def _from_cells(run_dir: Path) -> pd.DataFrame:
+    """Rebuild results from cells/*.json (the source of truth) when results.* are missing."""
+    rows = []
+    for f in sorted((run_dir / "cells").glob("*.json")):
+        try:
+            rows.append(json.loads(f.read_text()))
+        except (OSError, ValueError):
+            continue
+    return pd.DataFrame(rows)
+
+
+def _num(df: pd.DataFrame, col: str) -> None:
+    if col in df.columns:
+        df[col] = pd.to_numeric(df[col], errors="coerce")
+
+
+def load_run(run_dir) -> Run:
+    """Read ``manifest.json``, ``results.parquet`` (or .csv, or cells/), ``gates.parquet`` and
+    ``stability.parquet``. Raises ``FileNotFoundError`` when the directory holds no results."""
+    run_dir = Path(run_dir).resolve()
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"{run_dir}: not a directory")
+    try:
+        manifest = json.loads((run_dir / "manifest.json").read_text())
+    except FileNotFoundError:
+        manifest = {}
+    except ValueError as exc:
+        manifest = {"manifest_error": f"manifest.json unreadable: {exc}"}
+    results = _read_table(run_dir / "results")
+    if results.empty:
+        results = _from_cells(run_dir)
+    if results.empty:
+        raise FileNotFoundError(f"{run_dir}: no results (results.parquet, results.csv or cells/)")
+    results = results.copy()
+    for col, default in (("cell_id", None), ("scene", "?"), ("impl", "?"), ("status", "ok"),
+                         ("settings_label", "default"), ("error", "")):
+        if col not in results.columns:
+            results[col] = default
+    if results["cell_id"].isna().any():
+        results["cell_id"] = [c if isinstance(c, str) else f"{s}--{i}--{n}" for n, (c, s, i) in
+                              enumerate(zip(results["cell_id"], results["scene"], results["impl"]))]
+    results["settings_label"] = results["settings_label"].fillna("default").astype(str)
+    results["error"] = results["error"].fillna("").astype(str)
+    for col in ("render_s", "render_iqr_s", "setup_s", "compile_s", "build_s", "psnr", "rmse",
+                "ssim", "flip", "num_triangles", "pixels", "width", "height"):
+        _num(results, col)
+    if "pixels" not in results.columns and {"width", "height"} <= set(results.columns):
+        results["pixels"] = results["width"] * results["height"]
+    gates = _read_table(run_dir / "gates")
+    stability = _read_table(run_dir / "stability")
+    return Run(run_dir, manifest, results.reset_index(drop=True), gates, stability)
+
+
+def gate_status(run: Run) -> pd.Series:
+    """Per cell: the worst gate verdict (pass < warn < fail) where gates ran, else the results'
+    status. Indexed like ``run.results``."""
+    status = run.results["status"].astype(str).copy()
+    g = run.gates
+    if g.empty or not {"cell_id", "status"} <= set(g.columns):
+        return status
+    rank = {s: i for i, s in enumerate(GATE_ORDER)}
+    worst = {}
+    for cid, st in zip(g["cell_id"], g["status"].astype(str)):
+        if st not in rank:
+            continue
+        if cid not in worst or rank[st] > rank[worst[cid]]:
+            worst[cid] = st
+    for i, (cid, st) in enumerate(zip(run.results["cell_id"], status)):
+        if st == "ok" and cid in worst:
+            status.iloc[i] = worst[cid]
+    return status
+
+
+def load_arrays(path: Path | None) -> dict[str, np.ndarray]:
+    """Arrays of a frame or reference npz ({} when absent or unreadable)."""
+    if path is None:
+        return {}
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            # frames store AOVs by name; references (impls.mitsuba_reference) as frame_NAME
+            out = {k[6:] if k.startswith("frame_") else k: z[k] for k in z.files
+                   if k not in ("meta", "header")}
+    except Exception:
+        return {}
+    return {k: v for k, v in out.items() if isinstance(v, np.ndarray) and v.dtype != object}
+
+
+def visibility_ref_path(run: Run, scene_key) -> Path | None:
+    """The visibility reference of a scene (refs/KEY-visibility-Nspp.npz), if the run kept one."""
+    hits = sorted((run.path / "refs").glob(f"{scene_key}-visibility-*.npz"))
+    return hits[0] if hits else None
+
