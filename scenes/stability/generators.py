@@ -40,26 +40,45 @@ def far_scene(offset: float, res: int = 32) -> Scene:
 
 
 # ------------------------------------------------------------------ 5: shadow acne / peter-panning
-SHADOW_AZIMUTH = 35.0
+SHADOW_AZIMUTH = 215.0   # the box's shadow falls toward the camera
 
 
-def shadow_scene(scale: float, elevation_deg: float, res: int = 48) -> Scene:
-    """A lit 8x8 ground quad (y = 0) and an open-bottomed unit box standing on it (its walls touch
-    the ground: contact shadows), one directional light at ``elevation_deg`` above the horizon,
-    everything (camera included) scaled by ``scale``. Shape 0 is the ground (prims 0, 1)."""
+def _rotation(ax_deg: float, az_deg: float) -> np.ndarray:
+    a, b = math.radians(ax_deg), math.radians(az_deg)
+    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    rz = np.array([[math.cos(b), -math.sin(b), 0], [math.sin(b), math.cos(b), 0], [0, 0, 1]])
+    return rz @ rx
+
+
+SHADOW_TILT = (23.0, 37.0)   # degrees about x, then z: no coordinate of the ground is exactly 0
+
+
+def shadow_scene(scale: float, elevation_deg: float, res: int = 48, tilt=SHADOW_TILT) -> Scene:
+    """A lit 8x8 ground quad and an open-bottomed unit box standing on it (its walls touch the
+    ground: contact shadows), one directional light at ``elevation_deg`` above the ground's
+    horizon, everything (camera included) scaled by ``scale`` and rotated by ``tilt`` (so the
+    ground is not an axis plane, whose points float32 would represent exactly). Shape 0 is the
+    ground (prims 0, 1)."""
     s = float(scale)
-    g = _quad(np.array([[-4, 0, -4], [-4, 0, 4], [4, 0, 4], [4, 0, -4]]) * s,
+    R = _rotation(*tilt) if tilt else np.eye(3)
+
+    def xf(p):
+        return (np.asarray(p, np.float64) * s) @ R.T
+
+    g = _quad(xf([[-4, 0, -4], [-4, 0, 4], [4, 0, 4], [4, 0, -4]]),
               material=Diffuse((0.8, 0.8, 0.8)), name="ground")
-    b = np.array([[-.5, 0, -.5], [.5, 0, -.5], [.5, 0, .5], [-.5, 0, .5],
-                  [-.5, 1, -.5], [.5, 1, -.5], [.5, 1, .5], [-.5, 1, .5]]) * s
+    b = xf([[-.5, 0, -.5], [.5, 0, -.5], [.5, 0, .5], [-.5, 0, .5],
+            [-.5, 1, -.5], [.5, 1, -.5], [.5, 1, .5], [-.5, 1, .5]])
     box_idx = np.array([[0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6],
                         [3, 0, 4], [3, 4, 7], [4, 5, 6], [4, 6, 7]])
     box = Mesh(b, box_idx, material=Diffuse((0.5, 0.5, 0.5)), name="box")
     e, a = math.radians(elevation_deg), math.radians(SHADOW_AZIMUTH)
-    light = DirectionalLight(direction=(-math.cos(e) * math.cos(a), -math.sin(e),
-                                        -math.cos(e) * math.sin(a)), irradiance=(math.pi,) * 3)
-    cam = Camera(eye=(2.6 * s, 3.2 * s, 4.2 * s), target=(-0.6 * s, 0, -0.3 * s), fov_y=45,
-                 width=res, height=res, near=0.01 * s, far=100 * s)
+    d = R @ np.array([-math.cos(e) * math.cos(a), -math.sin(e), -math.cos(e) * math.sin(a)])
+    light = DirectionalLight(direction=tuple(d), irradiance=(math.pi,) * 3)
+    up = R @ np.array([0.0, 1.0, 0.0])
+    eye, tgt = xf([[2.6, 3.6, 4.2], [0.6, 0, 0.5]])
+    cam = Camera(eye=tuple(eye), target=tuple(tgt), up=tuple(up), fov_y=45, width=res,
+                 height=res, near=0.01 * s, far=100 * s)
     return Scene("stability_shadow", cam, (g, box), (light,),
                  meta={"generator": "shadow_scene", "scale": s, "elevation_deg": elevation_deg})
 
@@ -82,12 +101,12 @@ def depth_resolution(depth_format: str, z: float, near: float, far: float) -> fl
 
 
 def coplanar_scene(z: float, gap: float, *, front_first: bool = False, res: int = 32,
-                   near: float = 0.1, spread: float = 0.0) -> Scene:
+                   near: float = 0.1, spread: float = 0.0, far: float | None = None) -> Scene:
     """Two parallel quads filling the view, the front one at view depth ``z`` and the back one
     ``gap`` behind it; both tilted so the depth varies by ``spread`` (world units) from the bottom
     to the top of the image, which spreads the pixels over many depth buckets. Back quad =
     prims 0-1 unless ``front_first`` (then the front quad is shape 0)."""
-    far = 100.0 * (z + gap)
+    far = float(far) if far is not None else 200.0 * z
     fov = 40.0
     h = 1.3 * (z + gap + spread) * math.tan(math.radians(fov / 2))
     slope = spread / (2 * h)
@@ -160,12 +179,14 @@ def affine_uv_error(ratio: float) -> float:
 
 # ------------------------------------------------------------------ 8: fill rule
 def shared_edge_quads(angle_deg: float, n: int = 4, width: int = 48, height: int = 48,
-                      w_range: tuple[float, float] | None = (0.1, 4.0), seed: int = 0):
+                      w_range: tuple[float, float] | None = (0.1, 4.0), seed: int = 0,
+                      snap: bool = False):
     """An n x n grid of quads (2 triangles each) sharing every inner edge, rotated by
     ``angle_deg`` about the image centre, in clip space (x, y, z, w): each vertex gets its own w
     (random in ``w_range``, or 1) and x, y, z scaled by it, so NDC positions are unchanged.
-    Returns (positions_clip (V, 4) float64, indices (T, 3), ndc (V, 2)); the union covers the
-    rotated square of half-size 0.7 (NDC)."""
+    ``snap`` moves every vertex onto a pixel centre, so many edges run exactly through pixel
+    centres (the fill rule decides those). Returns (positions_clip (V, 4) float64,
+    indices (T, 3), ndc (V, 2))."""
     rng = np.random.default_rng(seed)
     g = np.linspace(-0.7, 0.7, n + 1)
     gx, gy = np.meshgrid(g, g, indexing="xy")
@@ -176,6 +197,10 @@ def shared_edge_quads(angle_deg: float, n: int = 4, width: int = 48, height: int
     a = math.radians(angle_deg)
     rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
     ndc = xy @ rot.T
+    if snap:
+        sx = np.floor((ndc[:, 0] + 1) * width / 2) + 0.5
+        sy = np.floor((1 - ndc[:, 1]) * height / 2) + 0.5
+        ndc = np.column_stack([2 * sx / width - 1, 1 - 2 * sy / height])
     w = rng.uniform(*w_range, len(ndc)) if w_range else np.ones(len(ndc))
     z = rng.uniform(-0.5, 0.5, len(ndc))
     clip = np.column_stack([ndc[:, 0] * w, ndc[:, 1] * w, z * w, w])
@@ -189,6 +214,37 @@ def shared_edge_quads(angle_deg: float, n: int = 4, width: int = 48, height: int
             else:
                 tris += [(v00, v10, v01), (v10, v11, v01)]
     return clip, np.array(tris, np.int64), ndc
+
+
+def coverage_truth(ndc, indices, width: int, height: int):
+    """Exact (float64) coverage of a non-overlapping triangle mesh at the pixel centres:
+    (inside (H, W) bool: must be drawn exactly once, ambiguous (H, W) bool: on the outer
+    boundary, where the fill rule may go either way). Interior edges and vertices are inside."""
+    sx = (np.asarray(ndc)[:, 0] + 1) * width / 2
+    sy = (1 - np.asarray(ndc)[:, 1]) * height / 2
+    P = np.column_stack([sx, sy])
+    ys, xs = np.meshgrid(np.arange(height) + 0.5, np.arange(width) + 0.5, indexing="ij")
+    q = np.stack([xs.ravel(), ys.ravel()], 1)
+    closed = np.zeros(len(q), bool)
+    for a, b, c in np.asarray(indices):
+        A, B, C = P[a], P[b], P[c]
+        area = (B[0] - A[0]) * (C[1] - A[1]) - (B[1] - A[1]) * (C[0] - A[0])
+        if area == 0:
+            continue
+        e = [((V[0] - U[0]) * (q[:, 1] - U[1]) - (V[1] - U[1]) * (q[:, 0] - U[0])) * np.sign(area)
+             for U, V in ((A, B), (B, C), (C, A))]
+        closed |= (e[0] >= 0) & (e[1] >= 0) & (e[2] >= 0)
+    idx = np.asarray(indices)
+    all_e = np.sort(np.concatenate([idx[:, [0, 1]], idx[:, [1, 2]], idx[:, [2, 0]]]), axis=1)
+    uniq, cnt = np.unique(all_e, axis=0, return_counts=True)
+    on_outer = np.zeros(len(q), bool)
+    for i, j in uniq[cnt == 1]:
+        U, V = P[i], P[j]
+        cr = (V[0] - U[0]) * (q[:, 1] - U[1]) - (V[1] - U[1]) * (q[:, 0] - U[0])
+        dot = (q[:, 0] - U[0]) * (V[0] - U[0]) + (q[:, 1] - U[1]) * (V[1] - U[1])
+        L = (V[0] - U[0]) ** 2 + (V[1] - U[1]) ** 2
+        on_outer |= (np.abs(cr) <= 1e-9 * L) & (dot >= 0) & (dot <= L)
+    return (closed & ~on_outer).reshape(height, width), on_outer.reshape(height, width)
 
 
 # ------------------------------------------------------------------ 11: degenerate input
@@ -254,5 +310,5 @@ def degenerate_cases(res: int = 16):
 
 
 __all__ = ["far_scene", "shadow_scene", "coplanar_scene", "depth_resolution", "near_plane_scene",
-           "floor_scene", "uv_ramp_texture", "affine_uv_error", "shared_edge_quads",
+           "floor_scene", "uv_ramp_texture", "affine_uv_error", "shared_edge_quads", "coverage_truth",
            "degenerate_cases", "SceneError", "UV_LO", "UV_HI", "SHADOW_AZIMUTH"]

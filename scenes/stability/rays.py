@@ -105,9 +105,16 @@ def small_triangles(size: float, aspect: float, n: int, seed: int = 0):
     return tri.reshape(-1, 3), np.arange(3 * m).reshape(m, 3), _unit(cen)
 
 
-def grazing_rays(angle: float, n: int, seed: int = 0):
-    """A unit quad [-1, 1]^2 in the plane z = 0 (two triangles) and rays at ``angle`` radians to
-    it. Half aim at points with |x|, |y| < 0.6 from distance 1 (exact t = 1); half aim at points
+def random_rotation(rng) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def grazing_rays(angle: float, n: int, seed: int = 0, offset=(0.37, -0.21, 0.55)):
+    """A quad [-1, 1]^2 (two triangles), built in the plane z = 0 and then rotated by a random
+    rotation and moved by ``offset`` (so no coordinate is exactly zero and float32 rounding moves
+    the plane), and rays at ``angle`` radians to it. Half aim at points with |x|, |y| < 0.6 from distance 1 (exact t = 1 by construction); half aim at points
     beyond an edge (1.2 < |x| < 1.6) from distance 3, so they pass over the quad and must miss.
     Returns (positions, indices, origins (n, 3), directions (n, 3), should_hit (n,) bool)."""
     rng = np.random.default_rng(seed)
@@ -126,24 +133,26 @@ def grazing_rays(angle: float, n: int, seed: int = 0):
     dist = np.concatenate([np.ones(h), 3.0 * np.ones(n - h)])
     tgt = np.concatenate([tgt_hit, tgt_miss])
     o = tgt - dist[:, None] * d
-    return pos, idx, o, d, np.concatenate([np.ones(h, bool), np.zeros(n - h, bool)])
+    R = random_rotation(np.random.default_rng(seed + 1000))
+    off = np.asarray(offset, np.float64)
+    return (pos @ R.T + off, idx, o @ R.T + off, d @ R.T,
+            np.concatenate([np.ones(h, bool), np.zeros(n - h, bool)]))
 
 
 def scattered_triangles(n: int, lo: float, hi: float, seed: int = 0):
     """``n`` triangles whose coordinate magnitude M is log-uniform in [lo, hi): centre M * a random
-    unit vector, vertices within 0.5 M of it. With primary rays from 2 M along each normal
-    (tilted up to 45 degrees) toward a random interior point. Returns (positions, indices,
-    origins, directions, magnitudes)."""
+    unit vector, vertices within 0.05 M of it (small against M: the hard case for offsets), with
+    primary rays from 0.2 M away, at up to ~45 degrees from the normal, toward a random interior
+    point. Returns (positions, indices, origins, directions, magnitudes)."""
     rng = np.random.default_rng(seed)
     mag = np.exp(rng.uniform(np.log(lo), np.log(hi), n))
     c = random_directions(n, rng) * mag[:, None]
-    tri = c[:, None, :] + 0.5 * mag[:, None, None] * random_directions(3 * n, rng).reshape(n, 3, 3)
+    tri = c[:, None, :] + 0.05 * mag[:, None, None] * random_directions(3 * n, rng).reshape(n, 3, 3)
     nrm = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
     b = rng.dirichlet([2, 2, 2], n)
     tgt = np.einsum("ij,ijk->ik", b, tri)
-    side = rng.choice([-1.0, 1.0], n)
-    back = _unit(side[:, None] * nrm + 0.7 * rng.uniform(-1, 1, (n, 3)) *
-                 np.array([1, 1, 1]) * (1 - np.abs(nrm)))
-    back = np.where((np.einsum("ij,ij->i", back, nrm) * side)[:, None] > 0.5, back, side[:, None] * nrm)
-    o = tgt + 2 * mag[:, None] * back
+    side = rng.choice([-1.0, 1.0], n)[:, None] * nrm
+    back = _unit(side + rng.uniform(-0.6, 0.6, (n, 3)))
+    back = np.where((np.einsum("ij,ij->i", back, side) > 0.5)[:, None], back, side)
+    o = tgt + 0.2 * mag[:, None] * back
     return tri.reshape(-1, 3), np.arange(3 * n).reshape(n, 3), o, _unit(tgt - o), mag
