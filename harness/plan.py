@@ -157,7 +157,8 @@ def build_plan(suite, impls: list[str] | None = None, *, source: str = "") -> Pl
             jobs.append(RefJob(sc.key, sc.name, spec, "whitted", hi, "whitted_hi"))
         pspp = int(reference.get("path_spp") or 0)
         pscenes = reference.get("path_scenes") or []
-        if pspp and (not pscenes or sc.name in pscenes):
+        # path tracing needs something that emits: an unlit scene is black under it
+        if pspp and "unlit" not in sc.requires and (not pscenes or sc.name in pscenes):
             jobs.append(RefJob(sc.key, sc.name, spec, "path", pspp, "path"))
         for j in jobs:
             # a role is per (scene, spp); the same file may serve two roles (whitted and whitted_hi)

@@ -123,14 +123,15 @@ class Worker:
         self.kill()
 
 
-def _mitsuba_identity(info) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
+def _reference_identity() -> str:
+    """Cache-key part of the reference renderer (Mitsuba version, variant, reference format).
+    Asked without importing Mitsuba in this process."""
     try:
-        mv = version("mitsuba")
-    except PackageNotFoundError:
-        mv = "none"
-    return f"mi{mv}-{info.variant}"
+        from impls.mitsuba_reference import reference_identity
+        ident = reference_identity()
+    except ImportError as exc:
+        return f"unavailable-{type(exc).__name__}"
+    return f"mi{ident['mitsuba']}-{ident['variant']}-f{ident.get('format', 0)}"
 
 
 def ref_cache_dir() -> Path:
@@ -230,7 +231,7 @@ def run_plan(plan: Plan, out, *, resume: bool = False, retry_failed: bool = Fals
     rd.write_results()
 
     worker = Worker(rd.path / "worker.log")
-    ident = _mitsuba_identity(info)
+    ident = _reference_identity()
     max_depth = int(plan.reference.get("max_depth", 16))
     needed_scenes = {c.scene_key for c in todo}
     ref_paths: dict[str, str] = {}     # ref_id -> path relative to the run
