@@ -30,11 +30,18 @@ Rule kinds:
   its error (max over channels of |test - ref|) exceeds ``abs + rel * |ref|``. Fails when more
   than ``fail_percent`` % of the region's pixels are over, or when more than ``max_outliers``
   pixels exceed ``hard_cap``; warns above ``warn_percent``.
-* ``perf``: render_s / calib_s, the time in units of a calibration workload measured by the same
-  worker in the same run, so a loaded or slower machine shifts both; fails above
-  ``max_ratio * (1 + tolerance)``, warns above ``max_ratio``.
-* ``perf_regression``: needs ``--baseline``; value = (render_s / calib_s) now over the same in the
-  baseline: a ratio of medians (render_s is the median of the warm renders), never seconds.
+* ``perf``: render_s / calib, the time in units of a calibration workload measured in the same
+  run (calib = the median of the run's calib_s column, robust to one cold measurement), so a
+  loaded or slower machine shifts both; fails above ``max_ratio * (1 + tolerance)``, warns above
+  ``max_ratio``.
+* ``perf_regression``: needs ``--baseline``; a ratio of medians (render_s is the median of the
+  warm renders) now over the baseline, never a difference in seconds. Value = the smaller of the
+  raw ratio and the calibration-normalised ratio ((render_s / calib) now / the same then): a
+  slowdown must show in both, since machine load moves the first and a disturbed calibration
+  the second (measured: calib_s varied 10x between runs on a shared 2-core machine).
+  A slowdown no larger than ``iqr_k`` (default 1) times the renders' own IQR is not called:
+  sub-millisecond renders on a shared machine cannot be told apart (``normalise = false``
+  compares raw medians).
 * ``regression``: needs ``--baseline``; value = metric now - metric in the baseline.
 
 Cells that are ``unsupported`` / ``unavailable`` give one ``skipped`` verdict; ``error`` and
@@ -63,7 +70,7 @@ RULE_KEYS = {
     "metric": {"metric", "region", "fail_below", "warn_below", "fail_above", "warn_above"},
     "pixel": {"region", "abs", "rel", "fail_percent", "warn_percent", "hard_cap", "max_outliers"},
     "perf": {"max_ratio", "tolerance", "metric"},
-    "perf_regression": {"fail_above", "warn_above", "normalise", "metric"},
+    "perf_regression": {"fail_above", "warn_above", "normalise", "iqr_k", "metric"},
     "regression": {"metric", "region", "fail_below", "warn_below", "fail_above", "warn_above"},
 }
 MATCH_KEYS = ("suite", "scene", "impl", "settings_label")
@@ -236,6 +243,18 @@ def _is_missing(v) -> bool:
     return v is None or (isinstance(v, float) and math.isnan(v))
 
 
+_FLOAT_WORDS = {"inf": math.inf, "-inf": -math.inf, "Infinity": math.inf, "-Infinity": -math.inf}
+
+
+def _cell_value(v):
+    """A results value as the gate reads it: NaN -> None, 'inf' strings (JSON records) -> float."""
+    if isinstance(v, str) and v in _FLOAT_WORDS:
+        return _FLOAT_WORDS[v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    return None if _is_missing(v) else v
+
+
 class _RunData:
     """A run directory's results, frames and references, loaded lazily and cached."""
 
@@ -267,7 +286,7 @@ class _RunData:
     def rows(self) -> list[dict]:
         rows = []
         for r in self.df.to_dict(orient="records"):
-            r = {k: (None if _is_missing(v) else v) for k, v in r.items()}
+            r = {k: _cell_value(v) for k, v in r.items()}
             r.setdefault("suite", self.manifest.get("suite", ""))
             if r.get("suite") is None:
                 r["suite"] = self.manifest.get("suite", "")
@@ -462,16 +481,24 @@ def _pixel_rule(run, row, r, base: Verdict) -> Verdict:
     return base
 
 
-def _norm_time(row) -> tuple[float, str]:
-    t, c = row.get("render_s"), row.get("calib_s")
+def _norm_time(row, calib: float | None, col: str = "render_s") -> tuple[float, str]:
+    t = row.get(col)
     if t is None:
-        return float("nan"), "no render_s"
-    if c is None or not c > 0:
+        return float("nan"), f"no {col}"
+    if calib is None or not calib > 0:
         return float(t), "raw seconds (no calib_s)"
-    return float(t) / float(c), ""
+    return float(t) / float(calib), ""
 
 
-def _eval_cell(run, row, rules: dict, base_rows: dict | None) -> list[Verdict]:
+def run_calibration(rows: list[dict]) -> float | None:
+    """The run's calibration time: the median of calib_s over its ok cells. Each worker measures
+    calib_s just before its cell; the median over the run is robust to one cold or disturbed
+    measurement (a first calibration in a fresh worker measured 3x slower than the rest)."""
+    c = [float(r["calib_s"]) for r in rows if r.get("status") == "ok" and r.get("calib_s")]
+    return float(np.median(c)) if c else None
+
+
+def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=(None, None)) -> list[Verdict]:
     ids = dict(cell_id=row["cell_id"], scene=str(row.get("scene", "")), impl=str(row.get("impl", "")),
                settings_label=str(row.get("settings_label", "default")))
     status = row.get("status")
@@ -497,7 +524,7 @@ def _eval_cell(run, row, rules: dict, base_rows: dict | None) -> list[Verdict]:
             elif kind == "pixel":
                 v = _pixel_rule(run, row, r, v)
             elif kind == "perf":
-                val, msg = _norm_time(row)
+                val, msg = _norm_time(row, calib[0])
                 v.metric, v.value = "render_s/calib_s", val
                 lim = float(r["max_ratio"])
                 tol = float(r.get("tolerance", 0.0))
@@ -511,16 +538,32 @@ def _eval_cell(run, row, rules: dict, base_rows: dict | None) -> list[Verdict]:
                 elif brow.get("status") != "ok":
                     v.status, v.message = "skipped", f"baseline cell is {brow.get('status')}"
                 elif kind == "perf_regression":
-                    now, m1 = _norm_time(row)
-                    then, m2 = _norm_time(brow)
-                    if r.get("normalise", True) is False or m1 or m2:
-                        now, then = float(row.get("render_s") or "nan"), float(brow.get("render_s") or "nan")
-                        v.metric = "render_s ratio (raw seconds)"
+                    raw_now, raw_then = _norm_time(row, None)[0], _norm_time(brow, None)[0]
+                    raw = raw_now / raw_then if raw_then > 0 else float("nan")
+                    now, m1 = _norm_time(row, calib[0])
+                    then, m2 = _norm_time(brow, calib[1])
+                    if r.get("normalise", True) and not (m1 or m2):
+                        normed = now / then if then > 0 else float("nan")
+                        # called only when the slowdown shows in seconds *and* in calibration
+                        # units: load shifts the first, a disturbed calibration the second
+                        v.value = min(raw, normed)
+                        v.metric = "render_s ratio (min of raw, calib-normalised)"
+                        note = f"raw {_fmt(raw)}, normalised {_fmt(normed)}"
                     else:
-                        v.metric = "(render_s/calib_s) ratio"
-                    v.value = now / then if then and then > 0 else float("nan")
+                        v.value = raw
+                        v.metric = "render_s ratio (raw)"
+                        note = m1 or m2 or "normalise = false"
                     v.status, v.limit, v.tier = _tiered(v.value, r)
-                    v.message = f"now {_fmt(row.get('render_s'))} s, baseline {_fmt(brow.get('render_s'))} s"
+                    v.message = (f"{note}; median now {_fmt(row.get('render_s'))} s (IQR "
+                                 f"{_fmt(row.get('render_iqr_s'))}), baseline {_fmt(brow.get('render_s'))} s "
+                                 f"(IQR {_fmt(brow.get('render_iqr_s'))})")
+                    k = float(r.get("iqr_k", 1.0))
+                    if v.status in ("fail", "warn") and k > 0:
+                        spread = max(float(row.get("render_iqr_s") or 0.0), float(brow.get("render_iqr_s") or 0.0))
+                        if raw_now - raw_then <= k * spread:
+                            v.message += (f"; slowdown within {k:g} x the renders' own IQR: not called "
+                                          f"({v.status} -> pass)")
+                            v.status = "pass"
                     if row.get("host") and brow.get("host") and row["host"] != brow["host"]:
                         v.message += f"; different hosts ({brow['host']} -> {row['host']})"
                 else:
@@ -547,13 +590,17 @@ def evaluate(run_dir, thresholds, baseline=None) -> list[Verdict]:
     ``baseline``: an earlier run directory (for the regression rules) or None."""
     th = thresholds if isinstance(thresholds, Thresholds) else load_thresholds(thresholds)
     run = _RunData(run_dir)
-    base_rows = None
+    base_rows, base_calib = None, None
     if baseline is not None:
         b = _RunData(baseline)
-        base_rows = {r["cell_id"]: r for r in b.rows()}
+        brows = b.rows()
+        base_rows = {r["cell_id"]: r for r in brows}
+        base_calib = run_calibration(brows)
+    rows = run.rows()
+    calib = (run_calibration(rows), base_calib)
     verdicts: list[Verdict] = []
-    for row in run.rows():
-        verdicts.extend(_eval_cell(run, row, th.rules_for(row), base_rows))
+    for row in rows:
+        verdicts.extend(_eval_cell(run, row, th.rules_for(row), base_rows, calib))
     return verdicts
 
 

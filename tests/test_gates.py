@@ -1,0 +1,402 @@
+"""The gate, tested like any other code.
+
+The centre is a mutation test: a real passing run (the real CLI, warp_raytracer against real
+Mitsuba references), then known faults injected into copies of it -- a one-pixel shift, a blanked
+8x8 region, a gamma change, a dropped light, a 2x slowdown -- and the gate must fail each, while
+the untouched copy and a real clean rerun must not fail (no false alarm). The table of faults and
+verdicts is printed into the test output.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import textwrap
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from harness import gates
+
+SUITE = """
+name = "gate_mutation"
+description = "gate mutation test: shadows, a checker texture, two lights, Phong"
+[timing]
+warmup = 1
+repeats = 5
+timeout_s = 120
+[[scene]]
+generator = "spheres_checker"
+params = { width = 64, height = 64 }
+[[scene]]
+generator = "phong_spheres"
+params = { width = 64, height = 64 }
+"""
+
+
+def _rastray(*argv) -> int:
+    from harness.cli import main
+
+    return main(list(argv))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Two real runs of the same suite (the second is the clean rerun)."""
+    d = tmp_path_factory.mktemp("gate")
+    suite = d / "suite.toml"
+    suite.write_text(SUITE)
+    out = []
+    for name in ("run1", "run2"):
+        code = _rastray("run", "--suite", str(suite), "--out", str(d / name), "--impl", "warp_raytracer",
+                        "--no-progress")
+        assert code == 0
+        out.append(d / name)
+    df = pd.read_parquet(out[0] / "results.parquet")
+    assert list(df["status"]) == ["ok", "ok"], df[["cell_id", "status", "error"]]
+    return out
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _cell(run: Path, scene: str) -> dict:
+    df = pd.read_parquet(run / "results.parquet")
+    return df[df["scene"] == scene].iloc[0].to_dict()
+
+
+def _edit_frame(run: Path, scene: str, fn) -> None:
+    """Replace a cell's stored frame by ``fn(arrays)`` and recompute its metric columns exactly
+    as the run does (harness.metrics.cell_metrics against the run's references), as if the
+    renderer had produced the faulty frame."""
+    from harness.metrics import cell_metrics
+    from impls.base import Frame
+    from impls.mitsuba_reference import load_reference
+    from scenes import generators
+
+    row = _cell(run, scene)
+    p = run / row["frame_path"]
+    with np.load(p) as z:
+        arrays = {k: z[k].copy() for k in z.files}
+    arrays = fn(arrays)
+    np.savez(p, **arrays)
+    sc = generators.make(row["generator"], **json.loads(row["scene_params"]))
+    refs = {"whitted": load_reference(run / row["ref_path"]),
+            "visibility": load_reference(next((run / "refs").glob(f"{row['scene_key']}-visibility-*.npz")))}
+    frame = Frame(**{k: arrays[k] for k in ("rgb", "depth", "normal", "prim_id") if k in arrays})
+    cols = cell_metrics(refs, frame, sc)
+    df = pd.read_parquet(run / "results.parquet")
+    sel = df["cell_id"] == row["cell_id"]
+    for k, v in cols.items():
+        if isinstance(v, str):
+            df[k] = df[k].astype(object) if k in df.columns else None
+        else:
+            df[k] = pd.to_numeric(df[k], errors="coerce") if k in df.columns else np.nan
+        df.loc[sel, k] = v
+    df.to_parquet(run / "results.parquet", index=False)
+
+
+def _edit_results(run: Path, fn) -> None:
+    df = fn(pd.read_parquet(run / "results.parquet"))
+    df.to_parquet(run / "results.parquet", index=False)
+
+
+# ------------------------------------------------------------------ the faults
+def shift_one_pixel(a):
+    return {k: np.roll(v, 1, axis=1) for k, v in a.items()}
+
+
+def blank_8x8(a):
+    rgb = a["rgb"]
+    lum = rgb.mean(axis=-1)
+    # the brightest 8x8 block (a blank in the dark background would be invisible to any metric)
+    s = np.lib.stride_tricks.sliding_window_view(lum, (8, 8)).mean(axis=(-1, -2))
+    y, x = np.unravel_index(np.argmax(s), s.shape)
+    rgb[y:y + 8, x:x + 8] = 0
+    a["rgb"] = rgb
+    a["_blank_at"] = np.array([x, y])
+    return a
+
+
+def gamma(a):
+    a["rgb"] = np.power(np.clip(a["rgb"], 0, None), 1 / 2.2).astype(np.float32)  # encoded twice
+    return a
+
+
+def slowdown(df):
+    for c in ("render_s", "render_iqr_s", "render_min_s", "render_max_s"):
+        if c in df.columns:
+            df[c] = df[c] * 2.0
+    return df
+
+
+def dropped_light_rgb(run: Path, scene_name: str) -> np.ndarray:
+    """The Whitted image of the scene without its weaker light (Mitsuba), as a renderer that
+    forgot a light would show it."""
+    from impls.mitsuba_reference import render_reference
+    from scenes import generators
+
+    row = _cell(run, scene_name)
+    sc = generators.make(row["generator"], **json.loads(row["scene_params"]))
+    assert sc.key == row["scene_key"] and len(sc.lights) == 2
+    sc = sc.replace(lights=sc.lights[:1])  # phong_spheres: keep the point light, drop the sun
+    return render_reference(sc, "whitted").frame.rgb
+
+
+def _fails(vs, cell_sub):
+    return [v for v in vs if cell_sub in v.cell_id and v.status in ("fail", "error")]
+
+
+def _row(fault, vs, cell_sub):
+    bad = _fails(vs, cell_sub) + [v for v in vs if cell_sub in v.cell_id and v.status == "warn"]
+    code = gates.exit_code(vs)
+    what = "; ".join(f"{v.status} {v.rule}={gates._fmt(v.value)} (limit {gates._fmt(v.limit)}"
+                     + (f", worst {v.worst_pixel}" if v.worst_pixel else "") + ")" for v in bad[:5])
+    return f"| {fault:<16} | {cell_sub:<16} | {code} | {len(_fails(vs, cell_sub))} | {what or '-'} |"
+
+
+def test_mutations_fail_and_clean_reruns_pass(runs, tmp_path, capsys):
+    run1, run2 = runs
+    th = gates.load_thresholds()
+    table = ["| fault            | cell             | exit | failed rules | numbers |",
+             "|---|---|---|---|---|"]
+    results = {}
+
+    # clean: the untouched copy against itself as baseline, and the real rerun against run1
+    vs = gates.evaluate(_copy(run1, tmp_path / "clean"), th, baseline=run1)
+    table.append(_row("none (copy)", vs, "spheres_checker"))
+    results["clean_copy"] = vs
+    vs = gates.evaluate(run2, th, baseline=run1)
+    table.append(_row("none (rerun)", vs, "spheres_checker"))
+    results["clean_rerun"] = vs
+
+    faults = {
+        "1px shift": ("spheres_checker", lambda d: _edit_frame(d, "spheres_checker", shift_one_pixel)),
+        "blank 8x8": ("spheres_checker", lambda d: _edit_frame(d, "spheres_checker", blank_8x8)),
+        "gamma 1/2.2": ("spheres_checker", lambda d: _edit_frame(d, "spheres_checker", gamma)),
+        "dropped light": ("phong_spheres", lambda d: _edit_frame(
+            d, "phong_spheres", lambda a: {**a, "rgb": dropped_light_rgb(d, "phong_spheres")})),
+        "2x slowdown": ("phong_spheres", lambda d: _edit_results(d, slowdown)),
+    }
+    for i, (name, (scene, inject)) in enumerate(faults.items()):
+        d = _copy(run1, tmp_path / f"fault{i}")
+        inject(d)
+        vs = gates.evaluate(d, th, baseline=run1)
+        results[name] = vs
+        table.append(_row(name, vs, scene))
+    with capsys.disabled():
+        print("\n\ninjected faults and the gate's verdicts (default thresholds, baseline = the clean run)")
+        print("\n".join(table) + "\n")
+
+    perf = {"speed_regression"}
+    for clean in ("clean_copy", "clean_rerun"):
+        vs = results[clean]
+        bad = [gates.verdict_line(v) for v in vs if v.status in ("fail", "error") and v.rule not in perf]
+        assert not bad, (clean, bad)
+        assert sum(v.status == "pass" for v in vs) >= 16  # the rules really ran, not all skipped
+    # Timing of a real rerun can only be asserted on a machine that is not saturated by others
+    # (measured on the shared 2-core box: a 1 ms render swung 5x between runs at load 4+).
+    load, cores = os.getloadavg()[0], os.cpu_count() or 1
+    rerun_perf = [v for v in results["clean_rerun"] if v.rule in perf]
+    if load < 0.75 * cores:
+        assert all(v.status != "fail" for v in rerun_perf), [gates.verdict_line(v) for v in rerun_perf]
+    else:
+        with capsys.disabled():
+            print(f"clean rerun: speed not asserted (load average {load:.1f} on {cores} cores): "
+                  + "; ".join(gates.verdict_line(v) for v in rerun_perf))
+    assert gates.exit_code(results["clean_copy"]) == gates.EXIT_PASS
+    for name, (scene, _) in faults.items():
+        assert gates.exit_code(results[name]) == gates.EXIT_FAIL, name
+        assert _fails(results[name], scene), name
+    # every fault is caught for the right reason
+    rules = {n: {v.rule for v in _fails(results[n], s)} for n, (s, _) in faults.items()}
+    assert "pixels" in rules["1px shift"]
+    assert "pixels" in rules["blank 8x8"]
+    assert {"psnr", "pixels"} <= rules["gamma 1/2.2"]
+    assert "pixels" in rules["dropped light"] or "psnr" in rules["dropped light"]
+    assert rules["2x slowdown"] == {"speed_regression"}
+    slow = [v for v in results["2x slowdown"] if v.rule == "speed_regression"]
+    assert all(abs(v.value - 2.0) < 1e-6 for v in slow)  # a ratio of medians, calibration-normalised
+
+
+def test_blank_region_worst_pixel_is_reported_inside_it(runs, tmp_path):
+    d = _copy(runs[0], tmp_path / "blank")
+    _edit_frame(d, "spheres_checker", blank_8x8)
+    with np.load(d / _cell(d, "spheres_checker")["frame_path"]) as z:
+        bx, by = z["_blank_at"]
+    vs = gates.evaluate(d, gates.load_thresholds())
+    v = next(v for v in vs if v.rule == "pixels" and "spheres_checker" in v.cell_id)
+    assert v.status == "fail" and "hard cap" in v.message
+    x, y = (int(t) for t in v.worst_pixel.split("=")[0].split(","))
+    assert bx <= x < bx + 8 and by <= y < by + 8
+    assert v.share_over > 0
+
+
+def test_cli_outputs_exit_codes_junit_markdown_parquet(runs, tmp_path, monkeypatch):
+    d = _copy(runs[0], tmp_path / "cli")
+    junit, md = tmp_path / "j.xml", tmp_path / "s.md"
+    summary = tmp_path / "step_summary.md"
+    monkeypatch.setenv("GITHUB_STEP_SUMMARY", str(summary))
+    assert _rastray("gate", str(d), "--junit", str(junit), "--markdown", str(md)) == 0
+    _edit_frame(d, "spheres_checker", gamma)
+    assert _rastray("gate", str(d), "--junit", str(junit), "--markdown", str(md)) == 2
+    root = ET.fromstring(junit.read_text())
+    ts = root.find("testsuite")
+    assert ts.get("tests") == "2" and ts.get("failures") == "1"
+    failing = [tc for tc in ts.iter("testcase") if tc.find("failure") is not None]
+    assert len(failing) == 1 and "spheres_checker" in failing[0].get("classname")
+    assert "psnr" in failing[0].find("failure").get("message")
+    text = md.read_text()
+    assert text.startswith("## rastray gate: FAIL")
+    first = next(line for line in text.splitlines() if line.startswith("| **"))
+    assert "spheres_checker" in first and "fail" in first  # worst cell first
+    assert "worst pixel" in text and "share over" in text
+    assert summary.read_text().count("## rastray gate") == 2
+    g = pd.read_parquet(d / "gates.parquet")
+    assert len(g) == 2 * len(gates.evaluate(d, gates.load_thresholds()))  # appended, not replaced
+    assert set(g["status"]) >= {"pass", "fail"} and g["thresholds_sha"].nunique() == 1
+    # unusable input
+    assert _rastray("gate", str(tmp_path / "nope")) == 3
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[rules.psnr]\nmetric = 'psnr'\nfail_belw = 3\n")
+    assert _rastray("gate", str(d), "--thresholds", str(bad)) == 3
+    bad.write_text("[rules.psnr\n")
+    assert _rastray("gate", str(d), "--thresholds", str(bad)) == 3
+
+
+def test_warn_tier_exits_1(runs, tmp_path):
+    th = tmp_path / "t.toml"
+    th.write_text("version = 1\n[rules.psnr]\nmetric = 'psnr'\nfail_below = 10\nwarn_below = 1000\n")
+    assert _rastray("gate", str(runs[0]), "--thresholds", str(th), "--no-append") == 1
+    vs = gates.evaluate(runs[0], th)
+    assert {v.status for v in vs} == {"warn"} and all(v.tier == "warn" and v.limit == 1000 for v in vs)
+
+
+def test_overrides_per_scene_renderer_settings(runs, tmp_path):
+    th = tmp_path / "t.toml"
+    th.write_text(textwrap.dedent("""
+        version = 1
+        [rules.psnr]
+        metric = "psnr"
+        fail_below = 1000
+        [[overrides]]
+        match = { scene = "phong_*", impl = "warp_*" }
+        [overrides.rules.psnr]
+        fail_below = 20
+        [[overrides]]
+        match = { suite = "gate_mutation", settings_label = "default" }
+        [overrides.rules.shadow_psnr]
+        metric = "psnr"
+        region = "shadow"
+        fail_below = 20
+        [[overrides]]
+        match = { impl = "someone_else" }
+        [overrides.rules.psnr]
+        enabled = false
+    """))
+    vs = gates.evaluate(runs[0], th)
+    by = {(v.scene, v.rule): v for v in vs}
+    assert by[("spheres_checker", "psnr")].status == "fail"
+    assert by[("phong_spheres", "psnr")].status == "pass" and by[("phong_spheres", "psnr")].limit == 20
+    sh = by[("spheres_checker", "shadow_psnr")]
+    assert sh.metric == "psnr@shadow" and sh.status == "pass"
+
+
+def test_region_rule_computed_from_frames_matches_column(runs):
+    """A metric@region the run did not store is computed from the frames; where the run did store
+    it, both ways agree."""
+    run = gates._RunData(runs[0])
+    row = next(r for r in run.rows() if r["scene"] == "spheres_checker")
+    d = runs[0] / "x"
+    # perturb nothing: compare the stored rmse@shadow with the frame-computed one
+    stored = row["rmse@shadow"]
+    row2 = {k: v for k, v in row.items() if k != "rmse@shadow"}
+    v, col, msg = gates._metric_value(run, row2, "rmse", "shadow")
+    assert col == "rmse@shadow" and msg == "computed from frames"
+    assert v == pytest.approx(stored, rel=1e-6, abs=1e-9)
+    v, _, msg = gates._metric_value(run, row, "flip_hdr", "~boundary&~background")
+    assert np.isfinite(v) and v >= 0 and msg == "computed from frames"
+    assert not d.exists()
+
+
+def test_update_baseline_rewrites_only_failing_and_new(runs, tmp_path, capsys):
+    base = _copy(runs[0], tmp_path / "base")
+    cur = _copy(runs[0], tmp_path / "cur")
+    # one cell regresses (2x slower) ...
+    slow_id = _cell(cur, "phong_spheres")["cell_id"]
+    def slow_one(df):
+        sel = df["cell_id"] == slow_id
+        for c in ("render_s", "render_iqr_s", "render_min_s", "render_max_s"):
+            df.loc[sel, c] = df.loc[sel, c] * 2.0
+        return df
+    _edit_results(cur, slow_one)
+    # ... and the baseline lacks the other one (a new entry)
+    new_id = _cell(cur, "spheres_checker")["cell_id"]
+    _edit_results(base, lambda df: df[df["cell_id"] != new_id].reset_index(drop=True))
+    before = pd.read_parquet(base / "results.parquet")
+    code = _rastray("gate", str(cur), "--baseline", str(base), "--update-baseline", "--no-append")
+    out = capsys.readouterr().out
+    assert code == 2
+    assert f"baseline updated: {slow_id}" in out and f"baseline added: {new_id}" in out
+    after = pd.read_parquet(base / "results.parquet").set_index("cell_id")
+    assert set(after.index) == {slow_id, new_id}
+    assert after.loc[slow_id, "render_s"] == pytest.approx(2 * before.set_index("cell_id").loc[slow_id, "render_s"])
+    # now the regressed run passes against the updated baseline, and nothing more is rewritten
+    assert _rastray("gate", str(cur), "--baseline", str(base), "--update-baseline", "--no-append") == 0
+    out = capsys.readouterr().out
+    assert "0 updated, 0 added" in out
+
+
+def test_error_and_unsupported_cells(tmp_path):
+    """Rows that did not render: error/timeout fail the gate, unsupported is skipped."""
+    d = tmp_path / "run"
+    d.mkdir()
+    pd.DataFrame([
+        {"cell_id": "a--x--1", "scene": "a", "impl": "x", "settings_label": "default", "status": "error",
+         "error": "boom"},
+        {"cell_id": "b--x--1", "scene": "b", "impl": "x", "settings_label": "default", "status": "unsupported",
+         "error": "mirror"},
+    ]).to_parquet(d / "results.parquet")
+    vs = gates.evaluate(d, gates.load_thresholds())
+    assert [(v.cell_id, v.status) for v in vs] == [("a--x--1", "error"), ("b--x--1", "skipped")]
+    assert gates.exit_code(vs) == gates.EXIT_FAIL
+    xml = gates.write_junit(vs, None)
+    assert "<error" in xml and "<skipped" in xml
+
+
+def test_thresholds_validation_names_the_problem(tmp_path):
+    p = tmp_path / "t.toml"
+    cases = {
+        "[rules.a]\nkind = 'pixle'\n": "kind 'pixle'",
+        "[rules.a]\nmetric = 'psnr'\n": "needs a limit",
+        "[rules.a]\nmetric = 'psnr'\nfail_below = 'x'\n": "finite number",
+        "[rules.a]\nkind = 'pixel'\nregion = 'shadows'\nfail_percent = 1\n": "'shadows' is not one of",
+        "[[overrides]]\nmatch = { renderer = 'x' }\n": "unknown key(s) ['renderer']",
+        "version = 2\n": "unsupported thresholds version",
+        "[rule.a]\n": "unknown top-level key(s) ['rule']",
+    }
+    for body, want in cases.items():
+        p.write_text(body)
+        with pytest.raises(gates.GateError, match=None) as e:
+            gates.load_thresholds(p)
+        assert want in str(e.value), (body, str(e.value))
+    # extends: the CI example starts from the defaults and adds its own rules
+    ci = gates.load_thresholds(Path(gates.__file__).parent / "thresholds" / "ci-example.toml")
+    assert {"psnr", "pixels", "speed_budget"} <= set(ci.rules) and ci.rules["psnr"]["fail_below"] == 30.0
+    assert ci.rules["psnr"]["warn_below"] == 34.0  # inherited
+
+
+def test_tiers_closed_form():
+    r = {"fail_below": 10.0, "warn_below": 20.0}
+    assert gates._tiered(5.0, r) == ("fail", 10.0, "fail")
+    assert gates._tiered(15.0, r) == ("warn", 20.0, "warn")
+    assert gates._tiered(25.0, r) == ("pass", 20.0, "warn")
+    assert gates._tiered(float("nan"), r)[0] == "skipped"
+    assert gates._tiered(0.2, {"fail_above": 0.1})[0] == "fail"
+    assert gates.region_mask("~boundary&~mirror", {"boundary": np.array([[True, False]]),
+                                                   "mirror": np.array([[False, True]])}, (1, 2)).tolist() == [[False, False]]
