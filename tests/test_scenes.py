@@ -8,7 +8,6 @@ from __future__ import annotations
 import inspect
 import json
 import math
-import os
 import textwrap
 from pathlib import Path
 
@@ -732,3 +731,18 @@ def test_unknown_suite_name():
     with pytest.raises(SceneError) as e:
         load_suite("no_such_suite")
     assert "no_such_suite" in str(e.value) and "smoke" in str(e.value)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_FEATURES))
+def test_brute_force_agrees_with_mitsuba_visibility(mitsuba_env, name):
+    """Cross-check of the scenes (as Mitsuba builds them) and of this file's ray caster: the
+    shape hit by each primary ray agrees with Mitsuba's ray_intersect."""
+    from impls.mitsuba_reference.reference import render_reference
+
+    sc = built(name, 24)
+    pid = render_reference(sc, "visibility").frame.prim_id.reshape(-1)
+    offs = np.array(sc.prim_offsets + (sc.num_prims,))
+    shape_of = np.where(pid >= 0, np.searchsorted(offs, pid, side="right") - 1, -1)
+    _, closest = cast(sc)
+    assert np.mean(closest >= 0) > 0.15
+    assert np.count_nonzero(shape_of != closest) <= 1  # at most one pixel on a silhouette edge
