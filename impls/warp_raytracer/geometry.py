@@ -2,8 +2,8 @@
 acceleration structure for the chosen knobs, and the scene-level ``closest`` / ``occluded``
 queries (triangles through the chosen accel + intersector, spheres brute force: few of them).
 
-Accel modes (``accel_mode``): "mesh" = wp.Mesh (its BVH and its watertight Woop test, float32
-only), "bvh" = our BVH (bvh.py), "none" = brute force over every triangle.
+Accel modes (``accel_mode``): "mesh" = wp.Mesh (its BVH and its Woop test, float32 watertight
+only: settings accel="wp_mesh"), "bvh" = our BVH (bvh.py), "none" = brute force.
 """
 import functools
 import time
@@ -20,7 +20,7 @@ from .intersect import sphere_test
 def accel_mode(T: Types, intersector: str, accel: str) -> str:
     if accel == "none":
         return "none"
-    if intersector == "watertight" and T.name == "float32":
+    if accel == "wp_mesh" and intersector == "watertight" and T.name == "float32":
         return "mesh"
     return "bvh"
 

@@ -21,8 +21,12 @@ class RaytracerSettings(Settings):
     intersector  str    "watertight"  "watertight" (Woop et al. 2013: no ray leaks through shared
                                       edges/vertices) or "moller_trumbore" (Cramer's rule on
                                       [D, B-A, C-A]: a little cheaper, can leak on edges)
-    accel        str    "bvh"         "bvh" (wp.Mesh for watertight float32, else our own median
-                                      BVH) or "none" (brute force: validation and tiny scenes)
+    accel        str    "bvh"         "bvh": our median BVH (conservative slab test: with the
+                                      watertight test no ray leaks); "wp_mesh": Warp's wp.Mesh
+                                      (SAH BVH + its Woop test; float32 watertight only, other
+                                      combinations use "bvh"; its slab test is not conservative,
+                                      so rays through shared vertices can leak, and it builds
+                                      ~10x faster); "none": brute force (validation, tiny scenes)
     precision    str    "float32"     "float64" computes rays, hits and shading in double: stays
                                       accurate far from the origin, at about 2x the time
     ray_offset   str    "scale_aware" how shadow/reflection rays leave a surface: "epsilon" moves
@@ -35,7 +39,7 @@ class RaytracerSettings(Settings):
 
     max_depth: int = 8
     intersector: str = choice("watertight", {"watertight", "moller_trumbore"})
-    accel: str = choice("bvh", {"bvh", "none"})
+    accel: str = choice("bvh", {"bvh", "wp_mesh", "none"})
     precision: str = choice("float32", {"float32", "float64"})
     ray_offset: str = choice("scale_aware", {"epsilon", "scale_aware"})
     ray_epsilon: float = 1e-4
