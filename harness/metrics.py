@@ -174,21 +174,23 @@ def _flip_validate(a: np.ndarray, b: np.ndarray, mode: str) -> None:
         raise ValueError(f"flip: expected (H, W, 3) images, got {a.shape}")
 
 
-def flip(image_true: np.ndarray, image_test: np.ndarray, *, mode: str = "ldr", ppd: float = 67.0,
+def flip(image_true: np.ndarray, image_test: np.ndarray, *, mode: str = "ldr", ppd: float | None = None,
          full: bool = False):
     """NVIDIA FLIP mean error (0 = identical, 1 = maximal) between linear radiance images.
 
     'ldr' tone-maps both with :func:`_srgb` (the report's operator) and runs LDR-FLIP on sRGB;
     'hdr' runs HDR-FLIP on linear radiance (negative and non-finite values are clamped first).
     flip-evaluator calls ``sys.exit`` on input it dislikes, so everything is validated here: an
-    all-black reference has no HDR exposure range and yields nan. With ``full`` returns
+    all-black reference has no HDR exposure range and yields nan. ``ppd`` (pixels per degree)
+    defaults to FLIP's own (67.02: a 0.7 m viewing distance on a 4K 0.7 m wide monitor). With
+    ``full`` returns
     (mean, error map (H, W))."""
     import flip_evaluator
 
     a, b = _check_pair(image_true, image_test, "flip")
     mode = str(mode).lower()
     _flip_validate(a, b, mode)
-    if not (isinstance(ppd, (int, float)) and ppd > 0 and math.isfinite(ppd)):
+    if ppd is not None and not (isinstance(ppd, (int, float)) and ppd > 0 and math.isfinite(ppd)):
         raise ValueError(f"flip: ppd must be a positive number, got {ppd!r}")
     if mode == "ldr":
         ra = np.ascontiguousarray(_srgb(a), dtype=np.float32)
@@ -203,7 +205,7 @@ def flip(image_true: np.ndarray, image_test: np.ndarray, *, mode: str = "ldr", p
             return (nan, np.full(a.shape[:2], nan, np.float32)) if full else nan
     emap, mean, _ = flip_evaluator.evaluate(ra, tb, mode.upper(), inputsRGB=(mode == "ldr"),
                                             applyMagma=False, computeMeanError=True,
-                                            parameters={"ppd": float(ppd)})
+                                            parameters={} if ppd is None else {"ppd": float(ppd)})
     emap = np.asarray(emap, dtype=np.float32).reshape(a.shape[:2])
     return (float(mean), emap) if full else float(mean)
 

@@ -90,7 +90,8 @@ def expand_settings(entry) -> list[dict]:
 
 def scene_spec(ss) -> dict:
     if getattr(ss, "file", None):
-        return {"file": str(ss.file)}
+        # a file scene may carry width/height overrides from the suite
+        return {"file": str(ss.file), "params": dict(ss.params or {})}
     return {"generator": ss.generator, "params": dict(ss.params or {})}
 
 

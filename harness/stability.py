@@ -797,6 +797,8 @@ def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None):
         if c not in df:
             df[c] = np.nan
     df = breaking_points(df)
+    df["series"] = (df["impl"].astype(str) + " " + df["settings_label"].astype(str) + " "
+                    + df["variant"].fillna("").astype(str)).str.strip()
     extra = [c for c in df.columns if c not in COLUMNS]
     return df[COLUMNS + extra]
 

@@ -18,7 +18,13 @@ def _build_scene(spec: dict, cache: dict):
     if key not in cache:
         if "file" in spec:
             from scenes.io import load_scene
-            cache[key] = load_scene(spec["file"])
+            sc = load_scene(spec["file"])
+            over = spec.get("params") or {}
+            if over:
+                cam = sc.camera
+                sc = sc.replace(camera=cam.replace(width=over.get("width", cam.width),
+                                                   height=over.get("height", cam.height)))
+            cache[key] = sc
         else:
             from scenes.generators import make
             cache[key] = make(spec["generator"], **spec.get("params", {}))
