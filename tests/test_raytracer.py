@@ -385,24 +385,29 @@ def _visibility_scene():
                                      Mesh(pos, tri), plane(-0.8)))
 
 
-@pytest.mark.parametrize("accel", ["bvh", "none"])
-@pytest.mark.parametrize("combo", COMBOS)
-def test_visibility_matches_mitsuba_ray_intersect(combo, accel):
+# every intersector x precision through the BVH; brute force and wp.Mesh in float32
+VIS = [dict(c, accel="bvh") for c in COMBOS] + [
+    dict(intersector="watertight", precision="float32", accel="none"),
+    dict(intersector="moller_trumbore", precision="float32", accel="none"),
+    dict(intersector="watertight", precision="float32", accel="wp_mesh")]
+
+
+@pytest.mark.parametrize("combo", VIS, ids=lambda c: "-".join(c.values()))
+def test_visibility_matches_mitsuba_ray_intersect(combo):
     from impls.mitsuba_reference import render_reference
 
     sc = _visibility_scene()
-    if accel == "none" and combo["precision"] == "float64":
-        pytest.skip("brute force over ~1000 triangles: float32 covers the no-accel path")
     ref = render_reference(sc, "visibility").frame
-    f, _, _ = render(sc, accel=accel, **combo)
+    f, _, _ = render(sc, **combo)
     shape = _shape_of(sc, ref.prim_id)
     inner = _interior(shape) & (shape >= 0)
     assert inner.sum() > 1200 and len(np.unique(ref.prim_id[inner])) > 50
     same = f.prim_id == ref.prim_id
     assert same[inner].mean() >= 0.999
     both = (f.prim_id >= 0) & (ref.prim_id >= 0)
-    rel = np.abs(f.depth - ref.depth) / ref.depth
-    assert rel[both & inner].max() <= 1e-5  # differing prim ids (shared edges) included
+    rel = np.abs(f.depth[both & inner] - ref.depth[both & inner]) / ref.depth[both & inner]
+    print(f"{combo}: prim agreement {same[inner].mean():.5f} off boundaries, max depth rel {rel.max():.2e}")
+    assert rel.max() <= 1e-5  # differing prim ids (shared edges) included
     assert np.all(np.isinf(f.depth[f.prim_id < 0]))
     # normals: face normals (meshes), radial (sphere)
     cos = np.sum(f.normal * ref.normal, axis=-1)
@@ -469,6 +474,7 @@ def test_whitted_matches_mitsuba(name, make, kw, spp, max_depth):
     f, _, _ = render(sc, spp=spp, max_depth=max_depth, **kw)
     assert ref.rgb.max() > 0.1 and np.std(ref.rgb) > 0.02  # non-trivial image
     value = psnr(ref.rgb, f.rgb)
+    print(f"whitted {name}: PSNR {value:.1f} dB")
     assert value >= 50, f"{name}: PSNR {value:.1f} dB"
     both = (f.prim_id >= 0) & (ref.prim_id >= 0)
     assert (f.prim_id == ref.prim_id).mean() >= 0.995

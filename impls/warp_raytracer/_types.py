@@ -18,6 +18,8 @@ def init() -> None:
     global _READY
     if not _READY:
         wp.config.quiet = True
+        if hasattr(wp, "LOG_WARNING"):  # Warp >= 1.19 logs every module load at INFO
+            wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
         wp.init()
         _READY = True
 
