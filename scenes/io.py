@@ -221,6 +221,9 @@ def load_scene(path) -> Scene:
     return _Reader(src, p.parent).scene(data, default_name=p.stem)
 
 
+load = load_scene  # short alias (harness.gates calls scenes.io.load)
+
+
 def warnings_for(scene: Scene) -> list[str]:
     """What a scene keeps but a user should know: degenerate (zero-area) triangles per mesh."""
     out = []

@@ -23,17 +23,18 @@ A suite is a TOML file, ``scenes/suites/NAME.toml`` (``load_suite("NAME")``) or 
     grid = { n_spheres = [2, 3] }        # optional: cartesian product, one scene per combination,
                                          # named NAME-n_spheres2 ... (params and grid merged)
     [[scene]]
-    file = "../data/example_scene.toml"  # a scene file (scenes/io.py), relative to this file
-    params = { width = 64 }              # optional: width / height only
-    grid = { resolution = [32, 64] }     # optional: width / height only
+    file = "../data/example_scene.toml"  # a scene file (scenes/io.py), relative to this file,
+                                         # as it is (the harness rebuilds it from the file alone,
+                                         # so params / grid are refused here)
 
     [renderers.warp_raytracer]           # settings dicts to sweep, {} = the renderer's defaults
     sweep = [ {}, { spp = 4 } ]
     grid = { spp = [1, 4], precision = ["float32", "float64"] }   # cartesian product, appended
                                                                   # to sweep (duplicates dropped)
 
-In ``params`` and ``grid``, ``resolution = N`` is short for ``width = N, height = N`` (suffix
-``-resN``), and a relative ``path`` (mesh_file) resolves against the suite file's folder.
+In a generator's ``params`` and ``grid``, ``resolution = N`` is short for ``width = N,
+height = N`` (suffix ``-resN``), and a relative ``path`` (mesh_file) resolves against the suite
+file's folder.
 
 A renderer not listed under [renderers] runs once with default settings: that is the planner's
 rule (this module cannot know the registered renderers; ``Suite.renderers`` lists only the
@@ -255,22 +256,15 @@ class _Reader:
             else:
                 rel = Path(self.text(e["file"], f"{field}.file"))
                 path = rel if rel.is_absolute() else self.folder / rel
-                bad = [k for k in merged if k not in ("width", "height")]
-                if bad:
-                    raise self.err(f"{field}.params.{bad[0]}", "a scene file takes only width "
-                                                               "and height overrides")
+                for k in ("params", "grid"):
+                    if k in e:
+                        raise self.err(f"{field}.{k}", "a scene file is used as it is (the "
+                                                       "harness rebuilds it from the file alone)")
                 try:
                     scene = load_scene(path)
                 except SceneError as exc:
                     raise self.err(f"{field}.file", f"{exc}") from exc
-                if merged:
-                    cam = scene.camera
-                    try:
-                        scene = scene.replace(camera=cam.replace(
-                            width=merged.get("width", cam.width), height=merged.get("height", cam.height)))
-                    except SceneError as exc:
-                        raise self.err(f"{field}.params", f"{exc}") from exc
-                gen, file, full = None, str(path.resolve()), dict(merged)
+                gen, file, full = None, str(path.resolve()), {}
             name = base or scene.name
             if combo:
                 name = "-".join([name] + [_suffix(k, v) for k, v in combo.items()])

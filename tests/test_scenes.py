@@ -668,7 +668,6 @@ def test_suite_grids_and_sweeps(tmp_path):
         grid = { resolution = [8, 12] }
         [[scene]]
         file = "example_scene.toml"
-        params = { resolution = 20 }
         [renderers.warp_raytracer]
         sweep = [ {}, { spp = 4 } ]
         grid = { spp = [1, 4], precision = ["float32", "float64"] }
@@ -684,7 +683,9 @@ def test_suite_grids_and_sweeps(tmp_path):
     assert len(s.scenes[3].scene.spheres) == 3 and s.scenes[3].params["seed"] == 1
     assert len({x.scene.key for x in s.scenes}) == 7
     assert s.scenes[5].scene.camera.width == s.scenes[5].scene.camera.height == 12
-    assert s.scenes[6].scene.camera.width == 20 and s.scenes[6].params == {"width": 20, "height": 20}
+    assert s.scenes[6].params == {} and s.scenes[6].generator is None
+    assert s.scenes[6].file == str((tmp_path / "example_scene.toml").resolve())
+    assert s.scenes[6].scene.key == io.load_scene(s.scenes[6].file).key  # what the harness rebuilds
     rt = s.renderers["warp_raytracer"]
     assert rt == ({}, {"spp": 4}, {"spp": 1, "precision": "float32"}, {"spp": 1, "precision": "float64"},
                   {"spp": 4, "precision": "float32"}, {"spp": 4, "precision": "float64"})
@@ -702,7 +703,7 @@ BAD_SUITES = {
     "param": ('[[scene]]\ngenerator = "box_room"\nparams = { colour = 1 }\n', "scene[0].params"),
     "grid": ('[[scene]]\ngenerator = "box_room"\ngrid = { width = 8 }\n', "scene[0].grid.width"),
     "file": ('[[scene]]\nfile = "nope.toml"\n', "scene[0].file"),
-    "file_param": ('[[scene]]\nfile = "nope.toml"\nparams = { seed = 1 }\n', "scene[0].params.seed"),
+    "file_param": ('[[scene]]\nfile = "nope.toml"\nparams = { width = 8 }\n', "scene[0].params"),
     "duplicate": ('[[scene]]\ngenerator = "box_room"\n[[scene]]\ngenerator = "box_room"\n', "scene"),
     "timing_key": ('[timing]\nwarm = 1\n[[scene]]\ngenerator = "box_room"\n', "timing.warm"),
     "timing_value": ('[timing]\nrepeats = "5"\n[[scene]]\ngenerator = "box_room"\n', "timing.repeats"),
@@ -746,3 +747,13 @@ def test_brute_force_agrees_with_mitsuba_visibility(mitsuba_env, name):
     _, closest = cast(sc)
     assert np.mean(closest >= 0) > 0.15
     assert np.count_nonzero(shape_of != closest) <= 1  # at most one pixel on a silhouette edge
+
+
+@pytest.mark.parametrize("suite", ["smoke", "standard"])
+def test_suite_scenes_rebuild_from_their_spec(suite):
+    """The harness stores (generator, params) or file and rebuilds the scene in a worker: the
+    rebuilt scene must have the same key."""
+    for x in load_suite(suite).scenes:
+        again = (generators.make(x.generator, **json.loads(json.dumps(x.params))) if x.generator
+                 else io.load_scene(x.file))
+        assert again.key == x.scene.key, x.scene.name
