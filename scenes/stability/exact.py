@@ -48,7 +48,7 @@ def _mt(v0, v1, v2, o, d, tmin, det_eps):
         q = _cross(s, e1)
         v = _dot(dd, q) * inv
         t = _dot(e2, q) * inv
-    ok &= (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > tmin) & np.isfinite(t)
+        ok &= (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > tmin) & np.isfinite(t)
     return ok, t, u, v
 
 

@@ -1,0 +1,278 @@
+"""The stability suite at its small size: the known behaviour of every sweep, plus unit checks of
+the exact answers the sweeps compare against (closed forms, brute force, non-trivial data).
+
+One module-scoped run of every sweep (``harness.stability.run("small")``, ~60 s on 2 cores)
+feeds the behavioural tests; a renderer that is missing makes its rows 'unavailable', and the
+tests that need it fail (they do not skip: the renderers are part of this project)."""
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+import pytest
+
+from harness import stability as S
+from scenes import stability as st
+from scenes.stability import exact
+
+
+# ------------------------------------------------------------------ exact answers (no renderer)
+def test_intersect_closed_form_and_methods_agree():
+    rng = np.random.default_rng(0)
+    P = np.array([[0.3, -0.2, 1.1], [1.7, 0.1, 0.4], [0.2, 1.4, 0.9]])
+    I = np.array([[0, 1, 2]])
+    b = rng.dirichlet([3, 3, 3], 200)                       # interior points (away from edges)
+    tgt = b @ P
+    o = tgt + rng.normal(size=(200, 3)) * 2
+    d = tgt - o
+    t_true = np.ones(200)                                    # tgt = o + 1 * d
+    for m in exact.METHODS:
+        for dt, tol in ((np.float64, 1e-12), (np.float32, 1e-5)):
+            r = exact.intersect(P, I, o, d, method=m, dtype=dt)
+            assert (r["prim"] == 0).all(), (m, dt)
+            np.testing.assert_allclose(r["t"], t_true, rtol=tol)
+            np.testing.assert_allclose(r["u"], b[:, 1], atol=1e3 * tol)
+            np.testing.assert_allclose(r["v"], b[:, 2], atol=1e3 * tol)
+    # rays aimed outside the triangle miss
+    out = P[0] + 1.5 * (P[1] - P[0])
+    r = exact.intersect(P, I, out + [0, 0, 1], np.array([[0, 0, -1.0]]))
+    assert r["prim"][0] == -1 and np.isinf(r["t"][0])
+
+
+def test_perturbed_sphere_closed_star_shaped_and_leak_rays():
+    P, I = st.perturbed_sphere(2, 0.25, seed=1)
+    e = np.sort(np.concatenate([I[:, [0, 1]], I[:, [1, 2]], I[:, [2, 0]]]), axis=1)
+    _, cnt = np.unique(e, axis=0, return_counts=True)
+    assert (cnt == 2).all()                                  # closed, manifold
+    assert abs(st.winding_number(P, I, [0, 0, 0]) - 1) < 1e-9
+    assert abs(st.winding_number(P, I, [3, 0, 0])) < 1e-9
+    d, kind = st.leak_rays(P, I, 50, seed=2)
+    assert (kind == "edge").sum() == len(cnt) and (kind == "vertex").sum() == len(P)
+    # every ray from the centre crosses the star-shaped surface exactly once (float64 exact)
+    r = exact.intersect(P, I, np.zeros(3), d[kind == "random"])
+    assert (r["hits"] == 1).all()
+    # rays aimed exactly at a vertex really pass through it
+    t = np.linalg.norm(P, axis=1)
+    np.testing.assert_allclose(d[kind == "vertex"] * t[:, None], P, atol=1e-12)
+
+
+def test_offset_origin_moves_by_ulps():
+    p = np.array([[1e4, -3.0, 1e-3]], np.float32)
+    n = np.array([[0.0, 0.0, 1.0]])
+    q = S.offset_origin(p, n, "scale_aware", np.float32)
+    assert q[0, 0] == p[0, 0] and q[0, 1] == p[0, 1] and q[0, 2] > p[0, 2]
+    q = S.offset_origin(np.array([[1e4, 0, 5.0]], np.float32), np.array([[1.0, 0, 0]]),
+                        "scale_aware", np.float32)
+    steps = (q[0, 0].view(np.int32) - np.float32(1e4).view(np.int32))
+    assert steps == 256                                      # int_scale ulps along the normal
+    e = S.offset_origin(np.zeros((1, 3)), n, "epsilon", np.float64)
+    assert e[0, 2] == pytest.approx(S.RAY_EPSILON)
+
+
+def test_coverage_truth_non_trivial_on_snapped_grid():
+    clip, idx, ndc = st.shared_edge_quads(0.0, 4, 48, 48, None, seed=7, snap=True)
+    inside, amb = st.generators.coverage_truth(ndc, idx, 48, 48)
+    assert inside.sum() > 500 and amb.sum() > 20
+    # pixel centres exactly on an interior edge exist (the fill rule is exercised)
+    sx = (ndc[:, 0] + 1) * 24
+    assert np.allclose(sx - np.floor(sx), 0.5)
+
+
+def test_predicted_affine_error_closed_form():
+    # r = 4: e(s) = s - s / (4 - 3 s) peaks at s = 2/3 with 1/3
+    assert st.affine_uv_error(4.0) == pytest.approx(1 / 3)
+    s = np.linspace(0, 1, 100001)
+    for r in (2.0, 10.0, 100.0):
+        e = s - s / (r * (1 - s) + s)
+        assert e.max() == pytest.approx(st.affine_uv_error(r), rel=1e-6)
+
+
+def test_breaking_points_first_broken_along_sweep_order():
+    import pandas as pd
+
+    rows = [S._row("x", "a", "l", "p", v, "m", e, 0.1) for v, e in
+            ((1e4, 0.0), (1e-4, 0.5), (1e2, 0.0), (1e-6, 0.9))]
+    rows += [S._row("x", "b", "l", "p", v, "m", 0.0, 0.1) for v in (1.0, 2.0)]
+    df = S.breaking_points(pd.DataFrame(rows).assign(variant=""))
+    a = df[df.impl == "a"]
+    assert (a["breaking_point"] == 1e-4).all()               # first in order, not the smallest
+    assert df[df.impl == "b"]["breaking_point"].isna().all()
+    assert S._row("x", "a", "l", "p", 1, "m", float("nan"), 0.1)["broken"]
+
+
+# ------------------------------------------------------------------ the suite at small size
+@pytest.fixture(scope="module")
+def df():
+    d = S.run("small")
+    assert len(d) > 500
+    errors = d[d.status == "error"]
+    assert errors.empty, errors[["sweep", "impl", "settings_label", "message"]].to_string()
+    return d
+
+
+def _series(df, sweep, impl, label, variant=""):
+    g = df[(df.sweep == sweep) & (df.impl == impl) & (df.settings_label == label)
+           & (df.variant == variant)]
+    assert len(g), f"no rows for {sweep} {impl} {label} {variant}"
+    bad = g[g.status != "ok"]
+    assert bad.empty, bad[["status", "message"]].iloc[0].to_dict()
+    return g
+
+
+def test_no_renderer_unavailable(df):
+    bad = df[df.status.isin(["unavailable", "unsupported"])]
+    assert bad.empty, bad[["sweep", "impl", "settings_label", "message"]].drop_duplicates().to_string()
+
+
+@pytest.mark.parametrize("impl", ["warp_raytracer", "numpy_emulation"])
+@pytest.mark.parametrize("sweep", ["leak_translate", "leak_scale"])
+def test_watertight_never_leaks_and_mt_is_reported(df, sweep, impl):
+    for p in S.PRECISIONS:
+        g = _series(df, sweep, impl, f"intersector=watertight,precision={p}")
+        assert (g.leaks == 0).all(), g[["param_value", "leaks"]]
+        assert np.isnan(g.breaking_point).all()
+        # non-trivial: edge and vertex rays are there, and many hit two triangles at once
+        assert (g.rays > 900).all() and (g.double_hits > 0).all()
+        assert (abs(g.winding_number - 1) < 1e-6).all()      # the rounded mesh still encloses
+        mt = _series(df, sweep, impl, f"intersector=moller_trumbore,precision={p}")
+        assert len(mt) == len(g) and (mt.leaks >= 0).all()   # reported, whatever it is
+
+
+def test_far_float64_holds_where_float32_breaks(df):
+    f32 = _series(df, "far", "warp_raytracer", "precision=float32")
+    f64 = _series(df, "far", "warp_raytracer", "precision=float64")
+    rel = _series(df, "far", "warp_raytracer", "precision=float32,coords=camera_relative")
+    bp = f32.breaking_point.iloc[0]
+    assert np.isfinite(bp) and bp >= 1e4                     # float32 spacing ~1 px there
+    assert np.isnan(f64.breaking_point).all() and (f64.error_value < 0.1).all()
+    assert np.isnan(rel.breaking_point).all()
+    # the untranslated point is exact, and the data is non-trivial
+    assert f32[f32.param_value == 1.0].error_value.iloc[0] < 0.1
+    assert (f32.silhouette_pixels > 50).all()
+
+
+@pytest.mark.parametrize("fmt", ["unorm24", "float32", "reversed_float32"])
+def test_zfight_onset_matches_predicted_resolution(df, fmt):
+    for z in (1.0, 100.0, 1e4):
+        g = _series(df, "zfight", "warp_rasterizer", f"depth_format={fmt}", f"z={z:g}")
+        bp = g.breaking_point.iloc[0]
+        assert 0.5 <= bp <= 2.0, (fmt, z, g[["param_value", "error_value"]].to_string())
+        assert g[g.param_value >= 4].error_value.max() == 0   # clearly resolvable gaps are clean
+        assert g[g.param_value == 0.25].error_value.iloc[0] > 0.5
+
+
+def test_affine_error_matches_formula(df):
+    aff = _series(df, "affine", "warp_rasterizer", "interpolation=affine")
+    big = aff[aff.param_value >= 2]
+    assert len(big) >= 3
+    ratio = big.error_value / big.predicted_affine
+    assert (abs(ratio - 1) < 0.10).all(), big[["param_value", "error_value", "predicted_affine"]]
+    assert aff[aff.param_value == 1].error_value.iloc[0] < 1e-3
+    persp = _series(df, "affine", "warp_rasterizer", "interpolation=perspective")
+    assert (persp.error_value < 1e-4).all() and (persp.pixels > 1000).all()
+    rt = _series(df, "affine", "warp_raytracer", "default")
+    assert (rt.error_value < 1e-4).all()
+
+
+def test_degenerate_input_never_reaches_an_image(df):
+    g = df[df.sweep == "degenerate"]
+    assert len(g) > 20
+    assert (g.status == "ok").all(), g[g.status != "ok"][["impl", "case", "message"]]
+    assert (g.error_value == 0).all(), g[g.error_value != 0][["impl", "case", "outcome"]]
+    refused = g[g.expected == "refuse"]
+    assert (refused.outcome == "refused").all() and len(refused) >= 4 * 3
+    assert refused.message.str.contains(r"SceneError: \[").all()   # names the field at fault
+    rendered = g[g.expected == "render"]
+    assert (rendered.outcome.isin(["rendered", "traced"])).all()
+
+
+def test_grazing_float64_exact_float32_breaks(df):
+    for impl in ("warp_raytracer", "numpy_emulation"):
+        for i in S.INTERSECTORS:
+            g64 = _series(df, "grazing", impl, f"intersector={i},precision=float64")
+            assert (g64.error_value == 0).all() and (g64.false_hits == 0).all()
+            assert (g64.design_mismatch_f64 == 0).all()
+            g32 = _series(df, "grazing", impl, f"intersector={i},precision=float32")
+            assert 1e-7 <= g32.breaking_point.iloc[0] <= 1e-3
+            assert g32[g32.param_value >= 1e-2].error_value.max() == 0
+
+
+def test_tiny_and_needle_triangles(df):
+    for sweep in ("tiny_triangles", "needle_triangles"):
+        g = _series(df, sweep, "warp_raytracer", "intersector=watertight,precision=float64")
+        assert (g.error_value == 0).all()
+        g = _series(df, sweep, "warp_raytracer", "intersector=watertight,precision=float32")
+        assert g.iloc[0].error_value == 0 and np.isfinite(g.breaking_point.iloc[0])
+    # an absolute determinant epsilon (the numpy emulation's classic 1e-8) drops small triangles
+    mt = _series(df, "tiny_triangles", "numpy_emulation",
+                 "intersector=moller_trumbore,precision=float64")
+    assert mt.breaking_point.iloc[0] >= 1e-5
+
+
+def test_self_intersection_offsets(df):
+    for impl in ("warp_raytracer", "numpy_emulation"):
+        for i in S.INTERSECTORS:
+            for p in S.PRECISIONS:
+                base = f"intersector={i},precision={p}"
+                sa = _series(df, "self_intersection", impl, base + ",ray_offset=scale_aware")
+                assert (sa.rehits == 0).all() and np.isnan(sa.breaking_point).all()
+                none = _series(df, "self_intersection", impl, base + ",ray_offset=none")
+                assert none.error_value.max() > 0.2          # about half re-hit without offset
+        eps = _series(df, "self_intersection", impl,
+                      "intersector=watertight,precision=float32,ray_offset=epsilon")
+        assert eps.breaking_point.iloc[0] == 1e4             # 1e-4 < one float32 ulp of 1e4
+
+
+def test_shadow_offsets(df):
+    sa = _series(df, "acne_scale", "warp_raytracer", "ray_offset=scale_aware")
+    assert np.isnan(sa.breaking_point).all() and (sa.lit_pixels > 500).all()
+    eps = _series(df, "acne_scale", "warp_raytracer", "ray_offset=epsilon")
+    assert eps.breaking_point.iloc[0] >= 1e2                 # acne once 1e-4 < ulp(scene)
+    pp = _series(df, "peterpan_scale", "warp_raytracer", "ray_offset=epsilon")
+    assert pp[pp.param_value == 1e-4].error_value.iloc[0] > 0.5   # the offset spans the box
+    assert (pp.shadow_pixels > 50).all()
+
+
+def test_fill_rule_and_near_plane(df):
+    for variant in ("w=1", "w=[0.1,4]", "snapped,w=1", "snapped,w=[0.1,4]"):
+        g = _series(df, "fill_rule", "warp_rasterizer", "default", variant)
+        assert (g.error_value == 0).all() and (g.covered_pixels > 300).all()
+    clip = _series(df, "near_plane", "warp_rasterizer", "clipping=near")
+    assert np.isnan(clip.breaking_point).all() and (clip.nan_values == 0).all()
+    assert (clip.expected_pixels > 20).all() and clip.expected_pixels.max() > 500
+    rt = _series(df, "near_plane", "warp_raytracer", "default")
+    assert np.isnan(rt.breaking_point).all()
+    none = _series(df, "near_plane", "warp_rasterizer", "clipping=none")
+    assert none.error_value.max() > 0.01                     # without clipping, w <= 0 breaks
+    assert none.breaking_point.iloc[0] < 0.05                # ... only once w passes the near plane
+
+
+def test_cli_writes_parquet_and_csv_atomically(tmp_path):
+    import pandas as pd
+
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers()
+    S.add_cli(sub)
+    out = tmp_path / "run"
+    args = ap.parse_args(["stability", "--out", str(out), "--size", "small", "--sweep", "grazing",
+                          "--impl", "numpy_emulation", "--quiet"])
+    assert args.func(args) == 0
+    t = pd.read_parquet(out / "stability.parquet")
+    c = pd.read_csv(out / "stability.csv")
+    assert len(t) == len(c) == 4 * len(st.load_suite("small")["grazing"]["values"])
+    assert set(S.COLUMNS) <= set(t.columns)
+    assert t.groupby("series").breaking_point.nunique(dropna=False).max() == 1
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+    with pytest.raises(SystemExit):
+        ap.parse_args(["stability", "--out", str(out), "--sweep", "nonsense"])
+
+
+def test_suite_sizes_are_declared():
+    small, full = st.load_suite("small"), st.load_suite("full")
+    assert set(small) == set(full) == set(S.SWEEPS)
+    for name in S.SWEEPS:
+        assert "threshold" in small[name] and small[name]["description"]
+        assert len(full[name]["values"]) >= len(small[name]["values"])
+    assert math.isclose(st.depth_resolution("unorm24", 10, 0.1, 1e9), 2 ** -24 * 100 / 0.1,
+                        rel_tol=1e-6)
