@@ -400,3 +400,51 @@ def test_tiers_closed_form():
     assert gates._tiered(0.2, {"fail_above": 0.1})[0] == "fail"
     assert gates.region_mask("~boundary&~mirror", {"boundary": np.array([[True, False]]),
                                                    "mirror": np.array([[False, True]])}, (1, 2)).tolist() == [[False, False]]
+
+
+# ------------------------------------------------------------------ the pytest plugin
+def _pytest(args, cwd):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", *args],
+                          cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+def test_pytest_plugin_one_test_per_cell_with_gate_numbers(runs, tmp_path):
+    """`pytest --rastray-run DIR` (entry point plugin): one test per cell, failures show the
+    gate's numbers, warnings and verdicts reach --junitxml."""
+    bad = _copy(runs[0], tmp_path / "bad")
+    _edit_frame(bad, "spheres_checker", gamma)
+    junit = tmp_path / "p.xml"
+    r = _pytest(["--rastray-run", str(bad), "--rastray-only", f"--junitxml={junit}"], tmp_path)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "1 failed, 1 passed" in r.stdout
+    assert "rastray gate: cell spheres_checker" in r.stdout and "FAIL psnr: psnr@all = 14.8" in r.stdout
+    assert "limit 28, fail" in r.stdout
+    cases = ET.parse(junit).getroot().find("testsuite").findall("testcase")
+    assert len(cases) == 2 and any(c.find("properties") is not None for c in cases)
+    r = _pytest(["--rastray-run", str(runs[0]), "--rastray-only"], tmp_path)
+    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout + r.stderr
+    # without its options the plugin does nothing
+    (tmp_path / "test_x.py").write_text("def test_x():\n    pass\n")
+    r = _pytest([str(tmp_path / "test_x.py")], tmp_path)
+    assert r.returncode == 0 and "1 passed" in r.stdout
+
+
+def test_pytest_plugin_runs_a_suite(tmp_path):
+    """`pytest --rastray-suite FILE`: collection plans the cells (no rendering), the first item
+    runs the suite once, each cell is one test."""
+    suite = tmp_path / "s.toml"
+    suite.write_text(SUITE.replace("phong_spheres", "vertex_color_triangle").replace("64", "32"))
+    r = _pytest(["--rastray-suite", str(suite), "--rastray-impl", "warp_raytracer", "--rastray-only",
+                 "--collect-only"], tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "rastray[s.toml]::spheres_checker::warp_raytracer[default]" in r.stdout
+    assert "rastray[s.toml]::vertex_color_triangle::warp_raytracer[default]" in r.stdout
+    assert not (tmp_path / "out").exists()
+    out = tmp_path / "out"
+    r = _pytest(["--rastray-suite", str(suite), "--rastray-impl", "warp_raytracer", "--rastray-only",
+                 "--rastray-out", str(out), "-rA"], tmp_path)
+    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout + r.stderr
+    assert (out / "gates.parquet").exists() and (out / "gate" / "summary.md").exists()
