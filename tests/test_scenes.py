@@ -638,7 +638,7 @@ def test_standard_suite():
     ico = sorted(x.params["n_triangles"] for x in s.scenes
                  if x.generator == "procedural_mesh" and x.params["kind"] == "icosphere")
     assert ico == [1000, 10000, 100000]
-    res = sorted(x.scene.camera.width for x in s.scenes if x.generator == "spheres_checker")
+    res = sorted(x.scene.camera.width for x in s.scenes if x.generator == "box_room")
     assert res == [128, 256, 512]
     rt, ra = s.renderers["warp_raytracer"], s.renderers["warp_rasterizer"]
     assert {} in rt and {"spp": 4} in rt and {"precision": "float64"} in rt
