@@ -33,7 +33,8 @@ class DirectionalLight:
         n = np.linalg.norm(d)
         if n == 0:
             raise SceneError("direction must be non-zero", field="light.direction")
-        object.__setattr__(self, "direction", tuple(float(x) for x in d / n))
+        # an exactly unit vector is kept bit for bit (re-normalising can change the last bit)
+        object.__setattr__(self, "direction", tuple(float(x) for x in (d if n == 1.0 else d / n)))
         object.__setattr__(self, "irradiance", vec3(self.irradiance, field="light.irradiance"))
         if min(self.irradiance) < 0:
             raise SceneError("irradiance must be non-negative", field="light.irradiance")
