@@ -1,8 +1,9 @@
 """Our own BVH (for Moller-Trumbore and float64, where wp.Mesh does not apply) and brute force.
 
 Build: on the host in numpy, level by level (no per-triangle Python loop): every node of a level
-sorts its triangles by centroid along its longest centroid axis (one ``lexsort`` for the whole
-level) and splits at the object median. Balanced by construction, so the depth is
+sorts its triangles by centroid along its longest centroid axis (one ``argsort`` for the whole
+level, keyed by node + normalised coordinate) and splits at the object median; boxes are then
+reduced bottom-up. Balanced by construction, so the depth is
 ceil(log2(n / LEAF)) (18 for 1e6 triangles) and a fixed 32-entry traversal stack suffices.
 
 Flattened nodes: ``lo``/``hi`` boxes (in the kernel's precision, computed from the vertices as
@@ -41,13 +42,6 @@ class HostBVH:
         return len(self.n)
 
 
-def _seg_reduce(ufunc, values: np.ndarray, s: np.ndarray, e: np.ndarray, fill: float) -> np.ndarray:
-    """ufunc-reduce of values[s_i:e_i] for each segment (segments non-empty, increasing)."""
-    pad = np.vstack([values, np.full((1, values.shape[1]), fill)])
-    idx = np.stack([s, e], axis=1).ravel()
-    return ufunc.reduceat(pad, idx, axis=0)[::2]
-
-
 def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF) -> HostBVH:
     """BVH over triangles ``triangles`` (T, 3) of ``positions`` (V, 3) (already in the kernel's
     dtype: the boxes are computed from exactly those values)."""
@@ -59,17 +53,14 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF) -
     cent = 0.5 * (tlo + thi)
     ntri = len(tri)
     perm = np.arange(ntri, dtype=np.int64)
+    pc = cent.astype(np.float32)  # cent[perm]; float32 is plenty to order centroids
 
-    lo_l, hi_l, a_l, b_l, n_l = [], [], [], [], []
+    a_l, b_l, n_l, levels = [], [], [], []
     s = np.array([0], dtype=np.int64)
     e = np.array([ntri], dtype=np.int64)
     base = 0
-    depth = 0
     while len(s):
-        depth += 1
         cnt = e - s
-        lo_l.append(_seg_reduce(np.minimum, tlo[perm], s, e, np.inf))
-        hi_l.append(_seg_reduce(np.maximum, thi[perm], s, e, -np.inf))
         split = cnt > leaf_size
         k = int(split.sum())
         nxt = base + len(s)
@@ -81,27 +72,54 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF) -
         a_l.append(a)
         b_l.append(b)
         n_l.append(np.where(split, 0, cnt))
+        levels.append((base, split))
         if k == 0:
             break
+        # sort each splitting node's triangles along its longest centroid axis: one argsort for
+        # the whole level on the key "segment + normalised coordinate"
         ss, ee = s[split], e[split]
         sc = ee - ss
-        clo = _seg_reduce(np.minimum, cent[perm], ss, ee, np.inf)
-        chi = _seg_reduce(np.maximum, cent[perm], ss, ee, -np.inf)
-        axis = np.argmax(chi - clo, axis=1)
         seg = np.repeat(np.arange(k), sc)
-        first = np.repeat(np.cumsum(sc) - sc, sc)
-        slot = np.repeat(ss, sc) + (np.arange(len(seg)) - first)
+        if int(sc.sum()) == ntri:  # no leaf yet: the splitting segments tile the whole array
+            slot = slice(None)
+        else:
+            first = np.repeat(np.cumsum(sc) - sc, sc)
+            slot = np.repeat(ss, sc) + (np.arange(len(seg)) - first)
         members = perm[slot]
-        key = cent[members, axis[seg]]
-        order = np.lexsort((key, seg))
+        c = pc[slot]  # centroids kept in the current order: sequential reads, not random ones
+        starts = np.cumsum(sc) - sc
+        clo = np.minimum.reduceat(c, starts, axis=0)
+        chi = np.maximum.reduceat(c, starts, axis=0)
+        axis = np.argmax(chi - clo, axis=1)
+        lo_ax = clo[np.arange(k), axis]
+        ext = chi[np.arange(k), axis] - lo_ax
+        key = (np.take_along_axis(c, axis[seg][:, None], axis=1)[:, 0] - lo_ax[seg]) \
+            / np.where(ext > 0, ext, 1.0)[seg]
+        order = np.argsort(seg + 0.5 * np.clip(key, 0.0, 1.0))
         perm[slot] = members[order]
+        pc[slot] = c[order]
         mid = ss + sc // 2
         s = np.stack([ss, mid], axis=1).ravel()
         e = np.stack([mid, ee], axis=1).ravel()
         base = nxt
-    return HostBVH(lo=np.concatenate(lo_l), hi=np.concatenate(hi_l),
-                   a=np.concatenate(a_l).astype(np.int32), b=np.concatenate(b_l).astype(np.int32),
-                   n=np.concatenate(n_l).astype(np.int32), order=perm.astype(np.int32), depth=depth)
+    a = np.concatenate(a_l)
+    b = np.concatenate(b_l)
+    n = np.concatenate(n_l)
+    # boxes bottom-up: the leaves tile [0, ntri) of the final order (one reduceat), then each
+    # level's inner nodes are the union of their children
+    lo = np.empty((len(n), 3))
+    hi = np.empty((len(n), 3))
+    leaves = np.flatnonzero(n > 0)
+    leaves = leaves[np.argsort(a[leaves])]
+    lo[leaves] = np.minimum.reduceat(tlo[perm], a[leaves], axis=0)
+    hi[leaves] = np.maximum.reduceat(thi[perm], a[leaves], axis=0)
+    for base, split in reversed(levels):
+        inner = base + np.flatnonzero(split)
+        if len(inner):
+            lo[inner] = np.minimum(lo[a[inner]], lo[b[inner]])
+            hi[inner] = np.maximum(hi[a[inner]], hi[b[inner]])
+    return HostBVH(lo=lo, hi=hi, a=a.astype(np.int32), b=b.astype(np.int32), n=n.astype(np.int32),
+                   order=perm.astype(np.int32), depth=len(levels))
 
 
 @functools.lru_cache(maxsize=None)
