@@ -26,7 +26,9 @@ affine              depth ratio r                uv_err_max (share of uv span)  
 degenerate          case index (column case)     nan_values / refusal                renderers, trace
 ==================  ===========================  ==================================  ===============
 
-"Ray tracers" are ``impls.warp_raytracer.trace`` (impl ``warp_raytracer``) and the numpy float32
+Renderer settings per sweep come from the suite file (``[sweep.NAME.common.renderers]``), so
+this module names no renderer beyond the two low-level APIs the issue defines: "ray tracers" are
+``impls.warp_raytracer.trace`` (impl ``warp_raytracer``) and the numpy float32
 / float64 emulation of the same kernels in ``scenes.stability.exact`` (impl ``numpy_emulation``:
 a cross-check that runs without Warp), each over intersector x precision.
 
@@ -211,6 +213,7 @@ def sweep_leak(spec, ctx, *, name):
 
 def sweep_small(spec, ctx, *, name):
     rows = []
+    cache: dict = {}
     needle = name == "needle_triangles"
     for tr in ctx["tracers"]:
         for v in spec["values"]:
@@ -218,8 +221,11 @@ def sweep_small(spec, ctx, *, name):
             P, I, d = st.small_triangles(size, aspect, spec["triangles"], seed=3)
             r = tr(P, I, np.zeros(3), d)
             own = np.asarray(r["prim"]) == np.arange(len(I))
-            ex = exact.intersect(_cast(P, tr.dtype), I, np.zeros(3), _cast(d, tr.dtype))
-            ex_own = ex["prim"] == np.arange(len(I))
+            key = (size, aspect, tr.precision)
+            if key not in cache:      # float64 answer for the input rounded to the precision
+                ex = exact.intersect(_cast(P, tr.dtype), I, np.zeros(3), _cast(d, tr.dtype))
+                cache[key] = ex["prim"] == np.arange(len(I))
+            ex_own = cache[key]
             rows.append(_row(name, tr.impl, tr.label, "aspect" if needle else "size", v,
                              "miss_share", 1.0 - own.mean(), spec["threshold"], rays=len(I),
                              hits=int(own.sum()), hit_rate_exact_input=float(ex_own.mean())))
@@ -365,19 +371,11 @@ def _unavailable_rows(name, setting, param, values, metric, thr, status, msg, va
 
 
 # ------------------------------------------------------------------ sweep 4: far from the origin
-def far_settings():
-    return [Setting("warp_raytracer", {"precision": "float32"}),
-            Setting("warp_raytracer", {"precision": "float64"}),
-            Setting("warp_raytracer", {"precision": "float32"}, "coords=camera_relative"),
-            Setting("warp_rasterizer", {}),
-            Setting("warp_rasterizer", {"depth_format": "float64"})]
-
-
 def sweep_far(spec, ctx, *, name="far"):
     rows = []
     res = spec["res"]
     base_scene = st.far_scene(0, res)
-    for s in ctx["settings"]("far"):
+    for s in ctx["settings"](spec):
         base, status, msg = render(s, base_scene)
         if base is None:
             rows += _unavailable_rows(name, s, "translation", spec["values"], "silhouette_shift_px",
@@ -406,12 +404,6 @@ def sweep_far(spec, ctx, *, name="far"):
 
 
 # ------------------------------------------------------------------ sweep 5: shadows
-def shadow_settings():
-    return [Setting("warp_raytracer", {"ray_offset": "epsilon"}),
-            Setting("warp_raytracer", {"ray_offset": "scale_aware"}),
-            Setting("warp_rasterizer", {"shadows": "shadow_map"})]
-
-
 def exact_shadow(scene):
     """Exact float64 direct-light visibility of the ground pixels of a ``shadow_scene``:
     (ground mask (H, W), visible (H, W) bool). The shadow ray is tested against the box only,
@@ -434,7 +426,7 @@ def sweep_shadow(spec, ctx, *, name):
     by_scale = name == "acne_scale"
     param = "scale" if by_scale else "elevation_deg"
     gap_name = name.replace("acne", "peterpan")
-    for s in ctx["settings"]("shadow"):
+    for s in ctx["settings"](spec):
         for v in spec["values"]:
             scale, elev = (v, spec["elevation"]) if by_scale else (spec["scale"], v)
             sc = st.shadow_scene(scale, elev, spec["res"])
@@ -467,14 +459,10 @@ def sweep_shadow(spec, ctx, *, name):
 DEPTH_FORMATS = ("unorm24", "float32", "reversed_float32", "float64")
 
 
-def zfight_settings():
-    return [Setting("warp_rasterizer", {"depth_format": f}) for f in DEPTH_FORMATS]
-
-
 def sweep_zfight(spec, ctx, *, name="zfight"):
     rows = []
     near = spec["near"]
-    for s in ctx["settings"]("zfight"):
+    for s in ctx["settings"](spec):
         fmt = s.values.get("depth_format", "float32")
         for z in spec["depths"]:
             far = 200.0 * z
@@ -520,6 +508,8 @@ def _rasterize_api():
 
 def sweep_fill(spec, ctx, *, name="fill_rule"):
     rows = []
+    if "warp_rasterizer" not in ctx.get("impls", ("warp_rasterizer",)):
+        return rows
     rasterize, why = _rasterize_api()
     res = spec["res"]
     label = "default"
@@ -553,12 +543,6 @@ def sweep_fill(spec, ctx, *, name="fill_rule"):
 
 
 # ------------------------------------------------------------------ sweep 9: near plane
-def near_settings():
-    return [Setting("warp_rasterizer", {"clipping": "near"}),
-            Setting("warp_rasterizer", {"clipping": "none"}),
-            Setting("warp_raytracer", {})]
-
-
 def sweep_near(spec, ctx, *, name="near_plane"):
     rows = []
     near = spec["near"]
@@ -567,7 +551,7 @@ def sweep_near(spec, ctx, *, name="near_plane"):
         sc = st.near_plane_scene(v, spec["res"], near)
         ep = exact_primary(sc)
         truth[v] = (sc, (ep["prim"] >= 0) & (ep["depth"] > near))
-    for s in ctx["settings"]("near"):
+    for s in ctx["settings"](spec):
         for v in spec["values"]:
             sc, cov = truth[v]
             f, status, msg = render(s, sc)
@@ -585,12 +569,6 @@ def sweep_near(spec, ctx, *, name="near_plane"):
 
 
 # ------------------------------------------------------------------ sweep 10: affine
-def affine_settings():
-    return [Setting("warp_rasterizer", {"interpolation": "perspective"}),
-            Setting("warp_rasterizer", {"interpolation": "affine"}),
-            Setting("warp_raytracer", {})]
-
-
 def exact_uv(scene):
     """Exact float64 uv (H, W, 2) of the floor at the pixel centres (NaN on a miss)."""
     ep = exact_primary(scene)
@@ -609,7 +587,7 @@ def sweep_affine(spec, ctx, *, name="affine"):
     tex = st.uv_ramp_texture()
     span = st.generators.UV_HI - st.generators.UV_LO
     cache = {}
-    for s in ctx["settings"]("affine"):
+    for s in ctx["settings"](spec):
         for v in spec["values"]:
             sc = st.floor_scene(v, spec["res"], tex)
             if v not in cache:
@@ -630,11 +608,6 @@ def sweep_affine(spec, ctx, *, name="affine"):
 
 
 # ------------------------------------------------------------------ sweep 11: degenerate input
-def degenerate_settings():
-    return [Setting("warp_raytracer", {}), Setting("warp_raytracer", {"precision": "float64"}),
-            Setting("warp_rasterizer", {})]
-
-
 INVALID_CASES = ("all_collinear", "nan_position", "inf_position", "nan_camera")
 
 
@@ -664,7 +637,7 @@ def sweep_degenerate(spec, ctx, *, name="degenerate"):
             built.append((i, case, build(), ""))
         except Exception as exc:     # SceneError expected for the invalid ones
             built.append((i, case, None, f"{type(exc).__name__}: {exc}"))
-    for s in ctx["settings"]("degenerate"):
+    for s in ctx["settings"](spec):
         for i, case, sc, err in built:
             invalid = case in INVALID_CASES
             common = dict(case=case, expected="refuse" if invalid else "render")
@@ -720,10 +693,6 @@ SWEEPS: dict[str, Callable] = {
     "degenerate": lambda s, c: sweep_degenerate(s, c),
 }
 
-_SETTINGS = {"far": far_settings, "shadow": shadow_settings, "zfight": zfight_settings,
-             "near": near_settings, "affine": affine_settings, "degenerate": degenerate_settings}
-
-
 def _default_rasterize(rasterize, clip, idx, width, height):
     """Call the rasterizer's low-level API; returns dict(count=(H, W) int coverage counts)."""
     out = rasterize(clip, idx, width, height, None, count_writes=True)
@@ -743,11 +712,21 @@ def make_context(impls: tuple[str, ...] | None = None) -> dict:
     impls = tuple(impls) if impls else ("warp_raytracer", "warp_rasterizer", "numpy_emulation")
     trs, _missing = tracers(tuple(i for i in impls if i in ("warp_raytracer", "numpy_emulation")))
 
-    def settings(kind):
-        return [s for s in _SETTINGS[kind]() if s.impl in impls]
+    def settings(spec):
+        """The suite's renderer settings of one sweep: ``renderers = { IMPL = [ {...}, ... ] }``
+        (``coords`` is a harness option, not a renderer setting)."""
+        out = []
+        for impl, sweep in spec.get("renderers", {}).items():
+            if impl not in impls:
+                continue
+            for values in sweep:
+                values = dict(values)
+                coords = values.pop("coords", "")
+                out.append(Setting(impl, values, f"coords={coords}" if coords else ""))
+        return out
 
     return {"tracers": trs, "settings": settings, "rasterize": _default_rasterize,
-            "missing_tracers": _missing}
+            "missing_tracers": _missing, "impls": impls}
 
 
 def breaking_points(df):
@@ -778,8 +757,11 @@ def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None):
     for n in names:
         spec = suite[n]
         t0 = time.perf_counter()
+        c = ctx
+        if not spec.get("emulate", True):   # the numpy emulation is slow on big ray sets
+            c = dict(ctx, tracers=[t for t in ctx["tracers"] if t.impl != "numpy_emulation"])
         try:
-            got = SWEEPS[n](spec, ctx)
+            got = SWEEPS[n](spec, c)
         except Exception as exc:
             got = [_row(n, "-", "-", "-", np.nan, "-", np.nan, spec.get("threshold", 0),
                         status="error", message="".join(traceback.format_exception_only(
