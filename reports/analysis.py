@@ -210,19 +210,23 @@ def baseline_rows(results: pd.DataFrame) -> pd.DataFrame:
     return ok.groupby(["scene", "impl"], sort=False).head(1).drop(columns="_d")
 
 
-def speedups(results: pd.DataFrame) -> pd.Series:
+def speedups(results: pd.DataFrame, *, with_names: bool = False):
     """Per cell: warm time of the fastest *other* renderer's baseline cell in the same scene
-    divided by this cell's warm time (> 1: this cell is faster). NaN when there is no other."""
+    divided by this cell's warm time (> 1: this cell is faster). NaN when there is no other.
+    With ``with_names`` also the name of that other renderer per cell."""
     base = baseline_rows(results)
     out = pd.Series(np.nan, index=results.index, dtype=float)
+    names = pd.Series("", index=results.index, dtype=object)
     others = {}
     for (scene, impl), t in zip(zip(base["scene"], base["impl"]), base["render_s"]):
         others.setdefault(scene, []).append((impl, t))
     for i, (scene, impl, t) in enumerate(zip(results["scene"], results["impl"], results.get("render_s"))):
-        cand = [ot for oi, ot in others.get(scene, []) if oi != impl and np.isfinite(ot) and ot > 0]
+        cand = [(ot, oi) for oi, ot in others.get(scene, []) if oi != impl and np.isfinite(ot) and ot > 0]
         if cand and t is not None and np.isfinite(t) and t > 0:
-            out.iloc[i] = min(cand) / t
-    return out
+            best_t, best_i = min(cand)
+            out.iloc[i] = best_t / t
+            names.iloc[i] = best_i
+    return (out, names) if with_names else out
 
 
 def growth_series(results: pd.DataFrame, axis: str, *, hold: str) -> pd.DataFrame:

@@ -137,11 +137,11 @@ def _metric(row, names) -> float | None:
 
 def _overview(run: Run, status: pd.Series, anchors: dict) -> pd.DataFrame:
     r = run.results
-    sp = analysis.speedups(r)
+    sp, versus = analysis.speedups(r, with_names=True)
     df = pd.DataFrame({
         "cell_id": r["cell_id"], "scene": r["scene"].astype(str), "impl": r["impl"].astype(str),
         "settings": r["settings_label"], "render_s": r.get("render_s"),
-        "speedup": sp, "psnr": r.get("psnr"), "flip": r.get("flip"), "ssim": r.get("ssim"),
+        "speedup": sp, "versus": versus, "psnr": r.get("psnr"), "flip": r.get("flip"), "ssim": r.get("ssim"),
         "status": status, "error": r["error"],
     })
     df["anchor"] = [anchors.get(s, "") for s in df["scene"]]
@@ -189,7 +189,8 @@ def _cell_images(run: Run, w: ImageWriter, rows: pd.DataFrame, ref_rgb) -> tuple
 def _region_section(rows: pd.DataFrame, pixels: int) -> dict:
     """Per-region numbers of each renderer's baseline cell, and the sentences that say where the
     worse renderer loses."""
-    present = [r for r in REGIONS if f"px@{r}" in rows.columns and rows[f"px@{r}"].notna().any()]
+    present = [r for r in REGIONS if f"px@{r}" in rows.columns
+               and (pd.to_numeric(rows[f"px@{r}"], errors="coerce") > 0).any()]
     if not present or "rmse" not in rows:
         return {"regions": [], "tables": [], "sentences": []}
     tables = []
@@ -247,7 +248,7 @@ def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, 
         pic = _mask_picture(masks)
         sec["mask_img"] = w.png(pic, "regions") if pic is not None else None
         sec["mask_legend"] = [(k, "#%02x%02x%02x" % REGION_COLOURS[k], int(masks[k].sum()))
-                              for k in REGIONS if k in masks]
+                              for k in REGIONS if k in masks and masks[k].any()]
         sec["mask_notes"] = [f"{k}: {v}" for k, v in sorted(notes.items())] + ([f"scene: {why}"] if why else [])
         sec["grid"], sec["colorbar"] = _cell_images(run, w, base, ref.get("rgb")) if len(base) else ([], None)
         sec["regions"] = _region_section(base, pixels) if len(base) else {"regions": [], "tables": [], "sentences": []}

@@ -47,13 +47,20 @@ def trade_figure(df: pd.DataFrame, *, title: str, quality: str = "psnr", target:
     d = df.copy()
     d["_t"] = pd.to_numeric(d["render_s"], errors="coerce")
     d["_q"] = pd.to_numeric(d[quality], errors="coerce")
+    # an identical image has PSNR +inf: draw it on a ceiling above every finite point
+    finite = d["_q"][np.isfinite(d["_q"])]
+    ceiling = max(160.0, float(finite.max()) + 10.0) if len(finite) else 160.0
+    exact = d["_q"] == np.inf
+    d.loc[exact, "_q"] = ceiling
+    d["_lbl"] = [esc(s) + (" (identical: ∞ dB, drawn at the top)" if e else "")
+                 for s, e in zip(d["settings_label"], exact)]
     d = d[np.isfinite(d["_t"]) & np.isfinite(d["_q"])]
     fig = go.Figure()
     for impl, g in d.groupby("impl"):
         fig.add_trace(go.Scatter(
             x=g["_t"] * 1e3, y=g["_q"], mode="markers", name=esc(impl),
             marker=dict(size=9, color=colours.get(impl)),
-            text=[esc(s) for s in g["settings_label"]],
+            text=list(g["_lbl"]),
             hovertemplate="%{text}<br>%{x:.3g} ms<br>" + quality + " %{y:.3g}<extra>" + esc(impl) + "</extra>"))
     if len(d):
         front = analysis.pareto_front(d["_t"].to_numpy(), -d["_q"].to_numpy())

@@ -47,8 +47,8 @@ def colorbar_png(vmax: float, label: str = "|error|") -> bytes:
     from matplotlib.colors import Normalize
     from matplotlib.cm import ScalarMappable
 
-    fig, ax = plt.subplots(figsize=(3.2, 0.45), dpi=100)
-    fig.subplots_adjust(bottom=0.55, top=0.95, left=0.05, right=0.95)
+    fig, ax = plt.subplots(figsize=(3.6, 0.75), dpi=100)
+    fig.subplots_adjust(bottom=0.62, top=0.92, left=0.05, right=0.95)
     fig.colorbar(ScalarMappable(norm=Normalize(0, vmax or 1.0), cmap=HEATMAP), cax=ax,
                  orientation="horizontal")
     ax.tick_params(labelsize=7)

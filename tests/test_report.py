@@ -449,5 +449,7 @@ def test_report_of_real_smoke_run_in_chromium(tmp_path):
     results = load_run(out).results
     assert len(results) >= 2 and (results["status"] == "ok").any()
     _assert_page_ok(index, len(results), out / "report" / "screenshot.png")
-    shutil.copy(out / "report" / "screenshot.png", ROOT / "runs" / "smoke-report-screenshot.png") \
-        if (ROOT / "runs").is_dir() else None
+    keep = os.environ.get("RASTRAY_SCREENSHOT_DIR")  # where a person wants to look at it
+    if keep:
+        Path(keep).mkdir(parents=True, exist_ok=True)
+        shutil.copy(out / "report" / "screenshot.png", Path(keep) / "smoke-report.png")
