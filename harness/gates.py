@@ -14,7 +14,8 @@ Thresholds file (``harness/thresholds/default.toml`` is the documented default):
     [rules.NAME]                      # the defaults, applied to every ok cell
     kind = "metric"                   # metric | pixel | perf | perf_regression | regression
     metric = "psnr"                   # a results column; region R reads column "psnr@R"
-    region = "all"                    # all | background | boundary | mirror | textured | shadow,
+    region = "all"                    # all | background | boundary | mirror | textured | shadow |
+                                      # shadow_edge,
                                       # "~R" = outside R, "A&B" = both
     fail_below = 28.0                 # and/or warn_below, fail_above, warn_above
     enabled = true
@@ -684,7 +685,10 @@ def write_markdown(verdicts: list[Verdict], path, *, title: str = "rastray gate"
     lines += ["<details><summary>every cell</summary>", "",
               "| cell | scene | impl | settings | status | checks | worst check |", "|---|---|---|---|---|---|---|"]
     for cid, vs in cells:
-        w = max(vs, key=lambda v: (_RANK[v.status], _excess(v)))
+        ran = [v for v in vs if v.status != "skipped"] or vs
+        w = max(ran, key=lambda v: (_RANK[v.status], _excess(v),
+                                    -abs(v.value - v.limit) / (abs(v.limit) + 1e-12)
+                                    if not (math.isnan(v.value) or math.isnan(v.limit)) else -math.inf))
         lines.append(f"| `{cid}` | {w.scene} | {w.impl} | {w.settings_label} | {cell_status(vs)} | {len(vs)} | "
                      f"{w.rule} = {_fmt(w.value)} (limit {_fmt(w.limit)}) |")
     lines += ["", "</details>", ""]

@@ -16,6 +16,8 @@ mirror      the primary hit is on a mirror material
 textured    the primary hit is on a checker / image / vertex-colour material
 shadow      a lit, non-mirror surface point that faces at least one light (``dot(n, wi) > 0``,
             n flipped toward the viewer) which is blocked: a shadow ray to it hits a shape
+shadow_edge a hit pixel whose shadow state changes within 1 px (either side of a shadow's
+            outline: where shadow maps and shadow rays disagree first)
 ==========  ====================================================================================
 
 The shadow test uses the scene's geometry in numpy (choice documented here): the hit point is
@@ -30,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-REGIONS = ("background", "boundary", "mirror", "textured", "shadow")
+REGIONS = ("background", "boundary", "mirror", "textured", "shadow", "shadow_edge")
 SHADOW_BUDGET = 4e8  # ray x triangle tests per light before the shadow mask is given up
 
 _CACHE: dict = {}
@@ -184,7 +186,7 @@ def region_masks(vis_frame, scene=None) -> tuple[dict[str, np.ndarray], dict[str
     notes: dict[str, str] = {}
     if scene is None:
         masks["boundary"] = boundary_mask(prim)
-        for r in ("mirror", "textured", "shadow"):
+        for r in ("mirror", "textured", "shadow", "shadow_edge"):
             notes[r] = "no scene given"
         return masks, notes
     sid = shape_ids(prim, scene.prim_offsets)
@@ -195,14 +197,16 @@ def region_masks(vis_frame, scene=None) -> tuple[dict[str, np.ndarray], dict[str
     masks["mirror"] = mirror_s[sid]  # index -1 (miss) lands on the trailing False
     masks["textured"] = tex_s[sid]
     if vis_frame.depth is None or vis_frame.normal is None:
-        notes["shadow"] = "reference has no depth/normal"
+        notes["shadow"] = notes["shadow_edge"] = "reference has no depth/normal"
     else:
         sh = shadow_mask(scene, np.asarray(vis_frame.depth), np.asarray(vis_frame.normal),
                          (prim >= 0) & ~masks["mirror"])
         if sh is None:
-            notes["shadow"] = f"scene too large for the brute-force shadow test (> {SHADOW_BUDGET:g})"
+            notes["shadow"] = notes["shadow_edge"] = (
+                f"scene too large for the brute-force shadow test (> {SHADOW_BUDGET:g})")
         else:
             masks["shadow"] = sh
+            masks["shadow_edge"] = boundary_mask(sh.astype(np.int8)) & (prim >= 0)
     return masks, notes
 
 
