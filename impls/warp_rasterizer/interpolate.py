@@ -84,7 +84,7 @@ def decode_np(code: int, q, near: float, far: float):
     import numpy as np
 
     q = np.asarray(q, np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if code == 1:
             return near * far / (-q * (far - near) + near)
         if code == 4:

@@ -81,7 +81,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                tri_shape: wp.array(dtype=wp.int32), world: wp.array(dtype=wp.vec3),
                exclude_shape: int, use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
                offsets: wp.array(dtype=wp.vec2), S: int, width: int, height: int, y0: int, y1: int,
-               near: wp.float64, far: wp.float64, ortho: int,
+               near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
                zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
                bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
                stats: wp.array(dtype=wp.int32), band: int):
@@ -228,10 +228,20 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                         zn = wp.dot(beta, Zs) / Wp
                         if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
                             continue  # depth clip (far plane; near with clipping='none')
+                        if zfromw == 1:
+                            # standard perspective: z_ndc is a function of W alone, and W (view
+                            # depth) is the better-conditioned of the two float32 inputs
+                            zn = (far + near) / (far - near) - wp.float64(2.0) * far * near / ((far - near) * Wp)
                         zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
                         if wp.static(depth_code == 4):
                             if ortho == 1:
-                                Wp = near + zw * (far - near)
+                                Wp = near + zw * (far - near)  # directional: depth along the light
+                            else:
+                                # point light: distance to the light (plane.xyz), so the bias's
+                                # slope term is the angle to the light ray, on every cube face
+                                bw = wp.vec3(float(beta[0]), float(beta[1]), float(beta[2]))
+                                pl = bw[0] * p0 + bw[1] * p1 + bw[2] * p2
+                                Wp = wp.float64(wp.length(pl - wp.vec3(plane[0], plane[1], plane[2])))
                         q = encode_depth(depth_code, zw, Wp, near, far)
                         if use_plane == 1:
                             pw = wp.vec3(float(beta[0]), float(beta[1]), float(beta[2]))
@@ -280,12 +290,12 @@ class RasterTarget:
         wp.launch(clear_band, dim=(y1 - y0) * per_row, inputs=[self.zbuf, self.tbuf, y0 * per_row])
 
     def raster(self, kernel, clip, tri, tri_shape, world, y0: int, y1: int, *, near: float,
-               far: float, stats, band: int, ortho: int = 0, exclude_shape: int = -2,
+               far: float, stats, band: int, ortho: int = 0, zfromw: int = 0, exclude_shape: int = -2,
                plane=(0.0, 0.0, 0.0, 0.0), plane_side: float = 0.0, plane_eps: float = 0.0) -> None:
         wp.launch(kernel, dim=tri.shape[0], inputs=[
             clip, tri, tri_shape, world, int(exclude_shape), int(plane_side != 0.0),
             wp.vec4(*[float(v) for v in plane]), float(plane_side), float(plane_eps), self.offsets,
-            self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho),
+            self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho), int(zfromw),
             self.zbuf, self.tbuf, self.bbuf, self.cnt, stats, int(band)])
 
 
@@ -350,9 +360,9 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     shp = (height, width, S)
     stored = tgt.zbuf.numpy().reshape(shp)
     prim = tgt.tbuf.numpy().reshape(shp)
-    b = tgt.bbuf.numpy().reshape(shp + (2,))
+    b = np.where((prim >= 0)[..., None], tgt.bbuf.numpy().reshape(shp + (2,)), 0.0)
     weights = np.concatenate([1.0 - b.sum(-1, keepdims=True), b], axis=-1)
-    depth = np.where(stored >= FAR, np.inf, decode_np(code, stored, near, far))
+    depth = np.where(stored >= FAR, np.inf, decode_np(code, np.minimum(stored, 1.0), near, far))
     st = stats.numpy().reshape(-1, 4).sum(0)
     return RasterResult(count=tgt.cnt.numpy().reshape(shp) if count_writes else None,
                         depth=depth, stored=stored, prim=prim, weights=weights,

@@ -364,11 +364,13 @@ class WarpRasterizer(Renderer):
         if p.plane is not None:
             n, d, side = p.plane
             tgt.raster(p.raster_k, p.clip, g.tri, g.tri_shape, g.pos, y0, y1, near=p.near, far=p.far,
-                       stats=self.stats_arr, band=band, plane=(*n, d), plane_side=side,
+                       stats=self.stats_arr, band=band, zfromw=1, plane=(*n, d), plane_side=side,
                        plane_eps=p.plane_eps)
         else:
             tgt.raster(p.raster_k, p.clip, g.tri, g.tri_shape, g.pos, y0, y1, near=p.near, far=p.far,
-                       stats=self.stats_arr, band=band, ortho=p.ortho, exclude_shape=p.exclude_shape)
+                       stats=self.stats_arr, band=band, ortho=p.ortho, exclude_shape=p.exclude_shape,
+                       plane=(*[float(v) for v in p.eye], 0.0),
+                       zfromw=int(p.kind != "shadow"))
         if p.kind == "shadow":
             return
         main = p.kind == "main"

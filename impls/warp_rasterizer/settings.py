@@ -34,9 +34,10 @@ class RasterizerSettings(Settings):
     shadows          str    shadow_map   ``none`` (lights never occluded) or ``shadow_map``
     shadow_map_size  int    1024         texels per side of every shadow map (point lights: 6
                                          cube faces of this size)
-    shadow_bias      float  1.0          constant + slope-scaled depth bias, in shadow-map
-                                         texels: offset = bias * texel footprint at the point *
-                                         (1 + min(tan theta, 10)) * (pcf + 1) / 2, world units
+    shadow_bias      float  1.0          in shadow-map texels: b = bias * texel footprint at the
+                                         point * (pcf + 1) / 2 (world units) is both a normal
+                                         offset of the lookup and a constant + slope-scaled
+                                         depth bias b (1 + min(tan theta, 10)); shadow_map.py
     pcf              int    1            percentage-closer filter width in texels (1 = off)
     reflections      str    auto         ``none`` (mirrors black), ``planar`` (planar mirrors
                                          by a reflected render; curved ones black),

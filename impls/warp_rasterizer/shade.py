@@ -192,7 +192,7 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
             V = float(1.0)
             if wp.static(SHADOWS):
                 if lights.face0[li] >= 0:
-                    V = shadow_visibility(lights, li, p, c)
+                    V = shadow_visibility(lights, li, p, n, c)
             f = alb * float(INV_PI)
             if wp.static(PHONG):
                 if mk == 1:

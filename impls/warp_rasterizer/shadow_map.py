@@ -2,12 +2,15 @@
 
 * directional light: one orthographic map whose box bounds the whole scene, seen along the
   light's direction; stored depth = distance along that direction from the box's eye;
-* point light: a cube of six 90-degree perspective faces at the light; stored depth = view depth
-  along the face's axis (the face is picked by the major axis of p - light).
+* point light: a cube of six 90-degree perspective faces at the light (the face is picked by the
+  major axis of p - light); stored depth = distance to the light, so the slope term below is the
+  angle to the light ray on every face.
 
-A point is lit by a texel when ``depth(p) - bias <= stored``. The bias is constant plus
-slope-scaled, in texels (``shadow_bias``): ``bias * footprint * (1 + min(tan theta, 10)) *
-(pcf + 1) / 2`` with ``footprint`` the world size of one texel at p. PCF averages the binary test
+With ``b = shadow_bias * footprint * (pcf + 1) / 2`` (``footprint`` the world size of one texel
+at p, so ``shadow_bias`` is in texels), the lookup point is p moved by b along the normal
+(normal offset: fixes acne and concave corners), and it is lit by a texel when
+``depth(p') - b (1 + min(tan theta, 10)) <= stored`` (constant + slope-scaled bias). Both shrink
+with the texel, so the shadows converge as the map resolution grows. PCF averages the binary test
 over ``pcf x pcf`` texels around p's texel (clamped at the map's edges).
 """
 from __future__ import annotations
@@ -58,12 +61,11 @@ def shadow_faces(scene, light, size: int) -> list[dict]:
 
 
 @wp.func
-def shadow_visibility(lights: Lights, li: int, p: wp.vec3, cos_theta: float) -> float:
+def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_theta: float) -> float:
     f0 = lights.face0[li]
     face = f0
-    depth_scale = float(1.0)
     if lights.kind[li] == 0:
-        d = p - lights.pos[li]
+        d = p0 - lights.pos[li]
         ax = int(0)
         if wp.abs(d[1]) > wp.abs(d[0]):
             ax = 1
@@ -72,6 +74,17 @@ def shadow_visibility(lights: Lights, li: int, p: wp.vec3, cos_theta: float) -> 
         face = f0 + 2 * ax
         if d[ax] < 0.0:
             face = face + 1
+    # world size of a texel at p (perspective faces: grows with depth)
+    texel = lights.sm_texel[face]
+    if lights.kind[li] == 0:
+        texel = texel * wp.dot(p0 - lights.sm_eye[face], lights.sm_fwd[face])
+    cs = wp.max(cos_theta, 1.0e-4)
+    tan_t = wp.min(wp.sqrt(wp.max(1.0 - cs * cs, 0.0)) / cs, 10.0)
+    pcf = lights.pcf
+    scale = lights.bias * texel * float(pcf + 1) * 0.5
+    # normal offset (one bias footprint along the normal), then a constant + slope depth bias
+    p = p0 + n * scale
+    bias = scale * (1.0 + tan_t)
     c = wp.mul(lights.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
     size = lights.sm_size
     fs = float(size)
@@ -79,12 +92,7 @@ def shadow_visibility(lights: Lights, li: int, p: wp.vec3, cos_theta: float) -> 
     ty = (0.5 - 0.5 * c[1] / c[3]) * fs
     D = wp.dot(p - lights.sm_eye[face], lights.sm_fwd[face])
     if lights.kind[li] == 0:
-        depth_scale = D
-    texel = lights.sm_texel[face] * depth_scale
-    cs = wp.max(cos_theta, 1.0e-4)
-    tan_t = wp.min(wp.sqrt(wp.max(1.0 - cs * cs, 0.0)) / cs, 10.0)
-    pcf = lights.pcf
-    bias = lights.bias * texel * (1.0 + tan_t) * float(pcf + 1) * 0.5
+        D = wp.length(p - lights.pos[li])
     ix = int(wp.floor(tx)) - pcf / 2
     iy = int(wp.floor(ty)) - pcf / 2
     lit = float(0.0)

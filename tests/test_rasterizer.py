@@ -1,0 +1,347 @@
+"""warp_rasterizer: visibility against Mitsuba, the fill rule, clipping, interpolation, depth
+formats, shadow maps against the raytracer, mirrors, supersampling, threads. Scenes are tiny."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from impls.warp_rasterizer import RasterizerSettings as RS
+from impls.warp_rasterizer import WarpRasterizer, rasterize
+from scenes import Camera, Checker, Diffuse, Mesh, PointLight, Scene
+from scenes.generators import make
+
+N = 64
+
+
+def _render(scene, **settings):
+    r = WarpRasterizer(RS(**settings))
+    r.setup(scene)
+    r.render()
+    f = r.frame()
+    st = r.stats()
+    r.close()
+    return f, st
+
+
+def _ref(scene, mode, spp=1):
+    from impls.mitsuba_reference import render_reference
+
+    return render_reference(scene, mode, spp, max_depth=2)
+
+
+def _interior(prim):
+    """Pixels whose 3x3 neighbourhood in the reference shows one primitive (off boundaries)."""
+    p = np.pad(prim, 1, mode="edge")
+    same = np.ones(prim.shape, bool)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            same &= p[1 + dy:1 + dy + prim.shape[0], 1 + dx:1 + dx + prim.shape[1]] == prim
+    return same & (prim >= 0)
+
+
+def _depth_tolerance(fmt, W, near, far):
+    """Resolution of a depth format at view depth W, expressed in view depth, + float32 geometry."""
+    W = W.astype(np.float64)
+    dWdz = W * W * (far - near) / (far * near)
+    if fmt == "float32":
+        z = far * (W - near) / ((far - near) * W)
+        step = np.spacing(z.astype(np.float32)).astype(np.float64)
+    elif fmt == "reversed_float32":
+        zr = near * (far - W) / ((far - near) * W)
+        step = np.spacing(zr.astype(np.float32)).astype(np.float64)
+    elif fmt == "unorm24":
+        step = np.full_like(W, 1.0 / (2 ** 24 - 1))
+    else:
+        step = np.spacing(np.ones_like(W))
+    return step * dWdz + 2e-5 * W
+
+
+# ---------------------------------------------------------------- visibility vs Mitsuba
+@pytest.mark.parametrize("fmt", ["float32", "reversed_float32", "unorm24", "float64"])
+def test_visibility_and_depth_match_mitsuba_on_mesh_scenes(fmt):
+    for name in ("box_room", "procedural_mesh"):
+        sc = make(name, width=N, height=N)
+        assert "spheres" not in sc.requires
+        f, _ = _render(sc, depth_format=fmt, shadows="none", threads=2)
+        ref = _ref(sc, "visibility").frame
+        inner = _interior(ref.prim_id)
+        assert inner.sum() > 0.3 * inner.size, f"{name}: too few interior pixels to judge"
+        agree = (f.prim_id == ref.prim_id)[inner].mean()
+        assert agree >= 0.999, f"{name} {fmt}: prim_id agreement {agree:.5f} off boundaries"
+        assert (f.prim_id == ref.prim_id).mean() >= 0.99
+        same = inner & (f.prim_id == ref.prim_id)
+        err = np.abs(f.depth[same].astype(np.float64) - ref.depth[same])
+        tol = _depth_tolerance(fmt, ref.depth[same], sc.camera.near, sc.camera.far)
+        assert (err <= tol).mean() >= 0.999, (name, fmt, float(np.max(err / tol)))
+        np.testing.assert_allclose(f.normal[same], ref.normal[same], atol=2e-3)
+
+
+def test_reversed_z_is_more_precise_than_standard_float32():
+    # a tiny near plane: standard float32 z loses almost all its precision, reverse-Z keeps it
+    sc = make("box_room", width=N, height=N)
+    sc = sc.replace(camera=sc.camera.replace(near=1e-3))
+    ref = _ref(sc, "visibility").frame
+    errs = {}
+    for fmt in ("float32", "reversed_float32"):
+        f, _ = _render(sc, depth_format=fmt, shadows="none", threads=1)
+        m = (f.prim_id == ref.prim_id) & (ref.prim_id >= 0)
+        errs[fmt] = float(np.median(np.abs(f.depth[m] - ref.depth[m]) / ref.depth[m]))
+    assert errs["float32"] > 1e-5, errs  # visible quantisation
+    assert errs["reversed_float32"] < errs["float32"] / 20, errs
+
+
+# ---------------------------------------------------------------- fill rule
+def _to_clip(pts, W, H):
+    """Pixel coordinates -> clip space of an orthographic view (w = 1)."""
+    pts = np.asarray(pts, np.float64)
+    return np.stack([2 * pts[:, 0] / W - 1, 1 - 2 * pts[:, 1] / H, np.zeros(len(pts)),
+                     np.ones(len(pts))], axis=1)
+
+
+def _convex_masks(poly, W, H, offsets, margin=0.02):
+    """(certainly inside, certainly outside) masks (H, W, S) of the samples for a convex polygon."""
+    poly = np.asarray(poly, np.float64)
+    area = 0.5 * np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    ys, xs = np.mgrid[0:H, 0:W]
+    px = xs[..., None] + offsets[None, None, :, 0]
+    py = ys[..., None] + offsets[None, None, :, 1]
+    dmin = np.full(px.shape, np.inf)
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        e = b - a
+        d = (e[0] * (py - a[1]) - e[1] * (px - a[0])) / np.hypot(*e) * np.sign(area)
+        dmin = np.minimum(dmin, d)
+    return dmin > margin, dmin < -margin
+
+
+@pytest.mark.parametrize("bits", [8, 0])
+def test_fill_rule_fan_and_quad_grid_draw_every_sample_exactly_once(bits):
+    from scenes import sample_offsets
+
+    W = H = 48
+    rng = np.random.default_rng(1)
+    angles = [0.0, math.pi / 2, math.pi / 4] + list(rng.uniform(0, 2 * math.pi, 9))
+    checked = 0
+    for spp in (1, 4):
+        s = RS(subpixel_bits=bits, spp=spp, threads=2)
+        offs = sample_offsets(spp)
+        for ang in angles:
+            c, sn = math.cos(ang), math.sin(ang)
+            # closed fan: 11 triangles around a centre on a pixel centre (ties on purpose)
+            k = 11
+            rim = [(24.5 + 19 * math.cos(ang + 2 * math.pi * i / k), 24.5 + 19 * math.sin(ang + 2 * math.pi * i / k))
+                   for i in range(k)]
+            pts = [(24.5, 24.5)] + rim
+            fan = [(0, 1 + i, 1 + (i + 1) % k) for i in range(k)]
+            # 5 x 5 grid of quads (2 triangles each), spacing 6 px, lines through pixel centres
+            g = np.array([(6.0 * i, 6.0 * j) for j in range(6) for i in range(6)]) - 15.0
+            gp = np.stack([24.5 + c * g[:, 0] - sn * g[:, 1], 24.5 + sn * g[:, 0] + c * g[:, 1]], 1)
+            quads = []
+            for j in range(5):
+                for i in range(5):
+                    a, b, d, e = j * 6 + i, j * 6 + i + 1, (j + 1) * 6 + i, (j + 1) * 6 + i + 1
+                    quads += [(a, b, e), (a, e, d)] if (i + j) % 2 else [(a, b, d), (b, e, d)]
+            corners = gp[[0, 5, 35, 30]]
+            for verts, idx, outline in ((pts, fan, rim), (gp, quads, corners)):
+                res = rasterize(_to_clip(verts, W, H), idx, W, H, s, count_writes=True)
+                inside, outside = _convex_masks(outline, W, H, offs)
+                assert res.count.max() <= 1, f"overdraw at angle {ang:.3f} (bits={bits}, spp={spp})"
+                holes = int((res.count[inside] != 1).sum())
+                assert holes == 0, f"{holes} holes at angle {ang:.3f} (bits={bits}, spp={spp})"
+                assert (res.count[outside] == 0).all()
+                assert inside.sum() > 500 * spp
+                checked += int(inside.sum())
+    assert checked > 0
+
+
+def test_guard_band_huge_triangle_covers_the_image_once():
+    W = H = 32
+    big = np.array([[-1e6, -1e6], [3e6, -1e6], [-1e6, 3e6]])
+    res = rasterize(_to_clip(big, W, H), [(0, 1, 2)], W, H, RS(threads=1), count_writes=True)
+    assert (res.count == 1).all()
+    assert res.stats["clipped"] == 1
+
+
+# ---------------------------------------------------------------- clipping
+def test_triangle_behind_camera_is_clipped_like_the_reference():
+    sc = make("triangle_behind_camera", width=N, height=N)
+    ref = _ref(sc, "whitted")
+    vis = _ref(sc, "visibility").frame
+    f, st = _render(sc)
+    assert st["triangles_clipped"] >= 1
+    assert 0.2 < (vis.prim_id >= 0).mean() < 0.9
+    assert (f.prim_id == vis.prim_id).mean() >= 0.999
+    assert np.abs(f.rgb - ref.frame.rgb).max(-1).__le__(1e-3).mean() >= 0.999
+
+
+def test_without_clipping_the_frame_is_wrong_but_nothing_crashes():
+    from impls.base import RenderError
+
+    sc = make("triangle_behind_camera", width=N, height=N)
+    vis = _ref(sc, "visibility").frame
+    try:
+        f, _ = _render(sc, clipping="none")
+    except RenderError:
+        return
+    assert (f.prim_id == vis.prim_id).mean() < 0.9  # measured as wrong
+    assert np.isfinite(f.rgb).all()
+    # a vertex exactly on the eye plane (w = 0) projects to infinity: dropped and counted
+    clip = np.array([[0, 0, 0.5, 1], [0.5, 0, 0.5, 1], [0.3, 0.4, 0.0, 0.0]])
+    res = rasterize(clip, [(0, 1, 2)], 16, 16, RS(clipping="none", threads=1))
+    assert res.stats["dropped"] == 1 and (res.prim == -1).all()
+    res = rasterize(clip, [(0, 1, 2)], 16, 16, RS(clipping="near", threads=1))
+    assert res.stats["clipped"] == 1 and (res.prim == 0).any()
+
+
+# ---------------------------------------------------------------- interpolation
+def _checker_floor(z0, z1, eye=(0.0, 0.0, 0.0), width=N):
+    """Unlit checker floor y = -1 from z = -z0 to -z1 (two triangles)."""
+    p = np.array([[-3, -1, -z0], [3, -1, -z0], [3, -1, -z1], [-3, -1, -z1]], float)
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    floor = Mesh(positions=p, indices=np.array([[0, 1, 2], [0, 2, 3]]), uvs=uv,
+                 material=Diffuse(Checker((0.9, 0.9, 0.9), (0.1, 0.1, 0.1), scale=2)))
+    zc = 0.5 * (z0 + z1)
+    cam = Camera(eye=eye, target=(0, -1, -zc), fov_y=70, width=width, height=width,
+                 near=0.05, far=100)
+    return Scene(name="floor", camera=cam, shapes=(floor,))
+
+
+def test_perspective_interpolation_matches_reference_and_affine_distorts():
+    far_ratio = _checker_floor(1.0, 40.0)   # vertex depth ratio 40
+    near_ratio = _checker_floor(5.5, 11.5, eye=(0.0, 15.0, -4.0))  # from above: ratio ~1.2
+    bad = {}
+    for label, sc in (("large", far_ratio), ("small", near_ratio)):
+        ref = _ref(sc, "whitted").frame.rgb
+        hit = _ref(sc, "visibility").frame.prim_id >= 0
+        assert hit.sum() > 200
+        for interp in ("perspective", "affine"):
+            f, _ = _render(sc, interpolation=interp, threads=1)
+            wrong = np.abs(f.rgb - ref).max(-1) > 0.1
+            bad[label, interp] = float(wrong[hit].mean())
+    assert bad["large", "perspective"] < 0.05, bad   # checker edges only
+    assert bad["small", "perspective"] < 0.05, bad
+    assert bad["large", "affine"] > 0.2, bad         # the known distortion
+    assert bad["large", "affine"] > 5 * bad["large", "perspective"], bad
+    assert bad["small", "affine"] < 0.1, bad         # small depth ratio: affine nearly right
+
+
+# ---------------------------------------------------------------- shadows
+def test_shadow_maps_converge_to_raytraced_shadows():
+    from impls.warp_raytracer import RaytracerSettings, WarpRaytracer
+
+    sc = make("box_room", width=N, height=N)
+    assert "shadows" in sc.requires
+    rt = WarpRaytracer(RaytracerSettings(threads=2))
+    rt.setup(sc)
+    rt.render()
+    ref = rt.frame().rgb
+    rt.close()
+    none, _ = _render(sc, shadows="none", threads=2)
+    err_none = float(np.sqrt(np.mean((none.rgb - ref) ** 2)))
+    errs = []
+    for size in (16, 32, 64, 128, 256):
+        f, st = _render(sc, shadow_map_size=size, threads=2)
+        assert st["shadow_faces"] >= 1
+        errs.append(float(np.sqrt(np.mean((f.rgb - ref) ** 2))))
+    assert err_none > 0.01, "the scene must have visible shadows"
+    assert all(b < a for a, b in zip(errs, errs[1:])), errs
+    assert errs[-1] < 0.3 * errs[0] and errs[-1] < 0.3 * err_none, (errs, err_none)
+
+
+def test_pcf_and_no_shadow_pass_without_lights():
+    sc = make("vertex_color_triangle", width=16, height=16)
+    _, st = _render(sc)
+    assert st["shadow_faces"] == 0 and st["cube_faces"] == 0 and st["planar_passes"] == 0
+    sc = make("box_room", width=32, height=32)
+    f1, _ = _render(sc, shadow_map_size=64, pcf=1)
+    f3, _ = _render(sc, shadow_map_size=64, pcf=3)
+    assert not np.array_equal(f1.rgb, f3.rgb)
+
+
+# ---------------------------------------------------------------- mirrors
+def test_planar_mirror_is_nearly_exact_and_cube_maps_approximate():
+    sc = make("planar_mirror", width=N, height=N)
+    ref = _ref(sc, "whitted").frame.rgb
+    errs = {}
+    for refl in ("auto", "none", "cube_map"):
+        f, st = _render(sc, reflections=refl, shadow_map_size=512)
+        errs[refl] = float(np.sqrt(np.mean((f.rgb - ref) ** 2)))
+        if refl == "auto":
+            assert st["planar_passes"] == 1
+    assert errs["auto"] < 0.01, errs
+    assert errs["none"] > 4 * errs["auto"], errs
+    # a small mirror ball far from what it reflects: the cube map's parallax error is small
+    sc = _mirror_ball_in_box()
+    ref = _ref(sc, "whitted").frame.rgb
+    ball = _ref(sc, "visibility").frame.prim_id == sc.prim_offsets[-1]
+    assert ball.sum() > 300
+    errs = {}
+    for refl, size in (("auto", 16), ("auto", 128), ("none", 16)):
+        f, st = _render(sc, reflections=refl, cube_map_size=size)
+        inner = ball & (f.prim_id == sc.prim_offsets[-1])  # off the tessellated silhouette
+        errs[refl, size] = float(np.sqrt(np.mean((f.rgb[inner] - ref[inner]) ** 2)))
+        if refl == "auto":
+            assert st["cube_faces"] == 6
+    assert errs["auto", 128] < 0.2 * errs["none", 16], errs
+    # resolution does not buy much here: parallax (the ball's size) dominates the error
+    assert abs(errs["auto", 128] - errs["auto", 16]) < 0.5 * errs["auto", 16], errs
+
+
+def _mirror_ball_in_box():
+    from scenes import Mirror, Sphere
+
+    walls = []
+    colours = [(0.9, 0.2, 0.2), (0.2, 0.9, 0.2), (0.2, 0.2, 0.9), (0.9, 0.9, 0.2), (0.2, 0.9, 0.9),
+               (0.9, 0.2, 0.9)]
+    h = 10.0
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            u, v = [a for a in range(3) if a != axis]
+            p = np.zeros((4, 3))
+            p[:, axis] = sign * h
+            p[:, u] = [-h, h, h, -h]
+            p[:, v] = [-h, -h, h, h]
+            col = colours[len(walls)]
+            mat = Diffuse(col)  # constant: the error left is parallax and resolution, not aliasing
+            walls.append(Mesh(positions=p, indices=np.array([[0, 1, 2], [0, 2, 3]]),
+                              uvs=np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float), material=mat))
+    c = np.array([3.0, 2.0, -1.0])  # off-centre: wall edges cross the cube faces
+    ball = Sphere(center=tuple(c), radius=0.5, material=Mirror((1.0, 1.0, 1.0)))
+    cam = Camera(eye=tuple(c + (0.3, 0.4, 2.5)), target=tuple(c), fov_y=30, width=N, height=N, near=0.05, far=100)
+    return Scene(name="ball_in_box", camera=cam, shapes=(*walls, ball))
+
+
+# ---------------------------------------------------------------- sampling, threads, spheres
+def test_supersampling_matches_reference_and_threads_agree():
+    sc = make("box_room", width=32, height=32)
+    ref = _ref(sc, "whitted", spp=4).frame.rgb
+    f4, _ = _render(sc, spp=4, shadow_map_size=512, threads=2)
+    f1t, _ = _render(sc, spp=4, shadow_map_size=512, threads=1)
+    for aov in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f4, aov), getattr(f1t, aov), err_msg=aov)
+    assert float(np.sqrt(np.mean((f4.rgb - ref) ** 2))) < 0.01
+    f1, _ = _render(sc, spp=1, shadow_map_size=512)
+    np.testing.assert_array_equal(f1.prim_id, f4.prim_id)
+
+
+def test_sphere_tessellation_error_shrinks_with_level():
+    sc = make("spheres_checker", width=N, height=N, n_spheres=3)
+    vis = _ref(sc, "visibility").frame
+    agree = []
+    for level in (1, 3, 5):
+        f, st = _render(sc, tessellation=level, shadows="none", reflections="none")
+        assert st["triangles"] == 2 + 3 * 20 * 4 ** level
+        agree.append(float((f.prim_id == vis.prim_id).mean()))
+    assert agree[0] < agree[1] <= agree[2] and agree[2] > 0.998, agree
+
+
+def test_settings_validation():
+    with pytest.raises(ValueError, match="depth_format"):
+        RS(depth_format="float16")
+    with pytest.raises(ValueError, match="subpixel_bits"):
+        RS(subpixel_bits=20)
+    with pytest.raises(ValueError, match="pcf"):
+        RS(pcf=0)
+    from impls import base
+    assert base.get("warp_rasterizer") is WarpRasterizer
