@@ -243,7 +243,7 @@ def coverage_truth(ndc, indices, width: int, height: int):
         cr = (V[0] - U[0]) * (q[:, 1] - U[1]) - (V[1] - U[1]) * (q[:, 0] - U[0])
         dot = (q[:, 0] - U[0]) * (V[0] - U[0]) + (q[:, 1] - U[1]) * (V[1] - U[1])
         L = (V[0] - U[0]) ** 2 + (V[1] - U[1]) ** 2
-        on_outer |= (np.abs(cr) <= 1e-9 * L) & (dot >= 0) & (dot <= L)
+        on_outer |= (np.abs(cr) <= 1e-9 * L) & (dot >= -1e-9 * L) & (dot <= L * (1 + 1e-9))
     return (closed & ~on_outer).reshape(height, width), on_outer.reshape(height, width)
 
 
