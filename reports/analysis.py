@@ -238,10 +238,12 @@ def growth_series(results: pd.DataFrame, axis: str, *, hold: str) -> pd.DataFram
     if base.empty or axis not in base or "render_s" not in base:
         return base.iloc[0:0]
     base = base[pd.to_numeric(base[axis], errors="coerce") > 0]
-    if hold not in base:
+    # a series: the same generator (when known) at one value of ``hold``
+    keys = [k for k in ("generator", hold) if k in base]
+    if not keys:
         groups = {None: base}
     else:
-        groups = {k: g for k, g in base.groupby(hold)}
+        groups = {k: g for k, g in base.groupby(keys if len(keys) > 1 else keys[0], dropna=False)}
     best, best_n = None, 1
     for k, g in groups.items():
         n = g[axis].nunique()

@@ -24,9 +24,10 @@ import numpy as np
 import pandas as pd
 
 from . import analysis, figures, imaging
-from .rundir import Run, gate_status, load_arrays, load_run, visibility_ref_path
+from .rundir import Run, gate_details, gate_status, load_arrays, load_run, visibility_ref_path
 
 DEFAULT_TARGET_PSNR = 30.0
+FLOAT_PRECISION_DB = 90.0  # above this PSNR the difference is float32 round-off, not algorithm
 REGIONS = ("background", "boundary", "mirror", "textured", "shadow")
 REGION_COLOURS = {"background": (60, 60, 60), "boundary": (230, 60, 60), "mirror": (80, 160, 240),
                   "textured": (60, 190, 90), "shadow": (150, 80, 210)}
@@ -145,6 +146,8 @@ def _overview(run: Run, status: pd.Series, anchors: dict) -> pd.DataFrame:
         "status": status, "error": r["error"],
     })
     df["anchor"] = [anchors.get(s, "") for s in df["scene"]]
+    details = gate_details(run)
+    df["gates"] = [details.get(c, []) for c in df["cell_id"]]
     return df
 
 
@@ -159,10 +162,10 @@ def _cell_images(run: Run, w: ImageWriter, rows: pd.DataFrame, ref_rgb) -> tuple
         frames[row["cell_id"]] = rgb
         if rgb is not None and ref_rgb is not None and rgb.shape == ref_rgb.shape:
             errs[row["cell_id"]] = imaging.abs_error(ref_rgb, rgb)
-    # one scale for every heatmap of the scene: the 99th percentile of all errors
-    pooled = np.concatenate([e.ravel() for e in errs.values()]) if errs else np.zeros(1)
-    vmax = float(np.percentile(pooled, 99)) if pooled.size else 0.0
-    vmax = vmax if vmax > 0 else float(pooled.max()) or 1e-3
+    # one scale for every heatmap of the scene: the largest of the renderers' 99th percentiles
+    # over their non-zero error pixels (most pixels are often exact, which would crush the scale)
+    tops = [float(np.percentile(e[e > 0], 99)) for e in errs.values() if np.any(e > 0)]
+    vmax = max(tops) if tops else 1e-3
     bar = w.raw(imaging.colorbar_png(vmax, "|error| (linear radiance, channel mean)"), "colorbar") if errs else None
     for _, row in rows.iterrows():
         c = {"impl": row["impl"], "settings": row["settings_label"], "status": row["status"],
@@ -198,19 +201,35 @@ def _region_section(rows: pd.DataFrame, pixels: int) -> dict:
         t = analysis.region_table(row, present, pixels=pixels)
         tables.append({"impl": row["impl"], "rows": t.to_dict("records")})
     sentences = []
-    ok = rows[pd.to_numeric(rows.get("psnr"), errors="coerce").notna()]
-    if len(ok) >= 2:
-        ok = ok.sort_values("psnr", ascending=False)
-        best = ok.iloc[0]
-        for _, worse in ok.iloc[1:].iterrows():
-            sp = analysis.excess_split(worse, best, [r for r in present if r != "background"] + (
-                ["background"] if "background" in present else []), pixels=pixels)
-            if not (sp["db"] > 0):
+    order = [r for r in present if r != "background"] + (["background"] if "background" in present else [])
+    q = pd.to_numeric(rows.get("psnr"), errors="coerce")
+    finite = rows[np.isfinite(q)].assign(_q=q[np.isfinite(q)]).sort_values("_q", ascending=False)
+
+    def where(shares: dict) -> str:
+        top = sorted(shares.items(), key=lambda kv: -kv[1])
+        return ", ".join(f"{fmt_pct(v)} of it in {k} pixels" for k, v in top[:2] if v > 0.05)
+
+    if len(finite) >= 2:
+        best = finite.iloc[0]
+        for _, worse in finite.iloc[1:].iterrows():
+            if worse["_q"] >= FLOAT_PRECISION_DB:
                 continue
-            top = sorted(sp["shares"].items(), key=lambda kv: -kv[1])
-            where = ", ".join(f"{fmt_pct(v)} of it in {k} pixels" for k, v in top[:2] if v > 0.05)
-            sentences.append(f"{worse['impl']} loses {sp['db']:.1f} dB against {best['impl']}"
-                             + (f", {where}" if where else "") + ".")
+            sp = analysis.excess_split(worse, best, order, pixels=pixels)
+            if sp["db"] > 0:
+                w_ = where(sp["shares"])
+                sentences.append(f"{worse['impl']} loses {sp['db']:.1f} dB against {best['impl']}"
+                                 + (f", {w_}" if w_ else "") + ".")
+    for _, row in finite.iterrows():  # where each renderer's own error sits
+        if row["_q"] >= FLOAT_PRECISION_DB:
+            sentences.append(f"{row['impl']} matches the reference to float precision "
+                             f"(PSNR {row['_q']:.0f} dB).")
+            continue
+        t = analysis.region_table(row, order, pixels=pixels)
+        shares = dict(zip(t["region"], t["error_share"]))
+        w_ = where({k: v for k, v in shares.items() if np.isfinite(v)})
+        if w_:
+            sentences.append(f"{row['impl']} has PSNR {row['_q']:.1f} dB; "
+                             f"{w_.replace('of it', 'of its squared error', 1)}.")
     return {"regions": present, "tables": tables, "sentences": sentences}
 
 
@@ -280,8 +299,8 @@ def _growth(run: Run, colours: dict) -> list[dict]:
         d = analysis.growth_series(run.results, axis, hold=hold)
         item = {"axis": label, "div": None, "fits": [], "cross": [], "note": ""}
         if d.empty:
-            item["note"] = (f"this run has no scenes that differ only in {label} "
-                            f"(at least two values at one fixed {hold.replace('num_', '')} are needed)")
+            item["note"] = (f"this run has no series of scenes that differ only in {label} (one generator "
+                            f"at one fixed {hold.replace('num_', '')}, two or more values needed)")
         else:
             fig, fits, cross = figures.growth_figure(d, axis=axis, title=f"time against {label}", colours=colours)
             item["div"] = figures.to_div(fig, f"growth-{axis}")
@@ -291,7 +310,8 @@ def _growth(run: Run, colours: dict) -> list[dict]:
             item["cross"] = [f"{a} and {b} cross at {x:.3g} {label.split()[0]}s" for a, b, x in cross]
             if not cross and len([f for f in fits.values() if f]) >= 2:
                 item["cross"] = ["no crossover inside the measured range"]
-            item["hold"] = f"{hold.replace('num_', '')} = {fmt(d[hold].iloc[0], '.0f')}" if hold in d else ""
+            item["hold"] = ((f"{hold.replace('num_', '')} = {fmt(d[hold].iloc[0], '.0f')}" if hold in d else "")
+                            + (f", generator {d['generator'].iloc[0]}" if "generator" in d else ""))
         out.append(item)
     return out
 
@@ -304,10 +324,14 @@ def _stability(run: Run, colours: dict) -> list[dict]:
     out = []
     for sweep, g in st.groupby("sweep", sort=False):
         fig, breaks = figures.stability_figure(g, title=f"stability: {sweep}", colours=colours)
+        broken_impls = {k.split(" ")[0] for k, _ in breaks}
         out.append({"sweep": sweep, "div": figures.to_div(fig, f"stab-{len(out)}"),
                     "param": g["param"].iloc[0] if "param" in g else "",
                     "breaks": [f"{k} breaks at {v:g}" for k, v in breaks],
-                    "never": sorted(set(g["impl"]) - {k for k, _ in breaks}) if "impl" in g else []})
+                    "never": sorted(set(g["impl"].astype(str)) - broken_impls) if "impl" in g else [],
+                    "notes": sorted({f"{r['impl']}: {r['status']}: {r.get('message', '')}"[:200]
+                                     for r in g.to_dict("records")
+                                     if str(r.get("status", "ok")) not in ("ok", "nan", "None")})})
     return out
 
 

@@ -134,35 +134,53 @@ def growth_figure(df: pd.DataFrame, *, axis: str, title: str, colours: dict | No
     return fig, fits, cross
 
 
+SERIES = ("impl", "settings_label", "variant")
+
+
 def stability_figure(df: pd.DataFrame, *, title: str, colours: dict | None = None):
-    """Error against the swept parameter, one line per renderer, its breaking point marked
-    (a vertical dashed line at a numeric ``breaking_point``, or a cross on rows flagged True)."""
+    """Error against the swept parameter, one line per series (renderer, settings, variant), its
+    breaking point marked (a dashed line at a numeric ``breaking_point``, or the first row
+    flagged True). Returns (figure, [(series label, breaking point)])."""
     import plotly.graph_objects as go
 
-    by = "impl" if "impl" in df else None
-    colours = colours or colour_of(df[by] if by else ["all"])
+    if "status" in df:
+        df = df[df["status"].astype(str).isin(["ok", "nan", "None"]) | df["status"].isna()]
+    keys = [k for k in SERIES if k in df]
+    impls = df["impl"] if "impl" in df else pd.Series(["all"] * len(df))
+    colours = colours or colour_of(impls)
     fig = go.Figure()
     breaks = []
-    for key, g in (df.groupby(by) if by else [("all", df)]):
+    dashes = ["solid", "dot", "dash", "longdash", "dashdot", "longdashdot"]
+    groups = df.groupby(keys, sort=True, dropna=False) if keys else [((), df)]
+    seen: dict = {}
+    for key, g in groups:
+        key = key if isinstance(key, tuple) else (key,)
+        parts = [str(k) for k in key if str(k) not in ("", "nan", "None", "default")]
+        label = " ".join(parts) or "all"
+        impl = str(key[0]) if keys and keys[0] == "impl" else "all"
+        n = seen.get(impl, 0)
+        seen[impl] = n + 1
         g = g.sort_values("param_value")
         x = pd.to_numeric(g["param_value"], errors="coerce")
         y = pd.to_numeric(g["error_value"], errors="coerce")
-        c = colours.get(key)
-        fig.add_trace(go.Scatter(x=x, y=y, mode="lines+markers", name=esc(key), line=dict(color=c)))
+        c = colours.get(impl, PALETTE[0])
+        fig.add_trace(go.Scatter(x=x, y=y, mode="lines+markers", name=esc(label),
+                                 line=dict(color=c, dash=dashes[n % len(dashes)])))
         bp = breaking_point(g)
         if bp is not None:
-            breaks.append((key, bp))
-            fig.add_vline(x=bp, line=dict(color=c, dash="dash", width=1.5))
-            fig.add_trace(go.Scatter(x=[bp], y=[float(np.interp(bp, x, y)) if len(x) > 1 else float(y.iloc[0])],
+            breaks.append((label, bp))
+            yb = y[x == bp]
+            fig.add_trace(go.Scatter(x=[bp], y=[float(yb.iloc[0]) if len(yb) and np.isfinite(yb.iloc[0]) else float(np.nanmax(y))],
                                      mode="markers", marker=dict(symbol="x", size=13, color=c),
-                                     name=esc(f"{key} breaks at {bp:g}")))
+                                     name=esc(f"{label} breaks at {bp:g}")))
+            fig.add_vline(x=bp, line=dict(color=c, dash="dash", width=1))
     metric = str(df["error_metric"].iloc[0]) if "error_metric" in df and len(df) else "error"
     param = str(df["param"].iloc[0]) if "param" in df and len(df) else "parameter"
     fig.update_layout(**LAYOUT, title=esc(title))
-    xs = pd.to_numeric(df["param_value"], errors="coerce")
+    xs = pd.to_numeric(df["param_value"], errors="coerce").dropna()
     log_x = bool(len(xs) and (xs > 0).all() and xs.max() / max(xs.min(), 1e-300) > 100)
     fig.update_xaxes(type="log" if log_x else "linear", title=esc(param))
-    ys = pd.to_numeric(df["error_value"], errors="coerce")
+    ys = pd.to_numeric(df["error_value"], errors="coerce").dropna()
     log_y = bool(len(ys) and (ys > 0).all() and ys.max() / max(ys.min(), 1e-300) > 100)
     fig.update_yaxes(type="log" if log_y else "linear", title=esc(metric))
     return fig, breaks

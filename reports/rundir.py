@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 #: statuses, worst last (a cell's gate status is the worst of its rules)
-GATE_ORDER = ("pass", "warn", "fail")
+GATE_ORDER = ("pass", "warn", "fail", "error")
 
 
 @dataclass
@@ -109,12 +109,24 @@ def load_run(run_dir) -> Run:
     return Run(run_dir, manifest, results.reset_index(drop=True), gates, stability)
 
 
-def gate_status(run: Run) -> pd.Series:
-    """Per cell: the worst gate verdict (pass < warn < fail) where gates ran, else the results'
-    status. Indexed like ``run.results``."""
-    status = run.results["status"].astype(str).copy()
+def latest_gates(run: Run) -> pd.DataFrame:
+    """The verdict rows of the most recent ``rastray gate`` (gates.parquet is append-only and
+    stamps each gating with ``gated_at``)."""
     g = run.gates
     if g.empty or not {"cell_id", "status"} <= set(g.columns):
+        return g.iloc[0:0] if not g.empty else g
+    if "gated_at" in g.columns and g["gated_at"].notna().any():
+        g = g[g["gated_at"] == g["gated_at"].dropna().max()]
+    return g
+
+
+def gate_status(run: Run) -> pd.Series:
+    """Per cell: the worst verdict of the latest gating (pass < warn < fail < error; skipped
+    rules ignored) for cells that finished, else the results' status. Indexed like
+    ``run.results``."""
+    status = run.results["status"].astype(str).copy()
+    g = latest_gates(run)
+    if g.empty:
         return status
     rank = {s: i for i, s in enumerate(GATE_ORDER)}
     worst = {}
@@ -127,6 +139,28 @@ def gate_status(run: Run) -> pd.Series:
         if st == "ok" and cid in worst:
             status.iloc[i] = worst[cid]
     return status
+
+
+def gate_details(run: Run) -> dict[str, list[str]]:
+    """Per cell id: one line per rule that warned, failed or errored in the latest gating."""
+    g = latest_gates(run)
+    out: dict[str, list[str]] = {}
+    if g.empty:
+        return out
+    for r in g.to_dict("records"):
+        if str(r.get("status")) not in ("warn", "fail", "error"):
+            continue
+        where = f"{r.get('metric', '')}@{r.get('region', 'all')}" if r.get("metric") else ""
+        val, lim = r.get("value"), r.get("limit")
+        nums = ""
+        try:
+            nums = f" {float(val):.4g} vs limit {float(lim):.4g}"
+        except (TypeError, ValueError):
+            pass
+        msg = str(r.get("message") or "").strip()
+        out.setdefault(r["cell_id"], []).append(
+            f"{r.get('status')}: {r.get('rule', '')} {where}{nums}".strip() + (f" ({msg})" if msg else ""))
+    return out
 
 
 def load_arrays(path: Path | None) -> dict[str, np.ndarray]:
