@@ -276,3 +276,23 @@ def test_suite_sizes_are_declared():
         assert len(full[name]["values"]) >= len(small[name]["values"])
     assert math.isclose(st.depth_resolution("unorm24", 10, 0.1, 1e9), 2 ** -24 * 100 / 0.1,
                         rel_tol=1e-6)
+
+
+def test_exact_truth_agrees_with_mitsuba_visibility():
+    """The float64 brute-force truth the sweeps use agrees with Mitsuba's ray_intersect."""
+    from impls.mitsuba_reference import render_reference
+
+    for sc in (st.shadow_scene(1.0, 30.0, 32), st.near_plane_scene(0.5, 32),
+               st.floor_scene(10.0, 32)):
+        ep = S.exact_primary(sc)
+        ref = render_reference(sc, "visibility", 1)
+        hit = ep["prim"] >= 0
+        assert hit.sum() > 100
+        np.testing.assert_array_equal(ref.frame.prim_id >= 0, hit)
+        # prim ids may differ only on edges shared by two triangles (both are right)
+        same_shape = S._shape_index(sc, ref.frame.prim_id) == S._shape_index(sc, ep["prim"])
+        assert same_shape.all() and (ref.frame.prim_id == ep["prim"]).mean() > 0.98, sc.name
+        np.testing.assert_allclose(ref.frame.depth[hit], ep["depth"][hit], rtol=1e-4)
+        if sc.name == "stability_floor":
+            uv = S.exact_uv(sc)
+            np.testing.assert_allclose(np.asarray(ref.uv)[hit], uv[hit], atol=1e-4)
