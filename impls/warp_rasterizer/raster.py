@@ -76,24 +76,15 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     # largest |coordinate| accepted without clipping: keeps snapped values below 2^24 units
     SAFE = float(2 ** 24) / SCALE if subpixel_bits > 0 else 1.0e7
 
-    @wp.kernel(enable_backward=False, module="unique")
-    def raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
-               tri_shape: wp.array(dtype=wp.int32), world: wp.array(dtype=wp.vec3),
-               exclude_shape: int, use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
-               offsets: wp.array(dtype=wp.vec2), S: int, width: int, height: int, y0: int, y1: int,
-               near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
-               zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
-               bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
-               stats: wp.array(dtype=wp.int32), band: int):
-        t = wp.tid()
-        if tri_shape[t] == exclude_shape:
-            return
-        iv = tri[t]
-        c0 = clip[iv[0]]
-        c1 = clip[iv[1]]
-        c2 = clip[iv[2]]
-        W = float(width)
-        H = float(height)
+    @wp.func
+    def raster_tri(t: int, iv: wp.vec3i, c0: wp.vec4, c1: wp.vec4, c2: wp.vec4, W: float, H: float,
+                   world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float,
+                   plane_eps: float, offsets: wp.array(dtype=wp.vec2), S: int, width: int,
+                   y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
+                   zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
+                   bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
+                   stats: wp.array(dtype=wp.int32), band: int):
+        # the heavy part in its own function: its locals exist only for triangles that reach it
         gx = 1.0 + 2.0 * float(GUARD_PX) / W
         gy = 1.0 + 2.0 * float(GUARD_PX) / H
         x = vec9()
@@ -261,6 +252,51 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 beta = l0 * B0 + l1 * B1 + l2 * B2
                             bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
                         stats[band * 4 + 2] += 1
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
+               tri_shape: wp.array(dtype=wp.int32), world: wp.array(dtype=wp.vec3),
+               exclude_shape: int, use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
+               offsets: wp.array(dtype=wp.vec2), S: int, width: int, height: int, y0: int, y1: int,
+               near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
+               zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
+               bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
+               stats: wp.array(dtype=wp.int32), band: int):
+        t = wp.tid()
+        if tri_shape[t] == exclude_shape:
+            return
+        iv = tri[t]
+        c0 = clip[iv[0]]
+        c1 = clip[iv[1]]
+        c2 = clip[iv[2]]
+        W = float(width)
+        H = float(height)
+        if wp.static(clip_near):
+            # outcodes: all three vertices outside one frustum plane -> nothing to draw
+            if c0[2] < -c0[3] and c1[2] < -c1[3] and c2[2] < -c2[3]:
+                return
+            if c0[0] > c0[3] and c1[0] > c1[3] and c2[0] > c2[3]:
+                return
+            if c0[0] < -c0[3] and c1[0] < -c1[3] and c2[0] < -c2[3]:
+                return
+            if c0[1] > c0[3] and c1[1] > c1[3] and c2[1] > c2[3]:
+                return
+            if c0[1] < -c0[3] and c1[1] < -c1[3] and c2[1] < -c2[3]:
+                return
+        if c0[3] > 0.0 and c1[3] > 0.0 and c2[3] > 0.0:
+            # cheap early out before any setup: rows outside this band, or entirely off-screen
+            ya = (0.5 - 0.5 * c0[1] / c0[3]) * H
+            yb = (0.5 - 0.5 * c1[1] / c1[3]) * H
+            yc = (0.5 - 0.5 * c2[1] / c2[3]) * H
+            if wp.max(wp.max(ya, yb), yc) < float(y0) - 1.0 or wp.min(wp.min(ya, yb), yc) > float(y1) + 1.0:
+                return
+            xa = (c0[0] / c0[3] * 0.5 + 0.5) * W
+            xb = (c1[0] / c1[3] * 0.5 + 0.5) * W
+            xc = (c2[0] / c2[3] * 0.5 + 0.5) * W
+            if wp.max(wp.max(xa, xb), xc) < -1.0 or wp.min(wp.min(xa, xb), xc) > W + 1.0:
+                return
+        raster_tri(t, iv, c0, c1, c2, W, H, world, use_plane, plane, plane_side, plane_eps, offsets,
+                   S, width, y0, y1, near, far, ortho, zfromw, zbuf, tbuf, bbuf, cnt, stats, band)
 
     return raster
 
