@@ -45,18 +45,17 @@ def _rastray(*argv) -> int:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Two real runs of the same suite (the second is the clean rerun)."""
+    """Two real runs of the smoke suite with warp_raytracer (the second is the clean rerun)."""
     d = tmp_path_factory.mktemp("gate")
-    suite = d / "suite.toml"
-    suite.write_text(SUITE)
     out = []
     for name in ("run1", "run2"):
-        code = _rastray("run", "--suite", str(suite), "--out", str(d / name), "--impl", "warp_raytracer",
+        code = _rastray("run", "--suite", "smoke", "--out", str(d / name), "--impl", "warp_raytracer",
                         "--no-progress")
         assert code == 0
         out.append(d / name)
     df = pd.read_parquet(out[0] / "results.parquet")
-    assert list(df["status"]) == ["ok", "ok"], df[["cell_id", "status", "error"]]
+    assert set(df["status"]) == {"ok"} and len(df) >= 6, df[["cell_id", "status", "error"]]
+    assert {"spheres", "phong"} <= set(df["scene"])
     return out
 
 
@@ -169,19 +168,19 @@ def test_mutations_fail_and_clean_reruns_pass(runs, tmp_path, capsys):
 
     # clean: the untouched copy against itself as baseline, and the real rerun against run1
     vs = gates.evaluate(_copy(run1, tmp_path / "clean"), th, baseline=run1)
-    table.append(_row("none (copy)", vs, "spheres_checker"))
+    table.append(_row("none (copy)", vs, "spheres"))
     results["clean_copy"] = vs
     vs = gates.evaluate(run2, th, baseline=run1)
-    table.append(_row("none (rerun)", vs, "spheres_checker"))
+    table.append(_row("none (rerun)", vs, "spheres"))
     results["clean_rerun"] = vs
 
     faults = {
-        "1px shift": ("spheres_checker", lambda d: _edit_frame(d, "spheres_checker", shift_one_pixel)),
-        "blank 8x8": ("spheres_checker", lambda d: _edit_frame(d, "spheres_checker", blank_8x8)),
-        "gamma 1/2.2": ("spheres_checker", lambda d: _edit_frame(d, "spheres_checker", gamma)),
-        "dropped light": ("phong_spheres", lambda d: _edit_frame(
-            d, "phong_spheres", lambda a: {**a, "rgb": dropped_light_rgb(d, "phong_spheres")})),
-        "2x slowdown": ("phong_spheres", lambda d: _edit_results(d, slowdown)),
+        "1px shift": ("spheres", lambda d: _edit_frame(d, "spheres", shift_one_pixel)),
+        "blank 8x8": ("spheres", lambda d: _edit_frame(d, "spheres", blank_8x8)),
+        "gamma 1/2.2": ("spheres", lambda d: _edit_frame(d, "spheres", gamma)),
+        "dropped light": ("phong", lambda d: _edit_frame(
+            d, "phong", lambda a: {**a, "rgb": dropped_light_rgb(d, "phong")})),
+        "2x slowdown": ("phong", lambda d: _edit_results(d, slowdown)),
     }
     for i, (name, (scene, inject)) in enumerate(faults.items()):
         d = _copy(run1, tmp_path / f"fault{i}")
@@ -226,11 +225,11 @@ def test_mutations_fail_and_clean_reruns_pass(runs, tmp_path, capsys):
 
 def test_blank_region_worst_pixel_is_reported_inside_it(runs, tmp_path):
     d = _copy(runs[0], tmp_path / "blank")
-    _edit_frame(d, "spheres_checker", blank_8x8)
-    with np.load(d / _cell(d, "spheres_checker")["frame_path"]) as z:
+    _edit_frame(d, "spheres", blank_8x8)
+    with np.load(d / _cell(d, "spheres")["frame_path"]) as z:
         bx, by = z["_blank_at"]
     vs = gates.evaluate(d, gates.load_thresholds())
-    v = next(v for v in vs if v.rule == "pixels" and "spheres_checker" in v.cell_id)
+    v = next(v for v in vs if v.rule == "pixels" and "spheres" in v.cell_id)
     assert v.status == "fail" and "hard cap" in v.message
     x, y = (int(t) for t in v.worst_pixel.split("=")[0].split(","))
     assert bx <= x < bx + 8 and by <= y < by + 8
@@ -243,18 +242,18 @@ def test_cli_outputs_exit_codes_junit_markdown_parquet(runs, tmp_path, monkeypat
     summary = tmp_path / "step_summary.md"
     monkeypatch.setenv("GITHUB_STEP_SUMMARY", str(summary))
     assert _rastray("gate", str(d), "--junit", str(junit), "--markdown", str(md)) == 0
-    _edit_frame(d, "spheres_checker", gamma)
+    _edit_frame(d, "spheres", gamma)
     assert _rastray("gate", str(d), "--junit", str(junit), "--markdown", str(md)) == 2
     root = ET.fromstring(junit.read_text())
     ts = root.find("testsuite")
-    assert ts.get("tests") == "2" and ts.get("failures") == "1"
+    assert int(ts.get("tests")) >= 6 and ts.get("failures") == "1"
     failing = [tc for tc in ts.iter("testcase") if tc.find("failure") is not None]
-    assert len(failing) == 1 and "spheres_checker" in failing[0].get("classname")
+    assert len(failing) == 1 and "spheres" in failing[0].get("classname")
     assert "psnr" in failing[0].find("failure").get("message")
     text = md.read_text()
     assert text.startswith("## rastray gate: FAIL")
     first = next(line for line in text.splitlines() if line.startswith("| **"))
-    assert "spheres_checker" in first and "fail" in first  # worst cell first
+    assert "spheres" in first and "fail" in first  # worst cell first
     assert "worst pixel" in text and "share over" in text
     assert summary.read_text().count("## rastray gate") == 2
     g = pd.read_parquet(d / "gates.parquet")
@@ -274,7 +273,9 @@ def test_warn_tier_exits_1(runs, tmp_path):
     th.write_text("version = 1\n[rules.psnr]\nmetric = 'psnr'\nfail_below = 10\nwarn_below = 1000\n")
     assert _rastray("gate", str(runs[0]), "--thresholds", str(th), "--no-append") == 1
     vs = gates.evaluate(runs[0], th)
-    assert {v.status for v in vs} == {"warn"} and all(v.tier == "warn" and v.limit == 1000 for v in vs)
+    finite = [v for v in vs if np.isfinite(v.value)]
+    assert len(finite) >= 4 and all(v.status == "warn" and v.tier == "warn" and v.limit == 1000 for v in finite)
+    assert all(v.status == "pass" for v in vs if v.value == np.inf)  # bit-exact cells: inf dB
 
 
 def test_overrides_per_scene_renderer_settings(runs, tmp_path):
@@ -285,11 +286,11 @@ def test_overrides_per_scene_renderer_settings(runs, tmp_path):
         metric = "psnr"
         fail_below = 1000
         [[overrides]]
-        match = { scene = "phong_*", impl = "warp_*" }
+        match = { scene = "phon*", impl = "warp_*" }
         [overrides.rules.psnr]
         fail_below = 20
         [[overrides]]
-        match = { suite = "gate_mutation", settings_label = "default" }
+        match = { suite = "smoke", settings_label = "default" }
         [overrides.rules.shadow_psnr]
         metric = "psnr"
         region = "shadow"
@@ -301,9 +302,9 @@ def test_overrides_per_scene_renderer_settings(runs, tmp_path):
     """))
     vs = gates.evaluate(runs[0], th)
     by = {(v.scene, v.rule): v for v in vs}
-    assert by[("spheres_checker", "psnr")].status == "fail"
-    assert by[("phong_spheres", "psnr")].status == "pass" and by[("phong_spheres", "psnr")].limit == 20
-    sh = by[("spheres_checker", "shadow_psnr")]
+    assert by[("spheres", "psnr")].status == "fail"
+    assert by[("phong", "psnr")].status == "pass" and by[("phong", "psnr")].limit == 20
+    sh = by[("spheres", "shadow_psnr")]
     assert sh.metric == "psnr@shadow" and sh.status == "pass"
 
 
@@ -311,7 +312,7 @@ def test_region_rule_computed_from_frames_matches_column(runs):
     """A metric@region the run did not store is computed from the frames; where the run did store
     it, both ways agree."""
     run = gates._RunData(runs[0])
-    row = next(r for r in run.rows() if r["scene"] == "spheres_checker")
+    row = next(r for r in run.rows() if r["scene"] == "spheres")
     d = runs[0] / "x"
     # perturb nothing: compare the stored rmse@shadow with the frame-computed one
     stored = row["rmse@shadow"]
@@ -328,7 +329,7 @@ def test_update_baseline_rewrites_only_failing_and_new(runs, tmp_path, capsys):
     base = _copy(runs[0], tmp_path / "base")
     cur = _copy(runs[0], tmp_path / "cur")
     # one cell regresses (2x slower) ...
-    slow_id = _cell(cur, "phong_spheres")["cell_id"]
+    slow_id = _cell(cur, "phong")["cell_id"]
     def slow_one(df):
         sel = df["cell_id"] == slow_id
         for c in ("render_s", "render_iqr_s", "render_min_s", "render_max_s"):
@@ -336,7 +337,7 @@ def test_update_baseline_rewrites_only_failing_and_new(runs, tmp_path, capsys):
         return df
     _edit_results(cur, slow_one)
     # ... and the baseline lacks the other one (a new entry)
-    new_id = _cell(cur, "spheres_checker")["cell_id"]
+    new_id = _cell(cur, "spheres")["cell_id"]
     _edit_results(base, lambda df: df[df["cell_id"] != new_id].reset_index(drop=True))
     before = pd.read_parquet(base / "results.parquet")
     code = _rastray("gate", str(cur), "--baseline", str(base), "--update-baseline", "--no-append")
@@ -344,8 +345,13 @@ def test_update_baseline_rewrites_only_failing_and_new(runs, tmp_path, capsys):
     assert code == 2
     assert f"baseline updated: {slow_id}" in out and f"baseline added: {new_id}" in out
     after = pd.read_parquet(base / "results.parquet").set_index("cell_id")
-    assert set(after.index) == {slow_id, new_id}
-    assert after.loc[slow_id, "render_s"] == pytest.approx(2 * before.set_index("cell_id").loc[slow_id, "render_s"])
+    all_ids = set(pd.read_parquet(cur / "results.parquet")["cell_id"])
+    assert set(after.index) == all_ids and len(all_ids) >= 6
+    b = before.set_index("cell_id")
+    assert after.loc[slow_id, "render_s"] == pytest.approx(2 * b.loc[slow_id, "render_s"])
+    for cid in all_ids - {slow_id, new_id}:  # untouched entries stay as they were
+        assert f"baseline updated: {cid}" not in out and f"baseline added: {cid}" not in out
+        assert after.loc[cid, "render_s"] == b.loc[cid, "render_s"]
     # now the regressed run passes against the updated baseline, and nothing more is rewritten
     assert _rastray("gate", str(cur), "--baseline", str(base), "--update-baseline", "--no-append") == 0
     out = capsys.readouterr().out
@@ -415,17 +421,17 @@ def test_pytest_plugin_one_test_per_cell_with_gate_numbers(runs, tmp_path):
     """`pytest --rastray-run DIR` (entry point plugin): one test per cell, failures show the
     gate's numbers, warnings and verdicts reach --junitxml."""
     bad = _copy(runs[0], tmp_path / "bad")
-    _edit_frame(bad, "spheres_checker", gamma)
+    _edit_frame(bad, "spheres", gamma)
     junit = tmp_path / "p.xml"
     r = _pytest(["--rastray-run", str(bad), "--rastray-only", f"--junitxml={junit}"], tmp_path)
     assert r.returncode == 1, r.stdout + r.stderr
-    assert "1 failed, 1 passed" in r.stdout
-    assert "rastray gate: cell spheres_checker" in r.stdout and "FAIL psnr: psnr@all = 14.8" in r.stdout
+    assert "1 failed, 5 passed" in r.stdout
+    assert "rastray gate: cell spheres-" in r.stdout and "FAIL psnr: psnr@all = " in r.stdout
     assert "limit 28, fail" in r.stdout
     cases = ET.parse(junit).getroot().find("testsuite").findall("testcase")
-    assert len(cases) == 2 and any(c.find("properties") is not None for c in cases)
+    assert len(cases) == 6 and any(c.find("properties") is not None for c in cases)
     r = _pytest(["--rastray-run", str(runs[0]), "--rastray-only"], tmp_path)
-    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "6 passed" in r.stdout, r.stdout + r.stderr
     # without its options the plugin does nothing
     (tmp_path / "test_x.py").write_text("def test_x():\n    pass\n")
     r = _pytest([str(tmp_path / "test_x.py")], tmp_path)
@@ -448,3 +454,17 @@ def test_pytest_plugin_runs_a_suite(tmp_path):
                  "--rastray-out", str(out), "-rA"], tmp_path)
     assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout + r.stderr
     assert (out / "gates.parquet").exists() and (out / "gate" / "summary.md").exists()
+
+
+@pytest.mark.slow
+def test_default_thresholds_pass_a_clean_smoke_run_of_the_rasterizer(tmp_path):
+    """The shipped defaults must not fail a shipped renderer on the smoke suite: the rasterizer's
+    cube-map mirrors and shadow maps are judged by their own region rules (default.toml), and
+    everywhere else it is held to the raytracer's limits."""
+    out = tmp_path / "r"
+    assert _rastray("run", "--suite", "smoke", "--out", str(out), "--impl", "warp_rasterizer", "--no-progress") == 0
+    vs = gates.evaluate(out, gates.load_thresholds())
+    bad = [f"{v.cell_id}: {gates.verdict_line(v)}" for v in vs if v.status in ("fail", "error")]
+    assert not bad, bad
+    rules = {v.rule for v in vs if v.status == "pass"}
+    assert {"pixels", "pixels_mirror", "psnr_mirror", "pixels_shadow_edge"} <= rules  # really judged
