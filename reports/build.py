@@ -44,7 +44,9 @@ def _num(v):
 
 def fmt_ms(v) -> str:
     v = _num(v)
-    return "–" if v is None else f"{v * 1e3:.3g} ms"
+    if v is None:
+        return "–"
+    return f"{v:.3g} s" if v >= 1 else f"{v * 1e3:.3g} ms"
 
 
 def fmt(v, spec=".3g", unit="") -> str:
@@ -58,7 +60,7 @@ def fmt(v, spec=".3g", unit="") -> str:
 
 def fmt_x(v) -> str:
     v = _num(v)
-    return "–" if v is None else f"×{v:.2f}"
+    return "–" if v is None else f"×{v:.3g}"
 
 
 def fmt_pct(v) -> str:
@@ -461,9 +463,9 @@ def summary_markdown(run: Run, overview: pd.DataFrame, sections, growth, stabili
         lines.append(f"| {md_escape(r['scene'])} | {md_escape(r['impl'])} | {md_escape(r['settings'])} | "
                      f"{fmt_ms(r['render_s'])} | {fmt_x(r['speedup'])} | {fmt(r['psnr'], '.2f')} | "
                      f"{fmt(r['flip'], '.4f')} | {fmt(r['ssim'], '.4f')} | {md_escape(st)} |")
-    said = [s for sec in sections for s in sec["regions"]["sentences"]]
+    said = [(sec["name"], s) for sec in sections for s in sec["regions"]["sentences"]]
     if said:
-        lines += ["", "## Where the error is", ""] + [f"- {md_escape(s)}" for s in said]
+        lines += ["", "## Where the error is", ""] + [f"- {md_escape(n)}: {md_escape(s)}" for n, s in said]
     cheap = [(sec["name"], c) for sec in sections for c in sec["cheapest"]]
     if cheap:
         lines += ["", f"## Cheapest setting reaching PSNR {target:g} dB", ""]
