@@ -275,8 +275,6 @@ def z_test(ref_mean: np.ndarray, ref_var: np.ndarray, image_test: np.ndarray, *,
     As in Mitsuba's render tests the per-pixel level is Sidak-corrected for the number of
     pixel-channels n: alpha = 1 - (1 - significance)^(1/n), and a pixel-channel passes when
     p >= alpha. Returns (pass map (H, W) bool: every channel passes, alpha)."""
-    from scipy.special import erfc
-
     a, b = _check_pair(ref_mean, image_test, "z_test")
     v = np.asarray(ref_var, dtype=np.float64)
     if v.shape != a.shape:
@@ -285,13 +283,24 @@ def z_test(ref_mean: np.ndarray, ref_var: np.ndarray, image_test: np.ndarray, *,
         v = v + np.asarray(test_var, dtype=np.float64)
     v = np.maximum(np.nan_to_num(v, nan=var_floor), var_floor)
     z = np.abs(_sanitize(b) - a.astype(np.float64)) / np.sqrt(v)
-    p = erfc(z / math.sqrt(2.0))
     n = max(int(a.size), 1)
     alpha = 1.0 - (1.0 - significance) ** (1.0 / n)
-    ok = p >= alpha
+    ok = z <= _z_critical(alpha)  # same as p = erfc(z / sqrt 2) >= alpha, without scipy
     if ok.ndim == 3:
         ok = ok.all(axis=-1)
     return ok, float(alpha)
+
+
+def _z_critical(alpha: float) -> float:
+    """z with erfc(z / sqrt(2)) = alpha (two-sided), by bisection on math.erfc."""
+    lo, hi = 0.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if math.erfc(mid / math.sqrt(2.0)) > alpha:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 ZTEST_PASS_SHARE = 0.9975  # Mitsuba's render tests: 99.75 % of the pixels must pass

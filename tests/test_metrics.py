@@ -302,3 +302,10 @@ def test_cell_metrics_is_fast_at_256(checker_scene):
     cpu = time.process_time() - t0
     print(f"cell_metrics at 256x256: {cpu:.3f} s CPU, {len(out)} columns")
     assert cpu < 1.0 and len(out) > 40
+
+
+def test_z_critical_matches_the_normal_quantiles():
+    # two-sided 5 % and 1 % points of the standard normal (textbook values)
+    assert metrics._z_critical(0.05) == pytest.approx(1.959964, abs=1e-5)
+    assert metrics._z_critical(0.01) == pytest.approx(2.575829, abs=1e-5)
+    assert math.erfc(metrics._z_critical(1e-6) / math.sqrt(2)) == pytest.approx(1e-6, rel=1e-6)
