@@ -265,6 +265,10 @@ def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, 
         vis = load_arrays(visibility_ref_path(run, first.get("scene_key", ""))) or ref
         sec["ref_img"] = w.png(imaging.tonemap(ref["rgb"]), "ref") if ref.get("rgb") is not None else None
         sc, why = _scene_for(first)
+        shape = next((a.shape[:2] for a in (vis.get("prim_id"), vis.get("depth")) if a is not None), None)
+        if sc is not None and shape is not None and (sc.camera.height, sc.camera.width) != tuple(shape):
+            sc, why = None, (f"rebuilt at {sc.camera.width}x{sc.camera.height}, the reference is "
+                             f"{shape[1]}x{shape[0]}: scene-based regions left out")
         masks, notes = _region_masks(vis, sc) if vis.get("prim_id") is not None else ({}, {"all": "no reference AOVs"})
         pic = _mask_picture(masks)
         sec["mask_img"] = w.png(pic, "regions") if pic is not None else None

@@ -176,6 +176,11 @@ def stability_figure(df: pd.DataFrame, *, title: str, colours: dict | None = Non
             fig.add_vline(x=bp, line=dict(color=c, dash="dash", width=1))
     metric = str(df["error_metric"].iloc[0]) if "error_metric" in df and len(df) else "error"
     param = str(df["param"].iloc[0]) if "param" in df and len(df) else "parameter"
+    if "threshold" in df:
+        th = pd.to_numeric(df["threshold"], errors="coerce").dropna().unique()
+        if len(th) == 1 and th[0] > 0:  # where "broken" begins (error above it)
+            fig.add_hline(y=float(th[0]), line=dict(color="#999", dash="dot", width=1),
+                          annotation_text=esc(f"threshold {th[0]:g}"), annotation_position="top left")
     fig.update_layout(**LAYOUT, title=esc(title))
     xs = pd.to_numeric(df["param_value"], errors="coerce").dropna()
     log_x = bool(len(xs) and (xs > 0).all() and xs.max() / max(xs.min(), 1e-300) > 100)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-PREVIEW_TIMEOUT_S = 120.0
+PREVIEW_TIMEOUT_S = 60.0
 
 
 def _colour(material) -> tuple:
@@ -107,10 +107,16 @@ def scene_from_row(generator, scene_params):
     params = scene_params
     if isinstance(params, str):
         params = json.loads(params) if params.strip() else {}
-    if gen.startswith("file:") or (isinstance(params, str) and params.startswith("file:")):
+    if gen.startswith("file:"):
         from scenes.io import load_scene
 
-        return load_scene(gen[5:] if gen.startswith("file:") else params[5:])
+        sc = load_scene(gen[5:])
+        over = params or {}
+        if over.get("width") or over.get("height"):  # as the harness applies suite overrides
+            cam = sc.camera
+            sc = sc.replace(camera=cam.replace(width=int(over.get("width", cam.width)),
+                                               height=int(over.get("height", cam.height))))
+        return sc
     from scenes.generators import make
 
     return make(gen, **(params or {}))
@@ -128,7 +134,7 @@ def _run_jobs(jobs: list[dict]) -> list[dict]:
     return out
 
 
-def render_previews(jobs: list[dict], *, timeout: float = PREVIEW_TIMEOUT_S) -> list[dict]:
+def render_previews(jobs: list[dict], *, timeout: float | None = None) -> list[dict]:
     """Render ``jobs`` ({generator, scene_params, path, size}) in one child process.
 
     Returns one {path, ok, reason} per job; a crash or timeout of the child marks every job it
@@ -136,6 +142,9 @@ def render_previews(jobs: list[dict], *, timeout: float = PREVIEW_TIMEOUT_S) -> 
     if not jobs:
         return []
     import tempfile
+
+    if timeout is None:  # start-up (VTK import) plus a generous budget per scene
+        timeout = PREVIEW_TIMEOUT_S + 15.0 * len(jobs)
 
     with tempfile.TemporaryDirectory(prefix="rastray-preview-") as td:
         jf, rf = Path(td) / "jobs.json", Path(td) / "results.json"

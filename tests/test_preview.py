@@ -64,3 +64,18 @@ def test_render_previews_timeout_is_a_reason(tmp_path):
     jobs = [{"generator": "phong_spheres", "scene_params": "{}", "path": str(tmp_path / "t.png")}]
     res = render_previews(jobs, timeout=0.05)
     assert res[0]["ok"] is False and "timed out" in res[0]["reason"]
+
+
+def test_scene_from_row_rebuilds_generator_and_file_scenes():
+    from pathlib import Path
+
+    from reports.preview import scene_from_row
+    from scenes.generators import make
+
+    a = scene_from_row("phong_spheres", '{"width": 20, "height": 10, "exponents": [5]}')
+    assert a.key == make("phong_spheres", width=20, height=10, exponents=[5]).key
+    f = Path(__file__).resolve().parent.parent / "scenes" / "data" / "example_scene.toml"
+    b = scene_from_row(f"file:{f}", '{"width": 20, "height": 10}')
+    assert (b.camera.width, b.camera.height) == (20, 10) and b.shapes
+    with pytest.raises(Exception):
+        scene_from_row("no_such_generator", "{}")
