@@ -451,6 +451,18 @@ def _mirror_box():
                  lights=(PointLight((0, 1.2, 0.5), (6, 6, 6)),))
 
 
+def _far_reflection():
+    """A mirror close to the camera reflecting a plane far away, lit by a directional light
+    whose occluder sits far above: secondary rays longer than the primary ones (regression:
+    Warp's shared captured constant once clipped them to the primary hit distance)."""
+    cam = Camera(eye=(0, 0.6, 3.0), target=(0, 0.2, 0), width=48, height=36)
+    return Scene("far_refl", cam, shapes=(
+        Sphere((0.0, 0.3, 1.4), 0.5, Mirror((0.9, 0.9, 0.9))),
+        plane(-1.0, 12.0, Diffuse(Checker(scale=24))),
+        Sphere((-3.0, 6.0, -4.0), 2.0, Diffuse((0.5, 0.5, 0.5)))),
+        lights=(DirectionalLight((0.3, -1.0, -0.4), (1.0, 0.9, 0.8)),))
+
+
 def _unlit_scene():
     s = _textured_scene()
     return s.replace(lights=())
@@ -465,6 +477,9 @@ def _unlit_scene():
     ("unlit", _unlit_scene, {}, 1, 8),
     ("mirrors_d0", _mirror_box, {}, 1, 0),
     ("mirrors_d3", _mirror_box, {}, 1, 3),
+    ("far_reflection_f32", _far_reflection, {}, 1, 8),
+    ("far_reflection_f64", _far_reflection, dict(precision="float64"), 1, 8),
+    ("far_reflection_mt64_aa", _far_reflection, dict(precision="float64", intersector="moller_trumbore"), 4, 8),
 ])
 def test_whitted_matches_mitsuba(name, make, kw, spp, max_depth):
     from impls.mitsuba_reference import render_reference

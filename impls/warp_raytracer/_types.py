@@ -33,11 +33,17 @@ class Types:
     vec3: type
     np: type
     eps: float         # machine epsilon (2^-23 / 2^-52)
-    big: float         # "infinite" tmax used inside kernels
+    big: float         # "infinite" tmax: kernels write it as the literal real(1.0e30), see below
 
 
 F32 = Types("float32", "f", wp.float32, wp.vec2f, wp.vec3f, np.float32, 2.0 ** -23, 1e30)
-F64 = Types("float64", "d", wp.float64, wp.vec2d, wp.vec3d, np.float64, 2.0 ** -52, 1e300)
+F64 = Types("float64", "d", wp.float64, wp.vec2d, wp.vec3d, np.float64, 2.0 ** -52, 1e30)
+
+# Warp pitfall (1.19, found here): ``x = real(CLOSURE_CONSTANT)`` binds x to the function's one
+# shared variable for that captured constant; when x is then reassigned inside a dynamic loop,
+# every later use of the constant in that function sees the new value (a float64 mirror bounce
+# traced with tmax = the previous hit's t). Kernels therefore write loop-carried initial values
+# and "infinite" distances as literals (``real(1.0e30)``), never as captured constants.
 
 
 def types_for(precision: str) -> Types:

@@ -330,14 +330,13 @@ def brute_count(T: Types, intersector: str):
     """Number of triangles the ray crosses with t > tmin (double hits on shared edges count twice)."""
     real, vec3 = T.real, T.vec3
     tri_fn = triangle_test(T, intersector)
-    big = T.big
 
     def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), ntri: int, o: vec3, d: vec3,
            tmin: real):
         n = int(0)
         for ti in range(ntri):
             f = tri[ti]
-            h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, real(big))
+            h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, real(1.0e30))
             if h:
                 n += 1
         return n

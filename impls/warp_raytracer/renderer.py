@@ -31,7 +31,6 @@ def render_kernel(spec: Spec):
     closest, _ = queries(T, spec.intersector, spec.mode, spec.tris, spec.spheres)
     surface = surface_func(spec)
     MULTI = spec.multi
-    big = T.big
 
     def k(g: G, m: M, lights: LS, cam: C, offs: wp.array(dtype=T.vec2), spp: int, max_depth: int,
           eps: real, y0: int, rgb: wp.array2d(dtype=wp.vec3f), depth: wp.array2d(dtype=wp.float32),
@@ -42,7 +41,7 @@ def render_kernel(spec: Spec):
         x = j
         acc = vec3(real(0.0), real(0.0), real(0.0))
         nr = int(0)
-        t0 = real(big)
+        t0 = real(1.0e30)
         kind0 = int(-1)
         idx0 = int(-1)
         n0 = vec3(real(0.0), real(0.0), real(0.0))
@@ -63,7 +62,7 @@ def render_kernel(spec: Spec):
             # AOVs at the pixel centre, comparable to the 1-spp visibility reference
             d0 = ray(cam, real(x) + real(0.5), real(y) + real(0.5))
             nr += 1
-            tc, kc, ic, uc, vc = closest(g, cam.eye, d0, real(0.0), real(big))
+            tc, kc, ic, uc, vc = closest(g, cam.eye, d0, real(0.0), real(1.0e30))
             t0 = tc
             kind0 = kc
             idx0 = ic

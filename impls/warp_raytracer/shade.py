@@ -341,14 +341,13 @@ def radiance_func(spec: Spec):
     LIT, SHADOWS, PHONG_, MIRROR_ = spec.lit, spec.shadows, spec.phong, spec.mirror
     CHECKER, IMAGE, VCOL = spec.checker, spec.image, spec.vcol
     POINT_, DIR_ = spec.point, spec.directional
-    big = T.big
     invpi = 1.0 / math.pi
     inv2pi = 1.0 / (2.0 * math.pi)
 
     def fn(g: G, m: M, lights: LS, o: vec3, d: vec3, max_depth: int, eps: real):
         L = vec3(real(0.0), real(0.0), real(0.0))
         thr = vec3(real(1.0), real(1.0), real(1.0))
-        t0 = real(big)
+        t0 = real(1.0e30)
         kind0 = int(-1)
         idx0 = int(-1)
         n0 = vec3(real(0.0), real(0.0), real(0.0))
@@ -360,7 +359,7 @@ def radiance_func(spec: Spec):
             nb = max_depth + 1
         for bounce in range(nb):
             rays += 1
-            t, kind, idx, u, v = closest(g, ro, rd, real(0.0), real(big))
+            t, kind, idx, u, v = closest(g, ro, rd, real(0.0), real(1.0e30))
             if kind < 0:
                 break
             p, ng, ns, uv, shape, vcol = surface(g, m, kind, idx, u, v, ro, rd, t)
@@ -400,7 +399,7 @@ def radiance_func(spec: Spec):
                     lk = lights.kind[li]
                     wi = -lights.vec[li]
                     E = lights.power[li]
-                    tmax = real(big)
+                    tmax = real(1.0e30)
                     cosl = real(0.0)
                     if wp.static(POINT_):
                         if lk == 0:

@@ -25,7 +25,6 @@ def _trace_kernel(T: Types, intersector: str, mode: str, tris: bool, spheres: bo
     closest, _ = queries(T, intersector, mode, tris, spheres)
     cnt = counter(T, intersector, tris, spheres)
     COUNT = count_all
-    big = T.big
 
     def k(g: G, orig: wp.array(dtype=vec3), dirs: wp.array(dtype=vec3), tmin: real,
           out_t: wp.array(dtype=real), out_k: wp.array(dtype=wp.int32),
@@ -34,7 +33,7 @@ def _trace_kernel(T: Types, intersector: str, mode: str, tris: bool, spheres: bo
         tid = wp.tid()
         o = orig[tid]
         d = dirs[tid]
-        t, kind, idx, u, v = closest(g, o, d, tmin, real(big))
+        t, kind, idx, u, v = closest(g, o, d, tmin, real(1.0e30))
         out_t[tid] = t
         out_k[tid] = kind
         out_i[tid] = idx
