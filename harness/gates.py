@@ -47,6 +47,10 @@ Rule kinds:
 
 Cells that are ``unsupported`` / ``unavailable`` give one ``skipped`` verdict; ``error`` and
 ``timeout`` cells give an ``error`` verdict, which fails the gate.
+
+``gates.parquet`` columns: the :class:`Verdict` fields (cell_id, scene, impl, settings_label,
+rule, metric, region, value, limit, tier, status, worst_pixel, share_over, message) plus
+gated_at (UTC), thresholds (path), thresholds_sha and baseline; every ``rastray gate`` appends.
 """
 from __future__ import annotations
 
@@ -499,6 +503,15 @@ def run_calibration(rows: list[dict]) -> float | None:
     return float(np.median(c)) if c else None
 
 
+def _noise_floor(row: dict, col: str) -> str:
+    """The reference's own noise floor beside an error against the path reference."""
+    if not col.startswith("path_"):
+        return ""
+    region = col.split("@", 1)[1] if "@" in col else ""
+    f = row.get(f"path_noise_rmse@{region}" if region else "path_noise_rmse")
+    return f"reference noise floor (RMS std error of its mean) {_fmt(float(f))}" if f is not None else ""
+
+
 def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=(None, None)) -> list[Verdict]:
     ids = dict(cell_id=row["cell_id"], scene=str(row.get("scene", "")), impl=str(row.get("impl", "")),
                settings_label=str(row.get("settings_label", "default")))
@@ -522,6 +535,9 @@ def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=(None, None)
                 v.value = val
                 v.status, v.limit, v.tier = _tiered(val, r)
                 v.message = msg
+                floor = _noise_floor(row, col)
+                if floor:
+                    v.message = f"{v.message}; {floor}" if v.message else floor
             elif kind == "pixel":
                 v = _pixel_rule(run, row, r, v)
             elif kind == "perf":
@@ -602,6 +618,7 @@ def evaluate(run_dir, thresholds, baseline=None) -> list[Verdict]:
     verdicts: list[Verdict] = []
     for row in rows:
         verdicts.extend(_eval_cell(run, row, th.rules_for(row), base_rows, calib))
+        run._frames.clear()  # a frame serves one cell; references stay cached per scene
     return verdicts
 
 

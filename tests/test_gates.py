@@ -468,3 +468,44 @@ def test_default_thresholds_pass_a_clean_smoke_run_of_the_rasterizer(tmp_path):
     assert not bad, bad
     rules = {v.rule for v in vs if v.status == "pass"}
     assert {"pixels", "pixels_mirror", "psnr_mirror", "pixels_shadow_edge"} <= rules  # really judged
+
+
+def test_path_reference_z_test_rule_reports_the_noise_floor(tmp_path):
+    """A suite with a path-traced reference: the run keeps its variance, cell_metrics writes the
+    Z-test share and the noise floor, and an enabled path_ztest rule reports the floor beside
+    the error. (A Whitted renderer at 1 spp vs a path-traced, pixel-integrated reference is
+    expected to fail the Z-test: no interreflection, no anti-aliasing.)"""
+    suite = tmp_path / "p.toml"
+    suite.write_text(textwrap.dedent("""
+        name = "path_validation"
+        [timing]
+        warmup = 1
+        repeats = 2
+        [reference]
+        path_spp = 64
+        [[scene]]
+        generator = "spheres_checker"
+        params = { width = 24, height = 24 }
+    """))
+    out = tmp_path / "r"
+    assert _rastray("run", "--suite", str(suite), "--out", str(out), "--impl", "warp_raytracer", "--no-progress") == 0
+    row = pd.read_parquet(out / "results.parquet").iloc[0]
+    assert 0 < row["path_noise_rmse"] < row["path_rmse"] and 0 <= row["path_ztest_pass"] <= 1
+    assert row["path_ztest_alpha"] == pytest.approx(1 - 0.99 ** (1 / (24 * 24 * 3)))
+    th = tmp_path / "t.toml"
+    th.write_text("version = 1\n[rules.z]\nmetric = 'path_ztest_pass'\nfail_below = 0.9975\n"
+                  "[rules.p]\nmetric = 'path_rmse'\nregion = 'shadow'\nfail_above = 10\n")
+    vs = {v.rule: v for v in gates.evaluate(out, th)}
+    assert vs["z"].status == "fail" and "noise floor" in vs["z"].message
+    assert vs["p"].status == "pass" and vs["p"].metric == "path_rmse@shadow"
+    assert f"{row['path_noise_rmse@shadow']:.4g}" in vs["p"].message
+
+
+def test_update_baseline_creates_a_missing_baseline(runs, tmp_path, capsys):
+    base = tmp_path / "new_base"
+    assert _rastray("gate", str(runs[0]), "--baseline", str(base), "--update-baseline", "--no-append") == 0
+    out = capsys.readouterr().out
+    ids = set(pd.read_parquet(runs[0] / "results.parquet")["cell_id"])
+    assert set(pd.read_parquet(base / "results.parquet")["cell_id"]) == ids
+    assert all(f"baseline added: {cid}" in out for cid in ids)
+    assert _rastray("gate", str(runs[0]), "--baseline", str(base), "--no-append") == 0
