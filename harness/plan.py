@@ -134,7 +134,8 @@ def build_plan(suite, impls: list[str] | None = None, *, source: str = "") -> Pl
         spps = set()
         for n, cls in classes.items():
             ok, why = avail[n]
-            for s in sweeps[n]:
+            points = sweeps[n] if getattr(ss, "sweep", True) else [cls.Settings()]
+            for s in points:
                 d = s.to_dict()
                 cid = f"{slug(sc.name)}-{sc.key[:6]}--{n}--{settings_hash(d)}"
                 label = s.label()

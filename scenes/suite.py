@@ -22,6 +22,9 @@ A suite is a TOML file, ``scenes/suites/NAME.toml`` (``load_suite("NAME")``) or 
     params = { width = 48, height = 48 } # optional generator parameters
     grid = { n_spheres = [2, 3] }        # optional: cartesian product, one scene per combination,
                                          # named NAME-n_spheres2 ... (params and grid merged)
+    sweep = false                        # optional (default true): false runs every renderer
+                                         # at its default settings only on this scene (a scene
+                                         # there for cost scaling, not for the quality trade)
     [[scene]]
     file = "../data/example_scene.toml"  # a scene file (scenes/io.py), relative to this file,
                                          # as it is (the harness rebuilds it from the file alone,
@@ -54,7 +57,7 @@ from .scene import Scene
 
 SUITES_DIR = Path(__file__).resolve().parent / "suites"
 SUITE_KEYS = ("name", "description", "timing", "reference", "scene", "renderers")
-SCENE_KEYS = ("generator", "file", "name", "params", "grid")
+SCENE_KEYS = ("generator", "file", "name", "params", "grid", "sweep")
 RENDERER_KEYS = ("sweep", "grid")
 TIMING_DEFAULTS = {"warmup": 1, "repeats": 5, "timeout_s": 300}
 REFERENCE_DEFAULTS = {"max_depth": 16, "hi_spp": 0, "path_spp": 0, "path_scenes": []}
@@ -66,6 +69,7 @@ class SuiteScene:
     generator: str | None     # the generator's name, None for a scene file
     params: dict              # every generator parameter after defaults (file scenes: overrides)
     file: str | None          # the scene file (absolute), None for a generator
+    sweep: bool = True        # False: every renderer runs only its default settings here
 
 
 @dataclass(frozen=True)
@@ -235,6 +239,9 @@ class _Reader:
             raise self.err(f"{field}.params", f"expected a table, got {params!r}")
         combos = self.grid(e["grid"], f"{field}.grid") if "grid" in e else [{}]
         base = self.text(e["name"], f"{field}.name") if "name" in e else None
+        sweep = e.get("sweep", True)
+        if not isinstance(sweep, bool):
+            raise self.err(f"{field}.sweep", f"expected true or false, got {sweep!r}")
         out = []
         for combo in combos:
             merged = {**params, **combo}
@@ -270,7 +277,7 @@ class _Reader:
                 name = "-".join([name] + [_suffix(k, v) for k, v in combo.items()])
             if name != scene.name:
                 scene = scene.replace(name=name)
-            out.append(SuiteScene(scene=scene, generator=gen, params=full, file=file))
+            out.append(SuiteScene(scene=scene, generator=gen, params=full, file=file, sweep=sweep))
         return out
 
     def renderers(self, d) -> dict:
