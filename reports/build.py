@@ -334,6 +334,7 @@ def _stability(run: Run, colours: dict) -> list[dict]:
         out.append({"sweep": sweep, "div": figures.to_div(fig, f"stab-{len(out)}"),
                     "param": g["param"].iloc[0] if "param" in g else "",
                     "breaks": [f"{k} breaks at {v:g}" for k, v in breaks],
+                    "break_rows": [(k, f"{v:g}") for k, v in breaks],
                     "never": sorted(set(g["impl"].astype(str)) - broken_impls) if "impl" in g else [],
                     "notes": sorted({f"{r['impl']}: {r['status']}: {r.get('message', '')}"[:200]
                                      for r in g.to_dict("records")

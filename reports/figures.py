@@ -172,7 +172,7 @@ def stability_figure(df: pd.DataFrame, *, title: str, colours: dict | None = Non
             yb = y[x == bp]
             fig.add_trace(go.Scatter(x=[bp], y=[float(yb.iloc[0]) if len(yb) and np.isfinite(yb.iloc[0]) else float(np.nanmax(y))],
                                      mode="markers", marker=dict(symbol="x", size=13, color=c),
-                                     name=esc(f"{label} breaks at {bp:g}")))
+                                     showlegend=False, name=esc(f"{label} breaks at {bp:g}")))
             fig.add_vline(x=bp, line=dict(color=c, dash="dash", width=1))
     metric = str(df["error_metric"].iloc[0]) if "error_metric" in df and len(df) else "error"
     param = str(df["param"].iloc[0]) if "param" in df and len(df) else "parameter"
@@ -181,7 +181,7 @@ def stability_figure(df: pd.DataFrame, *, title: str, colours: dict | None = Non
         if len(th) == 1 and th[0] > 0:  # where "broken" begins (error above it)
             fig.add_hline(y=float(th[0]), line=dict(color="#999", dash="dot", width=1),
                           annotation_text=esc(f"threshold {th[0]:g}"), annotation_position="top left")
-    fig.update_layout(**LAYOUT, title=esc(title))
+    fig.update_layout(**{**LAYOUT, "height": 380 + 18 * max(0, len(fig.data) // 2 - 4)}, title=esc(title))
     xs = pd.to_numeric(df["param_value"], errors="coerce").dropna()
     log_x = bool(len(xs) and (xs > 0).all() and xs.max() / max(xs.min(), 1e-300) > 100)
     fig.update_xaxes(type="log" if log_x else "linear", title=esc(param))

@@ -302,7 +302,10 @@ def test_report_contents(synthetic_report):
     assert "0.30" in page and "1.00" in page
     assert "warp_rasterizer and warp_raytracer cross at 720 triangles" in page
     # stability: breaking points of both renderers
-    assert "warp_rasterizer breaks at 1000" in page and "warp_raytracer breaks at 1e+06" in page
+    stab = page.split('id="stability"', 1)[1]
+    assert re.search(r"<td>warp_rasterizer</td><td class=\"n\">1000</td>", stab)
+    assert re.search(r"<td>warp_raytracer</td><td class=\"n\">1e\+06</td>", stab)
+    assert "no stability results" not in stab
     # preview: real scenes rendered, the unknown generator says why not
     assert "preview unavailable" in page and "no_such_generator" in page
     # plotly inlined exactly once, no external resources
