@@ -70,6 +70,14 @@ def test_plan_rows_unsupported_and_bad_settings(tmp_path):
     assert c.planned_status == "unsupported" and "mirror" in c.reason
     # references: visibility + whitted@1 per scene
     assert {(r.mode, r.spp) for r in plan.refs} == {("visibility", 1), ("whitted", 1)}
+    # a scene marked sweep = false runs each renderer at its defaults only
+    nosweep = write_suite(tmp_path, TINY.format(name="nosweep").replace(
+        'generator = "vertex_color_triangle"', 'generator = "vertex_color_triangle"\nsweep = false'), "nosweep")
+    p2 = build_plan(load_suite(nosweep), ["test_constant"])
+    labels = sorted((c.scene_name, c.settings_label) for c in p2.cells)
+    tri = [sc.scene.name for sc in load_suite(nosweep).scenes if sc.generator == "vertex_color_triangle"][0]
+    assert [lab for n, lab in labels if n == tri] == ["default"]
+    assert len(p2.cells) == 3
     bad = write_suite(tmp_path, TINY.format(name="bad").replace("value = 0.5", "valu = 0.5"), "bad")
     with pytest.raises(ValueError, match="valu"):
         build_plan(load_suite(bad), ["test_constant"])
