@@ -183,10 +183,12 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
             xmax = float(wp.max(wp.max(a0, a1), a2)) * inv_scale
             ymin = float(wp.min(wp.min(b0, b1), b2)) * inv_scale
             ymax = float(wp.max(wp.max(b0, b1), b2)) * inv_scale
-            ix0 = wp.max(int(wp.floor(xmin)) - 1, 0)
-            ix1 = wp.min(int(wp.floor(xmax)) + 1, width - 1)
-            iy0 = wp.max(int(wp.floor(ymin)) - 1, y0)
-            iy1 = wp.min(int(wp.floor(ymax)) + 1, y1 - 1)
+            # a sample x + o (0 < o < 1) inside [xmin, xmax] needs floor(xmin) <= x <= floor(xmax)
+            # (snapped values / 2^bits are exact in float32: < 2^24 sub-pixel units)
+            ix0 = wp.max(int(wp.floor(xmin)), 0)
+            ix1 = wp.min(int(wp.floor(xmax)), width - 1)
+            iy0 = wp.max(int(wp.floor(ymin)), y0)
+            iy1 = wp.min(int(wp.floor(ymax)), y1 - 1)
             B0 = wp.vec3d()
             B1 = wp.vec3d()
             B2 = wp.vec3d()
@@ -255,15 +257,15 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
-               tri_shape: wp.array(dtype=wp.int32), world: wp.array(dtype=wp.vec3),
-               exclude_shape: int, use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
+               rows: wp.array(dtype=wp.vec2i), world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
                offsets: wp.array(dtype=wp.vec2), S: int, width: int, height: int, y0: int, y1: int,
                near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
                zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
                bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
                stats: wp.array(dtype=wp.int32), band: int):
         t = wp.tid()
-        if tri_shape[t] == exclude_shape:
+        r = rows[t]  # from bin_kernel: the rows this triangle may touch
+        if r[1] < y0 or r[0] >= y1:
             return
         iv = tri[t]
         c0 = clip[iv[0]]
@@ -271,35 +273,58 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         c2 = clip[iv[2]]
         W = float(width)
         H = float(height)
-        if wp.static(clip_near):
-            # outcodes: all three vertices outside one frustum plane -> nothing to draw
-            if c0[2] < -c0[3] and c1[2] < -c1[3] and c2[2] < -c2[3]:
-                return
-            if c0[0] > c0[3] and c1[0] > c1[3] and c2[0] > c2[3]:
-                return
-            if c0[0] < -c0[3] and c1[0] < -c1[3] and c2[0] < -c2[3]:
-                return
-            if c0[1] > c0[3] and c1[1] > c1[3] and c2[1] > c2[3]:
-                return
-            if c0[1] < -c0[3] and c1[1] < -c1[3] and c2[1] < -c2[3]:
-                return
-        if c0[3] > 0.0 and c1[3] > 0.0 and c2[3] > 0.0:
-            # cheap early out before any setup: rows outside this band, or entirely off-screen
-            ya = (0.5 - 0.5 * c0[1] / c0[3]) * H
-            yb = (0.5 - 0.5 * c1[1] / c1[3]) * H
-            yc = (0.5 - 0.5 * c2[1] / c2[3]) * H
-            if wp.max(wp.max(ya, yb), yc) < float(y0) - 1.0 or wp.min(wp.min(ya, yb), yc) > float(y1) + 1.0:
-                return
-            xa = (c0[0] / c0[3] * 0.5 + 0.5) * W
-            xb = (c1[0] / c1[3] * 0.5 + 0.5) * W
-            xc = (c2[0] / c2[3] * 0.5 + 0.5) * W
-            if wp.max(wp.max(xa, xb), xc) < -1.0 or wp.min(wp.min(xa, xb), xc) > W + 1.0:
-                return
         raster_tri(t, iv, c0, c1, c2, W, H, world, use_plane, plane, plane_side, plane_eps, offsets,
                    S, width, y0, y1, near, far, ortho, zfromw, zbuf, tbuf, bbuf, cnt, stats, band)
 
     return raster
 
+
+
+@lru_cache(maxsize=None)
+def bin_kernel(clip_near: bool):
+    """Per triangle, the image rows it may touch (empty when culled): computed once per pass so
+    that each row band skips the triangles of other bands for the price of one load."""
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def bin_rows(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
+                 tri_shape: wp.array(dtype=wp.int32), exclude_shape: int, width: int, height: int,
+                 start: int, rows: wp.array(dtype=wp.vec2i)):
+        t = start + wp.tid()
+        empty = wp.vec2i(1, -1)  # r[1] < every y0: skipped by every band
+        if tri_shape[t] == exclude_shape:
+            rows[t] = empty
+            return
+        iv = tri[t]
+        c0 = clip[iv[0]]
+        c1 = clip[iv[1]]
+        c2 = clip[iv[2]]
+        if wp.static(clip_near):
+            # outcodes: all three vertices outside one frustum plane -> nothing to draw
+            if (c0[2] < -c0[3] and c1[2] < -c1[3] and c2[2] < -c2[3]) or (
+                    c0[0] > c0[3] and c1[0] > c1[3] and c2[0] > c2[3]) or (
+                    c0[0] < -c0[3] and c1[0] < -c1[3] and c2[0] < -c2[3]) or (
+                    c0[1] > c0[3] and c1[1] > c1[3] and c2[1] > c2[3]) or (
+                    c0[1] < -c0[3] and c1[1] < -c1[3] and c2[1] < -c2[3]):
+                rows[t] = empty
+                return
+        rows[t] = wp.vec2i(0, height - 1)  # conservative: needs clipping (or w <= 0)
+        if c0[3] > 0.0 and c1[3] > 0.0 and c2[3] > 0.0:
+            H = float(height)
+            W = float(width)
+            ya = (0.5 - 0.5 * c0[1] / c0[3]) * H
+            yb = (0.5 - 0.5 * c1[1] / c1[3]) * H
+            yc = (0.5 - 0.5 * c2[1] / c2[3]) * H
+            xa = (c0[0] / c0[3] * 0.5 + 0.5) * W
+            xb = (c1[0] / c1[3] * 0.5 + 0.5) * W
+            xc = (c2[0] / c2[3] * 0.5 + 0.5) * W
+            lo = wp.min(wp.min(ya, yb), yc)
+            hi = wp.max(wp.max(ya, yb), yc)
+            if hi < -1.0 or lo > H + 1.0 or wp.max(wp.max(xa, xb), xc) < -1.0 or wp.min(wp.min(xa, xb), xc) > W + 1.0:
+                rows[t] = empty
+            elif hi - lo < 1.0e6:
+                rows[t] = wp.vec2i(wp.max(int(wp.floor(lo)) - 1, 0), wp.min(int(wp.floor(hi)) + 1, height - 1))
+
+    return bin_rows
 
 
 class RasterTarget:
@@ -325,11 +350,11 @@ class RasterTarget:
             return
         wp.launch(clear_band, dim=(y1 - y0) * per_row, inputs=[self.zbuf, self.tbuf, y0 * per_row])
 
-    def raster(self, kernel, clip, tri, tri_shape, world, y0: int, y1: int, *, near: float,
-               far: float, stats, band: int, ortho: int = 0, zfromw: int = 0, exclude_shape: int = -2,
+    def raster(self, kernel, clip, tri, rows, world, y0: int, y1: int, *, near: float,
+               far: float, stats, band: int, ortho: int = 0, zfromw: int = 0,
                plane=(0.0, 0.0, 0.0, 0.0), plane_side: float = 0.0, plane_eps: float = 0.0) -> None:
         wp.launch(kernel, dim=tri.shape[0], inputs=[
-            clip, tri, tri_shape, world, int(exclude_shape), int(plane_side != 0.0),
+            clip, tri, rows, world, int(plane_side != 0.0),
             wp.vec4(*[float(v) for v in plane]), float(plane_side), float(plane_eps), self.offsets,
             self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho), int(zfromw),
             self.zbuf, self.tbuf, self.bbuf, self.cnt, stats, int(band)])
@@ -381,12 +406,16 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     bands = tiles.split_rows(height, nthreads * (4 if nthreads > 1 else 1))
     stats = wp.zeros(4 * len(bands), dtype=wp.int32)
 
+    rows = wp.empty(max(1, len(idx)), dtype=wp.vec2i)
+
     def job(i):
         y0, y1 = bands[i]
         tgt.clear(y0, y1)
-        tgt.raster(kern, clip, tri, shape, world, y0, y1, near=near, far=far, stats=stats, band=i)
+        tgt.raster(kern, clip, tri, rows, world, y0, y1, near=near, far=far, stats=stats, band=i)
 
     if len(idx):
+        wp.launch(bin_kernel(s.clipping == "near"), dim=len(idx),
+                  inputs=[clip, tri, shape, -2, width, height, 0, rows])
         with ThreadPoolExecutor(nthreads) as ex:
             list(ex.map(job, range(len(bands))))
     else:

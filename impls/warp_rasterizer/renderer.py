@@ -22,7 +22,7 @@ from scenes.mesh import Mesh
 from scenes.texture import Checker, ImageTexture, VertexColors
 
 from .interpolate import DEPTH_CODES
-from .raster import RasterTarget, raster_kernel
+from .raster import RasterTarget, bin_kernel, raster_kernel
 from .reflections import Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
 from .shade import Geometry, Materials, shade_kernel
@@ -61,6 +61,7 @@ class _Pass:
         self.exclude_shape = exclude_shape
         self.plane = plane  # (n, d, side) for planar passes
         self.clip = wp.empty(nverts, dtype=wp.vec4)
+        self.rows = None  # per-triangle row range, allocated by the renderer
         self.target = RasterTarget(width, height, offsets, depth_only=(kind == "shadow"), zbuf=zbuf)
         self.shade = shade
         self.bands = []
@@ -221,6 +222,12 @@ class WarpRasterizer(Renderer):
             p.bands = [(nb + i, y0, y1) for i, (y0, y1) in enumerate(split_rows(p.height, threads * per))]
             nb += len(p.bands)
         self.stats_arr = wp.zeros(4 * nb, dtype=wp.int32)
+        self.bin_k = bin_kernel(s.clipping == "near")
+        T = self.ntris
+        chunks = split_rows(T, threads * per) if threads > 1 else [(0, T)]
+        for p in self.passes:
+            p.rows = wp.empty(T, dtype=wp.vec2i)
+            p.chunks = chunks
         self.dummy_f = wp.zeros(1, dtype=wp.float32)
         self.dummy_v = wp.zeros(1, dtype=wp.vec3)
         self.dummy_i = wp.zeros(1, dtype=wp.int32)
@@ -357,18 +364,23 @@ class WarpRasterizer(Renderer):
         self.lights = lt
 
     # ------------------------------------------------------------------ render
+    def _bin(self, p: _Pass, t0: int, t1: int) -> None:
+        g = self.geo
+        wp.launch(self.bin_k, dim=t1 - t0, inputs=[p.clip, g.tri, g.tri_shape, int(p.exclude_shape),
+                                                   p.width, p.height, int(t0), p.rows])
+
     def _band(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
         tgt = p.target
         tgt.clear(y0, y1)
         if p.plane is not None:
             n, d, side = p.plane
-            tgt.raster(p.raster_k, p.clip, g.tri, g.tri_shape, g.pos, y0, y1, near=p.near, far=p.far,
+            tgt.raster(p.raster_k, p.clip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
                        stats=self.stats_arr, band=band, zfromw=1, plane=(*n, d), plane_side=side,
                        plane_eps=p.plane_eps)
         else:
-            tgt.raster(p.raster_k, p.clip, g.tri, g.tri_shape, g.pos, y0, y1, near=p.near, far=p.far,
-                       stats=self.stats_arr, band=band, ortho=p.ortho, exclude_shape=p.exclude_shape,
+            tgt.raster(p.raster_k, p.clip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
+                       stats=self.stats_arr, band=band, ortho=p.ortho,
                        plane=(*[float(v) for v in p.eye], 0.0),
                        zfromw=int(p.kind != "shadow"))
         if p.kind == "shadow":
@@ -394,7 +406,14 @@ class WarpRasterizer(Renderer):
         self.stats_arr.zero_()
         order = ("shadow", "aux", "planar", "main")
         for kind in order:
-            jobs = [(p, b) for p in self.passes if p.kind == kind for b in p.bands]
+            ps = [p for p in self.passes if p.kind == kind]
+            bins = [(p, c) for p in ps for c in p.chunks]
+            if serial:
+                for p, c in bins:
+                    self._bin(p, *c)
+            elif bins:
+                self.pool.map(lambda j: self._bin(j[0], *j[1]), bins)
+            jobs = [(p, b) for p in ps for b in p.bands]
             if serial:
                 for p, b in jobs:
                     self._band(p, *b)
