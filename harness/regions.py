@@ -24,16 +24,17 @@ The shadow test uses the scene's geometry in numpy (choice documented here): the
 rebuilt from the reference depth along the pixel-centre ray, offset along the flipped reference
 normal, and tested against every sphere analytically and every triangle (Moller-Trumbore) after a
 per-mesh bounding-box cull. This is exact for the reference's own hit points (unlike comparing the
-Whitted image against an unshadowed estimate, which needs every texture re-evaluated), and costs
-O(pixels x triangles): fine for the suite's scenes; above ``SHADOW_BUDGET`` ray-triangle tests the
-shadow region is left out (``region_notes`` says so). Masks are cached per (scene key, reference).
+Whitted image against an unshadowed estimate, which needs every texture re-evaluated). Brute force
+costs O(pixels x triangles) (2e7 tests/s measured); above ``BRUTE_FORCE_TESTS`` per light the
+triangles go into a ``wp.Mesh`` BVH and Warp's any-hit ray query answers instead (float32; the
+two agree on the test scenes, tests/test_metrics.py). Masks are cached per (scene key, reference).
 """
 from __future__ import annotations
 
 import numpy as np
 
 REGIONS = ("background", "boundary", "mirror", "textured", "shadow", "shadow_edge")
-SHADOW_BUDGET = 4e8  # ray x triangle tests per light before the shadow mask is given up
+BRUTE_FORCE_TESTS = 2e6  # ray x triangle tests per light above which Warp's BVH is used
 
 _CACHE: dict = {}
 
@@ -119,9 +120,54 @@ def _segment_blocked_mesh(o, w, tmax, mesh, chunk=2048) -> np.ndarray:
     return hit
 
 
-def shadow_mask(scene, depth: np.ndarray, normal: np.ndarray, eligible: np.ndarray) -> np.ndarray | None:
-    """Pixels (inside ``eligible``) facing a light that a shadow ray finds blocked; None when the
-    brute-force cost exceeds ``SHADOW_BUDGET``."""
+def _occlusion_kernel():
+    """Warp any-hit kernel, built on first use (Warp is imported only when a scene needs it)."""
+    global _KERNEL
+    if _KERNEL is None:
+        import warp as wp
+
+        wp.config.quiet = True
+        wp.init()
+
+        @wp.kernel
+        def occluded(mesh: wp.uint64, orig: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec3),
+                     tmax: wp.array(dtype=wp.float32), out: wp.array(dtype=wp.int32)):
+            tid = wp.tid()
+            if wp.mesh_query_ray_anyhit(mesh, orig[tid], dirs[tid], tmax[tid]):
+                out[tid] = 1
+
+        _KERNEL = occluded
+    return _KERNEL
+
+
+_KERNEL = None
+
+
+def _segment_blocked_bvh(o, w, tmax, meshes) -> np.ndarray:
+    import warp as wp
+
+    kernel = _occlusion_kernel()
+    pts, idx, k = [], [], 0
+    for m in meshes:
+        pts.append(m.positions)
+        idx.append(m.indices + k)
+        k += len(m.positions)
+    dev = "cpu"
+    mesh = wp.Mesh(points=wp.array(np.concatenate(pts).astype(np.float32), dtype=wp.vec3, device=dev),
+                   indices=wp.array(np.concatenate(idx).astype(np.int32).ravel(), dtype=wp.int32, device=dev))
+    n = len(o)
+    out = wp.zeros(n, dtype=wp.int32, device=dev)
+    tm = np.minimum(tmax, 3.0e38).astype(np.float32)
+    wp.launch(kernel, dim=n, inputs=[mesh.id, wp.array(o.astype(np.float32), dtype=wp.vec3, device=dev),
+                                     wp.array(w.astype(np.float32), dtype=wp.vec3, device=dev),
+                                     wp.array(tm, dtype=wp.float32, device=dev), out], device=dev)
+    return out.numpy().astype(bool)
+
+
+def shadow_mask(scene, depth: np.ndarray, normal: np.ndarray, eligible: np.ndarray, *,
+                accel: str = "auto") -> np.ndarray:
+    """Pixels (inside ``eligible``) facing a light that a shadow ray finds blocked. ``accel``:
+    'auto' (brute force for small scenes, Warp BVH above ``BRUTE_FORCE_TESTS``), 'brute', 'bvh'."""
     from scenes.light import DirectionalLight
     from scenes.mesh import Mesh
     from scenes.sphere import Sphere
@@ -132,8 +178,7 @@ def shadow_mask(scene, depth: np.ndarray, normal: np.ndarray, eligible: np.ndarr
     if not scene.lights or not sel.any():
         return out
     ntri = sum(m.num_triangles for m in scene.shapes if isinstance(m, Mesh))
-    if int(sel.sum()) * ntri > SHADOW_BUDGET:
-        return None
+    use_bvh = accel == "bvh" or (accel == "auto" and int(sel.sum()) * ntri > BRUTE_FORCE_TESTS)
     pts, dirs = hit_points(scene.camera, depth)
     p = pts[sel]
     n = np.asarray(normal, dtype=np.float64)[sel]
@@ -161,11 +206,15 @@ def shadow_mask(scene, depth: np.ndarray, normal: np.ndarray, eligible: np.ndarr
             continue
         o, ww, tm = origin[idx], np.ascontiguousarray(wi[idx]), tmax[idx]
         blk = _segment_blocked_spheres(o, ww, tm, spheres)
-        for m in meshes:
-            rest = np.flatnonzero(~blk)
-            if rest.size == 0:
-                break
-            blk[rest] |= _segment_blocked_mesh(o[rest], ww[rest], tm[rest], m)
+        rest = np.flatnonzero(~blk)
+        if use_bvh and meshes and rest.size:
+            blk[rest] |= _segment_blocked_bvh(o[rest], ww[rest], tm[rest], meshes)
+        else:
+            for m in meshes:
+                rest = np.flatnonzero(~blk)
+                if rest.size == 0:
+                    break
+                blk[rest] |= _segment_blocked_mesh(o[rest], ww[rest], tm[rest], m)
         blocked_any[idx] |= blk
     out[sel] = blocked_any
     return out
@@ -201,12 +250,8 @@ def region_masks(vis_frame, scene=None) -> tuple[dict[str, np.ndarray], dict[str
     else:
         sh = shadow_mask(scene, np.asarray(vis_frame.depth), np.asarray(vis_frame.normal),
                          (prim >= 0) & ~masks["mirror"])
-        if sh is None:
-            notes["shadow"] = notes["shadow_edge"] = (
-                f"scene too large for the brute-force shadow test (> {SHADOW_BUDGET:g})")
-        else:
-            masks["shadow"] = sh
-            masks["shadow_edge"] = boundary_mask(sh.astype(np.int8)) & (prim >= 0)
+        masks["shadow"] = sh
+        masks["shadow_edge"] = boundary_mask(sh.astype(np.int8)) & (prim >= 0)
     return masks, notes
 
 

@@ -309,3 +309,19 @@ def test_z_critical_matches_the_normal_quantiles():
     assert metrics._z_critical(0.05) == pytest.approx(1.959964, abs=1e-5)
     assert metrics._z_critical(0.01) == pytest.approx(2.575829, abs=1e-5)
     assert math.erfc(metrics._z_critical(1e-6) / math.sqrt(2)) == pytest.approx(1e-6, rel=1e-6)
+
+
+@pytest.mark.parametrize("generator", ["spheres_checker", "box_room", "phong_spheres"])
+def test_shadow_mask_brute_force_equals_bvh(generator):
+    """Brute force (float64 Moller-Trumbore) vs Warp's BVH any-hit query (float32) on the same
+    shadow rays: the same mask but for a few grazing pixels."""
+    from impls.mitsuba_reference import render_reference
+    from scenes import generators
+
+    sc = generators.make(generator, width=40, height=40)
+    vis = render_reference(sc, "visibility").frame
+    elig = vis.prim_id >= 0
+    a = regions.shadow_mask(sc, vis.depth, vis.normal, elig, accel="brute")
+    b = regions.shadow_mask(sc, vis.depth, vis.normal, elig, accel="bvh")
+    assert a.sum() > 10  # non-trivial
+    assert (a != b).sum() <= max(2, 0.01 * a.sum()), (a.sum(), b.sum(), (a != b).sum())
