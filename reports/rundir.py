@@ -99,11 +99,16 @@ def load_run(run_dir) -> Run:
                               enumerate(zip(results["cell_id"], results["scene"], results["impl"]))]
     results["settings_label"] = results["settings_label"].fillna("default").astype(str)
     results["error"] = results["error"].fillna("").astype(str)
-    for col in ("render_s", "render_iqr_s", "setup_s", "compile_s", "build_s", "psnr", "rmse",
-                "ssim", "flip", "num_triangles", "pixels", "width", "height"):
-        _num(results, col)
     if "pixels" not in results.columns and {"width", "height"} <= set(results.columns):
-        results["pixels"] = results["width"] * results["height"]
+        results["pixels"] = pd.to_numeric(results["width"], errors="coerce") * \
+            pd.to_numeric(results["height"], errors="coerce")
+    # the numeric columns the report reads exist (NaN where the run has none), so a run where
+    # nothing finished still reports
+    for col in ("render_s", "render_iqr_s", "setup_s", "compile_s", "build_s", "psnr", "rmse",
+                "ssim", "flip", "num_triangles", "num_spheres", "num_lights", "pixels", "width", "height"):
+        if col not in results.columns:
+            results[col] = np.nan
+        _num(results, col)
     gates = _read_table(run_dir / "gates")
     stability = _read_table(run_dir / "stability")
     return Run(run_dir, manifest, results.reset_index(drop=True), gates, stability)

@@ -444,6 +444,10 @@ def test_report_of_real_smoke_run_in_chromium(tmp_path):
     r = subprocess.run([sys.executable, "-m", "harness.cli", "run", "--suite", "smoke", "--out", str(out),
                         "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=1500)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    th = ROOT / "harness" / "thresholds" / "default.toml"
+    if th.is_file():  # verdicts for the status column (exit status says pass/warn/fail: not ours)
+        subprocess.run([sys.executable, "-m", "harness.cli", "gate", str(out), "--thresholds", str(th)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
     r = subprocess.run([sys.executable, "-m", "harness.cli", "report", str(out)], capture_output=True,
                        text=True, cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -452,7 +456,33 @@ def test_report_of_real_smoke_run_in_chromium(tmp_path):
     results = load_run(out).results
     assert len(results) >= 2 and (results["status"] == "ok").any()
     _assert_page_ok(index, len(results), out / "report" / "screenshot.png")
+    page = index.read_text()
+    if (out / "gates.parquet").is_file():
+        assert '<span class="status st-pass">pass</span>' in page
+    # the run against itself: every common cell has ratio 1 and nothing changed
+    same = build_report(out, against=out, out=tmp_path / "self", previews=False).read_text()
+    sec = same.split('id="compare"', 1)[1]
+    n_ok = int((results["status"] == "ok").sum())
+    assert sec.count("<td>within spread</td>") >= n_ok and "faster" not in sec and "slower" not in sec
     keep = os.environ.get("RASTRAY_SCREENSHOT_DIR")  # where a person wants to look at it
     if keep:
         Path(keep).mkdir(parents=True, exist_ok=True)
         shutil.copy(out / "report" / "screenshot.png", Path(keep) / "smoke-report.png")
+
+
+def test_report_of_a_run_where_nothing_finished(tmp_path):
+    """Only error / unsupported rows, no manifest, no frames: the page still builds and says so."""
+    run = tmp_path / "broken"
+    (run / "cells").mkdir(parents=True)
+    for i, (st, msg) in enumerate((("error", "RenderError: boom"), ("unsupported", "missing: mirror"),
+                                   ("timeout", "cell timed out after 120 s"))):
+        (run / "cells" / f"c{i}.json").write_text(json.dumps(
+            {"cell_id": f"c{i}", "scene": f"s{i % 2}", "impl": "warp_raytracer", "status": st, "error": msg}))
+    index = build_report(run, previews=False)
+    page = index.read_text()
+    body = page.split('id="overview-table"', 1)[1].split("</table>", 1)[0]
+    assert body.count("<tr data-cell=") == 3
+    assert "RenderError: boom" in page and "cell timed out" in page
+    assert "no finished cell with a PSNR" in page and "no stability results" in page
+    with pytest.raises(FileNotFoundError):
+        build_report(tmp_path / "empty-dir-that-does-not-exist")
