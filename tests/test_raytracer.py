@@ -74,15 +74,19 @@ def test_settings_defaults_and_validation():
 
 
 # ------------------------------------------------------------------ BVH
-def test_bvh_build_is_a_valid_hierarchy():
+@pytest.mark.parametrize("method", ["sah", "median"])
+def test_bvh_build_is_a_valid_hierarchy(method):
     rng = np.random.default_rng(1)
     pos, tri = random_soup(rng, 5000)
-    h = bvh_mod.build(pos.astype(np.float32), tri)
+    pos[:2000] *= [6.0, 0.2, 0.2]  # clustered and stretched: SAH and median differ
+    h = bvh_mod.build(pos.astype(np.float32), tri, method=method)
     leaves = h.n > 0
-    # every triangle in exactly one leaf slot; depth is the balanced one
+    # every triangle in exactly one leaf slot; the depth fits the traversal stack
     assert sorted(h.order.tolist()) == list(range(len(tri)))
     assert h.n[leaves].sum() == len(tri) and np.all(h.n[leaves] <= bvh_mod.LEAF)
-    assert h.depth == math.ceil(math.log2(len(tri) / bvh_mod.LEAF)) + 1 <= bvh_mod.STACK
+    if method == "median":
+        assert h.depth == math.ceil(math.log2(len(tri) / bvh_mod.LEAF)) + 1
+    assert h.depth <= bvh_mod.STACK
     p = pos.astype(np.float32).astype(np.float64)
     for i in np.flatnonzero(leaves):
         t = h.order[h.a[i]:h.a[i] + h.n[i]]

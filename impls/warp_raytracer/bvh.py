@@ -2,9 +2,9 @@
 
 Build: on the host in numpy, level by level (no per-triangle Python loop): every node of a level
 sorts its triangles by centroid along its longest centroid axis (one ``argsort`` for the whole
-level, keyed by node + normalised coordinate) and splits at the object median; boxes are then
-reduced bottom-up. Balanced by construction, so the depth is
-ceil(log2(n / LEAF)) (18 for 1e6 triangles) and a fixed 32-entry traversal stack suffices.
+level, keyed by node + normalised coordinate) and splits where a 16-bin surface area heuristic
+is lowest (object median where SAH cannot split, and below depth 40, so the depth stays under
+the 64-entry traversal stack); boxes are then reduced bottom-up.
 
 Flattened nodes: ``lo``/``hi`` boxes (in the kernel's precision, computed from the vertices as
 the kernel sees them, so boxes contain their triangles exactly), ``a`` = left child or first leaf
@@ -24,7 +24,9 @@ from ._types import Types, named
 from .intersect import triangle_test
 
 LEAF = 4
-STACK = 32
+STACK = 64
+SAH_BINS = 16
+SAH_LEVELS = 40  # below this depth splits are object medians, so the depth stays < STACK
 
 
 @dataclass
@@ -42,9 +44,19 @@ class HostBVH:
         return len(self.n)
 
 
-def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF) -> HostBVH:
+def _area(lo, hi):
+    d = np.maximum(hi - lo, 0.0)
+    return d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0]
+
+
+def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF,
+          method: str = "sah") -> HostBVH:
     """BVH over triangles ``triangles`` (T, 3) of ``positions`` (V, 3) (already in the kernel's
-    dtype: the boxes are computed from exactly those values)."""
+    dtype: the boxes are computed from exactly those values). ``method``: "sah" (binned surface
+    area heuristic along the longest centroid axis, object median when it cannot split) or
+    "median" (object median: balanced, depth ceil(log2(T / leaf)) + 1)."""
+    if method not in ("sah", "median"):
+        raise ValueError(f"method must be 'sah' or 'median', got {method!r}")
     p = np.asarray(positions)
     tri = np.asarray(triangles, dtype=np.int64)
     v0, v1, v2 = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
@@ -54,6 +66,9 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF) -
     ntri = len(tri)
     perm = np.arange(ntri, dtype=np.int64)
     pc = cent.astype(np.float32)  # cent[perm]; float32 is plenty to order centroids
+    sah = method == "sah"
+    if sah:  # triangle boxes in the current order, for the SAH cost only
+        plo, phi = tlo.astype(np.float32), thi.astype(np.float32)
 
     a_l, b_l, n_l, levels = [], [], [], []
     s = np.array([0], dtype=np.int64)
@@ -95,10 +110,44 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF) -
         ext = chi[np.arange(k), axis] - lo_ax
         key = (np.take_along_axis(c, axis[seg][:, None], axis=1)[:, 0] - lo_ax[seg]) \
             / np.where(ext > 0, ext, 1.0)[seg]
-        order = np.argsort(seg + 0.5 * np.clip(key, 0.0, 1.0))
+        key = np.clip(key, 0.0, 1.0)
+        order = np.argsort(seg + 0.5 * key)
         perm[slot] = members[order]
         pc[slot] = c[order]
         mid = ss + sc // 2
+        if sah and len(levels) <= SAH_LEVELS:
+            # binned SAH: elements are sorted by key, so bins are contiguous runs per segment
+            bl = plo[slot][order]
+            bh = phi[slot][order]
+            plo[slot] = bl
+            phi[slot] = bh
+            kb = key[order]
+            sg = seg  # seg is non-decreasing and unchanged by the within-segment sort
+            ids = sg * SAH_BINS + np.minimum((kb * SAH_BINS).astype(np.int64), SAH_BINS - 1)
+            starts_g = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+            gid = ids[starts_g]
+            glo = np.full((k * SAH_BINS, 3), np.inf, np.float32)
+            ghi = np.full((k * SAH_BINS, 3), -np.inf, np.float32)
+            gcnt = np.zeros(k * SAH_BINS, np.int64)
+            glo[gid] = np.minimum.reduceat(bl, starts_g, axis=0)
+            ghi[gid] = np.maximum.reduceat(bh, starts_g, axis=0)
+            gcnt[gid] = np.diff(np.r_[starts_g, len(ids)])
+            glo = glo.reshape(k, SAH_BINS, 3)
+            ghi = ghi.reshape(k, SAH_BINS, 3)
+            gcnt = gcnt.reshape(k, SAH_BINS)
+            llo = np.minimum.accumulate(glo, axis=1)
+            lhi = np.maximum.accumulate(ghi, axis=1)
+            lcnt = np.cumsum(gcnt, axis=1)
+            rlo = np.minimum.accumulate(glo[:, ::-1], axis=1)[:, ::-1]
+            rhi = np.maximum.accumulate(ghi[:, ::-1], axis=1)[:, ::-1]
+            rcnt = np.cumsum(gcnt[:, ::-1], axis=1)[:, ::-1]
+            nl, nr = lcnt[:, :-1], rcnt[:, 1:]
+            cost = np.where((nl > 0) & (nr > 0),
+                            _area(llo[:, :-1], lhi[:, :-1]) * nl + _area(rlo[:, 1:], rhi[:, 1:]) * nr,
+                            np.inf)
+            best = np.argmin(cost, axis=1)
+            ok = np.isfinite(cost[np.arange(k), best])
+            mid = np.where(ok, ss + nl[np.arange(k), best], mid)
         s = np.stack([ss, mid], axis=1).ravel()
         e = np.stack([mid, ee], axis=1).ravel()
         base = nxt
