@@ -144,7 +144,9 @@ def test_fill_rule_fan_and_quad_grid_draw_every_sample_exactly_once(bits):
                     quads += [(a, b, e), (a, e, d)] if (i + j) % 2 else [(a, b, d), (b, e, d)]
             corners = gp[[0, 5, 35, 30]]
             for verts, idx, outline in ((pts, fan, rim), (gp, quads, corners)):
-                res = rasterize(_to_clip(verts, W, H), idx, W, H, s, count_writes=True)
+                clip = _to_clip(verts, W, H)
+                clip *= rng.uniform(0.1, 4.0, (len(clip), 1))  # per-vertex w: same projection
+                res = rasterize(clip, idx, W, H, s, count_writes=True)
                 inside, outside = _convex_masks(outline, W, H, offs)
                 assert res.count.max() <= 1, f"overdraw at angle {ang:.3f} (bits={bits}, spp={spp})"
                 holes = int((res.count[inside] != 1).sum())
