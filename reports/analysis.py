@@ -244,6 +244,13 @@ def growth_series(results: pd.DataFrame, axis: str, *, hold: str) -> pd.DataFram
         groups = {None: base}
     else:
         groups = {k: g for k, g in base.groupby(keys if len(keys) > 1 else keys[0], dropna=False)}
+    # inside a group, scenes whose other parameters differ (a terrain beside an icosphere series)
+    # are separate series: split on every parameter that is not an axis parameter
+    split = {}
+    for k, g in groups.items():
+        for sig, sub in _split_series(g, axis).items():
+            split[(k, sig)] = sub
+    groups = split
     best, best_n = None, 1
     for k, g in groups.items():
         n = g[axis].nunique()
@@ -252,3 +259,44 @@ def growth_series(results: pd.DataFrame, axis: str, *, hold: str) -> pd.DataFram
     if best_n < 2:
         return base.iloc[0:0]
     return groups[best].sort_values([axis, "impl"])
+
+
+def _params(v) -> dict:
+    import json
+
+    if isinstance(v, dict):
+        return v
+    try:
+        d = json.loads(v) if isinstance(v, str) and v.strip() else {}
+    except ValueError:
+        return {"_raw": str(v)}
+    return d if isinstance(d, dict) else {"_raw": str(d)}
+
+
+def _split_series(g: pd.DataFrame, axis: str) -> dict:
+    """Rows of one (generator, held value) group split into series: an *axis parameter* is one
+    that, changed alone between two scenes, changes ``axis``; the series signature is every
+    other parameter."""
+    if "scene_params" not in g:
+        return {(): g}
+    ps = [_params(v) for v in g["scene_params"]]
+    ax = pd.to_numeric(g[axis], errors="coerce").to_numpy()
+    keys = sorted({k for p in ps for k in p})
+    axis_keys = set()
+    for k in keys:
+        rest = [json_key({kk: vv for kk, vv in p.items() if kk != k}) for p in ps]
+        for i in range(len(ps)):
+            for j in range(i + 1, len(ps)):
+                if rest[i] == rest[j] and ps[i].get(k) != ps[j].get(k) and ax[i] != ax[j]:
+                    axis_keys.add(k)
+    sig = [json_key({k: v for k, v in p.items() if k not in axis_keys}) for p in ps]
+    out = {}
+    for s_ in dict.fromkeys(sig):
+        out[s_] = g[[x == s_ for x in sig]]
+    return out
+
+
+def json_key(d: dict) -> str:
+    import json
+
+    return json.dumps(d, sort_keys=True, default=str)

@@ -130,6 +130,22 @@ def test_growth_series_holds_the_other_axis():
     assert analysis.growth_series(df, "pixels", hold="num_triangles")["scene"].tolist() == ["t10", "big"]
 
 
+def test_growth_series_splits_other_parameters():
+    # icosphere series 1e3..1e5 and a lone terrain at 1e4, same generator and resolution
+    rows = []
+    for n, t in ((1000, 0.001), (10000, 0.002), (100000, 0.004)):
+        rows.append({"scene": f"ico{n}", "scene_params": json.dumps({"n_triangles": n}), "render_s": t,
+                     "num_triangles": n})
+    rows.append({"scene": "terrain", "scene_params": json.dumps({"kind": "terrain", "n_triangles": 10000}),
+                 "render_s": 1.0, "num_triangles": 10000})
+    df = pd.DataFrame(rows).assign(status="ok", settings_label="default", impl="a", pixels=65536,
+                                   generator="procedural_mesh")
+    g = analysis.growth_series(df, "num_triangles", hold="pixels")
+    assert g["scene"].tolist() == ["ico1000", "ico10000", "ico100000"]
+    fit = analysis.fit_loglog(g["num_triangles"], g["render_s"])
+    assert fit.slope == pytest.approx(math.log10(4) / 2)
+
+
 def test_stability_breaking_point_forms():
     from reports.figures import breaking_point
 
