@@ -40,9 +40,9 @@ Rule kinds:
   raw ratio and the calibration-normalised ratio ((render_s / calib) now / the same then): a
   slowdown must show in both, since machine load moves the first and a disturbed calibration
   the second (measured: calib_s varied 10x between runs on a shared 2-core machine).
-  A slowdown no larger than ``iqr_k`` (default 1) times the renders' own IQR is not called:
-  sub-millisecond renders on a shared machine cannot be told apart (``normalise = false``
-  compares raw medians).
+  A slowdown no larger than ``noise_k`` (default 1) times the renders' own spread (median - min
+  of the warm renders, the larger of the two runs) is not called: noise, not a regression
+  (``normalise = false`` compares raw medians only).
 * ``regression``: needs ``--baseline``; value = metric now - metric in the baseline.
 
 Cells that are ``unsupported`` / ``unavailable`` give one ``skipped`` verdict; ``error`` and
@@ -75,7 +75,7 @@ RULE_KEYS = {
     "metric": {"metric", "region", "fail_below", "warn_below", "fail_above", "warn_above"},
     "pixel": {"region", "abs", "rel", "fail_percent", "warn_percent", "hard_cap", "max_outliers"},
     "perf": {"max_ratio", "tolerance", "metric"},
-    "perf_regression": {"fail_above", "warn_above", "normalise", "iqr_k", "metric"},
+    "perf_regression": {"fail_above", "warn_above", "normalise", "noise_k", "metric"},
     "regression": {"metric", "region", "fail_below", "warn_below", "fail_above", "warn_above"},
 }
 MATCH_KEYS = ("suite", "scene", "impl", "settings_label")
@@ -495,6 +495,16 @@ def _norm_time(row, calib: float | None, col: str = "render_s") -> tuple[float, 
     return float(t) / float(calib), ""
 
 
+def _spread(row) -> float:
+    """Timing noise of a cell's warm renders: median - min (interference only ever adds time,
+    so the fastest render is the least disturbed; robust with 3 repeats, unlike the IQR, which
+    one outlier of three sets); the IQR when the minimum is not recorded."""
+    med, mn = row.get("render_s"), row.get("render_min_s")
+    if med is not None and mn is not None:
+        return max(float(med) - float(mn), 0.0)
+    return float(row.get("render_iqr_s") or 0.0)
+
+
 def run_calibration(rows: list[dict]) -> float | None:
     """The run's calibration time: the median of calib_s over its ok cells. Each worker measures
     calib_s just before its cell; the median over the run is robust to one cold or disturbed
@@ -574,12 +584,12 @@ def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=(None, None)
                     v.message = (f"{note}; median now {_fmt(row.get('render_s'))} s (IQR "
                                  f"{_fmt(row.get('render_iqr_s'))}), baseline {_fmt(brow.get('render_s'))} s "
                                  f"(IQR {_fmt(brow.get('render_iqr_s'))})")
-                    k = float(r.get("iqr_k", 1.0))
+                    k = float(r.get("noise_k", 1.0))
                     if v.status in ("fail", "warn") and k > 0:
-                        spread = max(float(row.get("render_iqr_s") or 0.0), float(brow.get("render_iqr_s") or 0.0))
+                        spread = max(_spread(row), _spread(brow))
                         if raw_now - raw_then <= k * spread:
-                            v.message += (f"; slowdown within {k:g} x the renders' own IQR: not called "
-                                          f"({v.status} -> pass)")
+                            v.message += (f"; slowdown within {k:g} x the renders' own spread "
+                                          f"({_fmt(spread)} s): not called ({v.status} -> pass)")
                             v.status = "pass"
                     if row.get("host") and brow.get("host") and row["host"] != brow["host"]:
                         v.message += f"; different hosts ({brow['host']} -> {row['host']})"
