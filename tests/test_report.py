@@ -502,3 +502,13 @@ def test_report_of_a_run_where_nothing_finished(tmp_path):
     assert "no finished cell with a PSNR" in page and "no stability results" in page
     with pytest.raises(FileNotFoundError):
         build_report(tmp_path / "empty-dir-that-does-not-exist")
+
+
+def test_report_is_bit_identical_on_rebuild(synthetic_report, tmp_path):
+    run, _ = synthetic_report
+    a = build_report(run, out=tmp_path / "a", previews=False).parent
+    b = build_report(run, out=tmp_path / "b", previews=False).parent
+    fa = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert fa == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file()) and len(fa) > 10
+    for rel in fa:
+        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
