@@ -1,7 +1,8 @@
 """WarpRasterizer: the pipeline put together (registered as ``warp_rasterizer``).
 
-Per frame, ``render()`` only launches, in this order (each pass = vertex stage, then per row band
-on the thread pool: clear, raster, shade): shadow maps of every light (depth only), cube maps of
+Per frame, ``render()`` only launches, in this order (each pass = vertex stage; binning, i.e. each
+triangle's row range, in triangle chunks on the thread pool; then per row band on the pool:
+clear, raster, shade; bands never share a pixel, so there are no write races): shadow maps of every light (depth only), cube maps of
 curved mirrors, planar-reflection passes, the main view. Passes exist only when the scene
 requires them (no shadow pass without lights and occluders, no reflection pass without mirrors),
 and the kernels are specialised on ``scene.requires``.
@@ -215,7 +216,7 @@ class WarpRasterizer(Renderer):
         self.features = frozenset(feats)
 
         threads = s.num_threads
-        per = 4 if threads > 1 else 1
+        per = 2 if threads > 1 else 1  # bands per thread: balance vs the O(triangles) band skip
         self.pool = TilePool(H, threads)
         nb = 0
         for p in self.passes:
