@@ -13,6 +13,9 @@ import warp as wp
 
 _READY = False
 
+# Nothing here is differentiated: skipping the adjoint code halves the cold compile time.
+NO_ADJOINT = {"enable_backward": False}
+
 
 def init() -> None:
     global _READY

@@ -14,6 +14,7 @@ import warp as wp
 
 from impls.base import Capabilities, Frame, Renderer, RenderError
 
+from ._types import NO_ADJOINT as _NO_ADJOINT
 from ._types import Types, init, named, types_for
 from .camera import cam_struct, make_cam, offsets_array, primary_ray
 from .geometry import geom_struct, queries, upload_scene
@@ -85,7 +86,7 @@ def render_kernel(spec: Spec):
                 prim[y, x] = g.sph_prim[idx0]
 
     named(k, f"rt_render_{spec.tag}")
-    return wp.kernel(k, module="unique")
+    return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
 
 
 class WarpRaytracer(Renderer):

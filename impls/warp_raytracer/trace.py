@@ -14,6 +14,7 @@ import functools
 import numpy as np
 import warp as wp
 
+from ._types import NO_ADJOINT as _NO_ADJOINT
 from ._types import Types, init, named, types_for
 from .geometry import counter, geom_struct, queries, upload, upload_scene
 
@@ -45,7 +46,7 @@ def _trace_kernel(T: Types, intersector: str, mode: str, tris: bool, spheres: bo
             out_n[tid] = -1
 
     named(k, f"rt_trace_{intersector}_{mode}_{int(tris)}{int(spheres)}{int(count_all)}_{T.sfx}")
-    return wp.kernel(k, module="unique")
+    return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
 
 
 def _run(gd, origins, directions, tmin, intersector, count_all):
@@ -129,7 +130,7 @@ def _spawn_kernel(T: Types, offset: str):
         out[tid] = sp(p[tid], n[tid], d[tid], eps)
 
     named(k, f"rt_spawn_kernel_{offset}_{T.sfx}")
-    return wp.kernel(k, module="unique")
+    return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
 
 
 def spawn_offset(p, n, d, settings=None) -> np.ndarray:
