@@ -82,6 +82,9 @@ MATCH_KEYS = ("suite", "scene", "impl", "settings_label")
 DEFAULT_THRESHOLDS = Path(__file__).with_name("thresholds") / "default.toml"
 
 
+UNUSABLE = "unusable input: "  # message prefix of an error verdict that makes the exit status 3
+
+
 class GateError(Exception):
     """Unusable input: a missing run directory, an unreadable or invalid thresholds file."""
 
@@ -439,7 +442,7 @@ def _pixel_rule(run, row, r, base: Verdict) -> Verdict:
         ref = run.ref(row["ref_path"]).frame.rgb
         rgb = run.frame(row).get("rgb")
     except (OSError, KeyError, ValueError) as exc:
-        base.status, base.message = "error", f"cannot read frame/reference: {exc}"
+        base.status, base.message = "error", f"{UNUSABLE}cannot read frame/reference: {exc}"
         return base
     if ref is None or rgb is None:
         base.status, base.message = "skipped", "no rgb in the frame or reference"
@@ -633,6 +636,9 @@ def evaluate(run_dir, thresholds, baseline=None) -> list[Verdict]:
 
 
 def exit_code(verdicts: list[Verdict]) -> int:
+    """0 pass, 1 warnings only, 2 a failure, 3 the run could not be judged (missing files)."""
+    if any(v.status == "error" and v.message.startswith(UNUSABLE) for v in verdicts):
+        return EXIT_UNUSABLE
     st = {v.status for v in verdicts}
     if st & {"fail", "error"}:
         return EXIT_FAIL
@@ -693,7 +699,7 @@ def write_markdown(verdicts: list[Verdict], path, *, title: str = "rastray gate"
     cells = by_cell(verdicts)
     cst = {s: sum(cell_status(vs) == s for _, vs in cells) for s in STATUSES}
     code = exit_code(verdicts)
-    head = {0: "PASS", 1: "WARN", 2: "FAIL", 3: "UNUSABLE"}[code]
+    head = {0: "PASS", 1: "WARN", 2: "FAIL", 3: "UNUSABLE INPUT"}[code]
     lines = [f"## {title}: {head}", "",
              f"{len(cells)} cells: " + ", ".join(f"{cst[s]} {s}" for s in STATUSES if cst[s]) +
              f" | {len(verdicts)} checks: " + ", ".join(f"{counts[s]} {s}" for s in STATUSES if counts[s]), ""]
@@ -868,6 +874,12 @@ def cmd_gate(args) -> int:
     except GateError as exc:
         print(f"rastray gate: unusable input: {exc}", file=sys.stderr)
         return EXIT_UNUSABLE
+    except Exception as exc:  # never exit 1 (= "warnings only") on a crash
+        import traceback
+
+        traceback.print_exc()
+        print(f"rastray gate: unusable input ({type(exc).__name__}: {exc})", file=sys.stderr)
+        return EXIT_UNUSABLE
     code = exit_code(verdicts)
     junit = Path(args.junit) if args.junit else run_dir / "gate" / "junit.xml"
     md_path = Path(args.markdown) if args.markdown else run_dir / "gate" / "summary.md"
@@ -892,6 +904,6 @@ def cmd_gate(args) -> int:
         print(f"rastray gate: baseline {args.baseline}: {len(res['updated'])} updated, {len(res['added'])} added")
     cells = by_cell(verdicts)
     n = {s: sum(cell_status(vs) == s for _, vs in cells) for s in STATUSES}
-    print(f"rastray gate: {['PASS', 'WARN', 'FAIL'][code]}: {len(cells)} cells ("
+    print(f"rastray gate: {['PASS', 'WARN', 'FAIL', 'UNUSABLE INPUT'][code]}: {len(cells)} cells ("
           + ", ".join(f"{n[s]} {s}" for s in STATUSES if n[s]) + f"); junit {junit}, summary {md_path}")
     return code

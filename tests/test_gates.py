@@ -266,6 +266,8 @@ def test_cli_outputs_exit_codes_junit_markdown_parquet(runs, tmp_path, monkeypat
     assert _rastray("gate", str(d), "--thresholds", str(bad)) == 3
     bad.write_text("[rules.psnr\n")
     assert _rastray("gate", str(d), "--thresholds", str(bad)) == 3
+    (d / _cell(d, "room")["frame_path"]).unlink()  # a run that lost a frame cannot be judged
+    assert _rastray("gate", str(d), "--no-append") == 3
 
 
 def test_warn_tier_exits_1(runs, tmp_path):
