@@ -9,7 +9,7 @@ import pytest
 
 from impls.warp_rasterizer import RasterizerSettings as RS
 from impls.warp_rasterizer import WarpRasterizer, rasterize
-from scenes import Camera, Checker, Diffuse, Mesh, PointLight, Scene
+from scenes import Camera, Checker, Diffuse, Mesh, Scene
 from scenes.generators import make
 
 N = 64

@@ -29,6 +29,16 @@ from .clip import GUARD_PX, all_outside, clip_polygon, needs_clip, vec9
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
 
 FAR = 1.0e300  # the cleared z-buffer value
+_WP_READY = False
+
+
+def init_warp() -> None:
+    """wp.init() once, quietly (kernels are defined at import; launching needs the runtime)."""
+    global _WP_READY
+    if not _WP_READY:
+        wp.config.quiet = True
+        wp.init()
+        _WP_READY = True
 
 
 @wp.func
@@ -387,6 +397,7 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     from .interpolate import decode_np
     from .settings import RasterizerSettings
 
+    init_warp()
     s = settings if settings is not None else RasterizerSettings()
     pc = np.ascontiguousarray(np.asarray(positions_clip, np.float32).reshape(-1, 4))
     idx = np.ascontiguousarray(np.asarray(indices, np.int32).reshape(-1, 3))

@@ -23,23 +23,12 @@ from scenes.mesh import Mesh
 from scenes.texture import Checker, ImageTexture, VertexColors
 
 from .interpolate import DEPTH_CODES
-from .raster import RasterTarget, bin_kernel, raster_kernel
+from .raster import RasterTarget, bin_kernel, init_warp, raster_kernel
 from .reflections import Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
 from .shade import Geometry, Materials, shade_kernel
 from .shadow_map import Lights, shadow_faces
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices
-
-_WP_READY = False
-
-
-def _init_warp() -> None:
-    global _WP_READY
-    if not _WP_READY:
-        wp.config.quiet = True
-        wp.init()
-        _WP_READY = True
-
 
 def _arr(a, dtype, empty_shape=1):
     a = np.asarray(a)
@@ -89,7 +78,7 @@ class WarpRasterizer(Renderer):
 
     # ------------------------------------------------------------------ setup
     def setup(self, scene) -> dict[str, float]:
-        _init_warp()
+        init_warp()
         t0 = time.perf_counter()
         s = self.settings
         self.scene = scene
