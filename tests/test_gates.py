@@ -315,8 +315,6 @@ def test_region_rule_computed_from_frames_matches_column(runs):
     it, both ways agree."""
     run = gates._RunData(runs[0])
     row = next(r for r in run.rows() if r["scene"] == "spheres")
-    d = runs[0] / "x"
-    # perturb nothing: compare the stored rmse@shadow with the frame-computed one
     stored = row["rmse@shadow"]
     row2 = {k: v for k, v in row.items() if k != "rmse@shadow"}
     v, col, msg = gates._metric_value(run, row2, "rmse", "shadow")
@@ -324,7 +322,6 @@ def test_region_rule_computed_from_frames_matches_column(runs):
     assert v == pytest.approx(stored, rel=1e-6, abs=1e-9)
     v, _, msg = gates._metric_value(run, row, "flip_hdr", "~boundary&~background")
     assert np.isfinite(v) and v >= 0 and msg == "computed from frames"
-    assert not d.exists()
 
 
 def test_update_baseline_rewrites_only_failing_and_new(runs, tmp_path, capsys):
