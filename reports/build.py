@@ -42,6 +42,13 @@ def _num(v):
     return v if math.isfinite(v) else (v if math.isinf(v) else None)
 
 
+def text(v) -> str:
+    """A text field from the results ('' for None / NaN)."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return ""
+    return str(v)
+
+
 def fmt_ms(v) -> str:
     v = _num(v)
     if v is None:
@@ -242,9 +249,9 @@ def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, 
     for scene, rows in r.groupby("scene", sort=False):
         first = rows.iloc[0]
         pixels = int(_num(first.get("pixels")) or 0) or int((_num(first.get("width")) or 0) * (_num(first.get("height")) or 0))
-        sec = {"name": scene, "anchor": anchors[scene], "key": first.get("scene_key", ""),
-               "generator": first.get("generator", ""), "params": first.get("scene_params", ""),
-               "features": [f for f in str(first.get("features") or "").split(",") if f],
+        sec = {"name": scene, "anchor": anchors[scene], "key": text(first.get("scene_key")),
+               "generator": text(first.get("generator")), "params": text(first.get("scene_params")),
+               "features": [f for f in text(first.get("features")).split(",") if f],
                "size": f"{fmt(first.get('width'), '.0f')}×{fmt(first.get('height'), '.0f')} px, "
                        f"{fmt(first.get('num_triangles'), '.0f')} triangles, "
                        f"{fmt(first.get('num_spheres'), '.0f')} spheres, {fmt(first.get('num_lights'), '.0f')} lights",
@@ -269,13 +276,15 @@ def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, 
         if sc is not None and shape is not None and (sc.camera.height, sc.camera.width) != tuple(shape):
             sc, why = None, (f"rebuilt at {sc.camera.width}x{sc.camera.height}, the reference is "
                              f"{shape[1]}x{shape[0]}: scene-based regions left out")
-        masks, notes = _region_masks(vis, sc) if vis.get("prim_id") is not None else ({}, {"all": "no reference AOVs"})
+        masks, notes = _region_masks(vis, sc) if vis.get("prim_id") is not None else ({}, {})
         pic = _mask_picture(masks)
         sec["mask_img"] = w.png(pic, "regions") if pic is not None else None
         sec["mask_legend"] = [(k, "#%02x%02x%02x" % REGION_COLOURS[k], int(masks[k].sum()))
                               for k in REGIONS if k in masks and masks[k].any()]
-        sec["mask_notes"] = [f"{k}: {v}" for k, v in sorted(notes.items())] + ([f"scene: {why}"] if why else [])
+        sec["mask_notes"] = ([f"{k}: {v}" for k, v in sorted(notes.items())] + ([f"scene: {why}"] if why else [])
+                             if masks else [])
         sec["grid"], sec["colorbar"] = _cell_images(run, w, base, ref.get("rgb")) if len(base) else ([], None)
+        sec["has_images"] = bool(sec["ref_img"] or sec["mask_img"] or any(c["rgb"] for c in sec["grid"]))
         sec["regions"] = _region_section(base, pixels) if len(base) else {"regions": [], "tables": [], "sentences": []}
         # the trade: every settings point of every renderer
         ok = rows[(rows["_status"].isin(["ok", "pass", "warn", "fail"])) &
@@ -346,6 +355,11 @@ def _compare(run: Run, other: Run) -> dict:
     same_host = run.host_key() == other.host_key()
     d = analysis.compare_runs(run.results[run.results["status"] == "ok"],
                               other.results[other.results["status"] == "ok"], same_host=same_host)
+    if len(d):  # the biggest changes first: time (log ratio), then quality
+        key = np.abs(np.log(pd.to_numeric(d["time_ratio"], errors="coerce").astype(float)))
+        qkey = np.abs(pd.to_numeric(d["quality_delta"], errors="coerce").astype(float))
+        d = d.assign(_k=key.fillna(0), _q=qkey.fillna(0)).sort_values(["_k", "_q"], ascending=False,
+                                                                      kind="stable")
     counts = {k: int(v) for k, v in d["time_verdict"].value_counts().items()} if len(d) else {}
     qcounts = {k: int(v) for k, v in d["quality_verdict"].value_counts().items()} if len(d) else {}
     rows = [{"scene": x["scene"], "impl": x["impl"], "settings": x["settings_label"],
