@@ -21,14 +21,16 @@ class RaytracerSettings(Settings):
     intersector  str    "watertight"  "watertight" (Woop et al. 2013: no ray leaks through shared
                                       edges/vertices) or "moller_trumbore" (Cramer's rule on
                                       [D, B-A, C-A]: a little cheaper, can leak on edges)
-    accel        str    "bvh"         "bvh": our median BVH (conservative slab test: with the
-                                      watertight test no ray leaks); "wp_mesh": Warp's wp.Mesh
-                                      (SAH BVH + its Woop test; float32 watertight only, other
-                                      combinations use "bvh"; its slab test is not conservative,
-                                      so rays through shared vertices can leak, and it builds
-                                      ~10x faster); "none": brute force (validation, tiny scenes)
+    accel        str    "bvh"         "bvh": our binned-SAH BVH (conservative slab test: with
+                                      the watertight test no ray leaks); "wp_mesh": Warp's wp.Mesh
+                                      (its BVH + Woop test; float32 watertight only, other
+                                      combinations use "bvh"): ~10x faster build, ~15% faster
+                                      traversal, but its slab test is not conservative, so rays
+                                      through shared vertices can leak; "none": brute force
+                                      (validation, tiny scenes)
     precision    str    "float32"     "float64" computes rays, hits and shading in double: stays
-                                      accurate far from the origin, at about 2x the time
+                                      accurate far from the origin, at about 2x the time (the
+                                      Frame is float32 either way)
     ray_offset   str    "scale_aware" how shadow/reflection rays leave a surface: "epsilon" moves
                                       the origin ``ray_epsilon`` along the normal (scale dependent:
                                       acne or light leaks); "scale_aware" moves it by a few ulps of
