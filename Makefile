@@ -53,7 +53,7 @@ report: setup
 	$(BIN)/rastray run --suite standard --out runs/standard-$(RUN_ID)
 	ln -sfn standard-$(RUN_ID) runs/latest
 	-$(BIN)/rastray stability --out runs/latest --size small
-	$(BIN)/rastray gate runs/latest --thresholds harness/thresholds/default.toml --summary runs/latest/gate.md --junit runs/latest/gate.xml || true
+	$(BIN)/rastray gate runs/latest --thresholds harness/thresholds/default.toml --markdown runs/latest/gate.md --junit runs/latest/gate.xml || true
 	$(BIN)/rastray report runs/latest
 	@echo "report: $(CURDIR)/runs/latest/report/index.html"
 

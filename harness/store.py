@@ -108,7 +108,7 @@ class RunDir:
         df = pd.DataFrame(rows)
         if not df.empty:
             for col in df.columns:
-                if df[col].dtype == object:
+                if df[col].dtype == object or pd.api.types.is_string_dtype(df[col].dtype):
                     vals = df[col].dropna()
                     if len(vals) and all(v in ("inf", "-inf") or isinstance(v, (int, float)) for v in vals):
                         df[col] = pd.to_numeric(df[col].replace({"inf": math.inf, "-inf": -math.inf}))

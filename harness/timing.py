@@ -85,7 +85,18 @@ def _calibration_workload() -> float:
     return acc + s
 
 
-def calibrate(repeats: int = 5) -> float:
-    """Median time of a fixed CPU workload (~20 ms), measured in the same process as the cell.
-    Gates divide render times by it, so they hold on a loaded or slower machine."""
-    return measure(_calibration_workload, warmup=1, repeats=repeats, min_round_s=0).median_s
+def calibrate(repeats: int = 7, threads: int | None = None) -> float:
+    """Median time of a fixed CPU workload (~20 ms per thread), run on every core at once (the
+    renderers use every core too), measured in the same process just before the cell. Gates
+    divide render times by it, so they hold on a loaded or slower machine. Two untimed rounds
+    first: a fresh worker's first rounds run slow (page faults, frequency ramp)."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    n = threads or os.cpu_count() or 1
+    if n == 1:
+        return measure(_calibration_workload, warmup=2, repeats=repeats, min_round_s=0).median_s
+    with ThreadPoolExecutor(n) as pool:
+        def all_threads():
+            list(pool.map(lambda _: _calibration_workload(), range(n)))
+        return measure(all_threads, warmup=2, repeats=repeats, min_round_s=0).median_s
