@@ -498,6 +498,9 @@ def test_whitted_matches_mitsuba(name, make, kw, spp, max_depth):
     both = (f.prim_id >= 0) & (ref.prim_id >= 0)
     assert (f.prim_id == ref.prim_id).mean() >= 0.995
     assert np.max(np.abs(f.depth[both] - ref.depth[both]) / ref.depth[both]) < 1e-5
+    # shading normals as the geometry defines them (interpolated where smooth), not flipped
+    same = both & (f.prim_id == ref.prim_id)
+    assert np.sum(f.normal * ref.normal, axis=-1)[same].min() > 1 - 1e-4
 
 
 def test_max_depth_cuts_mirror_paths_to_black():
