@@ -227,6 +227,15 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                         nx = wp.float64(2.0) * (wp.float64(px) + wp.float64(o[0])) / wp.float64(W) - wp.float64(1.0)
                         ny = wp.float64(1.0) - wp.float64(2.0) * (wp.float64(py) + wp.float64(o[1])) / wp.float64(H)
                         beta = persp_weights(minv, nx, ny, wp.float64(1.0))
+                        if wp.static(clip_near):
+                            # a covered sample is inside: clamp what rounding (or a nearly edge-on
+                            # triangle's ill-conditioned M) pushes outside
+                            zero = wp.float64(0.0)
+                            beta = wp.vec3d(wp.max(beta[0], zero), wp.max(beta[1], zero), wp.max(beta[2], zero))
+                            bs = beta[0] + beta[1] + beta[2]
+                            if bs == zero:
+                                continue
+                            beta = beta / bs
                         Wp = wp.dot(beta, Ws)
                         zn = wp.dot(beta, Zs) / Wp
                         if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
@@ -252,6 +261,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             sd = wp.dot(wp.vec3(plane[0], plane[1], plane[2]), pp) - plane[3]
                             if sd * plane_side <= plane_eps:
                                 continue
+                        stats[band * 4 + 2] += 1
                         if q < zbuf[idx]:
                             zbuf[idx] = q
                             if wp.static(depth_code == 4):
@@ -263,7 +273,6 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 l2 = wp.float64(e2) / farea
                                 beta = l0 * B0 + l1 * B1 + l2 * B2
                             bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
-                        stats[band * 4 + 2] += 1
 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
@@ -427,8 +436,9 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     if len(idx):
         wp.launch(bin_kernel(s.clipping == "near"), dim=len(idx),
                   inputs=[clip, tri, shape, -2, width, height, 0, rows])
+        job(0)  # first launch from one thread: the kernel's module loads (compiles) once
         with ThreadPoolExecutor(nthreads) as ex:
-            list(ex.map(job, range(len(bands))))
+            list(ex.map(job, range(1, len(bands))))
     else:
         for y0, y1 in bands:
             tgt.clear(y0, y1)
