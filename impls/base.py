@@ -16,8 +16,9 @@ Frame contract (DESIGN.md): ``rgb`` float32 (H, W, 3) linear radiance; ``depth``
 view-space z, ``inf`` on a miss; ``normal`` float32 (H, W, 3) world-space shading normal as the
 geometry defines it (not flipped toward the viewer), zero on a miss; ``prim_id`` int32 (H, W)
 global primitive index (``Scene.prim_offsets``), -1 on a miss. With several samples per pixel
-``rgb`` is the box-filtered mean and the AOVs are those of the first sample (the pixel centre
-when spp is 1). An AOV a renderer cannot produce is ``None``.
+``rgb`` is the box-filtered mean of the shared samples and the AOVs come from one extra
+pixel-centre ray (or fragment), so they always compare with the 1-spp visibility reference.
+An AOV a renderer cannot produce is ``None``.
 
 Renderers register with :func:`register`; third-party packages add theirs through the
 ``rastray.renderers`` entry point group; ``RASTRAY_PLUGINS=mod1,mod2`` imports extra modules
