@@ -92,6 +92,20 @@ def test_reversed_z_is_more_precise_than_standard_float32():
     assert errs["reversed_float32"] < errs["float32"] / 20, errs
 
 
+@pytest.mark.parametrize("name", ["phong_spheres", "earth_sphere", "vertex_color_triangle",
+                                  "procedural_mesh", "box_room"])
+def test_shading_matches_mitsuba_whitted(name):
+    """Lambert, normalized Phong, image texture, vertex colours, point and directional lights:
+    the same radiance as Mitsuba's Whitted reference up to tessellation and shadow-map error."""
+    sc = make(name, width=N, height=N)
+    ref = _ref(sc, "whitted").frame.rgb
+    assert ref.max() > 0.05 and ref.std() > 0.01, "reference must be non-trivial"
+    f, _ = _render(sc, shadow_map_size=512, threads=2)
+    err = float(np.sqrt(np.mean((f.rgb - ref) ** 2)))
+    assert err < 0.01 * max(1.0, float(ref.max())), (name, err)
+    assert (np.abs(f.rgb - ref).max(-1) > 0.05).mean() < 0.01, name
+
+
 # ---------------------------------------------------------------- fill rule
 def _to_clip(pts, W, H):
     """Pixel coordinates -> clip space of an orthographic view (w = 1)."""

@@ -157,7 +157,8 @@ class WarpRasterizer(Renderer):
         cube_mats, cube_centres = [], []
         for ci, si in enumerate(cube_list):
             c, r = mirror_centre(scene.shapes[si])
-            near = max(0.5 * r, 1e-4 * extent)
+            # a sphere hides everything closer than r; a mesh's bbox radius does not
+            near = max((0.5 if hasattr(scene.shapes[si], "radius") else 0.02) * r, 1e-4 * extent)
             far = float(np.linalg.norm(np.maximum(np.abs(hi - c), np.abs(lo - c)))) * 2.0 + near
             for fi, m in enumerate(cube_face_matrices(c, near, far)):
                 p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv)
