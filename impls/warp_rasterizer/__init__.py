@@ -10,7 +10,7 @@ Public API (kept stable; the stability suite uses the low-level call)::
 
     WarpRasterizer(RasterizerSettings(...))      # the Renderer "warp_rasterizer"
     rasterize(positions_clip, indices, width, height, settings=None, *, count_writes=True,
-              near=0.01, far=1000.0, threads=None) -> RasterResult
+              near=0.01, far=1000.0, threads=None, z_from_w=False) -> RasterResult
         # clip-space (N, 4) positions (OpenGL: x_ndc = x/w, y up, z_ndc in [-1, 1]), (T, 3)
         # indices, the shared samples of settings.spp; RasterResult arrays are (H, W, S):
         # count (fragments generated per sample: 1 everywhere a closed surface is drawn once),

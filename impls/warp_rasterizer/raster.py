@@ -393,12 +393,14 @@ class RasterResult:
 
 def rasterize(positions_clip, indices, width: int, height: int, settings=None, *,
               count_writes: bool = True, near: float = 0.01, far: float = 1000.0,
-              threads: int | None = None) -> RasterResult:
+              threads: int | None = None, z_from_w: bool = False) -> RasterResult:
     """Rasterise triangles given in clip space (OpenGL convention, (N, 4) positions, (T, 3)
     indices) into a width x height image with the samples of ``settings.spp`` (shared pattern),
     honouring ``depth_format``, ``interpolation``, ``subpixel_bits``, ``clipping``.
-    ``near``/``far`` are the projection's planes (to decode depth). The stability suite relies on
-    this signature: keep it."""
+    ``near``/``far`` are the projection's planes (to decode depth). ``z_from_w``: the positions
+    come from the standard perspective matrix with these planes, so window z is computed from w
+    (as the renderer does: better conditioned than the float32 clip z). The stability suite
+    relies on this signature: keep it."""
     from concurrent.futures import ThreadPoolExecutor
 
     from scenes import sample_offsets
@@ -431,7 +433,8 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     def job(i):
         y0, y1 = bands[i]
         tgt.clear(y0, y1)
-        tgt.raster(kern, clip, tri, rows, world, y0, y1, near=near, far=far, stats=stats, band=i)
+        tgt.raster(kern, clip, tri, rows, world, y0, y1, near=near, far=far, stats=stats, band=i,
+                   zfromw=int(z_from_w))
 
     if len(idx):
         wp.launch(bin_kernel(s.clipping == "near"), dim=len(idx),
