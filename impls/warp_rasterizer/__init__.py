@@ -5,6 +5,11 @@ One file per stage: ``vertex`` (model -> view -> clip; matrices; sphere tessella
 z-buffer / visibility buffer), ``interpolate`` (perspective-correct or affine weights, depth
 formats), ``shade`` (Whitted shading per pixel), ``shadow_map``, ``reflections`` (planar passes,
 cube maps), ``settings`` (the knobs, table in ``RasterizerSettings``), ``renderer``.
+``python -m impls.warp_rasterizer [WIDTH]`` runs a headless example.
+
+Threads: each pass bins its triangles to row ranges (triangle chunks on the pool), then row bands
+(``impls.tiles.split_rows``, 2 per thread) clear, rasterise and shade on the pool; a band only
+writes its own rows, and one CPU launch runs serially, so the z-buffer has no write races.
 
 Public API (kept stable; the stability suite uses the low-level call)::
 

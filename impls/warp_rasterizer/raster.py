@@ -37,6 +37,8 @@ def init_warp() -> None:
     global _WP_READY
     if not _WP_READY:
         wp.config.quiet = True
+        if hasattr(wp, "LOG_WARNING") and getattr(wp.config, "log_level", None) == getattr(wp, "LOG_INFO", None):
+            wp.config.log_level = wp.LOG_WARNING  # no "Module ... load" line per kernel
         wp.init()
         _WP_READY = True
 
