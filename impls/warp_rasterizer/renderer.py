@@ -30,6 +30,8 @@ from .shade import Geometry, Materials, shade_kernel
 from .shadow_map import Lights, shadow_faces
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices
 
+MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
+
 def _arr(a, dtype, empty_shape=1):
     a = np.asarray(a)
     if a.size == 0:
@@ -92,6 +94,9 @@ class WarpRasterizer(Renderer):
         if spp > 1:  # one extra centre sample for the AOVs
             offs = np.concatenate([offs, [[0.5, 0.5]]])
         self.spp, self.S = spp, len(offs)
+        if W * H * self.S > MAX_SAMPLES:
+            raise RenderError(f"visibility buffer of {W}x{H}x{self.S} samples exceeds {MAX_SAMPLES} "
+                              "(20 bytes each): lower the resolution or spp")
         self.aov_slot = self.S - 1 if spp > 1 else 0
         lo, hi = scene.bounds()
         extent = float(np.linalg.norm(hi - lo)) + 1e-6
