@@ -40,9 +40,11 @@ Rule kinds:
   raw ratio and the calibration-normalised ratio ((render_s / calib) now / the same then): a
   slowdown must show in both, since machine load moves the first and a disturbed calibration
   the second (measured: calib_s varied 10x between runs on a shared 2-core machine).
-  A slowdown no larger than ``noise_k`` (default 1) times the renders' own spread (median - min
-  of the warm renders, the larger of the two runs) is not called: noise, not a regression
-  (``normalise = false`` compares raw medians only).
+  A slowdown no larger than ``noise_k`` (default 1) times the baseline renders' own spread
+  (median - min of its warm renders) is not called: noise, not a regression
+  (``normalise = false`` compares raw medians only). Renders whose baseline median is under
+  ``min_time_s`` (default 0.005 s) get a ``skipped`` verdict saying so: at that scale run-to-run
+  noise on a shared machine exceeds any useful tolerance (measured: up to 5x at 0.2 ms).
 * ``regression``: needs ``--baseline``; value = metric now - metric in the baseline.
 
 Cells that are ``unsupported`` / ``unavailable`` give one ``skipped`` verdict; ``error`` and
@@ -75,7 +77,7 @@ RULE_KEYS = {
     "metric": {"metric", "region", "fail_below", "warn_below", "fail_above", "warn_above"},
     "pixel": {"region", "abs", "rel", "fail_percent", "warn_percent", "hard_cap", "max_outliers"},
     "perf": {"max_ratio", "tolerance", "metric"},
-    "perf_regression": {"fail_above", "warn_above", "normalise", "noise_k", "metric"},
+    "perf_regression": {"fail_above", "warn_above", "normalise", "noise_k", "min_time_s", "metric"},
     "regression": {"metric", "region", "fail_below", "warn_below", "fail_above", "warn_above"},
 }
 MATCH_KEYS = ("suite", "scene", "impl", "settings_label")
@@ -584,12 +586,21 @@ def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=(None, None)
                         v.metric = "render_s ratio (raw)"
                         note = m1 or m2 or "normalise = false"
                     v.status, v.limit, v.tier = _tiered(v.value, r)
+                    min_t = float(r.get("min_time_s", 0.005))
+                    if raw_then < min_t:
+                        # measured: sub-5 ms renders on a shared 2-core machine swing up to 5x
+                        # between runs (thread-pool wake-ups, a busy sibling core): no verdict
+                        v.status = "skipped"
+                        note = (f"baseline render {_fmt(raw_then)} s is under min_time_s = "
+                                f"{min_t:g} s, too short to judge a slowdown reliably; {note}")
                     v.message = (f"{note}; median now {_fmt(row.get('render_s'))} s (IQR "
                                  f"{_fmt(row.get('render_iqr_s'))}), baseline {_fmt(brow.get('render_s'))} s "
                                  f"(IQR {_fmt(brow.get('render_iqr_s'))})")
                     k = float(r.get("noise_k", 1.0))
                     if v.status in ("fail", "warn") and k > 0:
-                        spread = max(_spread(row), _spread(brow))
+                        # the baseline's spread: the noise of the code known to be good (the
+                        # current run's spread grows with the very slowdown being judged)
+                        spread = _spread(brow)
                         if raw_now - raw_then <= k * spread:
                             v.message += (f"; slowdown within {k:g} x the renders' own spread "
                                           f"({_fmt(spread)} s): not called ({v.status} -> pass)")

@@ -40,7 +40,7 @@ def iqr(values) -> float:
     return float(q[2] - q[0])
 
 
-def measure(fn, *, warmup: int = 1, repeats: int = 5, min_round_s: float = 0.005,
+def measure(fn, *, warmup: int = 1, repeats: int = 5, min_round_s: float = 0.025,
             max_loops: int = 1000) -> Timing:
     """Time ``fn()``: ``warmup`` untimed calls, then ``repeats`` rounds of ``loops`` calls each."""
     if repeats < 1 or warmup < 0:

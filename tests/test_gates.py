@@ -45,12 +45,14 @@ def _rastray(*argv) -> int:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Two real runs of the smoke suite with warp_raytracer (the second is the clean rerun)."""
+    """Two real runs of the smoke suite with both Warp renderers (the second is the clean rerun).
+    The rasterizer's cells take long enough (~0.1 s) for a slowdown verdict; the raytracer's
+    sub-millisecond ones are skipped by the speed rule's min_time_s, and say so."""
     d = tmp_path_factory.mktemp("gate")
     out = []
     for name in ("run1", "run2"):
         code = _rastray("run", "--suite", "smoke", "--out", str(d / name), "--impl", "warp_raytracer",
-                        "--no-progress")
+                        "--impl", "warp_rasterizer", "--no-progress")
         assert code == 0
         out.append(d / name)
     df = pd.read_parquet(out[0] / "results.parquet")
@@ -64,9 +66,9 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
-def _cell(run: Path, scene: str) -> dict:
+def _cell(run: Path, scene: str, impl: str = "warp_raytracer") -> dict:
     df = pd.read_parquet(run / "results.parquet")
-    return df[df["scene"] == scene].iloc[0].to_dict()
+    return df[(df["scene"] == scene) & (df["impl"] == impl)].iloc[0].to_dict()
 
 
 def _edit_frame(run: Path, scene: str, fn) -> None:
@@ -221,6 +223,8 @@ def test_mutations_fail_and_clean_reruns_pass(runs, tmp_path, capsys):
     assert rules["2x slowdown"] == {"speed_regression"}
     slow = [v for v in results["2x slowdown"] if v.rule == "speed_regression"]
     assert all(abs(v.value - 2.0) < 1e-6 for v in slow)  # a ratio of medians, calibration-normalised
+    assert any(v.status == "fail" for v in slow)
+    assert all(v.status == "skipped" and "min_time_s" in v.message for v in slow if v.status != "fail")
 
 
 def test_blank_region_worst_pixel_is_reported_inside_it(runs, tmp_path):
@@ -229,7 +233,7 @@ def test_blank_region_worst_pixel_is_reported_inside_it(runs, tmp_path):
     with np.load(d / _cell(d, "spheres")["frame_path"]) as z:
         bx, by = z["_blank_at"]
     vs = gates.evaluate(d, gates.load_thresholds())
-    v = next(v for v in vs if v.rule == "pixels" and "spheres" in v.cell_id)
+    v = next(v for v in vs if v.rule == "pixels" and "spheres" in v.cell_id and "raytracer" in v.cell_id)
     assert v.status == "fail" and "hard cap" in v.message
     x, y = (int(t) for t in v.worst_pixel.split("=")[0].split(","))
     assert bx <= x < bx + 8 and by <= y < by + 8
@@ -328,7 +332,7 @@ def test_update_baseline_rewrites_only_failing_and_new(runs, tmp_path, capsys):
     base = _copy(runs[0], tmp_path / "base")
     cur = _copy(runs[0], tmp_path / "cur")
     # one cell regresses (2x slower) ...
-    slow_id = _cell(cur, "phong")["cell_id"]
+    slow_id = _cell(cur, "phong", "warp_rasterizer")["cell_id"]  # ~0.1 s: long enough to judge
     def slow_one(df):
         sel = df["cell_id"] == slow_id
         for c in ("render_s", "render_iqr_s", "render_min_s", "render_max_s"):
@@ -424,13 +428,13 @@ def test_pytest_plugin_one_test_per_cell_with_gate_numbers(runs, tmp_path):
     junit = tmp_path / "p.xml"
     r = _pytest(["--rastray-run", str(bad), "--rastray-only", f"--junitxml={junit}"], tmp_path)
     assert r.returncode == 1, r.stdout + r.stderr
-    assert "1 failed, 5 passed" in r.stdout
+    assert "1 failed, 11 passed" in r.stdout
     assert "rastray gate: cell spheres-" in r.stdout and "FAIL psnr: psnr@all = " in r.stdout
     assert "limit 28, fail" in r.stdout
     cases = ET.parse(junit).getroot().find("testsuite").findall("testcase")
-    assert len(cases) == 6 and any(c.find("properties") is not None for c in cases)
+    assert len(cases) == 12 and any(c.find("properties") is not None for c in cases)
     r = _pytest(["--rastray-run", str(runs[0]), "--rastray-only"], tmp_path)
-    assert r.returncode == 0 and "6 passed" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "12 passed" in r.stdout, r.stdout + r.stderr
     # without its options the plugin does nothing
     (tmp_path / "test_x.py").write_text("def test_x():\n    pass\n")
     r = _pytest([str(tmp_path / "test_x.py")], tmp_path)

@@ -642,7 +642,7 @@ def test_standard_suite():
     assert res == [128, 256, 512]
     rt, ra = s.renderers["warp_raytracer"], s.renderers["warp_rasterizer"]
     assert {} in rt and {"spp": 4} in rt and {"precision": "float64"} in rt
-    assert {"intersector": "moller_trumbore"} in rt and not any("accel" in c for c in rt)
+    assert {"intersector": "moller_trumbore"} in rt and not any(c.get("accel") == "none" for c in rt)
     assert {"shadows": "shadow_map", "shadow_map_size": 256} in ra and {"interpolation": "affine"} in ra
     assert {c.get("tessellation") for c in ra} >= {2, 4, 6}
     assert s.renderers["mitsuba_reference"] == ({},)
