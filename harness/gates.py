@@ -694,13 +694,19 @@ def _fmt(x) -> str:
     return str(x)
 
 
+def _metric_at(v) -> str:
+    """'metric@region', once (metrics computed per region already carry it)."""
+    m = v.metric or "-"
+    return m if m.endswith(f"@{v.region}") else f"{m}@{v.region}"
+
+
 def verdict_line(v: Verdict) -> str:
     side = ""
     if v.status in ("fail", "warn") and not math.isnan(v.limit):
         side = f" (limit {_fmt(v.limit)}, {v.tier})"
     px = f", worst pixel {v.worst_pixel}" if v.worst_pixel else ""
     sh = f", {_fmt(v.share_over)} % px over" if not math.isnan(v.share_over) else ""
-    return (f"{v.status.upper()} {v.rule}: {v.metric or '-'}@{v.region} = {_fmt(v.value)}{side}{sh}{px}"
+    return (f"{v.status.upper()} {v.rule}: {_metric_at(v)} = {_fmt(v.value)}{side}{sh}{px}"
             f"{'; ' + v.message if v.message else ''}")
 
 
@@ -721,7 +727,7 @@ def write_markdown(verdicts: list[Verdict], path, *, title: str = "rastray gate"
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for v in bad[:max_rows]:
             note = v.message.replace("|", "\\|")
-            lines.append(f"| **{v.status}** | `{v.cell_id}` | {v.rule} | {v.metric}@{v.region} | {_fmt(v.value)} | "
+            lines.append(f"| **{v.status}** | `{v.cell_id}` | {v.rule} | {_metric_at(v)} | {_fmt(v.value)} | "
                          f"{_fmt(v.limit)} | {v.tier} | {_fmt(v.share_over)} | {v.worst_pixel} | {note} |")
         if len(bad) > max_rows:
             lines.append(f"\n... and {len(bad) - max_rows} more (see gates.parquet)")
@@ -765,7 +771,7 @@ def write_junit(verdicts: list[Verdict], path, *, suite: str = "rastray-gate") -
         elif fails:
             nf += 1
             el = ET.SubElement(tc, "failure", message="; ".join(
-                f"{v.rule} {v.metric}@{v.region}={_fmt(v.value)} limit {_fmt(v.limit)}" for v in fails)[:500])
+                f"{v.rule} {_metric_at(v)}={_fmt(v.value)} limit {_fmt(v.limit)}" for v in fails)[:500])
             el.text = "\n".join(verdict_line(v) for v in fails)
         elif st == "skipped":
             ns += 1
