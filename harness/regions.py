@@ -127,6 +127,7 @@ def _occlusion_kernel():
         import warp as wp
 
         wp.config.quiet = True
+        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)  # no banner, no module-load lines
         wp.init()
 
         @wp.kernel

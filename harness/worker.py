@@ -111,6 +111,7 @@ def worker_main(conn, log_path: str | None = None) -> None:
         import warp as wp
 
         wp.config.quiet = True
+        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     except Exception:
         pass
     scenes: dict = {}
