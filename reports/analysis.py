@@ -280,6 +280,10 @@ def _split_series(g: pd.DataFrame, axis: str) -> dict:
     if "scene_params" not in g:
         return {(): g}
     ps = [_params(v) for v in g["scene_params"]]
+    # width and height change together in a resolution sweep: one parameter for this purpose
+    ps = [{**{k: v for k, v in p.items() if k not in ("width", "height")},
+           **({"_resolution": (p.get("width"), p.get("height"))} if "width" in p or "height" in p else {})}
+          for p in ps]
     ax = pd.to_numeric(g[axis], errors="coerce").to_numpy()
     keys = sorted({k for p in ps for k in p})
     axis_keys = set()
