@@ -78,6 +78,11 @@ def test_scenes_render_and_doctor_commands(tmp_path):
     r = rastray("render", "--generator", "spheres_checker", "--impl", "warp_raytracer",
                 "--set", "no_such_knob=1", "--out", str(png))
     assert r.returncode != 0 and "no_such_knob" in r.stderr
+    prev = tmp_path / "preview.png"
+    r = rastray("preview", "--generator", "spheres_checker", "--out", str(prev))
+    assert r.returncode == 0, r.stderr
+    pimg = np.asarray(Image.open(prev).convert("RGB"))
+    assert pimg.shape[0] >= 100 and pimg.std() > 5  # geometry, frustum and lights drawn
     r = rastray("doctor")
     assert r.returncode == 0 and "variant" in r.stdout and "warp_raytracer" in r.stdout, r.stderr
 
