@@ -301,21 +301,265 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
 
 
+@wp.func
+def span_lo(f: wp.float64, d: wp.float64, lo: int) -> int:
+    if d > wp.float64(0.0) and f < wp.float64(0.0):
+        return wp.max(lo, int(wp.floor(wp.min(-f / d, wp.float64(1.0e9)))) - 1)
+    return lo
+
+
+@wp.func
+def span_hi(f: wp.float64, d: wp.float64, hi: int) -> int:
+    if d < wp.float64(0.0):
+        if f < wp.float64(0.0):
+            return -1
+        return wp.min(hi, int(wp.floor(wp.min(f / -d, wp.float64(1.0e9)))) + 1)
+    if d == wp.float64(0.0) and f < wp.float64(0.0):
+        return -1
+    return hi
+
+
+@wp.func
+def row_span(f0: wp.float64, f1: wp.float64, f2: wp.float64, d0: wp.float64, d1: wp.float64,
+             d2: wp.float64, n: int):
+    """Steps m in [lo, hi] (within [0, n]) where f + m d >= 0 may hold for all three edges, with
+    one step of margin each side (exact tests decide)."""
+    lo = span_lo(f2, d2, span_lo(f1, d1, span_lo(f0, d0, 0)))
+    hi = span_hi(f2, d2, span_hi(f1, d1, span_hi(f0, d0, n)))
+    return lo, hi
+
+
+@lru_cache(maxsize=None)
+def shadow_kernel(subpixel_bits: int, clip_near: bool):
+    """The depth-only raster kernel of shadow-map faces (one sample per texel, at its centre).
+
+    Same coverage as ``raster_kernel`` (clipping, snapping, orientation, top-left rule, exact
+    edge tests), but cheap per texel: the edge functions step along a row (exact: snapped
+    values are integers held in float64), each row visits only its span [first, last] solved
+    from the edge functions (then tested exactly), and depth comes from two screen-linear planes
+    (1/w and z_ndc, from M^-1 of interpolate.py) instead of perspective weights. Stored depth
+    (float32): distance to the light (point lights: w sqrt(1 + x_ndc^2 + y_ndc^2) on a 90-degree
+    face), or depth along the light (directional). Writes only texels of columns [x0, x1]
+    and rows [y0, y1) (the scissor of the texels shading will read)."""
+    CT = wp.float64 if subpixel_bits > 0 else wp.float32
+    SCALE = float(2 ** subpixel_bits)
+    INV_SCALE = 1.0 / SCALE
+    SAFE = float(2 ** 24) / SCALE if subpixel_bits > 0 else 1.0e7
+    SNAP = subpixel_bits > 0
+
+    @wp.func
+    def snap(v: float) -> CT:
+        q = CT(v)
+        if wp.static(SNAP):
+            q = wp.floor(q * CT(SCALE) + CT(0.5))
+        return q
+
+    @wp.func
+    def shadow_tri(c0: wp.vec4, c1: wp.vec4, c2: wp.vec4, W: float, H: float, width: int,
+                   x0: int, x1: int, y0: int, y1: int, near: wp.float64, far: wp.float64,
+                   ortho: int, zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32),
+                   band: int):
+        gx = 1.0 + 2.0 * float(GUARD_PX) / W
+        gy = 1.0 + 2.0 * float(GUARD_PX) / H
+        x = vec9()
+        y = vec9()
+        z = vec9()
+        w = vec9()
+        x[0] = c0[0]
+        x[1] = c1[0]
+        x[2] = c2[0]
+        y[0] = c0[1]
+        y[1] = c1[1]
+        y[2] = c2[1]
+        z[0] = c0[2]
+        z[1] = c1[2]
+        z[2] = c2[2]
+        w[0] = c0[3]
+        w[1] = c1[3]
+        w[2] = c2[3]
+        n = int(3)
+        if wp.static(clip_near):
+            for k in range(5):
+                if all_outside(k, x, y, z, w, gx, gy) == 1:
+                    return
+            clipped = int(0)
+            for k in range(5):
+                if n >= 3:
+                    if needs_clip(k, x, y, z, w, n, gx, gy) == 1:
+                        x, y, z, w, n = clip_polygon(k, x, y, z, w, n, gx, gy)
+                        clipped = 1
+            if clipped == 1:
+                stats[band * 4 + 0] += 1
+            if n < 3:
+                return
+        m = wp.mat33d(wp.float64(c0[0]), wp.float64(c1[0]), wp.float64(c2[0]),
+                      wp.float64(c0[1]), wp.float64(c1[1]), wp.float64(c2[1]),
+                      wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
+        minv, det = inverse33(m)
+        if det == wp.float64(0.0):
+            return
+        Zs = wp.vec3d(wp.float64(c0[2]), wp.float64(c1[2]), wp.float64(c2[2]))
+        # u = M^-1 (nx, ny, 1): its sum is 1/w, its dot with the clip z's is z_ndc (both linear)
+        one = wp.vec3d(wp.float64(1.0), wp.float64(1.0), wp.float64(1.0))
+        cx = wp.vec3d(minv[0, 0], minv[1, 0], minv[2, 0])
+        cy = wp.vec3d(minv[0, 1], minv[1, 1], minv[2, 1])
+        cc = wp.vec3d(minv[0, 2], minv[1, 2], minv[2, 2])
+        sX = wp.dot(cx, one)
+        sY = wp.dot(cy, one)
+        sC = wp.dot(cc, one)
+        zX = wp.dot(cx, Zs)
+        zY = wp.dot(cy, Zs)
+        zC = wp.dot(cc, Zs)
+        sx = vec9()
+        sy = vec9()
+        for j in range(n):
+            iw = 1.0 / w[j]
+            fx = (x[j] * iw * 0.5 + 0.5) * W
+            fy = (0.5 - 0.5 * y[j] * iw) * H
+            if not (wp.abs(fx) < float(SAFE) and wp.abs(fy) < float(SAFE)):
+                stats[band * 4 + 1] += 1
+                return
+            sx[j] = fx
+            sy[j] = fy
+        dnx = wp.float64(2.0) / wp.float64(W)
+        dny = wp.float64(2.0) / wp.float64(H)
+        frags = int(0)
+        for j in range(1, n - 1):
+            a0 = snap(sx[0])
+            b0 = snap(sy[0])
+            a1 = snap(sx[j])
+            b1 = snap(sy[j])
+            a2 = snap(sx[j + 1])
+            b2 = snap(sy[j + 1])
+            area = edge_fn(a0, b0, a1, b1, a2, b2)
+            if area == CT(0.0):
+                continue
+            if area < CT(0.0):
+                ta = a1
+                tb = b1
+                a1 = a2
+                b1 = b2
+                a2 = ta
+                b2 = tb
+            tl0 = top_left(a1, b1, a2, b2)
+            tl1 = top_left(a2, b2, a0, b0)
+            tl2 = top_left(a0, b0, a1, b1)
+            inv_scale = float(INV_SCALE)
+            xmin = float(wp.min(wp.min(a0, a1), a2)) * inv_scale
+            xmax = float(wp.max(wp.max(a0, a1), a2)) * inv_scale
+            ymin = float(wp.min(wp.min(b0, b1), b2)) * inv_scale
+            ymax = float(wp.max(wp.max(b0, b1), b2)) * inv_scale
+            ix0 = wp.max(int(wp.floor(xmin)), x0)
+            ix1 = wp.min(int(wp.floor(xmax)), x1)
+            iy0 = wp.max(int(wp.floor(ymin)), y0)
+            iy1 = wp.min(int(wp.floor(ymax)), y1 - 1)
+            if ix0 > ix1:
+                continue
+            qx0 = snap(float(ix0) + 0.5)
+            step = CT(SCALE)
+            if wp.static(not SNAP):
+                step = CT(1.0)
+            # per-texel increments of the three edge functions along a row (exact integers)
+            d0 = edge_fn(a1, b1, a2, b2, qx0 + step, CT(0.0)) - edge_fn(a1, b1, a2, b2, qx0, CT(0.0))
+            d1 = edge_fn(a2, b2, a0, b0, qx0 + step, CT(0.0)) - edge_fn(a2, b2, a0, b0, qx0, CT(0.0))
+            d2 = edge_fn(a0, b0, a1, b1, qx0 + step, CT(0.0)) - edge_fn(a0, b0, a1, b1, qx0, CT(0.0))
+            nspan = ix1 - ix0
+            for py in range(iy0, iy1 + 1):
+                qy = snap(float(py) + 0.5)
+                f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
+                f1 = edge_fn(a2, b2, a0, b0, qx0, qy)
+                f2 = edge_fn(a0, b0, a1, b1, qx0, qy)
+                # the row's span, solved from the edge functions with a margin of one texel
+                # (the exact test below decides)
+                lo = int(0)
+                hi = nspan
+                if wp.static(SNAP):
+                    lo, hi = row_span(f0, f1, f2, d0, d1, d2, nspan)
+                if lo > hi:
+                    continue
+                ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
+                ny2 = wp.float64(1.0) + ny * ny
+                row = py * width + ix0
+                for mm in range(lo, hi + 1):
+                    px = ix0 + mm
+                    if wp.static(SNAP):
+                        e0 = f0 + CT(mm) * d0
+                        e1 = f1 + CT(mm) * d1
+                        e2 = f2 + CT(mm) * d2
+                    else:
+                        qx = CT(float(px) + 0.5)
+                        e0 = edge_fn(a1, b1, a2, b2, qx, qy)
+                        e1 = edge_fn(a2, b2, a0, b0, qx, qy)
+                        e2 = edge_fn(a0, b0, a1, b1, qx, qy)
+                    if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
+                        continue
+                    nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
+                    zn = zX * nx + zY * ny + zC
+                    if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
+                        continue
+                    D = wp.float64(0.0)
+                    if ortho == 1:
+                        zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+                        D = near + zw * (far - near)
+                    else:
+                        s = sX * nx + sY * ny + sC  # 1/w
+                        if s <= wp.float64(0.0):
+                            continue
+                        D = wp.sqrt(ny2 + nx * nx) / s
+                    frags += 1
+                    q = wp.float32(D)
+                    i = row + mm
+                    if q < zbuf[i]:
+                        zbuf[i] = q
+        if frags > 0:
+            stats[band * 4 + 2] += frags
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def shadow_raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
+                      rows: wp.array(dtype=wp.vec2i), width: int, height: int, x0: int, x1: int,
+                      y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
+                      zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int):
+        t = wp.tid()
+        r = rows[t]
+        if r[1] < y0 or r[0] >= y1:
+            return
+        iv = tri[t]
+        shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
+                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band)
+
+    return shadow_raster
+
+
 @lru_cache(maxsize=None)
 def bin_kernel(clip_near: bool):
     """Per triangle, the image rows it may touch (empty when culled): computed once per pass so
-    that each row band skips the triangles of other bands for the price of one load."""
+    that each row band skips the triangles of other bands for the price of one load. Triangles
+    outside the scissor [x0, x1] x [y0, y1] (inclusive pixels) are culled."""
 
     @wp.kernel(enable_backward=False, module="unique")
     def bin_rows(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
                  tri_shape: wp.array(dtype=wp.int32), exclude_shape: int, width: int, height: int,
+                 x0: int, y0: int, x1: int, y1: int, world: wp.array(dtype=wp.vec3),
+                 cull: wp.array(dtype=wp.int32), eye: wp.vec3, ortho: int, fwd: wp.vec3,
                  start: int, rows: wp.array(dtype=wp.vec2i)):
         t = start + wp.tid()
         empty = wp.vec2i(1, -1)  # r[1] < every y0: skipped by every band
-        if tri_shape[t] == exclude_shape:
+        sh = tri_shape[t]
+        if sh == exclude_shape:
             rows[t] = empty
             return
         iv = tri[t]
+        if cull[sh] == 1:
+            # back face of a closed convex shape seen from outside (the renderer decides when):
+            # a front face is nearer on every ray through it, so it can never show
+            p0 = world[iv[0]]
+            nrm = wp.cross(world[iv[1]] - p0, world[iv[2]] - p0)
+            v = fwd
+            if ortho == 0:
+                v = (p0 + world[iv[1]] + world[iv[2]]) / 3.0 - eye
+            if wp.dot(nrm, v) > 1.0e-3 * wp.length(nrm) * wp.length(v):
+                rows[t] = empty
+                return
         c0 = clip[iv[0]]
         c1 = clip[iv[1]]
         c2 = clip[iv[2]]
@@ -328,7 +572,7 @@ def bin_kernel(clip_near: bool):
                     c0[1] < -c0[3] and c1[1] < -c1[3] and c2[1] < -c2[3]):
                 rows[t] = empty
                 return
-        rows[t] = wp.vec2i(0, height - 1)  # conservative: needs clipping (or w <= 0)
+        rows[t] = wp.vec2i(y0, y1)  # conservative: needs clipping (or w <= 0)
         if c0[3] > 0.0 and c1[3] > 0.0 and c2[3] > 0.0:
             H = float(height)
             W = float(width)
@@ -340,10 +584,11 @@ def bin_kernel(clip_near: bool):
             xc = (c2[0] / c2[3] * 0.5 + 0.5) * W
             lo = wp.min(wp.min(ya, yb), yc)
             hi = wp.max(wp.max(ya, yb), yc)
-            if hi < -1.0 or lo > H + 1.0 or wp.max(wp.max(xa, xb), xc) < -1.0 or wp.min(wp.min(xa, xb), xc) > W + 1.0:
+            # outside the scissor [x0, x1] x [y0, y1] (pixels; a margin of one for rounding)
+            if hi < float(y0) - 1.0 or lo > float(y1) + 2.0 or wp.max(wp.max(xa, xb), xc) < float(x0) - 1.0 or wp.min(wp.min(xa, xb), xc) > float(x1) + 2.0:
                 rows[t] = empty
             elif hi - lo < 1.0e6:
-                rows[t] = wp.vec2i(wp.max(int(wp.floor(lo)) - 1, 0), wp.min(int(wp.floor(hi)) + 1, height - 1))
+                rows[t] = wp.vec2i(wp.max(int(wp.floor(lo)) - 1, y0), wp.min(int(wp.floor(hi)) + 1, y1))
 
     return bin_rows
 
@@ -440,7 +685,8 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
 
     if len(idx):
         wp.launch(bin_kernel(s.clipping == "near"), dim=len(idx),
-                  inputs=[clip, tri, shape, -2, width, height, 0, rows])
+                  inputs=[clip, tri, shape, -2, width, height, 0, 0, width - 1, height - 1, world,
+                          wp.zeros(1, dtype=wp.int32), wp.vec3(), 0, wp.vec3(), 0, rows])
         job(0)  # first launch from one thread: the kernel's module loads (compiles) once
         with ThreadPoolExecutor(nthreads) as ex:
             list(ex.map(job, range(1, len(bands))))

@@ -23,11 +23,11 @@ from scenes.mesh import Mesh
 from scenes.texture import Checker, ImageTexture, VertexColors
 
 from .interpolate import DEPTH_CODES
-from .raster import RasterTarget, bin_kernel, init_warp, raster_kernel
+from .raster import RasterTarget, bin_kernel, init_warp, raster_kernel, shadow_kernel
 from .reflections import Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
 from .shade import Geometry, Materials, shade_kernel
-from .shadow_map import Lights, shadow_faces
+from .shadow_map import Lights, shadow_faces, shadow_requests
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
@@ -54,7 +54,9 @@ class _Pass:
         self.plane = plane  # (n, d, side) for planar passes
         self.clip = wp.empty(nverts, dtype=wp.vec4)
         self.rows = None  # per-triangle row range, allocated by the renderer
-        self.target = RasterTarget(width, height, offsets, depth_only=(kind == "shadow"), zbuf=zbuf)
+        # shadow faces: a float32 depth map (a slice of the lights' maps), no visibility buffer
+        self.zbuf = zbuf
+        self.target = None if kind == "shadow" else RasterTarget(width, height, offsets)
         self.shade = shade
         self.bands = []
 
@@ -103,7 +105,7 @@ class WarpRasterizer(Renderer):
         self.code = DEPTH_CODES[s.depth_format]
         affine = s.interpolation == "affine"
         kr = raster_kernel(self.code, affine, s.subpixel_bits, s.clipping == "near", False)
-        ks = raster_kernel(4, False, s.subpixel_bits, s.clipping == "near", False)
+        ks = shadow_kernel(s.subpixel_bits, s.clipping == "near")
         nv = self.nverts
         self.passes = []
 
@@ -118,11 +120,12 @@ class WarpRasterizer(Renderer):
             else:
                 face0.append(-1)
         sz = s.shadow_map_size
-        sm_depth = wp.empty(max(1, len(faces)) * sz * sz, dtype=wp.float64)
+        sm_depth = wp.empty(max(1, len(faces)) * sz * sz, dtype=wp.float32)
         one = np.array([[0.5, 0.5]])
         for i, f in enumerate(faces):
             p = _Pass("shadow", f["matrix"], sz, sz, one, f["near"], f["far"], eye=f["eye"],
                       ortho=f["ortho"], zbuf=sm_depth[i * sz * sz:(i + 1) * sz * sz], nverts=nv)
+            p.fwd = f["fwd"]
             p.raster_k = ks
             self.passes.append(p)
         self._build_lights(scene, faces, face0, sm_depth)
@@ -217,8 +220,19 @@ class WarpRasterizer(Renderer):
         for p in self.passes:
             p.bands = [(nb + i, y0, y1) for i, (y0, y1) in enumerate(split_rows(p.height, threads * per))]
             nb += len(p.bands)
-        self.stats_arr = wp.zeros(4 * nb, dtype=wp.int32)
+        # shadow faces are rasterised per frame in row bands of the texels shading reads
+        nf = sum(p.kind == "shadow" for p in self.passes)
+        self.nfaces = max(nf, 1)
+        self.shadow_parts = threads * per
+        self.shadow_band0 = nb
+        self.rects = wp.empty(max(1, nb * nf), dtype=wp.vec4i)  # per view band and face
+        self.face_rects = [None] * nf
+        # what a lookup reads around its point's texel: the normal offset (bias * (pcf + 1) / 2
+        # texel footprints; x4 for the foreshortening at a face's edge and rounding) + PCF
+        self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
+        self.stats_arr = wp.zeros(4 * (nb + nf * self.shadow_parts), dtype=wp.int32)
         self.bin_k = bin_kernel(s.clipping == "near")
+        self._cull_flags(scene)
         T = self.ntris
         chunks = split_rows(T, threads * per) if threads > 1 else [(0, T)]
         for p in self.passes:
@@ -236,6 +250,39 @@ class WarpRasterizer(Renderer):
         compile_s = time.perf_counter() - t1
         self._rendered = False
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
+
+    def _cull_flags(self, scene) -> None:
+        """Per pass, the spheres whose back faces may be culled: the (tessellated, convex,
+        closed) sphere is seen from outside, no near plane cuts it and, in a planar pass, it does
+        not cross the mirror's plane (the user clip plane would open it)."""
+        from scenes import Sphere
+
+        cam = self.scene.camera
+        t = np.tan(np.radians(cam.fov_y) * 0.5)
+        main_k = float(np.sqrt(1.0 + t * t * (1.0 + (cam.width / cam.height) ** 2)))
+        for p in self.passes:
+            eye = np.array([p.eye[0], p.eye[1], p.eye[2]], np.float64)
+            fwd = np.zeros(3)
+            if p.kind == "shadow" and p.ortho:
+                fwd = np.asarray(p.fwd, np.float64)
+            if p.plane is not None:
+                n, d, _ = p.plane
+                eye = eye - 2.0 * (float(n @ eye) - d) * np.asarray(n, np.float64)
+            # how far from the eye the near plane can cut, inside the view's frustum
+            k = main_k if p.kind in ("main", "planar") else float(np.sqrt(3.0))
+            flags = np.zeros(max(1, len(scene.shapes)), np.int32)
+            for si, shp in enumerate(scene.shapes):
+                if not isinstance(shp, Sphere):
+                    continue
+                c = np.asarray(shp.center, np.float64)
+                ok = p.ortho == 1 or np.linalg.norm(c - eye) > shp.radius * (1 + 1e-6) + p.near * k
+                if p.plane is not None:
+                    n, d, _ = p.plane
+                    ok = ok and abs(float(n @ c) - d) > shp.radius * (1 + 1e-6)
+                flags[si] = int(ok)
+            p.cull = wp.array(flags, dtype=wp.int32)
+            p.cull_eye = wp.vec3(*[float(v) for v in eye])
+            p.cull_fwd = wp.vec3(*[float(v) for v in fwd])
 
     def _build_geometry(self, scene) -> None:
         s = self.settings
@@ -360,12 +407,15 @@ class WarpRasterizer(Renderer):
         self.lights = lt
 
     # ------------------------------------------------------------------ render
-    def _bin(self, p: _Pass, t0: int, t1: int) -> None:
+    def _bin(self, p: _Pass, t0: int, t1: int, rect=None) -> None:
         g = self.geo
+        x0, y0, x1, y1 = rect if rect is not None else (0, 0, p.width - 1, p.height - 1)
         wp.launch(self.bin_k, dim=t1 - t0, inputs=[p.clip, g.tri, g.tri_shape, int(p.exclude_shape),
-                                                   p.width, p.height, int(t0), p.rows])
+                                                   p.width, p.height, int(x0), int(y0), int(x1),
+                                                   int(y1), g.pos, p.cull, p.cull_eye, p.ortho,
+                                                   p.cull_fwd, int(t0), p.rows])
 
-    def _band(self, p: _Pass, band: int, y0: int, y1: int) -> None:
+    def _raster(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
         tgt = p.target
         tgt.clear(y0, y1)
@@ -376,11 +426,25 @@ class WarpRasterizer(Renderer):
                        plane_eps=p.plane_eps)
         else:
             tgt.raster(p.raster_k, p.clip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
-                       stats=self.stats_arr, band=band, ortho=p.ortho,
-                       plane=(*[float(v) for v in p.eye], 0.0),
-                       zfromw=int(p.kind != "shadow"))
-        if p.kind == "shadow":
-            return
+                       stats=self.stats_arr, band=band, zfromw=1)
+
+    def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
+        tgt = p.target
+        wp.launch(shadow_requests, dim=(y1 - y0) * p.width, inputs=[
+            self.lights, self.geo.tri, self.geo.pos, tgt.tbuf, tgt.bbuf, tgt.S,
+            self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
+            self.rects])
+
+    def _shadow(self, p: _Pass, band: int, rect, y0: int, y1: int) -> None:
+        w = p.width
+        p.zbuf[y0 * w:y1 * w].fill_(float("inf"))
+        wp.launch(p.raster_k, dim=self.ntris, inputs=[
+            p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
+            p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band])
+
+    def _shade(self, p: _Pass, band: int, y0: int, y1: int) -> None:
+        g = self.geo
+        tgt = p.target
         main = p.kind == "main"
         plane = wp.vec4(0.0, 0.0, 0.0, 0.0)
         if p.plane is not None:
@@ -395,26 +459,44 @@ class WarpRasterizer(Renderer):
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
             self.prim if main else self.dummy_i])
 
+    def _run(self, fn, jobs, serial: bool) -> None:
+        if serial or len(jobs) == 1:
+            for j in jobs:
+                fn(*j)
+        elif jobs:
+            self.pool.map(lambda j: fn(*j), jobs)
+
     def render(self, serial: bool = False) -> None:
+        """Views first (raster only), then each shadow-map face only inside the texels their
+        samples can look up, then shading: cube-map faces and planar passes, the main view."""
         g = self.geo
         for p in self.passes:
             wp.launch(transform_vertices, dim=self.nverts, inputs=[g.pos, p.matrix, p.clip])
         self.stats_arr.zero_()
-        order = ("shadow", "aux", "planar", "main")
-        for kind in order:
-            ps = [p for p in self.passes if p.kind == kind]
-            bins = [(p, c) for p in ps for c in p.chunks]
-            if serial:
-                for p, c in bins:
-                    self._bin(p, *c)
-            elif bins:
-                self.pool.map(lambda j: self._bin(j[0], *j[1]), bins)
-            jobs = [(p, b) for p in ps for b in p.bands]
-            if serial:
-                for p, b in jobs:
-                    self._band(p, *b)
-            elif jobs:
-                self.pool.map(lambda j: self._band(j[0], *j[1]), jobs)
+        views = [p for p in self.passes if p.kind != "shadow"]
+        self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial)
+        self._run(self._raster, [(p, *b) for p in views for b in p.bands], serial)
+        shadows = [p for p in self.passes if p.kind == "shadow"]
+        if shadows:
+            self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))
+            self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
+            r = self.rects.numpy().reshape(-1, len(shadows), 4)
+            lo, hi = r[..., :2].min(0), r[..., 2:].max(0)
+            self.face_rects = [(int(lo[f, 0]), int(lo[f, 1]), int(hi[f, 0]), int(hi[f, 1]))
+                               if hi[f, 0] >= 0 else None for f in range(len(shadows))]
+            live = [(p, rc) for p, rc in zip(shadows, self.face_rects) if rc is not None]
+            self._run(self._bin, [(p, *c, rc) for p, rc in live for c in p.chunks], serial)
+            jobs = []
+            for fi, (p, rc) in enumerate(zip(shadows, self.face_rects)):
+                if rc is None:
+                    continue
+                for i, (a, b) in enumerate(split_rows(rc[3] + 1 - rc[1], self.shadow_parts)):
+                    jobs.append((p, self.shadow_band0 + fi * self.shadow_parts + i, rc,
+                                 rc[1] + a, rc[1] + b))
+            self._run(self._shadow, jobs, serial)
+        aux = [p for p in views if p.kind != "main"]
+        self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)
+        self._run(self._shade, [(self.main, *b) for b in self.main.bands], serial)
         self._rendered = True
 
     def frame(self) -> Frame:

@@ -33,7 +33,7 @@ class Lights:
     sm_fwd: wp.array(dtype=wp.vec3)
     sm_texel: wp.array(dtype=wp.float32)  # texel footprint: per unit depth (point) or absolute
     sm_size: int
-    sm_depth: wp.array(dtype=wp.float64)  # all faces, size * size each
+    sm_depth: wp.array(dtype=wp.float32)  # all faces, size * size each (inf: empty)
     bias: float
     pcf: int
 
@@ -61,9 +61,9 @@ def shadow_faces(scene, light, size: int) -> list[dict]:
 
 
 @wp.func
-def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_theta: float) -> float:
-    f0 = lights.face0[li]
-    face = f0
+def shadow_face(lights: Lights, li: int, p0: wp.vec3) -> int:
+    """The map face a point is looked up in (point lights: the major axis of p - light)."""
+    face = lights.face0[li]
     if lights.kind[li] == 0:
         d = p0 - lights.pos[li]
         ax = int(0)
@@ -71,9 +71,15 @@ def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_thet
             ax = 1
         if wp.abs(d[2]) > wp.abs(d[ax]):
             ax = 2
-        face = f0 + 2 * ax
+        face = face + 2 * ax
         if d[ax] < 0.0:
             face = face + 1
+    return face
+
+
+@wp.func
+def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_theta: float) -> float:
+    face = shadow_face(lights, li, p0)
     # world size of a texel at p (perspective faces: grows with depth)
     texel = lights.sm_texel[face]
     if lights.kind[li] == 0:
@@ -97,7 +103,7 @@ def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_thet
     iy = int(wp.floor(ty)) - pcf / 2
     lit = float(0.0)
     base = face * size * size
-    Db = wp.float64(D - bias)
+    Db = D - bias
     for dy in range(pcf):
         for dx in range(pcf):
             X = wp.clamp(ix + dx, 0, size - 1)
@@ -105,3 +111,43 @@ def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_thet
             if Db <= lights.sm_depth[base + Y * size + X]:
                 lit += 1.0
     return lit / float(pcf * pcf)
+
+
+@wp.kernel(enable_backward=False)
+def shadow_requests(lights: Lights, tri: wp.array(dtype=wp.vec3i), pos: wp.array(dtype=wp.vec3),
+                    tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
+                    spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
+                    rects: wp.array(dtype=wp.vec4i)):
+    """Per shaded sample of a row band, the texel rectangle of each light's map face that its
+    lookup can read: the texel of the point itself grown by ``margin`` (which covers the normal
+    offset and the PCF footprint). One slot per band (launches on different threads never share
+    one); the renderer merges the slots and rasterises each face only inside its rectangle."""
+    tid = wp.tid()
+    pix = y0 * width + tid
+    size = lights.sm_size
+    fs = float(size)
+    for k in range(spp):
+        idx = pix * S + k
+        t = tbuf[idx]
+        if t < 0:
+            continue
+        b = bbuf[idx]
+        iv = tri[t]
+        p = (1.0 - b[0] - b[1]) * pos[iv[0]] + b[0] * pos[iv[1]] + b[1] * pos[iv[2]]
+        for li in range(lights.count):
+            if lights.face0[li] < 0:
+                continue
+            face = shadow_face(lights, li, p)
+            c = wp.mul(lights.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
+            tx = (c[0] / c[3] * 0.5 + 0.5) * fs
+            ty = (0.5 - 0.5 * c[1] / c[3]) * fs
+            r = wp.vec4i(0, 0, size - 1, size - 1)  # unsure where: the whole face
+            if c[3] > 0.0 and wp.abs(tx) < 1.0e8 and wp.abs(ty) < 1.0e8:
+                ix = int(wp.floor(tx))
+                iy = int(wp.floor(ty))
+                r = wp.vec4i(wp.max(ix - margin, 0), wp.max(iy - margin, 0),
+                             wp.min(ix + margin, size - 1), wp.min(iy + margin, size - 1))
+            j = slot * nfaces + face
+            o = rects[j]
+            rects[j] = wp.vec4i(wp.min(o[0], r[0]), wp.min(o[1], r[1]), wp.max(o[2], r[2]),
+                                wp.max(o[3], r[3]))
