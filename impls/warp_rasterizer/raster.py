@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .clip import GUARD_PX, all_outside, clip_polygon, needs_clip, vec9
+from .clip import GUARD_PX, all_outside, clip_polygon, needs_clip, plane_dist, vec9
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
 
 FAR = 1.0e300  # the cleared z-buffer value
@@ -95,7 +95,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                    y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
                    zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
                    bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
-                   stats: wp.array(dtype=wp.int32), band: int):
+                   stats: wp.array(dtype=wp.int32), band: int, noclip: int):
         # the heavy part in its own function: its locals exist only for triangles that reach it
         gx = 1.0 + 2.0 * float(GUARD_PX) / W
         gy = 1.0 + 2.0 * float(GUARD_PX) / H
@@ -117,20 +117,21 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         w[2] = c2[3]
         n = int(3)
         if wp.static(clip_near):
-            # trivial reject: the whole triangle outside one plane
-            for k in range(5):
-                if all_outside(k, x, y, z, w, gx, gy) == 1:
+            if noclip == 0:  # bin_kernel found nothing to clip
+                # trivial reject: the whole triangle outside one plane
+                for k in range(5):
+                    if all_outside(k, x, y, z, w, gx, gy) == 1:
+                        return
+                clipped = int(0)
+                for k in range(5):
+                    if n >= 3:
+                        if needs_clip(k, x, y, z, w, n, gx, gy) == 1:
+                            x, y, z, w, n = clip_polygon(k, x, y, z, w, n, gx, gy)
+                            clipped = 1
+                if clipped == 1:
+                    stats[band * 4 + 0] += 1
+                if n < 3:
                     return
-            clipped = int(0)
-            for k in range(5):
-                if n >= 3:
-                    if needs_clip(k, x, y, z, w, n, gx, gy) == 1:
-                        x, y, z, w, n = clip_polygon(k, x, y, z, w, n, gx, gy)
-                        clipped = 1
-            if clipped == 1:
-                stats[band * 4 + 0] += 1
-            if n < 3:
-                return
         # triangle setup in float64: M^-1 of the original triangle's (x, y, w) columns
         m = wp.mat33d(wp.float64(c0[0]), wp.float64(c1[0]), wp.float64(c2[0]),
                       wp.float64(c0[1]), wp.float64(c1[1]), wp.float64(c2[1]),
@@ -278,7 +279,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
-               rows: wp.array(dtype=wp.vec2i), world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
+               rows: wp.array(dtype=wp.vec3i), world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
                offsets: wp.array(dtype=wp.vec2), S: int, width: int, height: int, y0: int, y1: int,
                near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
                zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
@@ -295,7 +296,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         W = float(width)
         H = float(height)
         raster_tri(t, iv, c0, c1, c2, W, H, world, use_plane, plane, plane_side, plane_eps, offsets,
-                   S, width, y0, y1, near, far, ortho, zfromw, zbuf, tbuf, bbuf, cnt, stats, band)
+                   S, width, y0, y1, near, far, ortho, zfromw, zbuf, tbuf, bbuf, cnt, stats, band, r[2])
 
     return raster
 
@@ -358,7 +359,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
     def shadow_tri(c0: wp.vec4, c1: wp.vec4, c2: wp.vec4, W: float, H: float, width: int,
                    x0: int, x1: int, y0: int, y1: int, near: wp.float64, far: wp.float64,
                    ortho: int, zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32),
-                   band: int):
+                   band: int, noclip: int):
         gx = 1.0 + 2.0 * float(GUARD_PX) / W
         gy = 1.0 + 2.0 * float(GUARD_PX) / H
         x = vec9()
@@ -379,19 +380,20 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
         w[2] = c2[3]
         n = int(3)
         if wp.static(clip_near):
-            for k in range(5):
-                if all_outside(k, x, y, z, w, gx, gy) == 1:
+            if noclip == 0:  # bin_kernel found nothing to clip
+                for k in range(5):
+                    if all_outside(k, x, y, z, w, gx, gy) == 1:
+                        return
+                clipped = int(0)
+                for k in range(5):
+                    if n >= 3:
+                        if needs_clip(k, x, y, z, w, n, gx, gy) == 1:
+                            x, y, z, w, n = clip_polygon(k, x, y, z, w, n, gx, gy)
+                            clipped = 1
+                if clipped == 1:
+                    stats[band * 4 + 0] += 1
+                if n < 3:
                     return
-            clipped = int(0)
-            for k in range(5):
-                if n >= 3:
-                    if needs_clip(k, x, y, z, w, n, gx, gy) == 1:
-                        x, y, z, w, n = clip_polygon(k, x, y, z, w, n, gx, gy)
-                        clipped = 1
-            if clipped == 1:
-                stats[band * 4 + 0] += 1
-            if n < 3:
-                return
         m = wp.mat33d(wp.float64(c0[0]), wp.float64(c1[0]), wp.float64(c2[0]),
                       wp.float64(c0[1]), wp.float64(c1[1]), wp.float64(c2[1]),
                       wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
@@ -516,7 +518,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
 
     @wp.kernel(enable_backward=False, module="unique")
     def shadow_raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
-                      rows: wp.array(dtype=wp.vec2i), width: int, height: int, x0: int, x1: int,
+                      rows: wp.array(dtype=wp.vec3i), width: int, height: int, x0: int, x1: int,
                       y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
                       zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int):
         t = wp.tid()
@@ -525,7 +527,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
             return
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
-                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band)
+                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2])
 
     return shadow_raster
 
@@ -541,9 +543,9 @@ def bin_kernel(clip_near: bool):
                  tri_shape: wp.array(dtype=wp.int32), exclude_shape: int, width: int, height: int,
                  x0: int, y0: int, x1: int, y1: int, world: wp.array(dtype=wp.vec3),
                  cull: wp.array(dtype=wp.int32), eye: wp.vec3, ortho: int, fwd: wp.vec3,
-                 start: int, rows: wp.array(dtype=wp.vec2i)):
+                 start: int, rows: wp.array(dtype=wp.vec3i)):
         t = start + wp.tid()
-        empty = wp.vec2i(1, -1)  # r[1] < every y0: skipped by every band
+        empty = wp.vec3i(1, -1, 0)  # r[1] < every y0: skipped by every band
         sh = tri_shape[t]
         if sh == exclude_shape:
             rows[t] = empty
@@ -572,7 +574,7 @@ def bin_kernel(clip_near: bool):
                     c0[1] < -c0[3] and c1[1] < -c1[3] and c2[1] < -c2[3]):
                 rows[t] = empty
                 return
-        rows[t] = wp.vec2i(y0, y1)  # conservative: needs clipping (or w <= 0)
+        rows[t] = wp.vec3i(y0, y1, 0)  # conservative: needs clipping (or w <= 0)
         if c0[3] > 0.0 and c1[3] > 0.0 and c2[3] > 0.0:
             H = float(height)
             W = float(width)
@@ -588,7 +590,18 @@ def bin_kernel(clip_near: bool):
             if hi < float(y0) - 1.0 or lo > float(y1) + 2.0 or wp.max(wp.max(xa, xb), xc) < float(x0) - 1.0 or wp.min(wp.min(xa, xb), xc) > float(x1) + 2.0:
                 rows[t] = empty
             elif hi - lo < 1.0e6:
-                rows[t] = wp.vec2i(wp.max(int(wp.floor(lo)) - 1, y0), wp.min(int(wp.floor(hi)) + 1, y1))
+                # r[2] = 1: no vertex outside the near plane or the guard band, so the raster
+                # kernels skip clipping (the same test as theirs, clip.py)
+                inside = int(1)
+                if wp.static(clip_near):
+                    gx = 1.0 + 2.0 * float(GUARD_PX) / W
+                    gy = 1.0 + 2.0 * float(GUARD_PX) / H
+                    for k in range(5):
+                        if plane_dist(k, c0[0], c0[1], c0[2], c0[3], gx, gy) < 0.0 or plane_dist(
+                                k, c1[0], c1[1], c1[2], c1[3], gx, gy) < 0.0 or plane_dist(
+                                k, c2[0], c2[1], c2[2], c2[3], gx, gy) < 0.0:
+                            inside = 0
+                rows[t] = wp.vec3i(wp.max(int(wp.floor(lo)) - 1, y0), wp.min(int(wp.floor(hi)) + 1, y1), inside)
 
     return bin_rows
 
@@ -675,7 +688,7 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     bands = tiles.split_rows(height, nthreads * (4 if nthreads > 1 else 1))
     stats = wp.zeros(4 * len(bands), dtype=wp.int32)
 
-    rows = wp.empty(max(1, len(idx)), dtype=wp.vec2i)
+    rows = wp.empty(max(1, len(idx)), dtype=wp.vec3i)
 
     def job(i):
         y0, y1 = bands[i]

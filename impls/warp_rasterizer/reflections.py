@@ -28,6 +28,7 @@ class Mirrors:
     cube_mat: wp.array(dtype=wp.mat44)    # world -> clip per face
     cube_center: wp.array(dtype=wp.vec3)
     cube_size: int
+    cube_mask: wp.array(dtype=wp.int32)   # per texel: 1 when a lookup of this frame reads it
 
 
 def mirror_plane(mesh) -> tuple[np.ndarray, float]:
@@ -46,7 +47,9 @@ def mirror_centre(shape) -> tuple[np.ndarray, float]:
 
 
 @wp.func
-def cube_lookup(m: Mirrors, slot: int, r: wp.vec3) -> wp.vec3:
+def cube_texel(m: Mirrors, slot: int, r: wp.vec3):
+    """Where direction r is read: (first texel of its face, x, y of the bilinear footprint's
+    top-left texel (unclamped), fx, fy)."""
     ax = int(0)
     if wp.abs(r[1]) > wp.abs(r[0]):
         ax = 1
@@ -66,6 +69,13 @@ def cube_lookup(m: Mirrors, slot: int, r: wp.vec3) -> wp.vec3:
     fx = tx - float(x0)
     fy = ty - float(y0)
     base = (slot * 6 + face) * size * size
+    return base, x0, y0, fx, fy
+
+
+@wp.func
+def cube_lookup(m: Mirrors, slot: int, r: wp.vec3) -> wp.vec3:
+    base, x0, y0, fx, fy = cube_texel(m, slot, r)
+    size = m.cube_size
     xa = wp.clamp(x0, 0, size - 1)
     xb = wp.clamp(x0 + 1, 0, size - 1)
     ya = wp.clamp(y0, 0, size - 1)
@@ -73,3 +83,15 @@ def cube_lookup(m: Mirrors, slot: int, r: wp.vec3) -> wp.vec3:
     top = (1.0 - fx) * m.cube_rgb[base + ya * size + xa] + fx * m.cube_rgb[base + ya * size + xb]
     bot = (1.0 - fx) * m.cube_rgb[base + yb * size + xa] + fx * m.cube_rgb[base + yb * size + xb]
     return (1.0 - fy) * top + fy * bot
+
+
+@wp.func
+def cube_request(m: Mirrors, slot: int, r: wp.vec3):
+    """Mark the texels cube_lookup(m, slot, r) reads (and one around, for safety) as needed."""
+    base, x0, y0, fx, fy = cube_texel(m, slot, r)
+    size = m.cube_size
+    for dy in range(-1, 3):
+        for dx in range(-1, 3):
+            X = wp.clamp(x0 + dx, 0, size - 1)
+            Y = wp.clamp(y0 + dy, 0, size - 1)
+            m.cube_mask[base + Y * size + X] = 1

@@ -26,7 +26,7 @@ from .interpolate import DEPTH_CODES
 from .raster import RasterTarget, bin_kernel, init_warp, raster_kernel, shadow_kernel
 from .reflections import Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
-from .shade import Geometry, Materials, shade_kernel
+from .shade import Geometry, Materials, mirror_request_kernel, shade_kernel
 from .shadow_map import Lights, shadow_faces, shadow_requests
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices
 
@@ -52,6 +52,7 @@ class _Pass:
         self.ortho = ortho
         self.exclude_shape = exclude_shape
         self.plane = plane  # (n, d, side) for planar passes
+        self.mask0 = -1  # cube-map faces: offset in Mirrors.cube_mask
         self.clip = wp.empty(nverts, dtype=wp.vec4)
         self.rows = None  # per-triangle row range, allocated by the renderer
         # shadow faces: a float32 depth map (a slice of the lights' maps), no visibility buffer
@@ -173,6 +174,7 @@ class WarpRasterizer(Renderer):
                 p.raster_k, p.shade_k = kr, shade_aux
                 o = (ci * 6 + fi) * cs * cs
                 p.rgb = cube_rgb[o:o + cs * cs]
+                p.mask0 = o
                 cube_mats.append(m)
                 cube_centres.append(c)
                 self.passes.append(p)
@@ -199,12 +201,15 @@ class WarpRasterizer(Renderer):
         m.cube_mat = _arr(np.array(cube_mats, np.float32).reshape(-1, 4, 4), wp.mat44)
         m.cube_center = _arr(np.array(cube_centres, np.float32).reshape(-1, 3), wp.vec3)
         m.cube_size = cs
+        m.cube_mask = wp.zeros(cube_rgb.shape[0], dtype=wp.int32)
+        self.cube_list = cube_list
         self.mirrors = m
 
         # the main view
         main = _Pass("main", view_proj, W, H, offs, cam.near, cam.far, eye=cam.eye, nverts=nv)
         main.raster_k = kr
         main.shade_k = shade_kernel(frozenset(feats), "main", affine, self.code, False)
+        main.request_k = mirror_request_kernel(frozenset(feats))
         main.rgb = wp.empty(W * H, dtype=wp.vec3)
         self.depth = wp.empty(W * H, dtype=wp.float32)
         self.normal = wp.empty(W * H, dtype=wp.vec3)
@@ -236,7 +241,7 @@ class WarpRasterizer(Renderer):
         T = self.ntris
         chunks = split_rows(T, threads * per) if threads > 1 else [(0, T)]
         for p in self.passes:
-            p.rows = wp.empty(T, dtype=wp.vec2i)
+            p.rows = wp.empty(T, dtype=wp.vec3i)
             p.chunks = chunks
         self.dummy_f = wp.zeros(1, dtype=wp.float32)
         self.dummy_v = wp.zeros(1, dtype=wp.vec3)
@@ -433,7 +438,14 @@ class WarpRasterizer(Renderer):
         wp.launch(shadow_requests, dim=(y1 - y0) * p.width, inputs=[
             self.lights, self.geo.tri, self.geo.pos, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
-            self.rects])
+            self.rects, self.mirrors.cube_mask, p.mask0])
+
+    def _mirror_requests(self, band: int, y0: int, y1: int) -> None:
+        p = self.main
+        tgt = p.target
+        wp.launch(p.request_k, dim=(y1 - y0) * p.width, inputs=[
+            self.geo, self.mats, self.mirrors, tgt.tbuf, tgt.bbuf, tgt.S, self.spp, p.width, y0,
+            p.eye])
 
     def _shadow(self, p: _Pass, band: int, rect, y0: int, y1: int) -> None:
         w = p.width
@@ -457,7 +469,7 @@ class WarpRasterizer(Renderer):
             p.eye, plane, p.near, p.far, p.rgb,
             p.srgb if p.kind == "planar" else self.dummy_v,
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
-            self.prim if main else self.dummy_i])
+            self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0])
 
     def _run(self, fn, jobs, serial: bool) -> None:
         if serial or len(jobs) == 1:
@@ -476,6 +488,9 @@ class WarpRasterizer(Renderer):
         views = [p for p in self.passes if p.kind != "shadow"]
         self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial)
         self._run(self._raster, [(p, *b) for p in views for b in p.bands], serial)
+        if self.cube_list:  # the cube-map texels the main view reads
+            self.mirrors.cube_mask.zero_()
+            self._run(self._mirror_requests, self.main.bands, serial)
         shadows = [p for p in self.passes if p.kind == "shadow"]
         if shadows:
             self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))

@@ -15,7 +15,7 @@ from functools import lru_cache
 import warp as wp
 
 from .interpolate import decode_depth
-from .reflections import Mirrors, cube_lookup
+from .reflections import Mirrors, cube_lookup, cube_request
 from .shadow_map import Lights, shadow_visibility
 
 INV_PI = 0.3183098861837907
@@ -96,20 +96,8 @@ def checker(mats: Materials, m: int, uv: wp.vec2) -> wp.vec3:
 
 
 @lru_cache(maxsize=None)
-def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, per_sample: bool):
-    """Shading kernel for a scene's features and a pass mode ('main', 'planar', 'aux')."""
-    LIGHTS = "direct_light" in features
-    SHADOWS = "shadow_map" in features          # the renderer adds it when maps are rendered
-    PHONG = "phong" in features
-    MIRRORS = "mirror" in features and mode == "main" and "mirror_lookup" in features
-    CHECKER = "checker" in features
-    IMAGE = "image_texture" in features
-    VCOLOR = "vertex_colors" in features
-    SMOOTH = "smooth_normals" in features
-    SPHERES = "spheres" in features
-    UVS = CHECKER or IMAGE
-    MAIN = mode == "main"
-    PLANAR = mode == "planar"
+def surface_func(UVS: bool, SMOOTH: bool, SPHERES: bool):
+    """The surface point of a visibility-buffer sample: (position, normal, uv, shape)."""
 
     @wp.func
     def surface(geo: Geometry, t: int, b: wp.vec2):
@@ -130,6 +118,27 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
                 n = wp.normalize(p - geo.shape_center[s])
                 uv = sphere_uv(n)
         return p, n, uv, s
+
+    return surface
+
+
+@lru_cache(maxsize=None)
+def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, per_sample: bool):
+    """Shading kernel for a scene's features and a pass mode ('main', 'planar', 'aux')."""
+    LIGHTS = "direct_light" in features
+    SHADOWS = "shadow_map" in features          # the renderer adds it when maps are rendered
+    PHONG = "phong" in features
+    MIRRORS = "mirror" in features and mode == "main" and "mirror_lookup" in features
+    CHECKER = "checker" in features
+    IMAGE = "image_texture" in features
+    VCOLOR = "vertex_colors" in features
+    SMOOTH = "smooth_normals" in features
+    SPHERES = "spheres" in features
+    UVS = CHECKER or IMAGE
+    MAIN = mode == "main"
+    PLANAR = mode == "planar"
+
+    surface = surface_func(UVS, SMOOTH, SPHERES)
 
     @wp.func
     def radiance(geo: Geometry, mats: Materials, lights: Lights, mirrors: Mirrors, t: int,
@@ -210,9 +219,12 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
               near: wp.float64, far: wp.float64,
               rgb: wp.array(dtype=wp.vec3), srgb: wp.array(dtype=wp.vec3),
               depth: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3),
-              prim: wp.array(dtype=wp.int32)):
+              prim: wp.array(dtype=wp.int32), mask: wp.array(dtype=wp.int32), mask0: int):
         tid = wp.tid()
         pix = y0 * width + tid
+        if wp.static(mode == "aux"):
+            if mask[mask0 + pix] == 0:
+                return  # a cube-map texel no lookup of this frame reads
         acc = wp.vec3(0.0)
         for k in range(spp):
             idx = pix * S + k
@@ -240,3 +252,37 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
                     depth[pix] = wp.float32(decode_depth(depth_code, zbuf[idx], near, far))
 
     return shade
+
+
+@lru_cache(maxsize=None)
+def mirror_request_kernel(features: frozenset):
+    """Per main-view sample on a cube-mapped mirror, mark the cube-map texels its lookup reads
+    (Mirrors.cube_mask): the cube-map passes shade only those. The reflected direction is the
+    one ``radiance`` computes."""
+    surface = surface_func("checker" in features or "image_texture" in features,
+                           "smooth_normals" in features, "spheres" in features)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def mirror_requests(geo: Geometry, mats: Materials, mirrors: Mirrors,
+                        tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
+                        spp: int, width: int, y0: int, eye: wp.vec3):
+        tid = wp.tid()
+        pix = y0 * width + tid
+        for k in range(spp):
+            idx = pix * S + k
+            t = tbuf[idx]
+            if t < 0:
+                continue
+            p, n, uv, s = surface(geo, t, bbuf[idx])
+            if mats.kind[geo.shape_mat[s]] != 2:
+                continue
+            mi = geo.shape_mirror[s]
+            if mirrors.kind[mi] != 2:
+                continue
+            wo = wp.normalize(eye - p)
+            if wp.dot(n, wo) < 0.0:
+                n = -n
+            d = -wo
+            cube_request(mirrors, mirrors.slot[mi], d - 2.0 * wp.dot(d, n) * n)
+
+    return mirror_requests

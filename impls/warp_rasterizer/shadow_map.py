@@ -117,13 +117,17 @@ def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_thet
 def shadow_requests(lights: Lights, tri: wp.array(dtype=wp.vec3i), pos: wp.array(dtype=wp.vec3),
                     tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
                     spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
-                    rects: wp.array(dtype=wp.vec4i)):
+                    rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int):
     """Per shaded sample of a row band, the texel rectangle of each light's map face that its
     lookup can read: the texel of the point itself grown by ``margin`` (which covers the normal
-    offset and the PCF footprint). One slot per band (launches on different threads never share
+    offset and the PCF footprint); cube-map texels only where ``mask`` is set (``mask0`` >= 0).
+    One slot per band (launches on different threads never share
     one); the renderer merges the slots and rasterises each face only inside its rectangle."""
     tid = wp.tid()
     pix = y0 * width + tid
+    if mask0 >= 0:
+        if mask[mask0 + pix] == 0:
+            return  # a cube-map texel that is not shaded this frame
     size = lights.sm_size
     fs = float(size)
     for k in range(spp):
