@@ -479,22 +479,24 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                     lo, hi = row_span(f0, f1, f2, d0, d1, d2, nspan)
                 if lo > hi:
                     continue
+                if wp.static(SNAP):
+                    # the exact ends of the span (a convex row: everything between is inside)
+                    while lo <= hi and inside(f0 + CT(lo) * d0, tl0) + inside(f1 + CT(lo) * d1, tl1) + inside(f2 + CT(lo) * d2, tl2) != 3:
+                        lo += 1
+                    while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
+                        hi -= 1
                 ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
                 ny2 = wp.float64(1.0) + ny * ny
                 row = py * width + ix0
                 for mm in range(lo, hi + 1):
                     px = ix0 + mm
-                    if wp.static(SNAP):
-                        e0 = f0 + CT(mm) * d0
-                        e1 = f1 + CT(mm) * d1
-                        e2 = f2 + CT(mm) * d2
-                    else:
+                    if wp.static(not SNAP):
                         qx = CT(float(px) + 0.5)
                         e0 = edge_fn(a1, b1, a2, b2, qx, qy)
                         e1 = edge_fn(a2, b2, a0, b0, qx, qy)
                         e2 = edge_fn(a0, b0, a1, b1, qx, qy)
-                    if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
-                        continue
+                        if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
+                            continue
                     nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
                     zn = zX * nx + zY * ny + zC
                     if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
@@ -543,7 +545,7 @@ def bin_kernel(clip_near: bool):
                  tri_shape: wp.array(dtype=wp.int32), exclude_shape: int, width: int, height: int,
                  x0: int, y0: int, x1: int, y1: int, world: wp.array(dtype=wp.vec3),
                  cull: wp.array(dtype=wp.int32), eye: wp.vec3, ortho: int, fwd: wp.vec3,
-                 start: int, rows: wp.array(dtype=wp.vec3i)):
+                 centred: int, start: int, rows: wp.array(dtype=wp.vec3i)):
         t = start + wp.tid()
         empty = wp.vec3i(1, -1, 0)  # r[1] < every y0: skipped by every band
         sh = tri_shape[t]
@@ -586,6 +588,15 @@ def bin_kernel(clip_near: bool):
             xc = (c2[0] / c2[3] * 0.5 + 0.5) * W
             lo = wp.min(wp.min(ya, yb), yc)
             hi = wp.max(wp.max(ya, yb), yc)
+            xl = wp.min(wp.min(xa, xb), xc)
+            xh = wp.max(wp.max(xa, xb), xc)
+            if centred == 1 and hi - lo < 1.0e6 and xh - xl < 1.0e6:
+                # one sample per pixel at its centre: a bounding box between two centres (in x
+                # or y) covers none (eps >> snapping (1/512 px) and float32 rounding)
+                eps = 0.01 + 1.0e-6 * (wp.abs(xl) + wp.abs(xh) + wp.abs(lo) + wp.abs(hi))
+                if wp.ceil(xl - 0.5 - eps) > wp.floor(xh - 0.5 + eps) or wp.ceil(lo - 0.5 - eps) > wp.floor(hi - 0.5 + eps):
+                    rows[t] = empty
+                    return
             # outside the scissor [x0, x1] x [y0, y1] (pixels; a margin of one for rounding)
             if hi < float(y0) - 1.0 or lo > float(y1) + 2.0 or wp.max(wp.max(xa, xb), xc) < float(x0) - 1.0 or wp.min(wp.min(xa, xb), xc) > float(x1) + 2.0:
                 rows[t] = empty
@@ -699,7 +710,8 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     if len(idx):
         wp.launch(bin_kernel(s.clipping == "near"), dim=len(idx),
                   inputs=[clip, tri, shape, -2, width, height, 0, 0, width - 1, height - 1, world,
-                          wp.zeros(1, dtype=wp.int32), wp.vec3(), 0, wp.vec3(), 0, rows])
+                          wp.zeros(1, dtype=wp.int32), wp.vec3(), 0, wp.vec3(),
+                          int(np.array_equal(offs, [[0.5, 0.5]])), 0, rows])
         job(0)  # first launch from one thread: the kernel's module loads (compiles) once
         with ThreadPoolExecutor(nthreads) as ex:
             list(ex.map(job, range(1, len(bands))))

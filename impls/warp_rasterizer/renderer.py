@@ -53,6 +53,7 @@ class _Pass:
         self.exclude_shape = exclude_shape
         self.plane = plane  # (n, d, side) for planar passes
         self.mask0 = -1  # cube-map faces: offset in Mirrors.cube_mask
+        self.centred = int(np.array_equal(offsets, [[0.5, 0.5]]))  # one sample, at the centre
         self.clip = wp.empty(nverts, dtype=wp.vec4)
         self.rows = None  # per-triangle row range, allocated by the renderer
         # shadow faces: a float32 depth map (a slice of the lights' maps), no visibility buffer
@@ -418,7 +419,7 @@ class WarpRasterizer(Renderer):
         wp.launch(self.bin_k, dim=t1 - t0, inputs=[p.clip, g.tri, g.tri_shape, int(p.exclude_shape),
                                                    p.width, p.height, int(x0), int(y0), int(x1),
                                                    int(y1), g.pos, p.cull, p.cull_eye, p.ortho,
-                                                   p.cull_fwd, int(t0), p.rows])
+                                                   p.cull_fwd, p.centred, int(t0), p.rows])
 
     def _raster(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
