@@ -43,6 +43,9 @@ def _rastray(*argv) -> int:
     return main(list(argv))
 
 
+LOADS: list[float] = []  # load averages seen while the two runs were made
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Two real runs of the smoke suite with both Warp renderers (the second is the clean rerun).
@@ -50,11 +53,13 @@ def runs(tmp_path_factory):
     sub-millisecond ones are skipped by the speed rule's min_time_s, and say so."""
     d = tmp_path_factory.mktemp("gate")
     out = []
+    LOADS.append(os.getloadavg()[0])
     for name in ("run1", "run2"):
         code = _rastray("run", "--suite", "smoke", "--out", str(d / name), "--impl", "warp_raytracer",
                         "--impl", "warp_rasterizer", "--no-progress")
         assert code == 0
         out.append(d / name)
+        LOADS.append(os.getloadavg()[0])
     df = pd.read_parquet(out[0] / "results.parquet")
     assert set(df["status"]) == {"ok"} and len(df) >= 6, df[["cell_id", "status", "error"]]
     assert {"spheres", "phong"} <= set(df["scene"])
@@ -202,7 +207,9 @@ def test_mutations_fail_and_clean_reruns_pass(runs, tmp_path, capsys):
         assert sum(v.status == "pass" for v in vs) >= 16  # the rules really ran, not all skipped
     # Timing of a real rerun can only be asserted on a machine that is not saturated by others
     # (measured on the shared 2-core box: a 1 ms render swung 5x between runs at load 4+).
-    load, cores = os.getloadavg()[0], os.cpu_count() or 1
+    # the busiest moment of the two runs and of now decides: a burst from a parallel test
+    # during run2 is as disturbing as one now
+    load, cores = max(LOADS + [os.getloadavg()[0]]), os.cpu_count() or 1
     rerun_perf = [v for v in results["clean_rerun"] if v.rule in perf]
     if load < 0.75 * cores:
         assert all(v.status != "fail" for v in rerun_perf), [gates.verdict_line(v) for v in rerun_perf]
