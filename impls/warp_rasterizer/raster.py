@@ -16,7 +16,6 @@ different threads, each triangle touching only the rows of its band. Per triangl
 4. visibility buffer per sample: stored depth (interpolate.py), triangle index, and the two
    barycentric weights (perspective or affine) of the original triangle.
 """
-from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
@@ -25,7 +24,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .clip import GUARD_PX, all_outside, clip_polygon, needs_clip, plane_dist, vec9
+from .clip import GUARD_PX, all_outside, clip_funcs, clip_polygon, needs_clip, plane_dist, vec9
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
 
 FAR = 1.0e300  # the cleared z-buffer value
@@ -80,8 +79,12 @@ def clear_band(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
 
 @lru_cache(maxsize=None)
 def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: bool,
-                  count: bool):
-    """The raster kernel specialised on the settings that change its code."""
+                  count: bool, f64: bool = False):
+    """The raster kernel specialised on the settings that change its code. ``f64``: clip-space
+    positions (wp.vec4d), clipping and the divide by w in float64 (depth_format='float64')."""
+    F = wp.float64 if f64 else wp.float32
+    V4 = wp.vec4d if f64 else wp.vec4
+    plane_dist_, needs_clip_, all_outside_, clip_polygon_, V9 = clip_funcs(F)
     CT = wp.float64 if subpixel_bits > 0 else wp.float32
     SCALE = float(2 ** subpixel_bits)
     INV_SCALE = 1.0 / SCALE
@@ -89,7 +92,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     SAFE = float(2 ** 24) / SCALE if subpixel_bits > 0 else 1.0e7
 
     @wp.func
-    def raster_tri(t: int, iv: wp.vec3i, c0: wp.vec4, c1: wp.vec4, c2: wp.vec4, W: float, H: float,
+    def raster_tri(t: int, iv: wp.vec3i, c0: V4, c1: V4, c2: V4, W: float, H: float,
                    world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float,
                    plane_eps: float, offsets: wp.array(dtype=wp.vec2), S: int, width: int,
                    y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
@@ -97,12 +100,12 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                    bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
                    stats: wp.array(dtype=wp.int32), band: int, noclip: int):
         # the heavy part in its own function: its locals exist only for triangles that reach it
-        gx = 1.0 + 2.0 * float(GUARD_PX) / W
-        gy = 1.0 + 2.0 * float(GUARD_PX) / H
-        x = vec9()
-        y = vec9()
-        z = vec9()
-        w = vec9()
+        gx = F(1.0) + F(2.0 * GUARD_PX) / F(W)
+        gy = F(1.0) + F(2.0 * GUARD_PX) / F(H)
+        x = V9()
+        y = V9()
+        z = V9()
+        w = V9()
         x[0] = c0[0]
         x[1] = c1[0]
         x[2] = c2[0]
@@ -120,13 +123,13 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
             if noclip == 0:  # bin_kernel found nothing to clip
                 # trivial reject: the whole triangle outside one plane
                 for k in range(5):
-                    if all_outside(k, x, y, z, w, gx, gy) == 1:
+                    if all_outside_(k, x, y, z, w, gx, gy) == 1:
                         return
                 clipped = int(0)
                 for k in range(5):
                     if n >= 3:
-                        if needs_clip(k, x, y, z, w, n, gx, gy) == 1:
-                            x, y, z, w, n = clip_polygon(k, x, y, z, w, n, gx, gy)
+                        if needs_clip_(k, x, y, z, w, n, gx, gy) == 1:
+                            x, y, z, w, n = clip_polygon_(k, x, y, z, w, n, gx, gy)
                             clipped = 1
                 if clipped == 1:
                     stats[band * 4 + 0] += 1
@@ -145,13 +148,13 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         p1 = world[iv[1]]
         p2 = world[iv[2]]
         # project (the divide by w) and snap
-        sx = vec9()
-        sy = vec9()
+        sx = V9()
+        sy = V9()
         for j in range(n):
-            iw = 1.0 / w[j]
-            fx = (x[j] * iw * 0.5 + 0.5) * W
-            fy = (0.5 - 0.5 * y[j] * iw) * H
-            if not (wp.abs(fx) < float(SAFE) and wp.abs(fy) < float(SAFE)):
+            iw = F(1.0) / w[j]
+            fx = (x[j] * iw * F(0.5) + F(0.5)) * F(W)
+            fy = (F(0.5) - F(0.5) * y[j] * iw) * F(H)
+            if not (wp.abs(fx) < F(SAFE) and wp.abs(fy) < F(SAFE)):
                 stats[band * 4 + 1] += 1  # only reachable with clipping='none'
                 return
             sx[j] = fx
@@ -278,7 +281,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
 
     @wp.kernel(enable_backward=False, module="unique")
-    def raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
+    def raster(clip: wp.array(dtype=V4), tri: wp.array(dtype=wp.vec3i),
                rows: wp.array(dtype=wp.vec3i), world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
                offsets: wp.array(dtype=wp.vec2), S: int, width: int, height: int, y0: int, y1: int,
                near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
@@ -535,13 +538,17 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
 
 
 @lru_cache(maxsize=None)
-def bin_kernel(clip_near: bool):
+def bin_kernel(clip_near: bool, f64: bool = False):
     """Per triangle, the image rows it may touch (empty when culled): computed once per pass so
     that each row band skips the triangles of other bands for the price of one load. Triangles
-    outside the scissor [x0, x1] x [y0, y1] (inclusive pixels) are culled."""
+    outside the scissor [x0, x1] x [y0, y1] (inclusive pixels) are culled. ``f64``: float64
+    clip-space positions (the clipping predicate is then evaluated in float64, as raster's)."""
+    F = wp.float64 if f64 else wp.float32
+    V4 = wp.vec4d if f64 else wp.vec4
+    plane_dist_ = clip_funcs(F)[0]
 
     @wp.kernel(enable_backward=False, module="unique")
-    def bin_rows(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
+    def bin_rows(clip: wp.array(dtype=V4), tri: wp.array(dtype=wp.vec3i),
                  tri_shape: wp.array(dtype=wp.int32), exclude_shape: int, width: int, height: int,
                  x0: int, y0: int, x1: int, y1: int, world: wp.array(dtype=wp.vec3),
                  cull: wp.array(dtype=wp.int32), eye: wp.vec3, ortho: int, fwd: wp.vec3,
@@ -564,9 +571,12 @@ def bin_kernel(clip_near: bool):
             if wp.dot(nrm, v) > 1.0e-3 * wp.length(nrm) * wp.length(v):
                 rows[t] = empty
                 return
-        c0 = clip[iv[0]]
-        c1 = clip[iv[1]]
-        c2 = clip[iv[2]]
+        g0 = clip[iv[0]]
+        g1 = clip[iv[1]]
+        g2 = clip[iv[2]]
+        c0 = wp.vec4(float(g0[0]), float(g0[1]), float(g0[2]), float(g0[3]))
+        c1 = wp.vec4(float(g1[0]), float(g1[1]), float(g1[2]), float(g1[3]))
+        c2 = wp.vec4(float(g2[0]), float(g2[1]), float(g2[2]), float(g2[3]))
         if wp.static(clip_near):
             # outcodes: all three vertices outside one frustum plane -> nothing to draw
             if (c0[2] < -c0[3] and c1[2] < -c1[3] and c2[2] < -c2[3]) or (
@@ -605,12 +615,12 @@ def bin_kernel(clip_near: bool):
                 # kernels skip clipping (the same test as theirs, clip.py)
                 inside = int(1)
                 if wp.static(clip_near):
-                    gx = 1.0 + 2.0 * float(GUARD_PX) / W
-                    gy = 1.0 + 2.0 * float(GUARD_PX) / H
+                    gx = F(1.0) + F(2.0 * GUARD_PX) / F(W)
+                    gy = F(1.0) + F(2.0 * GUARD_PX) / F(H)
                     for k in range(5):
-                        if plane_dist(k, c0[0], c0[1], c0[2], c0[3], gx, gy) < 0.0 or plane_dist(
-                                k, c1[0], c1[1], c1[2], c1[3], gx, gy) < 0.0 or plane_dist(
-                                k, c2[0], c2[1], c2[2], c2[3], gx, gy) < 0.0:
+                        if plane_dist_(k, g0[0], g0[1], g0[2], g0[3], gx, gy) < F(0.0) or plane_dist_(
+                                k, g1[0], g1[1], g1[2], g1[3], gx, gy) < F(0.0) or plane_dist_(
+                                k, g2[0], g2[1], g2[2], g2[3], gx, gy) < F(0.0):
                             inside = 0
                 rows[t] = wp.vec3i(wp.max(int(wp.floor(lo)) - 1, y0), wp.min(int(wp.floor(hi)) + 1, y1), inside)
 
@@ -681,7 +691,9 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
 
     init_warp()
     s = settings if settings is not None else RasterizerSettings()
-    pc = np.ascontiguousarray(np.asarray(positions_clip, np.float32).reshape(-1, 4))
+    code = DEPTH_CODES[s.depth_format]
+    f64 = code == DEPTH_CODES["float64"]  # float64 depth: float64 positions all the way
+    pc = np.ascontiguousarray(np.asarray(positions_clip, np.float64 if f64 else np.float32).reshape(-1, 4))
     idx = np.ascontiguousarray(np.asarray(indices, np.int32).reshape(-1, 3))
     if len(idx) and (idx.min() < 0 or idx.max() >= len(pc)):
         raise ValueError("indices out of range")
@@ -689,8 +701,8 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     tgt = RasterTarget(width, height, offs, count=count_writes)
     code = DEPTH_CODES[s.depth_format]
     kern = raster_kernel(code, s.interpolation == "affine", s.subpixel_bits,
-                         s.clipping == "near", bool(count_writes))
-    clip = wp.array(pc, dtype=wp.vec4)
+                         s.clipping == "near", bool(count_writes), f64)
+    clip = wp.array(pc, dtype=wp.vec4d if f64 else wp.vec4)
     tri = wp.array(idx, dtype=wp.vec3i)
     shape = wp.zeros(len(idx), dtype=wp.int32)
     world = wp.zeros(len(pc), dtype=wp.vec3)
@@ -708,7 +720,7 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
                    zfromw=int(z_from_w))
 
     if len(idx):
-        wp.launch(bin_kernel(s.clipping == "near"), dim=len(idx),
+        wp.launch(bin_kernel(s.clipping == "near", f64), dim=len(idx),
                   inputs=[clip, tri, shape, -2, width, height, 0, 0, width - 1, height - 1, world,
                           wp.zeros(1, dtype=wp.int32), wp.vec3(), 0, wp.vec3(),
                           int(np.array_equal(offs, [[0.5, 0.5]])), 0, rows])

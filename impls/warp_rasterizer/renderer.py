@@ -28,7 +28,7 @@ from .reflections import Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
 from .shade import Geometry, Materials, mirror_request_kernel, shade_kernel
 from .shadow_map import Lights, shadow_faces, shadow_requests
-from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices
+from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
 
@@ -43,7 +43,7 @@ class _Pass:
     """One view: a world -> clip matrix, its clip-space vertices and its visibility buffer."""
 
     def __init__(self, kind, matrix, width, height, offsets, near, far, *, eye, shade=None,
-                 ortho=0, exclude_shape=-2, plane=None, zbuf=None, nverts=1):
+                 ortho=0, exclude_shape=-2, plane=None, zbuf=None, nverts=1, f64=False):
         self.kind = kind  # 'shadow', 'aux', 'planar', 'main'
         self.matrix = wp.mat44(*np.asarray(matrix, np.float64).astype(np.float32).reshape(-1))
         self.width, self.height = width, height
@@ -55,6 +55,10 @@ class _Pass:
         self.mask0 = -1  # cube-map faces: offset in Mirrors.cube_mask
         self.centred = int(np.array_equal(offsets, [[0.5, 0.5]]))  # one sample, at the centre
         self.clip = wp.empty(nverts, dtype=wp.vec4)
+        # depth_format='float64': the views rasterise float64 clip positions (rclip)
+        self.matrix64 = wp.mat44d(*np.asarray(matrix, np.float64).reshape(-1))
+        self.clip64 = wp.empty(nverts, dtype=wp.vec4d) if (f64 and kind != "shadow") else None
+        self.rclip = self.clip64 if self.clip64 is not None else self.clip
         self.rows = None  # per-triangle row range, allocated by the renderer
         # shadow faces: a float32 depth map (a slice of the lights' maps), no visibility buffer
         self.zbuf = zbuf
@@ -105,8 +109,9 @@ class WarpRasterizer(Renderer):
         lo, hi = scene.bounds()
         extent = float(np.linalg.norm(hi - lo)) + 1e-6
         self.code = DEPTH_CODES[s.depth_format]
+        self.f64 = f64 = self.code == DEPTH_CODES["float64"]
         affine = s.interpolation == "affine"
-        kr = raster_kernel(self.code, affine, s.subpixel_bits, s.clipping == "near", False)
+        kr = raster_kernel(self.code, affine, s.subpixel_bits, s.clipping == "near", False, f64)
         ks = shadow_kernel(s.subpixel_bits, s.clipping == "near")
         nv = self.nverts
         self.passes = []
@@ -171,7 +176,7 @@ class WarpRasterizer(Renderer):
             near = max((0.5 if hasattr(scene.shapes[si], "radius") else 0.02) * r, 1e-4 * extent)
             far = float(np.linalg.norm(np.maximum(np.abs(hi - c), np.abs(lo - c)))) * 2.0 + near
             for fi, m in enumerate(cube_face_matrices(c, near, far)):
-                p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv)
+                p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv, f64=f64)
                 p.raster_k, p.shade_k = kr, shade_aux
                 o = (ci * 6 + fi) * cs * cs
                 p.rgb = cube_rgb[o:o + cs * cs]
@@ -187,7 +192,7 @@ class WarpRasterizer(Renderer):
             n, d = mirror_plane(scene.shapes[si])
             side = 1.0 if float(n @ np.asarray(cam.eye)) - d >= 0 else -1.0
             p = _Pass("planar", view_proj @ reflection(n, d), W, H, offs, cam.near, cam.far,
-                      eye=cam.eye, plane=(n, d, side), nverts=nv)
+                      eye=cam.eye, plane=(n, d, side), nverts=nv, f64=f64)
             p.raster_k, p.shade_k = kr, shade_planar
             p.rgb = wp.empty(W * H, dtype=wp.vec3)
             p.srgb = planar_rgb[pi * npix:(pi + 1) * npix]
@@ -207,7 +212,7 @@ class WarpRasterizer(Renderer):
         self.mirrors = m
 
         # the main view
-        main = _Pass("main", view_proj, W, H, offs, cam.near, cam.far, eye=cam.eye, nverts=nv)
+        main = _Pass("main", view_proj, W, H, offs, cam.near, cam.far, eye=cam.eye, nverts=nv, f64=f64)
         main.raster_k = kr
         main.shade_k = shade_kernel(frozenset(feats), "main", affine, self.code, False)
         main.request_k = mirror_request_kernel(frozenset(feats))
@@ -237,7 +242,8 @@ class WarpRasterizer(Renderer):
         # texel footprints; x4 for the foreshortening at a face's edge and rounding) + PCF
         self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
         self.stats_arr = wp.zeros(4 * (nb + nf * self.shadow_parts), dtype=wp.int32)
-        self.bin_k = bin_kernel(s.clipping == "near")
+        for p in self.passes:
+            p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
         self._cull_flags(scene)
         T = self.ntris
         chunks = split_rows(T, threads * per) if threads > 1 else [(0, T)]
@@ -332,6 +338,7 @@ class WarpRasterizer(Renderer):
                 mirror_of.append(-1)
         g = Geometry()
         g.pos = _arr(np.concatenate(pos).astype(np.float32), wp.vec3)
+        self.pos64 = _arr(np.concatenate(pos).astype(np.float64), wp.vec3d)
         g.nrm = _arr(np.concatenate(nrm).astype(np.float32), wp.vec3)
         g.uv = _arr(np.concatenate(uv).astype(np.float32), wp.vec2)
         g.col = _arr(np.concatenate(col).astype(np.float32), wp.vec3)
@@ -416,7 +423,7 @@ class WarpRasterizer(Renderer):
     def _bin(self, p: _Pass, t0: int, t1: int, rect=None) -> None:
         g = self.geo
         x0, y0, x1, y1 = rect if rect is not None else (0, 0, p.width - 1, p.height - 1)
-        wp.launch(self.bin_k, dim=t1 - t0, inputs=[p.clip, g.tri, g.tri_shape, int(p.exclude_shape),
+        wp.launch(p.bin_k, dim=t1 - t0, inputs=[p.rclip, g.tri, g.tri_shape, int(p.exclude_shape),
                                                    p.width, p.height, int(x0), int(y0), int(x1),
                                                    int(y1), g.pos, p.cull, p.cull_eye, p.ortho,
                                                    p.cull_fwd, p.centred, int(t0), p.rows])
@@ -427,11 +434,11 @@ class WarpRasterizer(Renderer):
         tgt.clear(y0, y1)
         if p.plane is not None:
             n, d, side = p.plane
-            tgt.raster(p.raster_k, p.clip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
+            tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
                        stats=self.stats_arr, band=band, zfromw=1, plane=(*n, d), plane_side=side,
                        plane_eps=p.plane_eps)
         else:
-            tgt.raster(p.raster_k, p.clip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
+            tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
                        stats=self.stats_arr, band=band, zfromw=1)
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
@@ -485,6 +492,8 @@ class WarpRasterizer(Renderer):
         g = self.geo
         for p in self.passes:
             wp.launch(transform_vertices, dim=self.nverts, inputs=[g.pos, p.matrix, p.clip])
+            if p.clip64 is not None:
+                wp.launch(transform_vertices64, dim=self.nverts, inputs=[self.pos64, p.matrix64, p.clip64])
         self.stats_arr.zero_()
         views = [p for p in self.passes if p.kind != "shadow"]
         self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial)

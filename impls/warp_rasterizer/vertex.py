@@ -98,3 +98,11 @@ def icosphere(level: int) -> tuple[np.ndarray, np.ndarray]:
     v.setflags(write=False)
     f.setflags(write=False)
     return v, f
+
+
+@wp.kernel
+def transform_vertices64(pos: wp.array(dtype=wp.vec3d), m: wp.mat44d, out: wp.array(dtype=wp.vec4d)):
+    """transform_vertices in float64 (depth_format='float64': nothing rounded to float32)."""
+    tid = wp.tid()
+    p = pos[tid]
+    out[tid] = wp.mul(m, wp.vec4d(p[0], p[1], p[2], wp.float64(1.0)))
