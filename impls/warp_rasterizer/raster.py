@@ -139,9 +139,9 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         m = wp.mat33d(wp.float64(c0[0]), wp.float64(c1[0]), wp.float64(c2[0]),
                       wp.float64(c0[1]), wp.float64(c1[1]), wp.float64(c2[1]),
                       wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
-        minv, det = inverse33(m)
-        if det == wp.float64(0.0):
-            return
+        # M^-1 is computed at the first covered sample (most small triangles cover none)
+        minv = wp.mat33d()
+        ready = int(0)
         Zs = wp.vec3d(wp.float64(c0[2]), wp.float64(c1[2]), wp.float64(c2[2]))
         Ws = wp.vec3d(wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
         p0 = world[iv[0]]
@@ -208,10 +208,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
             B0 = wp.vec3d()
             B1 = wp.vec3d()
             B2 = wp.vec3d()
-            if wp.static(affine):
-                B0 = persp_weights(minv, h0[0], h0[1], h0[2])
-                B1 = persp_weights(minv, h1[0], h1[1], h1[2])
-                B2 = persp_weights(minv, h2[0], h2[1], h2[2])
+            bready = int(0)
             farea = wp.float64(area)
             for py in range(iy0, iy1 + 1):
                 for px in range(ix0, ix1 + 1):
@@ -232,6 +229,17 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             cnt[idx] = cnt[idx] + 1
                         nx = wp.float64(2.0) * (wp.float64(px) + wp.float64(o[0])) / wp.float64(W) - wp.float64(1.0)
                         ny = wp.float64(1.0) - wp.float64(2.0) * (wp.float64(py) + wp.float64(o[1])) / wp.float64(H)
+                        if ready == 0:
+                            minv, det = inverse33(m)
+                            if det == wp.float64(0.0):
+                                return
+                            ready = 1
+                        if wp.static(affine):
+                            if bready == 0:
+                                B0 = persp_weights(minv, h0[0], h0[1], h0[2])
+                                B1 = persp_weights(minv, h1[0], h1[1], h1[2])
+                                B2 = persp_weights(minv, h2[0], h2[1], h2[2])
+                                bready = 1
                         beta = persp_weights(minv, nx, ny, wp.float64(1.0))
                         if wp.static(clip_near):
                             # a covered sample is inside: clamp what rounding (or a nearly edge-on
@@ -287,8 +295,8 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
                zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
                bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
-               stats: wp.array(dtype=wp.int32), band: int):
-        t = wp.tid()
+               stats: wp.array(dtype=wp.int32), band: int, start: int):
+        t = start + wp.tid()
         r = rows[t]  # from bin_kernel: the rows this triangle may touch
         if r[1] < y0 or r[0] >= y1:
             return
@@ -400,21 +408,15 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
         m = wp.mat33d(wp.float64(c0[0]), wp.float64(c1[0]), wp.float64(c2[0]),
                       wp.float64(c0[1]), wp.float64(c1[1]), wp.float64(c2[1]),
                       wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
-        minv, det = inverse33(m)
-        if det == wp.float64(0.0):
-            return
         Zs = wp.vec3d(wp.float64(c0[2]), wp.float64(c1[2]), wp.float64(c2[2]))
-        # u = M^-1 (nx, ny, 1): its sum is 1/w, its dot with the clip z's is z_ndc (both linear)
-        one = wp.vec3d(wp.float64(1.0), wp.float64(1.0), wp.float64(1.0))
-        cx = wp.vec3d(minv[0, 0], minv[1, 0], minv[2, 0])
-        cy = wp.vec3d(minv[0, 1], minv[1, 1], minv[2, 1])
-        cc = wp.vec3d(minv[0, 2], minv[1, 2], minv[2, 2])
-        sX = wp.dot(cx, one)
-        sY = wp.dot(cy, one)
-        sC = wp.dot(cc, one)
-        zX = wp.dot(cx, Zs)
-        zY = wp.dot(cy, Zs)
-        zC = wp.dot(cc, Zs)
+        # the depth planes are set up at the first covered texel (most small triangles cover none)
+        ready = int(0)
+        sX = wp.float64(0.0)
+        sY = wp.float64(0.0)
+        sC = wp.float64(0.0)
+        zX = wp.float64(0.0)
+        zY = wp.float64(0.0)
+        zC = wp.float64(0.0)
         sx = vec9()
         sy = vec9()
         for j in range(n):
@@ -488,6 +490,24 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                         lo += 1
                     while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
                         hi -= 1
+                if lo > hi:
+                    continue
+                if ready == 0:
+                    minv, det = inverse33(m)
+                    if det == wp.float64(0.0):
+                        return
+                    # u = M^-1 (nx, ny, 1): its sum is 1/w, its dot with the clip z's is z_ndc (both linear)
+                    one = wp.vec3d(wp.float64(1.0), wp.float64(1.0), wp.float64(1.0))
+                    cx = wp.vec3d(minv[0, 0], minv[1, 0], minv[2, 0])
+                    cy = wp.vec3d(minv[0, 1], minv[1, 1], minv[2, 1])
+                    cc = wp.vec3d(minv[0, 2], minv[1, 2], minv[2, 2])
+                    sX = wp.dot(cx, one)
+                    sY = wp.dot(cy, one)
+                    sC = wp.dot(cc, one)
+                    zX = wp.dot(cx, Zs)
+                    zY = wp.dot(cy, Zs)
+                    zC = wp.dot(cc, Zs)
+                    ready = 1
                 ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
                 ny2 = wp.float64(1.0) + ny * ny
                 row = py * width + ix0
@@ -525,8 +545,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
     def shadow_raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
                       rows: wp.array(dtype=wp.vec3i), width: int, height: int, x0: int, x1: int,
                       y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
-                      zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int):
-        t = wp.tid()
+                      zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int,
+                      start: int):
+        t = start + wp.tid()
         r = rows[t]
         if r[1] < y0 or r[0] >= y1:
             return
@@ -560,17 +581,6 @@ def bin_kernel(clip_near: bool, f64: bool = False):
             rows[t] = empty
             return
         iv = tri[t]
-        if cull[sh] == 1:
-            # back face of a closed convex shape seen from outside (the renderer decides when):
-            # a front face is nearer on every ray through it, so it can never show
-            p0 = world[iv[0]]
-            nrm = wp.cross(world[iv[1]] - p0, world[iv[2]] - p0)
-            v = fwd
-            if ortho == 0:
-                v = (p0 + world[iv[1]] + world[iv[2]]) / 3.0 - eye
-            if wp.dot(nrm, v) > 1.0e-3 * wp.length(nrm) * wp.length(v):
-                rows[t] = empty
-                return
         g0 = clip[iv[0]]
         g1 = clip[iv[1]]
         g2 = clip[iv[2]]
@@ -584,6 +594,18 @@ def bin_kernel(clip_near: bool, f64: bool = False):
                     c0[0] < -c0[3] and c1[0] < -c1[3] and c2[0] < -c2[3]) or (
                     c0[1] > c0[3] and c1[1] > c1[3] and c2[1] > c2[3]) or (
                     c0[1] < -c0[3] and c1[1] < -c1[3] and c2[1] < -c2[3]):
+                rows[t] = empty
+                return
+        if cull[sh] == 1:
+            # back face of a closed convex shape seen from outside (the renderer decides when):
+            # a front face is nearer on every ray through it, so it can never show
+            p0 = world[iv[0]]
+            nrm = wp.cross(world[iv[1]] - p0, world[iv[2]] - p0)
+            v = fwd
+            if ortho == 0:
+                v = (p0 + world[iv[1]] + world[iv[2]]) / 3.0 - eye
+            dv = wp.dot(nrm, v)
+            if dv > 0.0 and dv * dv > 1.0e-6 * wp.dot(nrm, nrm) * wp.dot(v, v):
                 rows[t] = empty
                 return
         rows[t] = wp.vec3i(y0, y1, 0)  # conservative: needs clipping (or w <= 0)
@@ -652,12 +674,14 @@ class RasterTarget:
 
     def raster(self, kernel, clip, tri, rows, world, y0: int, y1: int, *, near: float,
                far: float, stats, band: int, ortho: int = 0, zfromw: int = 0,
-               plane=(0.0, 0.0, 0.0, 0.0), plane_side: float = 0.0, plane_eps: float = 0.0) -> None:
-        wp.launch(kernel, dim=tri.shape[0], inputs=[
-            clip, tri, rows, world, int(plane_side != 0.0),
-            wp.vec4(*[float(v) for v in plane]), float(plane_side), float(plane_eps), self.offsets,
-            self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho), int(zfromw),
-            self.zbuf, self.tbuf, self.bbuf, self.cnt, stats, int(band)])
+               plane=(0.0, 0.0, 0.0, 0.0), plane_side: float = 0.0, plane_eps: float = 0.0,
+               ranges=None) -> None:
+        for t0, t1 in ranges if ranges is not None else [(0, tri.shape[0])]:
+            wp.launch(kernel, dim=t1 - t0, inputs=[
+                clip, tri, rows, world, int(plane_side != 0.0),
+                wp.vec4(*[float(v) for v in plane]), float(plane_side), float(plane_eps), self.offsets,
+                self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho), int(zfromw),
+                self.zbuf, self.tbuf, self.bbuf, self.cnt, stats, int(band), int(t0)])
 
 
 @dataclass

@@ -46,6 +46,7 @@ class _Pass:
                  ortho=0, exclude_shape=-2, plane=None, zbuf=None, nverts=1, f64=False):
         self.kind = kind  # 'shadow', 'aux', 'planar', 'main'
         self.matrix = wp.mat44(*np.asarray(matrix, np.float64).astype(np.float32).reshape(-1))
+        self.matrix_np = np.asarray(matrix, np.float64)
         self.width, self.height = width, height
         self.near, self.far = float(near), float(far)
         self.eye = wp.vec3(*[float(v) for v in eye])
@@ -246,10 +247,13 @@ class WarpRasterizer(Renderer):
             p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
         self._cull_flags(scene)
         T = self.ntris
-        chunks = split_rows(T, threads * per) if threads > 1 else [(0, T)]
         for p in self.passes:
             p.rows = wp.empty(T, dtype=wp.vec3i)
-            p.chunks = chunks
+            p.ranges = self._visible_ranges(scene, p, s.clipping == "near")
+            # bin chunks: the visible ranges cut into about threads * per pieces
+            n = sum(b - a for a, b in p.ranges)
+            step = max(1, -(-n // (threads * per))) if threads > 1 else max(n, 1)
+            p.chunks = [(c, min(c + step, b)) for a, b in p.ranges for c in range(a, b, step)]
         self.dummy_f = wp.zeros(1, dtype=wp.float32)
         self.dummy_v = wp.zeros(1, dtype=wp.vec3)
         self.dummy_i = wp.zeros(1, dtype=wp.int32)
@@ -262,6 +266,32 @@ class WarpRasterizer(Renderer):
         compile_s = time.perf_counter() - t1
         self._rendered = False
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
+
+    def _visible_ranges(self, scene, p: _Pass, clip_near: bool) -> list[tuple[int, int]]:
+        """Triangle ranges (per shape, merged) of the shapes that may show in pass p: a shape
+        whose bounding sphere is outside one of the view's x, y or near planes has every vertex
+        outside it, so the bin would drop each of its triangles anyway (its outcode test)."""
+        M = p.matrix_np
+        planes = [M[3] + M[0], M[3] - M[0], M[3] + M[1], M[3] - M[1], M[3] + M[2]]
+        out = []
+        for si, (t0, t1) in enumerate(self.shape_tris):
+            if t1 <= t0 or si == p.exclude_shape:
+                continue
+            c, r = self.shape_bounds[si]
+            hidden = False
+            if clip_near:
+                for pl in planes:
+                    nrm = float(np.linalg.norm(pl[:3]))
+                    if nrm > 0 and (float(pl[:3] @ c) + pl[3]) / nrm < -(r * 1.001 + 1e-6 * (1 + float(np.abs(c).max()))):
+                        hidden = True
+                        break
+            if hidden:
+                continue
+            if out and out[-1][1] == t0:
+                out[-1] = (out[-1][0], t1)
+            else:
+                out.append((t0, t1))
+        return out
 
     def _cull_flags(self, scene) -> None:
         """Per pass, the spheres whose back faces may be culled: the (tessellated, convex,
@@ -300,6 +330,7 @@ class WarpRasterizer(Renderer):
         s = self.settings
         pos, nrm, uv, col, tri, tshape, tprim, tfn = [], [], [], [], [], [], [], []
         kind, mat, centre, mirror_of = [], [], [], []
+        bounds, ntri = [], []  # per shape: bounding sphere, triangle count
         base = 0
         mirror_i = 0
         self._materials = []
@@ -329,6 +360,11 @@ class WarpRasterizer(Renderer):
                 centre.append(shp.center)
             tri.append(f + base)
             tshape.append(np.full(len(f), si))
+            pp = pos[-1]
+            lo_, hi_ = pp.min(0), pp.max(0)
+            cen = 0.5 * (lo_ + hi_)
+            bounds.append((cen, float(np.sqrt(((pp - cen) ** 2).sum(1)).max()) if len(pp) else 0.0))
+            ntri.append(len(f))
             base += nv
             mat.append(si)  # one material slot per shape
             if isinstance(shp.material, Mirror):
@@ -351,6 +387,9 @@ class WarpRasterizer(Renderer):
         g.shape_center = _arr(np.array(centre, np.float32), wp.vec3)
         g.shape_mirror = _arr(np.array(mirror_of, np.int32), wp.int32)
         self.geo = g
+        self.shape_bounds = bounds
+        ends = np.cumsum([0] + ntri)
+        self.shape_tris = [(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
         self.nverts = base
         self.ntris = int(g.tri.shape[0])
 
@@ -436,10 +475,10 @@ class WarpRasterizer(Renderer):
             n, d, side = p.plane
             tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
                        stats=self.stats_arr, band=band, zfromw=1, plane=(*n, d), plane_side=side,
-                       plane_eps=p.plane_eps)
+                       plane_eps=p.plane_eps, ranges=p.ranges)
         else:
             tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
-                       stats=self.stats_arr, band=band, zfromw=1)
+                       stats=self.stats_arr, band=band, zfromw=1, ranges=p.ranges)
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
@@ -458,9 +497,10 @@ class WarpRasterizer(Renderer):
     def _shadow(self, p: _Pass, band: int, rect, y0: int, y1: int) -> None:
         w = p.width
         p.zbuf[y0 * w:y1 * w].fill_(float("inf"))
-        wp.launch(p.raster_k, dim=self.ntris, inputs=[
-            p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
-            p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band])
+        for t0, t1 in p.ranges:
+            wp.launch(p.raster_k, dim=t1 - t0, inputs=[
+                p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
+                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0)])
 
     def _shade(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
