@@ -77,6 +77,34 @@ def clear_band(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
     tbuf[start + tid] = -1
 
 
+@wp.func
+def span_lo(f: wp.float64, d: wp.float64, lo: int) -> int:
+    if d > wp.float64(0.0) and f < wp.float64(0.0):
+        return wp.max(lo, int(wp.floor(wp.min(-f / d, wp.float64(1.0e9)))) - 1)
+    return lo
+
+
+@wp.func
+def span_hi(f: wp.float64, d: wp.float64, hi: int) -> int:
+    if d < wp.float64(0.0):
+        if f < wp.float64(0.0):
+            return -1
+        return wp.min(hi, int(wp.floor(wp.min(f / -d, wp.float64(1.0e9)))) + 1)
+    if d == wp.float64(0.0) and f < wp.float64(0.0):
+        return -1
+    return hi
+
+
+@wp.func
+def row_span(f0: wp.float64, f1: wp.float64, f2: wp.float64, d0: wp.float64, d1: wp.float64,
+             d2: wp.float64, n: int):
+    """Steps m in [lo, hi] (within [0, n]) where f + m d >= 0 may hold for all three edges, with
+    one step of margin each side (exact tests decide)."""
+    lo = span_lo(f2, d2, span_lo(f1, d1, span_lo(f0, d0, 0)))
+    hi = span_hi(f2, d2, span_hi(f1, d1, span_hi(f0, d0, n)))
+    return lo, hi
+
+
 @lru_cache(maxsize=None)
 def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: bool,
                   count: bool, f64: bool = False):
@@ -159,6 +187,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                 return
             sx[j] = fx
             sy[j] = fy
+        frags = int(0)
         for j in range(1, n - 1):
             a0 = CT(sx[0])
             b0 = CT(sy[0])
@@ -210,20 +239,44 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
             B2 = wp.vec3d()
             bready = int(0)
             farea = wp.float64(area)
+            # snapped: a sample's edge functions step by an exact integer from pixel to pixel,
+            # so each (row, sample) visits only its span, solved and then trimmed exactly
+            zero = CT(0.0)
+            d0 = edge_fn(a1, b1, a2, b2, CT(SCALE), zero) - edge_fn(a1, b1, a2, b2, zero, zero)
+            d1 = edge_fn(a2, b2, a0, b0, CT(SCALE), zero) - edge_fn(a2, b2, a0, b0, zero, zero)
+            d2 = edge_fn(a0, b0, a1, b1, CT(SCALE), zero) - edge_fn(a0, b0, a1, b1, zero, zero)
+            nspan = ix1 - ix0
             for py in range(iy0, iy1 + 1):
-                for px in range(ix0, ix1 + 1):
-                    for k in range(S):
-                        o = offsets[k]
-                        qx = CT(float(px) + o[0])
-                        qy = CT(float(py) + o[1])
-                        if wp.static(subpixel_bits > 0):
-                            qx = wp.floor(qx * CT(SCALE) + CT(0.5))
-                            qy = wp.floor(qy * CT(SCALE) + CT(0.5))
-                        e0 = edge_fn(a1, b1, a2, b2, qx, qy)
-                        e1 = edge_fn(a2, b2, a0, b0, qx, qy)
-                        e2 = edge_fn(a0, b0, a1, b1, qx, qy)
-                        if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
-                            continue
+                for k in range(S):
+                    o = offsets[k]
+                    qy = CT(float(py) + o[1])
+                    qx0 = CT(float(ix0) + o[0])
+                    if wp.static(subpixel_bits > 0):
+                        qy = wp.floor(qy * CT(SCALE) + CT(0.5))
+                        qx0 = wp.floor(qx0 * CT(SCALE) + CT(0.5))
+                    f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
+                    f1 = edge_fn(a2, b2, a0, b0, qx0, qy)
+                    f2 = edge_fn(a0, b0, a1, b1, qx0, qy)
+                    lo = int(0)
+                    hi = nspan
+                    if wp.static(subpixel_bits > 0):
+                        lo, hi = row_span(f0, f1, f2, d0, d1, d2, nspan)
+                        while lo <= hi and inside(f0 + CT(lo) * d0, tl0) + inside(f1 + CT(lo) * d1, tl1) + inside(f2 + CT(lo) * d2, tl2) != 3:
+                            lo += 1
+                        while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
+                            hi -= 1
+                    for mm in range(lo, hi + 1):
+                        px = ix0 + mm
+                        e0 = f0 + CT(mm) * d0
+                        e1 = f1 + CT(mm) * d1
+                        e2 = f2 + CT(mm) * d2
+                        if wp.static(subpixel_bits == 0):
+                            qx = CT(float(px) + o[0])
+                            e0 = edge_fn(a1, b1, a2, b2, qx, qy)
+                            e1 = edge_fn(a2, b2, a0, b0, qx, qy)
+                            e2 = edge_fn(a0, b0, a1, b1, qx, qy)
+                            if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
+                                continue
                         idx = (py * width + px) * S + k
                         if wp.static(count):
                             cnt[idx] = cnt[idx] + 1
@@ -275,7 +328,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             sd = wp.dot(wp.vec3(plane[0], plane[1], plane[2]), pp) - plane[3]
                             if sd * plane_side <= plane_eps:
                                 continue
-                        stats[band * 4 + 2] += 1
+                        frags += 1
                         if q < zbuf[idx]:
                             zbuf[idx] = q
                             if wp.static(depth_code == 4):
@@ -287,6 +340,8 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 l2 = wp.float64(e2) / farea
                                 beta = l0 * B0 + l1 * B1 + l2 * B2
                             bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
+        if frags > 0:
+            stats[band * 4 + 2] += frags
 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=V4), tri: wp.array(dtype=wp.vec3i),
@@ -311,34 +366,6 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
     return raster
 
-
-
-@wp.func
-def span_lo(f: wp.float64, d: wp.float64, lo: int) -> int:
-    if d > wp.float64(0.0) and f < wp.float64(0.0):
-        return wp.max(lo, int(wp.floor(wp.min(-f / d, wp.float64(1.0e9)))) - 1)
-    return lo
-
-
-@wp.func
-def span_hi(f: wp.float64, d: wp.float64, hi: int) -> int:
-    if d < wp.float64(0.0):
-        if f < wp.float64(0.0):
-            return -1
-        return wp.min(hi, int(wp.floor(wp.min(f / -d, wp.float64(1.0e9)))) + 1)
-    if d == wp.float64(0.0) and f < wp.float64(0.0):
-        return -1
-    return hi
-
-
-@wp.func
-def row_span(f0: wp.float64, f1: wp.float64, f2: wp.float64, d0: wp.float64, d1: wp.float64,
-             d2: wp.float64, n: int):
-    """Steps m in [lo, hi] (within [0, n]) where f + m d >= 0 may hold for all three edges, with
-    one step of margin each side (exact tests decide)."""
-    lo = span_lo(f2, d2, span_lo(f1, d1, span_lo(f0, d0, 0)))
-    hi = span_hi(f2, d2, span_hi(f1, d1, span_hi(f0, d0, n)))
-    return lo, hi
 
 
 @lru_cache(maxsize=None)
