@@ -241,10 +241,10 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
             farea = wp.float64(area)
             # snapped: a sample's edge functions step by an exact integer from pixel to pixel,
             # so each (row, sample) visits only its span, solved and then trimmed exactly
-            zero = CT(0.0)
-            d0 = edge_fn(a1, b1, a2, b2, CT(SCALE), zero) - edge_fn(a1, b1, a2, b2, zero, zero)
-            d1 = edge_fn(a2, b2, a0, b0, CT(SCALE), zero) - edge_fn(a2, b2, a0, b0, zero, zero)
-            d2 = edge_fn(a0, b0, a1, b1, CT(SCALE), zero) - edge_fn(a0, b0, a1, b1, zero, zero)
+            cz = CT(0.0)
+            d0 = edge_fn(a1, b1, a2, b2, CT(SCALE), cz) - edge_fn(a1, b1, a2, b2, cz, cz)
+            d1 = edge_fn(a2, b2, a0, b0, CT(SCALE), cz) - edge_fn(a2, b2, a0, b0, cz, cz)
+            d2 = edge_fn(a0, b0, a1, b1, CT(SCALE), cz) - edge_fn(a0, b0, a1, b1, cz, cz)
             nspan = ix1 - ix0
             for py in range(iy0, iy1 + 1):
                 for k in range(S):
