@@ -11,6 +11,16 @@ Threads: each pass bins its triangles to row ranges (triangle chunks on the pool
 (``impls.tiles.split_rows``, 2 per thread) clear, rasterise and shade on the pool; a band only
 writes its own rows, and one CPU launch runs serially, so the z-buffer has no write races.
 
+Per frame (renderer.py): the views (cube-map faces, planar passes, main) are rasterised first;
+then the main view marks the cube-map texels its mirrors read and every view's shaded samples
+give each shadow-map face the texel rectangle their lookups can read; shadow faces are rasterised
+only there (a face no lookup reads is skipped); then cube-map texels (only the marked ones),
+planar passes and the main view are shaded. What is never read is never computed, so the image
+is the same as with full maps. Shadow maps store float32 depth (their format: distance to the
+light); back faces of spheres seen from outside are culled in the bin; shapes whose bounding
+sphere is outside a view's planes are not binned. ``depth_format='float64'`` rasterises float64
+clip positions (clipping, divide, setup), so it is float64 all the way.
+
 Public API (kept stable; the stability suite uses the low-level call)::
 
     WarpRasterizer(RasterizerSettings(...))      # the Renderer "warp_rasterizer"

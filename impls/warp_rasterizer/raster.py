@@ -12,9 +12,16 @@ different threads, each triangle touching only the rows of its band. Per triangl
    the area is positive; bounding box capped to the image and the band;
 3. a sample is inside when each edge function is > 0, or == 0 on a top or left edge. Edge
    functions are evaluated with the endpoints in a canonical order, so the two triangles that
-   share an edge get exactly opposite values: every sample on a shared edge belongs to one;
+   share an edge get exactly opposite values: every sample on a shared edge belongs to one.
+   Snapped, they are integers: per row and sample they are evaluated once and then stepped by
+   an exact integer per pixel, over the row's span (solved, then trimmed by the exact test);
 4. visibility buffer per sample: stored depth (interpolate.py), triangle index, and the two
    barycentric weights (perspective or affine) of the original triangle.
+
+``bin_kernel`` does the per-pass culling first (outcodes, sphere back faces, boxes that hold no
+pixel centre, the scissor) and flags triangles that need no clipping. ``shadow_kernel`` is the
+depth-only variant for shadow maps. With ``depth_format='float64'`` the kernels take float64
+clip positions (``f64``): clipping and the divide by w run in float64 as well.
 """
 
 from dataclasses import dataclass
@@ -728,7 +735,8 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
               threads: int | None = None, z_from_w: bool = False) -> RasterResult:
     """Rasterise triangles given in clip space (OpenGL convention, (N, 4) positions, (T, 3)
     indices) into a width x height image with the samples of ``settings.spp`` (shared pattern),
-    honouring ``depth_format``, ``interpolation``, ``subpixel_bits``, ``clipping``.
+    honouring ``depth_format`` (``float64``: the positions stay float64 through clipping and
+    setup), ``interpolation``, ``subpixel_bits``, ``clipping``.
     ``near``/``far`` are the projection's planes (to decode depth). ``z_from_w``: the positions
     come from the standard perspective matrix with these planes, so window z is computed from w
     (as the renderer does: better conditioned than the float32 clip z). The stability suite

@@ -1,11 +1,15 @@
 """WarpRasterizer: the pipeline put together (registered as ``warp_rasterizer``).
 
-Per frame, ``render()`` only launches, in this order (each pass = vertex stage; binning, i.e. each
-triangle's row range, in triangle chunks on the thread pool; then per row band on the pool:
-clear, raster, shade; bands never share a pixel, so there are no write races): shadow maps of every light (depth only), cube maps of
-curved mirrors, planar-reflection passes, the main view. Passes exist only when the scene
-requires them (no shadow pass without lights and occluders, no reflection pass without mirrors),
-and the kernels are specialised on ``scene.requires``.
+Per frame, ``render()`` only launches (each pass = vertex stage; binning, i.e. each triangle's row
+range, in triangle chunks on the thread pool; then row bands on the pool; bands never share a
+pixel, so there are no write races), in this order: raster of the views (cube maps of curved
+mirrors, planar-reflection passes, the main view); requests (the cube-map texels the main view's
+mirrors read; per shadow-map face, the texel rectangle the shaded samples can read); shadow maps
+(depth only, inside those rectangles); shading of the cube maps (marked texels only), the planar
+passes, the main view. Passes exist only when the scene requires them (no shadow pass without
+lights and occluders, no reflection pass without mirrors), and the kernels are specialised on
+``scene.requires``. The per-frame work is decided on the device except the face rectangles,
+which are merged on the host (a few ints) to split each face's rows over the threads.
 """
 from __future__ import annotations
 

@@ -17,7 +17,9 @@ class RasterizerSettings(Settings):
     ===============  =====  ===========  ===================================================
     depth_format     str    float32      z-buffer format: ``float32`` (window z in [0, 1], D3D
                                          style), ``reversed_float32`` (1 - z: reverse-Z),
-                                         ``unorm24`` (24-bit fixed point), ``float64``. The
+                                         ``unorm24`` (24-bit fixed point), ``float64`` (clip
+                                         positions, clipping and setup in float64 too, so
+                                         nothing is rounded to float32 on the way). The
                                          depth AOV is decoded from the stored value, so its
                                          error *is* the format's resolution
     interpolation    str    perspective  ``perspective`` (correct) or ``affine`` (screen-space
@@ -33,7 +35,8 @@ class RasterizerSettings(Settings):
                                          triangles (5 -> 20480, 3 -> 1280, 0 -> 20)
     shadows          str    shadow_map   ``none`` (lights never occluded) or ``shadow_map``
     shadow_map_size  int    1024         texels per side of every shadow map (point lights: 6
-                                         cube faces of this size)
+                                         cube faces of this size; float32 depth; per frame
+                                         only the texels shading can read are rasterised)
     shadow_bias      float  1.0          in shadow-map texels: b = bias * texel footprint at the
                                          point * (pcf + 1) / 2 (world units) is both a normal
                                          offset of the lookup and a constant + slope-scaled

@@ -12,6 +12,12 @@ at p, so ``shadow_bias`` is in texels), the lookup point is p moved by b along t
 ``depth(p') - b (1 + min(tan theta, 10)) <= stored`` (constant + slope-scaled bias). Both shrink
 with the texel, so the shadows converge as the map resolution grows. PCF averages the binary test
 over ``pcf x pcf`` texels around p's texel (clamped at the map's edges).
+
+Storage: float32 (the format of the stored distance; nothing is lost against the float64 it
+was kept in before). Per frame only the texels a lookup can read are rasterised:
+``shadow_requests`` grows each shaded point's texel by a margin that covers the normal offset and
+the PCF footprint, the renderer merges those into one rectangle per face, and ``raster.
+shadow_kernel`` draws inside it (a face nobody reads is skipped), so the result equals a full map.
 """
 from __future__ import annotations
 
