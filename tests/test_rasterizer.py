@@ -78,6 +78,19 @@ def test_visibility_and_depth_match_mitsuba_on_mesh_scenes(fmt):
         np.testing.assert_allclose(f.normal[same], ref.normal[same], atol=2e-3)
 
 
+def test_float64_depth_keeps_float64_positions():
+    # two full-screen triangles 1e-9 apart in z_ndc (float32 spacing there: 6e-8), far one first:
+    # float32 positions tie (the first drawn stays), float64 ones resolve the gap everywhere
+    W = H = 16
+    tri = np.array([[-3.0, -3.0], [3.0, -3.0], [0.0, 3.0]])
+    clip = np.concatenate([np.c_[tri, np.full(3, 0.5 + 1e-9), np.ones(3)],
+                           np.c_[tri, np.full(3, 0.5), np.ones(3)]])
+    idx = [(0, 1, 2), (3, 4, 5)]
+    f64 = rasterize(clip, idx, W, H, RS(depth_format="float64", threads=1))
+    f32 = rasterize(clip, idx, W, H, RS(depth_format="float32", threads=1))
+    assert (f64.prim == 1).all() and (f32.prim == 0).all()
+
+
 def test_reversed_z_is_more_precise_than_standard_float32():
     # a tiny near plane: standard float32 z loses almost all its precision, reverse-Z keeps it
     sc = make("box_room", width=N, height=N)
@@ -263,6 +276,26 @@ def test_shadow_maps_converge_to_raytraced_shadows():
     assert err_none > 0.01, "the scene must have visible shadows"
     assert all(b < a for a, b in zip(errs, errs[1:])), errs
     assert errs[-1] < 0.3 * errs[0] and errs[-1] < 0.3 * err_none, (errs, err_none)
+
+
+def test_shadow_maps_drawn_only_where_read_equal_full_maps():
+    """Shadow faces are rasterised only inside the texels shading can read: the frame is the
+    same as with whole faces (a margin that covers every face)."""
+    for name in ("box_room", "phong_spheres"):
+        sc = make(name, width=48, height=48)
+        frames = []
+        for margin in (None, 1 << 20):
+            r = WarpRasterizer(RS(shadow_map_size=256, pcf=3, threads=2))
+            r.setup(sc)
+            if margin is not None:
+                r.sm_margin = margin
+            r.render()
+            frames.append(r.frame())
+            rects = r.face_rects
+            r.close()
+        assert any(rc is not None for rc in rects)
+        for aov in ("rgb", "depth", "prim_id"):
+            np.testing.assert_array_equal(getattr(frames[0], aov), getattr(frames[1], aov), err_msg=(name, aov))
 
 
 def test_pcf_and_no_shadow_pass_without_lights():
