@@ -133,7 +133,8 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                    y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
                    zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
                    bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
-                   stats: wp.array(dtype=wp.int32), band: int, noclip: int):
+                   stats: wp.array(dtype=wp.int32), band: int, noclip: int,
+                   mask: wp.array(dtype=wp.int32), mask0: int):
         # the heavy part in its own function: its locals exist only for triangles that reach it
         gx = F(1.0) + F(2.0 * GUARD_PX) / F(W)
         gy = F(1.0) + F(2.0 * GUARD_PX) / F(H)
@@ -284,6 +285,9 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             e2 = edge_fn(a0, b0, a1, b1, qx, qy)
                             if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
                                 continue
+                        if mask0 >= 0:
+                            if mask[mask0 + py * width + px] == 0:
+                                continue  # a cube-map texel no lookup reads this frame
                         idx = (py * width + px) * S + k
                         if wp.static(count):
                             cnt[idx] = cnt[idx] + 1
@@ -357,7 +361,8 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
                zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
                bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
-               stats: wp.array(dtype=wp.int32), band: int, start: int):
+               stats: wp.array(dtype=wp.int32), band: int, start: int,
+               mask: wp.array(dtype=wp.int32), mask0: int):
         t = start + wp.tid()
         r = rows[t]  # from bin_kernel: the rows this triangle may touch
         if r[1] < y0 or r[0] >= y1:
@@ -369,7 +374,8 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         W = float(width)
         H = float(height)
         raster_tri(t, iv, c0, c1, c2, W, H, world, use_plane, plane, plane_side, plane_eps, offsets,
-                   S, width, y0, y1, near, far, ortho, zfromw, zbuf, tbuf, bbuf, cnt, stats, band, r[2])
+                   S, width, y0, y1, near, far, ortho, zfromw, zbuf, tbuf, bbuf, cnt, stats, band, r[2],
+                   mask, mask0)
 
     return raster
 
@@ -709,13 +715,16 @@ class RasterTarget:
     def raster(self, kernel, clip, tri, rows, world, y0: int, y1: int, *, near: float,
                far: float, stats, band: int, ortho: int = 0, zfromw: int = 0,
                plane=(0.0, 0.0, 0.0, 0.0), plane_side: float = 0.0, plane_eps: float = 0.0,
-               ranges=None) -> None:
+               ranges=None, mask=None, mask0: int = -1) -> None:
+        if mask is None:
+            mask = self.cnt  # unused when mask0 < 0
         for t0, t1 in ranges if ranges is not None else [(0, tri.shape[0])]:
             wp.launch(kernel, dim=t1 - t0, inputs=[
                 clip, tri, rows, world, int(plane_side != 0.0),
                 wp.vec4(*[float(v) for v in plane]), float(plane_side), float(plane_eps), self.offsets,
                 self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho), int(zfromw),
-                self.zbuf, self.tbuf, self.bbuf, self.cnt, stats, int(band), int(t0)])
+                self.zbuf, self.tbuf, self.bbuf, self.cnt, stats, int(band), int(t0), mask,
+                int(mask0)])
 
 
 @dataclass

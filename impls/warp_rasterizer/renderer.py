@@ -482,7 +482,8 @@ class WarpRasterizer(Renderer):
                        plane_eps=p.plane_eps, ranges=p.ranges)
         else:
             tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
-                       stats=self.stats_arr, band=band, zfromw=1, ranges=p.ranges)
+                       stats=self.stats_arr, band=band, zfromw=1, ranges=p.ranges,
+                       mask=self.mirrors.cube_mask, mask0=p.mask0)
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
@@ -531,7 +532,8 @@ class WarpRasterizer(Renderer):
             self.pool.map(lambda j: fn(*j), jobs)
 
     def render(self, serial: bool = False) -> None:
-        """Views first (raster only), then each shadow-map face only inside the texels their
+        """Views first (raster only; the main view before the cube-map faces, which draw only
+        the texels its mirrors read), then each shadow-map face only inside the texels their
         samples can look up, then shading: cube-map faces and planar passes, the main view."""
         g = self.geo
         for p in self.passes:
@@ -541,10 +543,17 @@ class WarpRasterizer(Renderer):
         self.stats_arr.zero_()
         views = [p for p in self.passes if p.kind != "shadow"]
         self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial)
-        self._run(self._raster, [(p, *b) for p in views for b in p.bands], serial)
-        if self.cube_list:  # the cube-map texels the main view reads
+        if self.cube_list:
+            # the main view first: the cube-map texels its mirrors read are the only ones the
+            # cube-map faces rasterise and shade
+            first = [p for p in views if p.kind != "aux"]
+            self._run(self._raster, [(p, *b) for p in first for b in p.bands], serial)
             self.mirrors.cube_mask.zero_()
             self._run(self._mirror_requests, self.main.bands, serial)
+            aux = [p for p in views if p.kind == "aux"]
+            self._run(self._raster, [(p, *b) for p in aux for b in p.bands], serial)
+        else:
+            self._run(self._raster, [(p, *b) for p in views for b in p.bands], serial)
         shadows = [p for p in self.passes if p.kind == "shadow"]
         if shadows:
             self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))
