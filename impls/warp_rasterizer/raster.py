@@ -689,6 +689,21 @@ def bin_kernel(clip_near: bool, f64: bool = False):
     return bin_rows
 
 
+def replay(cmds, key, kernel, dim: int, inputs) -> None:
+    """wp.launch, recorded once per key in ``cmds`` (a dict) and replayed after: packing the
+    arguments of a launch costs tens of microseconds with the GIL held, a replay a few, which is
+    what lets many small per-band launches run in parallel. ``inputs`` is a function returning
+    the argument list; the key must name everything that varies. ``cmds=None``: plain launch."""
+    if cmds is None:
+        wp.launch(kernel, dim=dim, inputs=inputs())
+        return
+    cmd = cmds.get(key)
+    if cmd is None:
+        cmd = wp.launch(kernel, dim=dim, inputs=inputs(), record_cmd=True)
+        cmds[key] = cmd
+    cmd.launch()
+
+
 class RasterTarget:
     """The visibility buffer of one view: per sample stored depth, triangle index, weights
     (and a write counter when ``count``). Allocated once; ``band`` clears and rasterises rows."""
@@ -704,13 +719,15 @@ class RasterTarget:
         self.bbuf = wp.empty(1 if depth_only else n, dtype=wp.vec2)
         self.cnt = wp.zeros(n if count else 1, dtype=wp.int32)
         self.depth_only = depth_only
+        self.cmds = None  # a dict: launches recorded and replayed (``replay``)
 
     def clear(self, y0: int, y1: int) -> None:
         per_row = self.width * self.S
         if self.depth_only:
             self.zbuf[y0 * per_row:y1 * per_row].fill_(FAR)
             return
-        wp.launch(clear_band, dim=(y1 - y0) * per_row, inputs=[self.zbuf, self.tbuf, y0 * per_row])
+        replay(self.cmds, ("clear", y0, y1), clear_band, (y1 - y0) * per_row,
+               lambda: [self.zbuf, self.tbuf, y0 * per_row])
 
     def raster(self, kernel, clip, tri, rows, world, y0: int, y1: int, *, near: float,
                far: float, stats, band: int, ortho: int = 0, zfromw: int = 0,
@@ -719,7 +736,8 @@ class RasterTarget:
         if mask is None:
             mask = self.cnt  # unused when mask0 < 0
         for t0, t1 in ranges if ranges is not None else [(0, tri.shape[0])]:
-            wp.launch(kernel, dim=t1 - t0, inputs=[
+            # a target belongs to one view: the key is what varies between its launches
+            replay(self.cmds, ("raster", id(kernel), y0, y1, band, t0, t1), kernel, t1 - t0, lambda: [
                 clip, tri, rows, world, int(plane_side != 0.0),
                 wp.vec4(*[float(v) for v in plane]), float(plane_side), float(plane_eps), self.offsets,
                 self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho), int(zfromw),

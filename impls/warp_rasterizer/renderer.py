@@ -27,7 +27,7 @@ from scenes.mesh import Mesh
 from scenes.texture import Checker, ImageTexture, VertexColors
 
 from .interpolate import DEPTH_CODES
-from .raster import RasterTarget, bin_kernel, init_warp, raster_kernel, shadow_kernel
+from .raster import RasterTarget, bin_kernel, init_warp, raster_kernel, replay, shadow_kernel
 from .reflections import Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
 from .shade import Geometry, Materials, mirror_request_kernel, shade_kernel
@@ -68,6 +68,8 @@ class _Pass:
         # shadow faces: a float32 depth map (a slice of the lights' maps), no visibility buffer
         self.zbuf = zbuf
         self.target = None if kind == "shadow" else RasterTarget(width, height, offsets)
+        if self.target is not None:
+            self.target.cmds = {}  # the renderer replays recorded launches
         self.shade = shade
         self.bands = []
 
@@ -120,6 +122,7 @@ class WarpRasterizer(Renderer):
         ks = shadow_kernel(s.subpixel_bits, s.clipping == "near")
         nv = self.nverts
         self.passes = []
+        self.cmds = {}  # recorded launches, replayed every frame (raster.replay)
 
         # shadow maps
         use_shadows = s.shadows == "shadow_map" and "shadows" in req and "direct_light" in req
@@ -321,6 +324,8 @@ class WarpRasterizer(Renderer):
                 if not isinstance(shp, Sphere):
                     continue
                 c = np.asarray(shp.center, np.float64)
+                if self.settings.clipping != "near":
+                    continue  # clipping='none' shows what w <= 0 does to every face: keep them
                 ok = p.ortho == 1 or np.linalg.norm(c - eye) > shp.radius * (1 + 1e-6) + p.near * k
                 if p.plane is not None:
                     n, d, _ = p.plane
@@ -466,10 +471,10 @@ class WarpRasterizer(Renderer):
     def _bin(self, p: _Pass, t0: int, t1: int, rect=None) -> None:
         g = self.geo
         x0, y0, x1, y1 = rect if rect is not None else (0, 0, p.width - 1, p.height - 1)
-        wp.launch(p.bin_k, dim=t1 - t0, inputs=[p.rclip, g.tri, g.tri_shape, int(p.exclude_shape),
-                                                   p.width, p.height, int(x0), int(y0), int(x1),
-                                                   int(y1), g.pos, p.cull, p.cull_eye, p.ortho,
-                                                   p.cull_fwd, p.centred, int(t0), p.rows])
+        replay(self.cmds, ("bin", id(p), t0, t1, x0, y0, x1, y1), p.bin_k, t1 - t0, lambda: [
+            p.rclip, g.tri, g.tri_shape, int(p.exclude_shape), p.width, p.height, int(x0), int(y0),
+            int(x1), int(y1), g.pos, p.cull, p.cull_eye, p.ortho, p.cull_fwd, p.centred, int(t0),
+            p.rows])
 
     def _raster(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
@@ -487,7 +492,7 @@ class WarpRasterizer(Renderer):
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
-        wp.launch(shadow_requests, dim=(y1 - y0) * p.width, inputs=[
+        replay(self.cmds, ("req", id(p), band), shadow_requests, (y1 - y0) * p.width, lambda: [
             self.lights, self.geo.tri, self.geo.pos, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
             self.rects, self.mirrors.cube_mask, p.mask0])
@@ -495,7 +500,7 @@ class WarpRasterizer(Renderer):
     def _mirror_requests(self, band: int, y0: int, y1: int) -> None:
         p = self.main
         tgt = p.target
-        wp.launch(p.request_k, dim=(y1 - y0) * p.width, inputs=[
+        replay(self.cmds, ("mreq", band), p.request_k, (y1 - y0) * p.width, lambda: [
             self.geo, self.mats, self.mirrors, tgt.tbuf, tgt.bbuf, tgt.S, self.spp, p.width, y0,
             p.eye])
 
@@ -503,7 +508,7 @@ class WarpRasterizer(Renderer):
         w = p.width
         p.zbuf[y0 * w:y1 * w].fill_(float("inf"))
         for t0, t1 in p.ranges:
-            wp.launch(p.raster_k, dim=t1 - t0, inputs=[
+            replay(self.cmds, ("shadow", id(p), band, rect, y0, y1, t0), p.raster_k, t1 - t0, lambda: [
                 p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
                 p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0)])
 
@@ -516,13 +521,20 @@ class WarpRasterizer(Renderer):
             n, d, _ = p.plane
             plane = wp.vec4(float(n[0]), float(n[1]), float(n[2]), float(d))
         S = tgt.S
-        wp.launch(p.shade_k, dim=(y1 - y0) * p.width, inputs=[
+        replay(self.cmds, ("shade", id(p), band), p.shade_k, (y1 - y0) * p.width, lambda: [
             g, self.mats, self.lights, self.mirrors, tgt.zbuf, tgt.tbuf, tgt.bbuf, p.clip,
             S, self.spp if p.kind != "aux" else 1, self.aov_slot if main else 0, p.width, y0,
             p.eye, plane, p.near, p.far, p.rgb,
             p.srgb if p.kind == "planar" else self.dummy_v,
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
             self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0])
+
+    def _transform(self, p: _Pass) -> None:
+        replay(self.cmds, ("tf", id(p)), transform_vertices, self.nverts,
+               lambda: [self.geo.pos, p.matrix, p.clip])
+        if p.clip64 is not None:
+            replay(self.cmds, ("tf64", id(p)), transform_vertices64, self.nverts,
+                   lambda: [self.pos64, p.matrix64, p.clip64])
 
     def _run(self, fn, jobs, serial: bool) -> None:
         if serial or len(jobs) == 1:
@@ -535,11 +547,7 @@ class WarpRasterizer(Renderer):
         """Views first (raster only; the main view before the cube-map faces, which draw only
         the texels its mirrors read), then each shadow-map face only inside the texels their
         samples can look up, then shading: cube-map faces and planar passes, the main view."""
-        g = self.geo
-        for p in self.passes:
-            wp.launch(transform_vertices, dim=self.nverts, inputs=[g.pos, p.matrix, p.clip])
-            if p.clip64 is not None:
-                wp.launch(transform_vertices64, dim=self.nverts, inputs=[self.pos64, p.matrix64, p.clip64])
+        self._run(self._transform, [(p,) for p in self.passes], serial)
         self.stats_arr.zero_()
         views = [p for p in self.passes if p.kind != "shadow"]
         self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial)
