@@ -237,7 +237,10 @@ class WarpRasterizer(Renderer):
         self.pool = TilePool(H, threads)
         nb = 0
         for p in self.passes:
-            p.bands = [(nb + i, y0, y1) for i, (y0, y1) in enumerate(split_rows(p.height, threads * per))]
+            # cube-map faces (six of them) are jobs enough: one band each (a band re-walks its
+            # pass's triangles, so more bands than needed cost)
+            parts = 1 if p.kind == "aux" else threads * per
+            p.bands = [(nb + i, y0, y1) for i, (y0, y1) in enumerate(split_rows(p.height, parts))]
             nb += len(p.bands)
         # shadow faces are rasterised per frame in row bands of the texels shading reads
         nf = sum(p.kind == "shadow" for p in self.passes)
@@ -573,10 +576,13 @@ class WarpRasterizer(Renderer):
             live = [(p, rc) for p, rc in zip(shadows, self.face_rects) if rc is not None]
             self._run(self._bin, [(p, *c, rc) for p, rc in live for c in p.chunks], serial)
             jobs = []
+            total = sum(rc[3] + 1 - rc[1] for _, rc in live)
             for fi, (p, rc) in enumerate(zip(shadows, self.face_rects)):
                 if rc is None:
                     continue
-                for i, (a, b) in enumerate(split_rows(rc[3] + 1 - rc[1], self.shadow_parts)):
+                # about threads * per jobs over all faces, by rows (each re-walks the triangles)
+                parts = min(self.shadow_parts, max(1, round(self.shadow_parts * (rc[3] + 1 - rc[1]) / total)))
+                for i, (a, b) in enumerate(split_rows(rc[3] + 1 - rc[1], parts)):
                     jobs.append((p, self.shadow_band0 + fi * self.shadow_parts + i, rc,
                                  rc[1] + a, rc[1] + b))
             self._run(self._shadow, jobs, serial)
