@@ -128,13 +128,8 @@ def max_error(image_true: np.ndarray, image_test: np.ndarray, *, mask: np.ndarra
 def _srgb(rgb: np.ndarray) -> np.ndarray:
     """Linear -> sRGB in [0, 1] as float: the same operator as harness.images.tonemap (clip to
     [0, 1], NaN black, +inf white, sRGB OETF), without the 8-bit rounding."""
-    try:
-        from harness.images import linear_to_srgb
-    except ImportError:  # harness.images not there: the same formula here
-        def linear_to_srgb(x):
-            x = np.clip(np.nan_to_num(np.asarray(x, dtype=np.float64), nan=0.0, posinf=1.0,
-                                      neginf=0.0), 0, 1)
-            return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    from harness.images import linear_to_srgb
+
     return linear_to_srgb(rgb)
 
 

@@ -122,10 +122,8 @@ def test_flip_ldr_uses_the_report_tonemap():
     want = flip_evaluator.evaluate(metrics._srgb(a).astype(np.float32), metrics._srgb(b).astype(np.float32),
                                    "LDR", applyMagma=False)[1]
     assert metrics.flip(a, b) == pytest.approx(want, rel=1e-6)
-    try:
-        from harness.images import tonemap
-    except ImportError:
-        pytest.skip("harness.images not importable: cannot compare with its tone-map")
+    from harness.images import tonemap
+
     assert np.abs(metrics._srgb(a) * 255 - tonemap(a)).max() <= 0.5 + 1e-6
 
 

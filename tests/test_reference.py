@@ -14,7 +14,6 @@ import pytest
 from scenes import (Camera, Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
                     PointLight, Scene, Sphere, VertexColors)
 
-mr = pytest.importorskip("impls.mitsuba_reference", reason="the reference package must import")
 from impls.mitsuba_reference import (MitsubaReference, build, load_reference,  # noqa: E402
                                      reference_identity, render_reference, sample_rays,
                                      save_reference)
@@ -24,8 +23,7 @@ from impls.mitsuba_reference import _mi  # noqa: E402
 @pytest.fixture(scope="module", autouse=True)
 def _need_mitsuba():
     ok, why = MitsubaReference.available()
-    if not ok:
-        pytest.skip(why)
+    assert ok, why  # mitsuba is a dependency of the project: its absence is a failure
     if not _mi.is_vectorized():
         pytest.skip("these tests need a JIT (llvm) variant; scalar_rgb only runs 'path' fast")
 
