@@ -155,7 +155,9 @@ def gate_details(run: Run) -> dict[str, list[str]]:
     for r in g.to_dict("records"):
         if str(r.get("status")) not in ("warn", "fail", "error"):
             continue
-        where = f"{r.get('metric', '')}@{r.get('region', 'all')}" if r.get("metric") else ""
+        m, reg = str(r.get("metric") or ""), str(r.get("region") or "all")
+        # metrics computed per region already carry their region ("psnr@~mirror")
+        where = (m if m.endswith(f"@{reg}") else f"{m}@{reg}") if m else ""
         val, lim = r.get("value"), r.get("limit")
         nums = ""
         try:
