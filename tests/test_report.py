@@ -444,18 +444,9 @@ def test_report_in_chromium_synthetic(synthetic_report):
     _assert_page_ok(index, len(load_run(run).results), run / "report" / "screenshot.png")
 
 
-def _smoke_available() -> str:
-    if not (ROOT / "scenes" / "suites" / "smoke.toml").is_file():
-        return "scenes/suites/smoke.toml does not exist yet"
-    return ""
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="Debian chromium is not installed (make system)")
 def test_report_of_real_smoke_run_in_chromium(tmp_path):
-    why = _smoke_available()
-    if why:
-        pytest.skip(why)
     out = tmp_path / "smoke"
     r = subprocess.run([sys.executable, "-m", "harness.cli", "run", "--suite", "smoke", "--out", str(out),
                         "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=1500)
