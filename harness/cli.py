@@ -18,7 +18,7 @@ import os
 import sys
 from pathlib import Path
 
-from harness import env
+from rastray.harness import env
 
 
 def _parse_sets(items) -> dict:
@@ -37,11 +37,11 @@ def _parse_sets(items) -> dict:
 
 def _load_scene_arg(args):
     if getattr(args, "generator", None):
-        from scenes.generators import make
+        from rastray.scenes.generators import make
         return make(args.generator, **_parse_sets(getattr(args, "param", None)))
     if not getattr(args, "scene", None):
         raise SystemExit("rastray: give --scene FILE or --generator NAME")
-    from scenes.io import load_scene
+    from rastray.scenes.io import load_scene
     return load_scene(args.scene)
 
 
@@ -49,7 +49,7 @@ def _file_suite(paths: list[str]):
     """A suite made of scene files given on the command line (defaults for every renderer)."""
     from types import SimpleNamespace
 
-    from scenes.io import load_scene
+    from rastray.scenes.io import load_scene
 
     items = []
     for p in paths:
@@ -60,13 +60,13 @@ def _file_suite(paths: list[str]):
 
 
 def cmd_run(args) -> int:
-    from harness.plan import build_plan
-    from harness.run import RunError, run_plan
-    from scenes.errors import SceneError
+    from rastray.harness.plan import build_plan
+    from rastray.harness.run import RunError, run_plan
+    from rastray.scenes.errors import SceneError
 
     try:
         if args.suite:
-            from scenes.suite import load_suite
+            from rastray.scenes.suite import load_suite
             suite = load_suite(args.suite)
         else:
             suite = _file_suite(args.scene)
@@ -94,7 +94,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_scenes(args) -> int:
-    from scenes.suite import list_suites, load_suite
+    from rastray.scenes.suite import list_suites, load_suite
 
     names = [args.suite] if args.suite else list_suites()
     for n in names:
@@ -110,8 +110,8 @@ def cmd_scenes(args) -> int:
 def cmd_render(args) -> int:
     import time
 
-    from harness import images
-    from impls import base
+    from rastray.harness import images
+    from rastray.impls import base
 
     sc = _load_scene_arg(args)
     cls = base.get(args.impl)
@@ -143,7 +143,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_preview(args) -> int:
-    from reports.preview import preview_scene
+    from rastray.reports.preview import preview_scene
 
     sc = _load_scene_arg(args)
     preview_scene(sc, args.out)
@@ -156,7 +156,7 @@ def cmd_doctor(args) -> int:
     if args.json:
         print(json.dumps(d, indent=2, default=str))
         return 0
-    from impls import base
+    from rastray.impls import base
 
     print(f"python        {d['python']} ({d['executable']})")
     for k in ("rastray", "warp-lang", "mitsuba", "drjit", "pyvista", "vtk", "numpy", "pandas"):
@@ -215,8 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_doctor)
 
-    for cmd, mod in (("gate", "harness.gates"), ("report", "reports.cli"),
-                     ("stability", "harness.stability")):
+    for cmd, mod in (("gate", "rastray.harness.gates"), ("report", "rastray.reports.cli"),
+                     ("stability", "rastray.harness.stability")):
         try:
             module = __import__(mod, fromlist=["add_cli"])
             module.add_cli(sub)

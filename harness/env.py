@@ -9,7 +9,7 @@ Mitsuba version), and exports::
     DRJIT_LIBLLVM_PATH=<that library>        RASTRAY_MITSUBA_VARIANT=llvm_ad_rgb
 
 or, when no suitable library works, ``RASTRAY_MITSUBA_VARIANT=scalar_rgb`` with a warning
-(~10x slower, but it never aborts). ``impls.mitsuba_reference`` reads the variant from the
+(~10x slower, but it never aborts). ``rastray.impls.mitsuba_reference`` reads the variant from the
 environment. ``rastray doctor`` prints what was chosen and why.
 """
 from __future__ import annotations
@@ -144,7 +144,7 @@ def prepare(*, quiet: bool = False) -> EnvInfo:
     if _INFO is not None:
         return _INFO
     if "drjit" in sys.modules and "RASTRAY_MITSUBA_VARIANT" not in os.environ:
-        warnings.warn("drjit was imported before harness.env.prepare(); LLVM choice may not apply")
+        warnings.warn("drjit was imported before rastray.harness.env.prepare(); LLVM choice may not apply")
     forced = os.environ.get("RASTRAY_MITSUBA_VARIANT")
     if forced and os.environ.get("RASTRAY_ENV_DONE") == "1":
         # a parent process already decided (workers inherit the decision)

@@ -221,7 +221,7 @@ def load_thresholds(path=None) -> Thresholds:
 # ------------------------------------------------------------------------------ regions
 def parse_region(expr: str, *, src: str = "") -> list[tuple[bool, str]]:
     """'~boundary&~mirror' -> [(True, 'boundary'), (True, 'mirror')] (negated, name)."""
-    from harness.regions import REGIONS
+    from rastray.harness.regions import REGIONS
 
     terms = []
     for t in str(expr).split("&"):
@@ -339,10 +339,10 @@ class _RunData:
         try:
             params = json.loads(row.get("scene_params") or "{}")
             if gen and not gen.startswith("file:"):
-                from scenes import generators
+                from rastray.scenes import generators
                 sc = generators.make(gen, **params)
             elif gen.startswith("file:"):
-                from scenes import io as scene_io
+                from rastray.scenes import io as scene_io
                 sc = scene_io.load(gen[5:])
             if sc is not None and "width" in row and row.get("width") and (
                     sc.camera.width, sc.camera.height) != (row["width"], row["height"]):
@@ -357,7 +357,7 @@ class _RunData:
     def masks(self, row, shape) -> dict:
         key = row.get("scene_key")
         if key not in self._masks:
-            from harness.regions import region_masks
+            from rastray.harness.regions import region_masks
 
             vis = self.visibility_ref(row)
             src = vis if vis is not None else (self.ref(row["ref_path"]) if row.get("ref_path") else None)
@@ -386,7 +386,7 @@ def _tiered(value: float, r: dict) -> tuple[str, float, str]:
 
 def _frame_metric(run: _RunData, row: dict, metric: str, region: str) -> tuple[float, str]:
     """A metric computed from the stored frame and reference (when the run has no column)."""
-    from harness import metrics
+    from rastray.harness import metrics
 
     if not row.get("ref_path"):
         return float("nan"), "no reference for this cell"
@@ -433,7 +433,7 @@ def _metric_value(run, row, metric, region):
 
 
 def _pixel_rule(run, row, r, base: Verdict) -> Verdict:
-    from harness import metrics
+    from rastray.harness import metrics
 
     region = r.get("region", "all")
     base.metric, base.region = "pixel_error", region

@@ -98,7 +98,7 @@ def save_frame(stem, frame) -> dict[str, str]:
 
 
 def load_frame(path):
-    from impls.base import Frame
+    from rastray.impls.base import Frame
 
     with np.load(path) as z:
         return Frame(**{k: z[k] for k in ("rgb", "depth", "normal", "prim_id") if k in z.files})

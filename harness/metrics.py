@@ -2,7 +2,7 @@
 
 Image metrics work on linear radiance unless named otherwise; every one takes an optional bool
 ``mask`` (H, W) so the same function gives the whole-image and the per-region value
-(``harness.regions``). A non-finite test pixel is an error of ``NONFINITE`` (it must never pass).
+(``rastray.harness.regions``). A non-finite test pixel is an error of ``NONFINITE`` (it must never pass).
 
 ==========================  ==========================================================================
 function                    measures
@@ -126,9 +126,9 @@ def max_error(image_true: np.ndarray, image_test: np.ndarray, *, mask: np.ndarra
 
 
 def _srgb(rgb: np.ndarray) -> np.ndarray:
-    """Linear -> sRGB in [0, 1] as float: the same operator as harness.images.tonemap (clip to
+    """Linear -> sRGB in [0, 1] as float: the same operator as rastray.harness.images.tonemap (clip to
     [0, 1], NaN black, +inf white, sRGB OETF), without the 8-bit rounding."""
-    from harness.images import linear_to_srgb
+    from rastray.harness.images import linear_to_srgb
 
     return linear_to_srgb(rgb)
 
@@ -343,12 +343,12 @@ def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_pe
 
 def cell_metrics(refs: dict, frame, scene=None) -> dict:
     """Metric columns of one cell. ``refs`` maps a reference name ('visibility', 'whitted',
-    'whitted_hi', 'path') to an ``impls.mitsuba_reference.Reference``; ``frame`` is the cell's
-    ``impls.base.Frame``. Keys absent from ``refs`` produce no columns.
+    'whitted_hi', 'path') to an ``rastray.impls.mitsuba_reference.Reference``; ``frame`` is the cell's
+    ``rastray.impls.base.Frame``. Keys absent from ``refs`` produce no columns.
 
     Cost at 256x256 (measured): LDR-FLIP 0.06 s, SSIM 0.03 s, regions 0.03 s (once per scene),
     the rest < 0.02 s. HDR-FLIP runs one LDR-FLIP per exposure (22 on a dark image: 1.2 s), so
-    it is not a column: ``harness.gates`` computes ``flip_hdr`` from the frames when a rule asks.
+    it is not a column: ``rastray.harness.gates`` computes ``flip_hdr`` from the frames when a rule asks.
 
     Columns: against 'whitted' ``rmse psnr rel_mse ssim flip max_abs_err max_err_px``
     (``x,y``) and per region ``rmse@R psnr@R rel_mse@R max_abs_err@R ssim@R flip@R``; region sizes
@@ -358,7 +358,7 @@ def cell_metrics(refs: dict, frame, scene=None) -> dict:
     ``path_rmse path_psnr path_rel_mse`` beside the reference's noise floor ``path_noise_rmse``
     (RMS standard error of its mean) and the Z-test ``path_ztest_pass`` (share of pixels) and
     ``path_ztest_ok`` (1 when >= 99.75 %), each also per region."""
-    from harness.regions import REGIONS, cached_region_masks
+    from rastray.harness.regions import REGIONS, cached_region_masks
 
     out: dict = {}
     vis = refs.get("visibility")

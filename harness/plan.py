@@ -10,7 +10,7 @@ import json
 import re
 from dataclasses import dataclass, field
 
-from impls import base
+from rastray.impls import base
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ def scene_spec(ss) -> dict:
 
 
 def build_plan(suite, impls: list[str] | None = None, *, source: str = "") -> Plan:
-    """Expand ``suite`` (scenes.suite.Suite) for the renderers ``impls`` (default: every one)."""
+    """Expand ``suite`` (rastray.scenes.suite.Suite) for the renderers ``impls`` (default: every one)."""
     names = impls or base.names()
     for n in names:
         base.get(n)  # raises KeyError naming the registered ones

@@ -3,10 +3,10 @@
     pytest --rastray-suite smoke [--rastray-only] [--rastray-thresholds FILE] [--rastray-baseline DIR]
     pytest --rastray-run runs/ci            # gate an existing run directory instead
 
-Collection plans the suite (``harness.plan``: no rendering) and yields one item per cell, marked
+Collection plans the suite (``rastray.harness.plan``: no rendering) and yields one item per cell, marked
 ``rastray``; the suite runs once, when the first item runs (``rastray run --suite NAME --out
 DIR``, DIR from ``--rastray-out`` or a temporary directory), and is gated with
-``harness.gates.evaluate``. An item fails when its cell has a failing or erroring check, and the
+``rastray.harness.gates.evaluate``. An item fails when its cell has a failing or erroring check, and the
 failure shows the gate's numbers (value, limit, worst pixel, share of pixels over); warnings pass
 and are recorded as user properties (they reach ``--junitxml``); an unsupported cell is skipped
 with its reason. ``--rastray-only`` deselects every other test of the session.
@@ -43,7 +43,7 @@ def pytest_addoption(parser):
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "rastray: one cell of a rastray suite, judged by harness.gates")
+    config.addinivalue_line("markers", "rastray: one cell of a rastray suite, judged by rastray.harness.gates")
 
 
 class GateFailure(Exception):
@@ -71,11 +71,11 @@ class _State:
             return [dict(cell_id=r.cell_id, scene=r.scene, impl=r.impl,
                          settings_label=getattr(r, "settings_label", "default") or "default")
                     for r in df.itertuples()]
-        from harness import env
+        from rastray.harness import env
 
         env.prepare(quiet=True)
-        from harness.plan import build_plan
-        from scenes.suite import load_suite
+        from rastray.harness.plan import build_plan
+        from rastray.scenes.suite import load_suite
 
         suite = load_suite(self.suite)
         plan = build_plan(suite, self.config.getoption("rastray_impl") or None,
@@ -91,7 +91,7 @@ class _State:
                 out = self.config.getoption("rastray_out") or tempfile.mkdtemp(prefix="rastray-run-")
                 if os.path.exists(os.path.join(out, "manifest.json")):
                     out = tempfile.mkdtemp(prefix="rastray-run-", dir=out)
-                cmd = [sys.executable, "-m", "harness.cli", "run", "--suite", self.suite, "--out", out,
+                cmd = [sys.executable, "-m", "rastray.harness.cli", "run", "--suite", self.suite, "--out", out,
                        "--no-progress"]
                 for impl in self.config.getoption("rastray_impl") or []:
                     cmd += ["--impl", impl]
@@ -100,7 +100,7 @@ class _State:
                     self.error = f"`{' '.join(cmd)}` exited {r.returncode}\n{r.stdout[-4000:]}\n{r.stderr[-4000:]}"
                     return
                 self.run_dir = out
-            from harness import gates
+            from rastray.harness import gates
 
             th = gates.load_thresholds(self.config.getoption("rastray_thresholds"))
             self.verdicts = gates.evaluate(self.run_dir, th, baseline=self.config.getoption("rastray_baseline"))
@@ -127,7 +127,7 @@ class RastrayCell(pytest.Item):
         self.state.ensure()
         if self.state.error:
             raise RuntimeError(f"rastray: no verdicts: {self.state.error}")
-        from harness import gates
+        from rastray.harness import gates
 
         vs = [v for v in self.state.verdicts if v.cell_id == self.cell["cell_id"]]
         if not vs:
@@ -149,7 +149,7 @@ class RastrayCell(pytest.Item):
 
     def repr_failure(self, excinfo, style=None):
         if isinstance(excinfo.value, GateFailure):
-            from harness import gates
+            from rastray.harness import gates
 
             lines = [f"rastray gate: cell {self.cell['cell_id']} (run {self.state.run_dir})"]
             lines += ["  " + gates.verdict_line(v) for v in excinfo.value.verdicts]

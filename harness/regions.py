@@ -169,9 +169,9 @@ def shadow_mask(scene, depth: np.ndarray, normal: np.ndarray, eligible: np.ndarr
                 accel: str = "auto") -> np.ndarray:
     """Pixels (inside ``eligible``) facing a light that a shadow ray finds blocked. ``accel``:
     'auto' (brute force for small scenes, Warp BVH above ``BRUTE_FORCE_TESTS``), 'brute', 'bvh'."""
-    from scenes.light import DirectionalLight
-    from scenes.mesh import Mesh
-    from scenes.sphere import Sphere
+    from rastray.scenes.light import DirectionalLight
+    from rastray.scenes.mesh import Mesh
+    from rastray.scenes.sphere import Sphere
 
     h, w = depth.shape
     out = np.zeros((h, w), dtype=bool)
@@ -225,8 +225,8 @@ def region_masks(vis_frame, scene=None) -> tuple[dict[str, np.ndarray], dict[str
     """Masks (name -> bool (H, W)) from a reference frame's AOVs (prim_id, depth, normal) and
     ``scene``; and notes (name -> why a region is absent). Without a scene only ``background``
     and a prim_id-based ``boundary`` exist."""
-    from scenes.material import Mirror, base_texture
-    from scenes.texture import Checker, ImageTexture, VertexColors
+    from rastray.scenes.material import Mirror, base_texture
+    from rastray.scenes.texture import Checker, ImageTexture, VertexColors
 
     prim = vis_frame.prim_id
     if prim is None:

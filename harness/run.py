@@ -1,6 +1,6 @@
 """The run: plan -> references -> cells, each in a worker process, one row per cell.
 
-Per cell (harness.worker): calibration workload, ``setup()`` timed as setup_s (the renderer
+Per cell (rastray.harness.worker): calibration workload, ``setup()`` timed as setup_s (the renderer
 reports compile_s and build_s inside it), warm-up renders, then timed repeats (median, IQR), the
 frame written to frames/, metrics against the references. A crash, abort or timeout becomes a row
 with status ``error``/``timeout`` and the message; the run goes on with a fresh worker.
@@ -18,9 +18,9 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from harness import env
-from harness.plan import Cell, Plan, RefJob
-from harness.store import FINAL, RunDir, git_revision, now_utc
+from rastray.harness import env
+from rastray.harness.plan import Cell, Plan, RefJob
+from rastray.harness.store import FINAL, RunDir, git_revision, now_utc
 
 
 class RunError(RuntimeError):
@@ -47,7 +47,7 @@ class Worker:
         self.conn = None
 
     def start(self):
-        from harness.worker import worker_main
+        from rastray.harness.worker import worker_main
 
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
@@ -127,7 +127,7 @@ def _reference_identity() -> str:
     """Cache-key part of the reference renderer (Mitsuba version, variant, reference format).
     Asked without importing Mitsuba in this process."""
     try:
-        from impls.mitsuba_reference import reference_identity
+        from rastray.impls.mitsuba_reference import reference_identity
         ident = reference_identity()
     except ImportError as exc:
         return f"unavailable-{type(exc).__name__}"

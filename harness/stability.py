@@ -1,7 +1,7 @@
 """The stability suite: sweep one quantity toward its extreme, measure every renderer setting
 against an exact answer, and record where it breaks.
 
-Sweeps (grids in ``scenes/suites/stability.toml``, generators in ``scenes.stability``):
+Sweeps (grids in ``scenes/suites/stability.toml``, generators in ``rastray.scenes.stability``):
 
 ==================  ===========================  ==================================  ===============
 sweep               swept parameter              error metric                        who
@@ -28,8 +28,8 @@ degenerate          case index (column case)     nan_values / refusal           
 
 Renderer settings per sweep come from the suite file (``[sweep.NAME.common.renderers]``), so
 this module names no renderer beyond the two low-level APIs the issue defines: "ray tracers" are
-``impls.warp_raytracer.trace`` (impl ``warp_raytracer``) and the numpy float32
-/ float64 emulation of the same kernels in ``scenes.stability.exact`` (impl ``numpy_emulation``:
+``rastray.impls.warp_raytracer.trace`` (impl ``warp_raytracer``) and the numpy float32
+/ float64 emulation of the same kernels in ``rastray.scenes.stability.exact`` (impl ``numpy_emulation``:
 a cross-check that runs without Warp), each over intersector x precision.
 
 One row per (sweep, impl, settings_label, variant, param_value): ``variant`` names fixed
@@ -55,8 +55,8 @@ from typing import Callable
 
 import numpy as np
 
-from scenes import stability as st
-from scenes.stability import exact
+from rastray.scenes import stability as st
+from rastray.scenes.stability import exact
 
 COLUMNS = ["sweep", "impl", "settings_label", "variant", "param", "param_value", "error_metric",
            "error_value", "threshold", "broken", "breaking_point", "status", "message"]
@@ -92,10 +92,10 @@ class Tracer:
 
 def _warp_trace():
     try:
-        from impls.warp_raytracer.trace import trace
+        from rastray.impls.warp_raytracer.trace import trace
         return trace, ""
     except Exception as exc:  # missing or broken: reported as 'unavailable' rows
-        return None, f"impls.warp_raytracer.trace: {type(exc).__name__}: {exc}"
+        return None, f"rastray.impls.warp_raytracer.trace: {type(exc).__name__}: {exc}"
 
 
 def tracers(impls: tuple[str, ...] = ("warp_raytracer", "numpy_emulation")) -> tuple[list, list]:
@@ -139,7 +139,7 @@ class Setting:
 
 def render(setting: Setting, scene):
     """Render ``scene`` with a registered renderer; returns (frame, status, message)."""
-    from impls import base
+    from rastray.impls import base
     try:
         cls = base.get(setting.impl)
     except Exception as exc:
@@ -496,14 +496,14 @@ def sweep_zfight(spec, ctx, *, name="zfight"):
 # ------------------------------------------------------------------ sweep 8: fill rule
 def _rasterize_api():
     try:
-        from impls.warp_rasterizer import rasterize
+        from rastray.impls.warp_rasterizer import rasterize
         return rasterize, ""
     except Exception as exc:
         try:
-            from impls.warp_rasterizer.raster import rasterize
+            from rastray.impls.warp_rasterizer.raster import rasterize
             return rasterize, ""
         except Exception:
-            return None, f"impls.warp_rasterizer.rasterize: {type(exc).__name__}: {exc}"
+            return None, f"rastray.impls.warp_rasterizer.rasterize: {type(exc).__name__}: {exc}"
 
 
 def sweep_fill(spec, ctx, *, name="fill_rule"):
@@ -835,7 +835,7 @@ def add_cli(subparsers) -> None:
 
 
 def _cli(args) -> int:
-    from harness import env
+    from rastray.harness import env
     env.prepare(quiet=True)
     import warnings
     warnings.filterwarnings("ignore", category=RuntimeWarning)

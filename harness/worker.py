@@ -1,7 +1,7 @@
 """The worker process: runs one job at a time (a reference render or a cell) for the parent.
 
 It is a separate process so that anything a renderer or Dr.Jit does — an exception, a segfault,
-``abort()``, a hang — costs one cell, never the run. The parent (harness.run) kills it on timeout
+``abort()``, a hang — costs one cell, never the run. The parent (rastray.harness.run) kills it on timeout
 and starts a fresh one. Scenes are rebuilt here from their spec (generator + params, or a file),
 so a job is a small, serialisable message.
 """
@@ -17,7 +17,7 @@ def _build_scene(spec: dict, cache: dict):
     key = repr(sorted((k, repr(v)) for k, v in spec.items()))
     if key not in cache:
         if "file" in spec:
-            from scenes.io import load_scene
+            from rastray.scenes.io import load_scene
             sc = load_scene(spec["file"])
             over = spec.get("params") or {}
             if over:
@@ -26,7 +26,7 @@ def _build_scene(spec: dict, cache: dict):
                                                    height=over.get("height", cam.height)))
             cache[key] = sc
         else:
-            from scenes.generators import make
+            from rastray.scenes.generators import make
             cache[key] = make(spec["generator"], **spec.get("params", {}))
         if len(cache) > 8:
             cache.pop(next(iter(cache)))
@@ -34,7 +34,7 @@ def _build_scene(spec: dict, cache: dict):
 
 
 def do_reference(job: dict, scenes: dict) -> dict:
-    from impls.mitsuba_reference import render_reference, save_reference
+    from rastray.impls.mitsuba_reference import render_reference, save_reference
 
     sc = _build_scene(job["scene_spec"], scenes)
     if sc.key != job["scene_key"]:
@@ -49,8 +49,8 @@ def do_reference(job: dict, scenes: dict) -> dict:
 def do_cell(job: dict, scenes: dict) -> dict:
     import numpy as np
 
-    from harness import images, metrics, timing
-    from impls import base
+    from rastray.harness import images, metrics, timing
+    from rastray.impls import base
 
     row: dict = {}
     sc = _build_scene(job["scene_spec"], scenes)
@@ -81,7 +81,7 @@ def do_cell(job: dict, scenes: dict) -> dict:
     row.update({k: f"frames/{v}" for k, v in paths.items()})
     refs = {}
     if job.get("refs"):
-        from impls.mitsuba_reference import load_reference
+        from rastray.impls.mitsuba_reference import load_reference
 
         for role, rel in job["refs"].items():
             p = os.path.join(job["run_dir"], rel)
@@ -104,7 +104,7 @@ def worker_main(conn, log_path: str | None = None) -> None:
         os.dup2(fd, 2)
         sys.stdout = os.fdopen(1, "w", buffering=1, closefd=False)
         sys.stderr = os.fdopen(2, "w", buffering=1, closefd=False)
-    from harness import env
+    from rastray.harness import env
 
     env.prepare(quiet=True)
     try:

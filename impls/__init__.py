@@ -1,4 +1,4 @@
-"""Who renders: the Renderer protocol (``impls.base``) and one package per renderer."""
+"""Who renders: the Renderer protocol (``rastray.impls.base``) and one package per renderer."""
 from .base import AOVS, Capabilities, Frame, Renderer, RenderError, Settings, get, names, register
 
 __all__ = ["AOVS", "Capabilities", "Frame", "Renderer", "RenderError", "Settings", "get", "names",

@@ -152,7 +152,7 @@ def choice(default, choices, **kw):
 
 @dataclass(frozen=True)
 class Capabilities:
-    """What a renderer can model: scene features (``scenes.features``) and AOVs it fills."""
+    """What a renderer can model: scene features (``rastray.scenes.features``) and AOVs it fills."""
 
     features: frozenset
     aovs: frozenset = frozenset(AOVS)

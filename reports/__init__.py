@@ -1,8 +1,8 @@
 """How a run is shown: run directory -> report/index.html (+ summary.md).
 
 ``build_report(run_dir, *, out=None, against=None) -> Path`` writes the self-contained HTML page
-and the Markdown summary; ``reports.cli.add_cli(subparsers)`` registers ``rastray report``;
-``reports.preview.preview_scene(scene, path)`` draws a scene in 3D with pyvista. Heavy imports
+and the Markdown summary; ``rastray.reports.cli.add_cli(subparsers)`` registers ``rastray report``;
+``rastray.reports.preview.preview_scene(scene, path)`` draws a scene in 3D with pyvista. Heavy imports
 (pyvista, plotly, matplotlib) happen only when those are called.
 """
 from __future__ import annotations

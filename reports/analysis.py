@@ -2,7 +2,7 @@
 
 Pareto fronts, cheapest settings, log-log slope fits, crossovers, run-to-run comparisons and the
 per-region split of an image error. Unit-tested on known inputs (tests/test_report.py); the
-figures in ``reports.figures`` only draw what these return.
+figures in ``rastray.reports.figures`` only draw what these return.
 """
 from __future__ import annotations
 

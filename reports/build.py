@@ -128,8 +128,8 @@ def _scene_for(row) -> tuple[object | None, str]:
 
 def _region_masks(vis: dict, scene) -> tuple[dict, dict]:
     try:
-        from harness.regions import region_masks
-        from impls.base import Frame
+        from rastray.harness.regions import region_masks
+        from rastray.impls.base import Frame
 
         f = Frame(**{k: vis[k] for k in ("rgb", "depth", "normal", "prim_id") if k in vis})
         return region_masks(f, scene)

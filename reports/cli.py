@@ -33,10 +33,10 @@ def run(args) -> int:
 def main(argv=None) -> int:
     import argparse
 
-    from harness import env
+    from rastray.harness import env
 
     env.prepare(quiet=True)
-    ap = argparse.ArgumentParser(prog="python -m reports.cli")
+    ap = argparse.ArgumentParser(prog="python -m rastray.reports.cli")
     sub = ap.add_subparsers(dest="command", required=True)
     add_cli(sub)
     a = ap.parse_args(argv)

@@ -1,4 +1,4 @@
-"""Interactive figures (plotly) drawn from what ``reports.analysis`` computes.
+"""Interactive figures (plotly) drawn from what ``rastray.reports.analysis`` computes.
 
 Every figure is returned as a ``plotly.graph_objects.Figure``; ``to_div`` turns it into an HTML
 fragment without the library (the page inlines plotly.js once). Text from the run (scene names,

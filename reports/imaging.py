@@ -1,6 +1,6 @@
 """Pictures for the report grid: tone-mapped frames, absolute-error heatmaps, FLIP maps.
 
-Every frame is shown through ``harness.images.tonemap`` (the one operator rastray uses
+Every frame is shown through ``rastray.harness.images.tonemap`` (the one operator rastray uses
 everywhere). Error heatmaps use one matplotlib colormap with a scale shared by the renderers of a
 scene, so two heatmaps side by side compare. FLIP (flip-evaluator) runs on the tone-mapped LDR
 images; its inputs are validated first because bad input can end the process.
@@ -16,7 +16,7 @@ HEATMAP = "inferno"
 
 
 def tonemap(rgb: np.ndarray) -> np.ndarray:
-    from harness.images import tonemap as _tm
+    from rastray.harness.images import tonemap as _tm
 
     return _tm(rgb)
 
@@ -86,6 +86,6 @@ def ssim(ref_rgb: np.ndarray, test_rgb: np.ndarray) -> float:
 
 
 def save_png(path: Path, img: np.ndarray) -> None:
-    from harness.images import write_png
+    from rastray.harness.images import write_png
 
     write_png(path, np.ascontiguousarray(img))

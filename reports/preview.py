@@ -2,7 +2,7 @@
 the camera as a frustum of lines, point lights as yellow spheres, directional lights as arrows.
 
 VTK can crash the process (no EGL/OSMesa, driver trouble), so the report builder calls
-:func:`render_previews`, which runs the previews in a child process (``python -m reports.preview
+:func:`render_previews`, which runs the previews in a child process (``python -m rastray.reports.preview
 --jobs FILE``) and turns any failure into "preview unavailable: reason".
 """
 from __future__ import annotations
@@ -19,8 +19,8 @@ PREVIEW_TIMEOUT_S = 60.0
 
 
 def _colour(material) -> tuple:
-    from scenes import Mirror
-    from scenes.material import base_texture
+    from rastray.scenes import Mirror
+    from rastray.scenes.material import base_texture
 
     if isinstance(material, Mirror):
         return (0.85, 0.88, 0.95)
@@ -47,7 +47,7 @@ def frustum_lines(camera, length: float) -> np.ndarray:
 def preview_scene(scene, path, *, size=(640, 480)) -> Path:
     """Draw ``scene`` with pyvista off-screen and write a PNG to ``path``; returns the path."""
     import pyvista as pv
-    from scenes import DirectionalLight, Mesh
+    from rastray.scenes import DirectionalLight, Mesh
 
     pv.OFF_SCREEN = True
     path = Path(path)
@@ -108,7 +108,7 @@ def scene_from_row(generator, scene_params):
     if isinstance(params, str):
         params = json.loads(params) if params.strip() else {}
     if gen.startswith("file:"):
-        from scenes.io import load_scene
+        from rastray.scenes.io import load_scene
 
         sc = load_scene(gen[5:])
         over = params or {}
@@ -117,7 +117,7 @@ def scene_from_row(generator, scene_params):
             sc = sc.replace(camera=cam.replace(width=int(over.get("width", cam.width)),
                                                height=int(over.get("height", cam.height))))
         return sc
-    from scenes.generators import make
+    from rastray.scenes.generators import make
 
     return make(gen, **(params or {}))
 
@@ -153,7 +153,7 @@ def render_previews(jobs: list[dict], *, timeout: float | None = None) -> list[d
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         try:
-            r = subprocess.run([sys.executable, "-m", "reports.preview", "--jobs", str(jf),
+            r = subprocess.run([sys.executable, "-m", "rastray.reports.preview", "--jobs", str(jf),
                                 "--results", str(rf)], capture_output=True, text=True,
                                timeout=timeout, env=env)
             why = "" if r.returncode == 0 else (
@@ -172,12 +172,12 @@ def render_previews(jobs: list[dict], *, timeout: float | None = None) -> list[d
 def main(argv=None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m reports.preview",
+    ap = argparse.ArgumentParser(prog="python -m rastray.reports.preview",
                                  description="Render scene previews (used by the report builder).")
     ap.add_argument("--jobs", required=True)
     ap.add_argument("--results", required=True)
     a = ap.parse_args(argv)
-    from harness import env
+    from rastray.harness import env
 
     env.prepare(quiet=True)
     jobs = json.loads(Path(a.jobs).read_text())

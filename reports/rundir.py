@@ -176,7 +176,7 @@ def load_arrays(path: Path | None) -> dict[str, np.ndarray]:
         return {}
     try:
         with np.load(path, allow_pickle=False) as z:
-            # frames store AOVs by name; references (impls.mitsuba_reference) as frame_NAME
+            # frames store AOVs by name; references (rastray.impls.mitsuba_reference) as frame_NAME
             out = {k[6:] if k.startswith("frame_") else k: z[k] for k in z.files
                    if k not in ("meta", "header")}
     except Exception:

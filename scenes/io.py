@@ -1,13 +1,13 @@
 """Scene files and mesh files.
 
 ``load_mesh(path)`` reads any mesh file trimesh reads (OBJ, PLY, STL, OFF, GLB ...) into a
-:class:`~scenes.mesh.Mesh`, keeping the per-vertex normals, uvs and colours the file has (8-bit
+:class:`~rastray.scenes.mesh.Mesh`, keeping the per-vertex normals, uvs and colours the file has (8-bit
 vertex colours are taken as sRGB and decoded to linear, like image textures; face colours are
 ignored). ``load_scene(path)`` reads a scene written by hand, TOML or JSON by extension;
 ``save_scene(scene, path)`` writes one back (meshes inline). ``warnings_for(scene)`` lists what
 was kept but deserves a look (degenerate triangles are kept and counted, never dropped).
 
-Every bad input raises :class:`~scenes.errors.SceneError` naming the file and the field, e.g.
+Every bad input raises :class:`~rastray.scenes.errors.SceneError` naming the file and the field, e.g.
 ``scene.toml: [shapes[1].radius] expected a finite positive number, got -1``.
 
 The scene file format (TOML; JSON has the same structure), a complete example::
@@ -15,7 +15,7 @@ The scene file format (TOML; JSON has the same structure), a complete example::
     name = "two shapes"                 # optional, default: the file's stem
     description = "free text"           # optional
 
-    [camera]                            # every key optional (defaults of scenes.camera.Camera)
+    [camera]                            # every key optional (defaults of rastray.scenes.camera.Camera)
     eye = [0, 1, 4]
     target = [0, 0.5, 0]
     up = [0, 1, 0]
@@ -221,7 +221,7 @@ def load_scene(path) -> Scene:
     return _Reader(src, p.parent).scene(data, default_name=p.stem)
 
 
-load = load_scene  # short alias (harness.gates calls scenes.io.load)
+load = load_scene  # short alias (rastray.harness.gates calls rastray.scenes.io.load)
 
 
 def warnings_for(scene: Scene) -> list[str]:

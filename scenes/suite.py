@@ -17,7 +17,7 @@ A suite is a TOML file, ``scenes/suites/NAME.toml`` (``load_suite("NAME")``) or 
     path_scenes = []                     # ... for these scene names only (empty: every scene)
 
     [[scene]]
-    generator = "spheres_checker"        # a name in scenes.generators.GENERATORS
+    generator = "spheres_checker"        # a name in rastray.scenes.generators.GENERATORS
     name = "spheres"                     # optional; default: the generator's scene name
     params = { width = 48, height = 48 } # optional generator parameters
     grid = { n_spheres = [2, 3] }        # optional: cartesian product, one scene per combination,

@@ -11,7 +11,7 @@ _PLUGINS = str(Path(__file__).parent / "plugins")
 sys.path.insert(0, _PLUGINS)
 os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_PLUGINS, os.environ.get("PYTHONPATH")) if p)
 
-from harness import env  # noqa: E402
+from rastray.harness import env  # noqa: E402
 
 ENV = env.prepare(quiet=True)
 

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def rastray(*args, timeout=900):
-    r = subprocess.run([sys.executable, "-m", "harness.cli", *args], cwd=ROOT, capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "rastray.harness.cli", *args], cwd=ROOT, capture_output=True,
                        text=True, timeout=timeout, env=dict(os.environ))
     return r
 
@@ -29,8 +29,8 @@ def smoke_run(tmp_path_factory):
 
 
 def test_smoke_run_has_a_row_per_planned_cell(smoke_run):
-    from harness.plan import build_plan
-    from scenes.suite import load_suite
+    from rastray.harness.plan import build_plan
+    from rastray.scenes.suite import load_suite
 
     out, r = smoke_run
     plan = build_plan(load_suite("smoke"), ["warp_raytracer", "warp_rasterizer", "mitsuba_reference"])

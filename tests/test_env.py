@@ -1,10 +1,10 @@
-"""harness.env: the libLLVM choice that keeps Dr.Jit from aborting the process."""
+"""rastray.harness.env: the libLLVM choice that keeps Dr.Jit from aborting the process."""
 import json
 import os
 import subprocess
 import sys
 
-from harness import env
+from rastray.harness import env
 
 
 def test_llvm_version_parsing():

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness import gates
+from rastray.harness import gates
 
 SUITE = """
 name = "gate_mutation"
@@ -38,7 +38,7 @@ params = { width = 64, height = 64 }
 
 
 def _rastray(*argv) -> int:
-    from harness.cli import main
+    from rastray.harness.cli import main
 
     return main(list(argv))
 
@@ -78,12 +78,12 @@ def _cell(run: Path, scene: str, impl: str = "warp_raytracer") -> dict:
 
 def _edit_frame(run: Path, scene: str, fn) -> None:
     """Replace a cell's stored frame by ``fn(arrays)`` and recompute its metric columns exactly
-    as the run does (harness.metrics.cell_metrics against the run's references), as if the
+    as the run does (rastray.harness.metrics.cell_metrics against the run's references), as if the
     renderer had produced the faulty frame."""
-    from harness.metrics import cell_metrics
-    from impls.base import Frame
-    from impls.mitsuba_reference import load_reference
-    from scenes import generators
+    from rastray.harness.metrics import cell_metrics
+    from rastray.impls.base import Frame
+    from rastray.impls.mitsuba_reference import load_reference
+    from rastray.scenes import generators
 
     row = _cell(run, scene)
     p = run / row["frame_path"]
@@ -144,8 +144,8 @@ def slowdown(df):
 def dropped_light_rgb(run: Path, scene_name: str) -> np.ndarray:
     """The Whitted image of the scene without its weaker light (Mitsuba), as a renderer that
     forgot a light would show it."""
-    from impls.mitsuba_reference import render_reference
-    from scenes import generators
+    from rastray.impls.mitsuba_reference import render_reference
+    from rastray.scenes import generators
 
     row = _cell(run, scene_name)
     sc = generators.make(row["generator"], **json.loads(row["scene_params"]))

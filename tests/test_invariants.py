@@ -8,14 +8,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from impls import base
-from scenes.features import ALL_FEATURES
+from rastray.impls import base
+from rastray.scenes.features import ALL_FEATURES
 
 REAL = [n for n in base.names() if not n.startswith("test_")]
 
 
 def _scenes():
-    from scenes.generators import make
+    from rastray.scenes.generators import make
 
     return [make("spheres_checker", width=24, height=20, n_spheres=2),
             make("vertex_color_triangle", width=20, height=20)]

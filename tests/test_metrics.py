@@ -1,4 +1,4 @@
-"""harness.metrics and harness.regions: closed forms, a published SSIM value, FLIP's input
+"""rastray.harness.metrics and rastray.harness.regions: closed forms, a published SSIM value, FLIP's input
 validation, the Z-test's statistics, and region masks checked against Mitsuba's own renders."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from harness import metrics, regions
+from rastray.harness import metrics, regions
 
 
 def _img(h=16, w=16, seed=0):
@@ -122,7 +122,7 @@ def test_flip_ldr_uses_the_report_tonemap():
     want = flip_evaluator.evaluate(metrics._srgb(a).astype(np.float32), metrics._srgb(b).astype(np.float32),
                                    "LDR", applyMagma=False)[1]
     assert metrics.flip(a, b) == pytest.approx(want, rel=1e-6)
-    from harness.images import tonemap
+    from rastray.harness.images import tonemap
 
     assert np.abs(metrics._srgb(a) * 255 - tonemap(a)).max() <= 0.5 + 1e-6
 
@@ -180,14 +180,14 @@ def test_boundary_from_shape_ids_not_triangles():
 
 @pytest.fixture(scope="module")
 def checker_scene():
-    from scenes import generators
+    from rastray.scenes import generators
 
     return generators.make("spheres_checker", width=48, height=48)
 
 
 @pytest.fixture(scope="module")
 def checker_refs(checker_scene):
-    from impls.mitsuba_reference import render_reference
+    from rastray.impls.mitsuba_reference import render_reference
 
     return {"visibility": render_reference(checker_scene, "visibility"),
             "whitted": render_reference(checker_scene, "whitted")}
@@ -196,7 +196,7 @@ def checker_refs(checker_scene):
 def test_shadow_mask_agrees_with_mitsuba_whitted(checker_scene, checker_refs):
     """The numpy shadow test against Mitsuba's Whitted render of a one-light scene: shadowed
     pixels are black there; lit, light-facing pixels outside the mask are not."""
-    from scenes.light import PointLight
+    from rastray.scenes.light import PointLight
 
     sc = checker_scene
     assert len(sc.lights) == 1 and isinstance(sc.lights[0], PointLight)
@@ -218,7 +218,7 @@ def test_shadow_mask_agrees_with_mitsuba_whitted(checker_scene, checker_refs):
 
 
 def test_region_masks_mirror_textured_background(checker_scene, checker_refs):
-    from scenes.material import Mirror
+    from rastray.scenes.material import Mirror
 
     vis = checker_refs["visibility"].frame
     masks, _ = regions.region_masks(vis, checker_scene)
@@ -233,7 +233,7 @@ def test_region_masks_mirror_textured_background(checker_scene, checker_refs):
 
 # ------------------------------------------------------------------ cell_metrics
 def _frame_from(ref):
-    from impls.base import Frame
+    from rastray.impls.base import Frame
 
     f = ref.frame
     return Frame(rgb=None, depth=f.depth.copy(), normal=f.normal.copy(), prim_id=f.prim_id.copy())
@@ -288,7 +288,7 @@ def test_cell_metrics_path_noise_floor_and_hi():
 def test_cell_metrics_is_fast_at_256(checker_scene):
     """< 0.3 s at 256x256 on an idle core (measured 0.12-0.15 s); asserted loosely here because
     the test machine is shared."""
-    from impls.mitsuba_reference import render_reference
+    from rastray.impls.mitsuba_reference import render_reference
 
     sc = checker_scene.with_resolution(256, 256)
     refs = {"visibility": render_reference(sc, "visibility"), "whitted": render_reference(sc, "whitted")}
@@ -313,8 +313,8 @@ def test_z_critical_matches_the_normal_quantiles():
 def test_shadow_mask_brute_force_equals_bvh(generator):
     """Brute force (float64 Moller-Trumbore) vs Warp's BVH any-hit query (float32) on the same
     shadow rays: the same mask but for a few grazing pixels."""
-    from impls.mitsuba_reference import render_reference
-    from scenes import generators
+    from rastray.impls.mitsuba_reference import render_reference
+    from rastray.scenes import generators
 
     sc = generators.make(generator, width=40, height=40)
     vis = render_reference(sc, "visibility").frame

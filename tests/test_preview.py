@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from reports.preview import frustum_lines, render_previews, preview_scene
-from scenes import Camera, Diffuse, DirectionalLight, Mesh, PointLight, Scene, Sphere
+from rastray.reports.preview import frustum_lines, render_previews, preview_scene
+from rastray.scenes import Camera, Diffuse, DirectionalLight, Mesh, PointLight, Scene, Sphere
 
 
 def _scene():
@@ -69,8 +69,8 @@ def test_render_previews_timeout_is_a_reason(tmp_path):
 def test_scene_from_row_rebuilds_generator_and_file_scenes():
     from pathlib import Path
 
-    from reports.preview import scene_from_row
-    from scenes.generators import make
+    from rastray.reports.preview import scene_from_row
+    from rastray.scenes.generators import make
 
     a = scene_from_row("phong_spheres", '{"width": 20, "height": 10, "exponents": [5]}')
     assert a.key == make("phong_spheres", width=20, height=10, exponents=[5]).key

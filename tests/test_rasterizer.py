@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from impls.warp_rasterizer import RasterizerSettings as RS
-from impls.warp_rasterizer import WarpRasterizer, rasterize
-from scenes import Camera, Checker, Diffuse, Mesh, Scene
-from scenes.generators import make
+from rastray.impls.warp_rasterizer import RasterizerSettings as RS
+from rastray.impls.warp_rasterizer import WarpRasterizer, rasterize
+from rastray.scenes import Camera, Checker, Diffuse, Mesh, Scene
+from rastray.scenes.generators import make
 
 N = 64
 
@@ -26,7 +26,7 @@ def _render(scene, **settings):
 
 
 def _ref(scene, mode, spp=1):
-    from impls.mitsuba_reference import render_reference
+    from rastray.impls.mitsuba_reference import render_reference
 
     return render_reference(scene, mode, spp, max_depth=2)
 
@@ -144,7 +144,7 @@ def _convex_masks(poly, W, H, offsets, margin=0.02):
 
 @pytest.mark.parametrize("bits", [8, 0])
 def test_fill_rule_fan_and_quad_grid_draw_every_sample_exactly_once(bits):
-    from scenes import sample_offsets
+    from rastray.scenes import sample_offsets
 
     W = H = 48
     rng = np.random.default_rng(1)
@@ -205,7 +205,7 @@ def test_triangle_behind_camera_is_clipped_like_the_reference():
 
 
 def test_without_clipping_the_frame_is_wrong_but_nothing_crashes():
-    from impls.base import RenderError
+    from rastray.impls.base import RenderError
 
     sc = make("triangle_behind_camera", width=N, height=N)
     vis = _ref(sc, "visibility").frame
@@ -257,7 +257,7 @@ def test_perspective_interpolation_matches_reference_and_affine_distorts():
 
 # ---------------------------------------------------------------- shadows
 def test_shadow_maps_converge_to_raytraced_shadows():
-    from impls.warp_raytracer import RaytracerSettings, WarpRaytracer
+    from rastray.impls.warp_raytracer import RaytracerSettings, WarpRaytracer
 
     sc = make("box_room", width=N, height=N)
     assert "shadows" in sc.requires
@@ -338,7 +338,7 @@ def test_planar_mirror_is_nearly_exact_and_cube_maps_approximate():
 
 
 def _mirror_ball_in_box():
-    from scenes import Mirror, Sphere
+    from rastray.scenes import Mirror, Sphere
 
     walls = []
     colours = [(0.9, 0.2, 0.2), (0.2, 0.9, 0.2), (0.2, 0.2, 0.9), (0.9, 0.9, 0.2), (0.2, 0.9, 0.9),
@@ -392,5 +392,5 @@ def test_settings_validation():
         RS(subpixel_bits=20)
     with pytest.raises(ValueError, match="pcf"):
         RS(pcf=0)
-    from impls import base
+    from rastray.impls import base
     assert base.get("warp_rasterizer") is WarpRasterizer

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from impls import base
-from impls.warp_raytracer import RaytracerSettings, WarpRaytracer, spawn_offset, trace, trace_scene
-from impls.warp_raytracer import bvh as bvh_mod
-from scenes import (Camera, Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
+from rastray.impls import base
+from rastray.impls.warp_raytracer import RaytracerSettings, WarpRaytracer, spawn_offset, trace, trace_scene
+from rastray.impls.warp_raytracer import bvh as bvh_mod
+from rastray.scenes import (Camera, Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
                     PointLight, Scene, Sphere, VertexColors)
-from scenes.features import ALL_FEATURES
+from rastray.scenes.features import ALL_FEATURES
 
 COMBOS = [dict(intersector=i, precision=p) for i in ("watertight", "moller_trumbore")
           for p in ("float32", "float64")]
@@ -398,7 +398,7 @@ VIS = [dict(c, accel="bvh") for c in COMBOS] + [
 
 @pytest.mark.parametrize("combo", VIS, ids=lambda c: "-".join(c.values()))
 def test_visibility_matches_mitsuba_ray_intersect(combo):
-    from impls.mitsuba_reference import render_reference
+    from rastray.impls.mitsuba_reference import render_reference
 
     sc = _visibility_scene()
     ref = render_reference(sc, "visibility").frame
@@ -486,7 +486,7 @@ def _unlit_scene():
     ("far_reflection_mt64_aa", _far_reflection, dict(precision="float64", intersector="moller_trumbore"), 4, 8),
 ])
 def test_whitted_matches_mitsuba(name, make, kw, spp, max_depth):
-    from impls.mitsuba_reference import render_reference
+    from rastray.impls.mitsuba_reference import render_reference
 
     sc = make()
     ref = render_reference(sc, "whitted", spp, max_depth=max_depth).frame

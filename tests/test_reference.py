@@ -11,13 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from scenes import (Camera, Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
+from rastray.scenes import (Camera, Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
                     PointLight, Scene, Sphere, VertexColors)
 
-from impls.mitsuba_reference import (MitsubaReference, build, load_reference,  # noqa: E402
+from rastray.impls.mitsuba_reference import (MitsubaReference, build, load_reference,  # noqa: E402
                                      reference_identity, render_reference, sample_rays,
                                      save_reference)
-from impls.mitsuba_reference import _mi  # noqa: E402
+from rastray.impls.mitsuba_reference import _mi  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -558,8 +558,8 @@ def test_identity_names_version_and_variant():
 
 
 def test_renderer_protocol_matches_render_reference():
-    from impls import base
-    from scenes.features import ALL_FEATURES
+    from rastray.impls import base
+    from rastray.scenes.features import ALL_FEATURES
 
     cls = base.get("mitsuba_reference")
     assert cls is MitsubaReference
@@ -586,10 +586,10 @@ def test_renderer_protocol_matches_render_reference():
 
 _SCALAR_SCRIPT = r"""
 import sys
-from harness import env; env.prepare(quiet=True)
+from rastray.harness import env; env.prepare(quiet=True)
 sys.path.insert(0, sys.argv[1])
 from test_reference import _mixed_scene
-from impls.mitsuba_reference import render_reference, save_reference, _mi
+from rastray.impls.mitsuba_reference import render_reference, save_reference, _mi
 assert _mi.variant() == "scalar_rgb", _mi.variant()
 save_reference(render_reference(_mixed_scene(12), "whitted", 4, max_depth=3), sys.argv[2])
 """

@@ -18,9 +18,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports import analysis
-from reports.build import build_report, md_escape
-from reports.rundir import gate_status, load_run
+from rastray.reports import analysis
+from rastray.reports.build import build_report, md_escape
+from rastray.reports.rundir import gate_status, load_run
 
 ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -147,7 +147,7 @@ def test_growth_series_splits_other_parameters():
 
 
 def test_stability_breaking_point_forms():
-    from reports.figures import breaking_point
+    from rastray.reports.figures import breaking_point
 
     num = pd.DataFrame({"param_value": [1, 10, 100], "breaking_point": [10.0, 10.0, 10.0]})
     assert breaking_point(num) == 10.0
@@ -172,7 +172,7 @@ def _write_npz(path: Path, **arrays):
 
 
 def _image_cols(ref_rgb, rgb, masks) -> dict:
-    from harness import metrics
+    from rastray.harness import metrics
 
     out = {"rmse": metrics.rmse(ref_rgb, rgb), "psnr": metrics.psnr(ref_rgb, rgb),
            "ssim": metrics.ssim(ref_rgb, rgb), "flip": metrics.flip(ref_rgb, rgb)}
@@ -190,9 +190,9 @@ def make_synthetic_run(path: Path, *, time_scale: float = 1.0, host: str = "host
     """A run directory in the documented format: three rendered scenes (one named like a script
     tag) with frames and references, a triangle-count and a pixel-count series of timed cells
     without frames, an unsupported and an error cell, gates.parquet and stability.parquet."""
-    from harness.regions import region_masks
-    from impls.base import Frame
-    from scenes.generators import make
+    from rastray.harness.regions import region_masks
+    from rastray.impls.base import Frame
+    from rastray.scenes.generators import make
 
     path.mkdir(parents=True)
     rng = np.random.default_rng(7)
@@ -348,8 +348,8 @@ def test_report_images_exist_and_decode(synthetic_report):
         with Image.open(index.parent / s) as im:
             im.load()
             assert im.size[0] > 0
-    # tone mapping: the reference picture is harness.images.tonemap of the linear reference
-    from harness.images import tonemap
+    # tone mapping: the reference picture is rastray.harness.images.tonemap of the linear reference
+    from rastray.harness.images import tonemap
 
     ref_png = next(s for s in srcs if s.endswith("-ref.png"))
     ref = np.load(next((index.parent.parent / "refs").glob("*-whitted-1spp.npz")))
@@ -375,11 +375,11 @@ def test_compare_two_runs(tmp_path):
 
 def test_report_cli(tmp_path):
     run = make_synthetic_run(tmp_path / "run", stability=False, gates=False)
-    r = subprocess.run([sys.executable, "-m", "reports.cli", "report", str(run), "--no-preview",
+    r = subprocess.run([sys.executable, "-m", "rastray.reports.cli", "report", str(run), "--no-preview",
                         "--out", str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "out" / "index.html").is_file() and "report:" in r.stdout
-    bad = subprocess.run([sys.executable, "-m", "reports.cli", "report", str(tmp_path / "nope")],
+    bad = subprocess.run([sys.executable, "-m", "rastray.reports.cli", "report", str(tmp_path / "nope")],
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert bad.returncode == 3 and "nope" in bad.stderr
 
@@ -448,14 +448,14 @@ def test_report_in_chromium_synthetic(synthetic_report):
 @pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="Debian chromium is not installed (make system)")
 def test_report_of_real_smoke_run_in_chromium(tmp_path):
     out = tmp_path / "smoke"
-    r = subprocess.run([sys.executable, "-m", "harness.cli", "run", "--suite", "smoke", "--out", str(out),
+    r = subprocess.run([sys.executable, "-m", "rastray.harness.cli", "run", "--suite", "smoke", "--out", str(out),
                         "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=1500)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     th = ROOT / "harness" / "thresholds" / "default.toml"
     if th.is_file():  # verdicts for the status column (exit status says pass/warn/fail: not ours)
-        subprocess.run([sys.executable, "-m", "harness.cli", "gate", str(out), "--thresholds", str(th)],
+        subprocess.run([sys.executable, "-m", "rastray.harness.cli", "gate", str(out), "--thresholds", str(th)],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
-    r = subprocess.run([sys.executable, "-m", "harness.cli", "report", str(out)], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "rastray.harness.cli", "report", str(out)], capture_output=True,
                        text=True, cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     index = out / "report" / "index.html"

@@ -1,6 +1,6 @@
 """The run end to end: plan, references, worker processes, failures, resume, the reference cache.
 
-These tests run the real CLI (`python -m harness.cli`) in subprocesses on tiny suites, with the
+These tests run the real CLI (`python -m rastray.harness.cli`) in subprocesses on tiny suites, with the
 real Mitsuba reference and, for the failure paths, test-only renderers that abort, raise or hang.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def rastray(*args, env=None, timeout=600, check=True):
     e = dict(os.environ, RASTRAY_PLUGINS="rastray_testplugins", **(env or {}))
-    r = subprocess.run([sys.executable, "-m", "harness.cli", *args], cwd=ROOT, env=e,
+    r = subprocess.run([sys.executable, "-m", "rastray.harness.cli", *args], cwd=ROOT, env=e,
                        capture_output=True, text=True, timeout=timeout)
     if check and r.returncode != 0:
         raise AssertionError(f"rastray {' '.join(args)} -> {r.returncode}\n{r.stdout}\n{r.stderr}")
@@ -56,8 +56,8 @@ sweep = [ {{}}, {{ value = 0.5 }} ]
 
 
 def test_plan_rows_unsupported_and_bad_settings(tmp_path):
-    from harness.plan import build_plan
-    from scenes.suite import load_suite
+    from rastray.harness.plan import build_plan
+    from rastray.scenes.suite import load_suite
 
     import rastray_testplugins  # noqa: F401  (registers the test renderers in this process)
 
@@ -138,7 +138,7 @@ def test_resume_after_kill_loses_and_duplicates_nothing(tmp_path):
     suite = write_suite(tmp_path, body)
     out = tmp_path / "run"
     e = dict(os.environ, RASTRAY_PLUGINS="rastray_testplugins")
-    p = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", "--suite", str(suite), "--out",
+    p = subprocess.Popen([sys.executable, "-m", "rastray.harness.cli", "run", "--suite", str(suite), "--out",
                           str(out), "--impl", "test_constant", "--no-progress"], cwd=ROOT, env=e,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
@@ -183,7 +183,7 @@ def test_reference_cache_is_used_on_a_second_run(tmp_path):
 
 
 def test_timing_statistics():
-    from harness.timing import iqr, measure
+    from rastray.harness.timing import iqr, measure
 
     calls = []
     t = measure(lambda: calls.append(1), warmup=2, repeats=5)

@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenes import (Checker, DirectionalLight, ImageTexture, Mesh, Mirror, Phong, PointLight,
+from rastray.scenes import (Checker, DirectionalLight, ImageTexture, Mesh, Mirror, Phong, PointLight,
                     SceneError, Sphere, VertexColors, generators, io)
-from scenes.generators._geometry import geodesic_sphere
-from scenes.suite import Suite, SuiteScene, list_suites, load_suite
+from rastray.scenes.generators._geometry import geodesic_sphere
+from rastray.scenes.suite import Suite, SuiteScene, list_suites, load_suite
 
 DATA = Path(__file__).resolve().parent.parent / "scenes" / "data"
 TETRA = DATA / "tetra.obj"
@@ -738,7 +738,7 @@ def test_unknown_suite_name():
 def test_brute_force_agrees_with_mitsuba_visibility(mitsuba_env, name):
     """Cross-check of the scenes (as Mitsuba builds them) and of this file's ray caster: the
     shape hit by each primary ray agrees with Mitsuba's ray_intersect."""
-    from impls.mitsuba_reference.reference import render_reference
+    from rastray.impls.mitsuba_reference.reference import render_reference
 
     sc = built(name, 24)
     pid = render_reference(sc, "visibility").frame.prim_id.reshape(-1)

@@ -1,7 +1,7 @@
 """The stability suite at its small size: the known behaviour of every sweep, plus unit checks of
 the exact answers the sweeps compare against (closed forms, brute force, non-trivial data).
 
-One module-scoped run of every sweep (``harness.stability.run("small")``, ~60 s on 2 cores)
+One module-scoped run of every sweep (``rastray.harness.stability.run("small")``, ~60 s on 2 cores)
 feeds the behavioural tests; a renderer that is missing makes its rows 'unavailable', and the
 tests that need it fail (they do not skip: the renderers are part of this project)."""
 from __future__ import annotations
@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from harness import stability as S
-from scenes import stability as st
-from scenes.stability import exact
+from rastray.harness import stability as S
+from rastray.scenes import stability as st
+from rastray.scenes.stability import exact
 
 
 # ------------------------------------------------------------------ exact answers (no renderer)
@@ -280,7 +280,7 @@ def test_suite_sizes_are_declared():
 
 def test_exact_truth_agrees_with_mitsuba_visibility():
     """The float64 brute-force truth the sweeps use agrees with Mitsuba's ray_intersect."""
-    from impls.mitsuba_reference import render_reference
+    from rastray.impls.mitsuba_reference import render_reference
 
     for sc in (st.shadow_scene(1.0, 30.0, 32), st.near_plane_scene(0.5, 32),
                st.floor_scene(10.0, 32)):

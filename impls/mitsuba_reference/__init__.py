@@ -10,7 +10,7 @@ Public API::
     build(scene) -> Built                   # the Mitsuba scene (convert.py)
 
 Mitsuba is imported lazily (first render), never at import; the variant is
-``RASTRAY_MITSUBA_VARIANT`` (``harness.env.prepare()`` sets it) or ``scalar_rgb``.
+``RASTRAY_MITSUBA_VARIANT`` (``rastray.harness.env.prepare()`` sets it) or ``scalar_rgb``.
 """
 from .convert import Built, build
 from .reference import (MODES, Reference, film_positions, load_reference, reference_identity,

@@ -1,5 +1,5 @@
 """Lazy access to Mitsuba / Dr.Jit: the variant comes from ``RASTRAY_MITSUBA_VARIANT`` (set by
-``harness.env.prepare()`` before drjit is imported); unset, ``scalar_rgb`` (never aborts).
+``rastray.harness.env.prepare()`` before drjit is imported); unset, ``scalar_rgb`` (never aborts).
 
 Importing this module imports nothing heavy; :func:`load` does, once.
 """

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes import (Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
+from rastray.scenes import (Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
                     PointLight, Sphere, VertexColors)
 
 from . import _mi

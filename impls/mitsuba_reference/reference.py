@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from impls.base import Frame
+from rastray.impls.base import Frame
 
 from . import _mi
 from .convert import Built, build

@@ -4,7 +4,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from impls.base import Capabilities, Frame, Renderer, RenderError, Settings, choice, register
+from rastray.impls.base import Capabilities, Frame, Renderer, RenderError, Settings, choice, register
 
 from . import _mi
 
@@ -41,7 +41,7 @@ class MitsubaReference(Renderer):
 
     @classmethod
     def capabilities(cls) -> Capabilities:
-        from scenes.features import ALL_FEATURES
+        from rastray.scenes.features import ALL_FEATURES
         return Capabilities(features=frozenset(ALL_FEATURES))
 
     @classmethod

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from impls.base import Frame
+from rastray.impls.base import Frame
 
 from . import _mi
 from .convert import build

@@ -5,10 +5,10 @@ One file per stage: ``vertex`` (model -> view -> clip; matrices; sphere tessella
 z-buffer / visibility buffer), ``interpolate`` (perspective-correct or affine weights, depth
 formats), ``shade`` (Whitted shading per pixel), ``shadow_map``, ``reflections`` (planar passes,
 cube maps), ``settings`` (the knobs, table in ``RasterizerSettings``), ``renderer``.
-``python -m impls.warp_rasterizer [WIDTH]`` runs a headless example.
+``python -m rastray.impls.warp_rasterizer [WIDTH]`` runs a headless example.
 
 Threads: each pass bins its triangles to row ranges (triangle chunks on the pool), then row bands
-(``impls.tiles.split_rows``, 2 per thread) clear, rasterise and shade on the pool; a band only
+(``rastray.impls.tiles.split_rows``, 2 per thread) clear, rasterise and shade on the pool; a band only
 writes its own rows, and one CPU launch runs serially, so the z-buffer has no write races.
 
 Per frame (renderer.py): the views (cube-map faces, planar passes, main) are rasterised first;
@@ -33,7 +33,7 @@ Public API (kept stable; the stability suite uses the low-level call)::
         # prim (triangle index, -1 empty), weights (H, W, S, 3) and stats (clipped, dropped,
         # fragments).
 
-Conventions: sample k of pixel (x, y) at (x + ox_k, y + oy_k) (scenes.camera.sample_offsets),
+Conventions: sample k of pixel (x, y) at (x + ox_k, y + oy_k) (rastray.scenes.camera.sample_offsets),
 NDC x = 2 sx / W - 1, y = 1 - 2 sy / H: exactly the rays of scenes.Camera. With spp > 1 one
 extra fragment per pixel at the centre gives the AOVs. Depth AOV = view depth decoded from the
 chosen depth format (so its error is that format's resolution); prim_id global (a tessellated

@@ -1,10 +1,10 @@
-"""Headless example: ``python -m impls.warp_rasterizer [WIDTH]`` rasterizes a small lit scene (a
+"""Headless example: ``python -m rastray.impls.warp_rasterizer [WIDTH]`` rasterizes a small lit scene (a
 Phong sphere, a mirror sphere, a checkered floor: shadow maps, a cube map) and prints stage
 times, warm time and pass counts."""
 import sys
 import time
 
-from scenes import Camera, Checker, Diffuse, Mesh, Mirror, Phong, PointLight, Scene, Sphere
+from rastray.scenes import Camera, Checker, Diffuse, Mesh, Mirror, Phong, PointLight, Scene, Sphere
 
 from . import RasterizerSettings, WarpRasterizer
 

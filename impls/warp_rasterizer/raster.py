@@ -770,7 +770,7 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     relies on this signature: keep it."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from scenes import sample_offsets
+    from rastray.scenes import sample_offsets
 
     from .interpolate import decode_np
     from .settings import RasterizerSettings

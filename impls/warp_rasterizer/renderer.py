@@ -18,13 +18,13 @@ import time
 import numpy as np
 import warp as wp
 
-from impls.base import Capabilities, Frame, Renderer, RenderError, register
-from impls.tiles import TilePool, split_rows
-from scenes import sample_offsets
-from scenes.features import ALL_FEATURES
-from scenes.material import Mirror, Phong, base_texture
-from scenes.mesh import Mesh
-from scenes.texture import Checker, ImageTexture, VertexColors
+from rastray.impls.base import Capabilities, Frame, Renderer, RenderError, register
+from rastray.impls.tiles import TilePool, split_rows
+from rastray.scenes import sample_offsets
+from rastray.scenes.features import ALL_FEATURES
+from rastray.scenes.material import Mirror, Phong, base_texture
+from rastray.scenes.mesh import Mesh
+from rastray.scenes.texture import Checker, ImageTexture, VertexColors
 
 from .interpolate import DEPTH_CODES
 from .raster import RasterTarget, bin_kernel, init_warp, raster_kernel, replay, shadow_kernel
@@ -307,7 +307,7 @@ class WarpRasterizer(Renderer):
         """Per pass, the spheres whose back faces may be culled: the (tessellated, convex,
         closed) sphere is seen from outside, no near plane cuts it and, in a planar pass, it does
         not cross the mirror's plane (the user clip plane would open it)."""
-        from scenes import Sphere
+        from rastray.scenes import Sphere
 
         cam = self.scene.camera
         t = np.tan(np.radians(cam.fov_y) * 0.5)
@@ -449,7 +449,7 @@ class WarpRasterizer(Renderer):
         self.mats = mt
 
     def _build_lights(self, scene, faces, face0, sm_depth) -> None:
-        from scenes import PointLight
+        from rastray.scenes import PointLight
 
         s = self.settings
         lt = Lights()

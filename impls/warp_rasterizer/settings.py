@@ -3,14 +3,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from impls.base import Settings, choice
+from rastray.impls.base import Settings, choice
 
 DEPTH_FORMATS = ("float32", "reversed_float32", "unorm24", "float64")
 
 
 @dataclass(frozen=True)
 class RasterizerSettings(Settings):
-    """Knobs of ``warp_rasterizer`` (``spp`` and ``threads`` come from ``impls.base.Settings``).
+    """Knobs of ``warp_rasterizer`` (``spp`` and ``threads`` come from ``rastray.impls.base.Settings``).
 
     ===============  =====  ===========  ===================================================
     field            type   default      what it trades

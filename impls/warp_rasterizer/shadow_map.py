@@ -46,7 +46,7 @@ class Lights:
 
 def shadow_faces(scene, light, size: int) -> list[dict]:
     """The depth-map views of one light: dicts with matrix, eye, fwd, texel, ortho, near, far."""
-    from scenes import PointLight
+    from rastray.scenes import PointLight
 
     lo, hi = scene.bounds()
     centre = 0.5 * (lo + hi)

@@ -12,7 +12,7 @@ Low-level API (stable, used by the stability suite)::
     trace_scene(scene, origins, directions, settings=None, *, tmin=0.0, count_all=False) -> same
     spawn_offset(p, n, d, settings) -> (N, 3) ray origins leaving a surface, as the renderer does
 """
-from impls.base import register
+from rastray.impls.base import register
 
 from .renderer import WarpRaytracer
 from .settings import RaytracerSettings

@@ -1,9 +1,9 @@
-"""Headless example: ``python -m impls.warp_raytracer [WIDTH]`` renders a small lit scene (a
+"""Headless example: ``python -m rastray.impls.warp_raytracer [WIDTH]`` renders a small lit scene (a
 Phong sphere, a mirror sphere, a checkered floor) and prints stage times, warm time and rays."""
 import sys
 import time
 
-from scenes import Camera, Checker, Diffuse, Mesh, Mirror, Phong, PointLight, Scene, Sphere
+from rastray.scenes import Camera, Checker, Diffuse, Mesh, Mirror, Phong, PointLight, Scene, Sphere
 
 from . import RaytracerSettings, WarpRaytracer
 

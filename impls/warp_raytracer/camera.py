@@ -56,5 +56,5 @@ def primary_ray(T: Types):
 
 
 def offsets_array(T: Types, spp: int):
-    from scenes.camera import sample_offsets
+    from rastray.scenes.camera import sample_offsets
     return wp.array(sample_offsets(spp).astype(T.np), dtype=T.vec2, device="cpu")

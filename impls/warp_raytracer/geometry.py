@@ -127,7 +127,7 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
 
 def scene_arrays(scene):
     """Merged host arrays of a scene: triangles with global prim ids, spheres with theirs."""
-    from scenes import Mesh, Sphere
+    from rastray.scenes import Mesh, Sphere
 
     offs = scene.prim_offsets
     pos, tri, tprim, tshape = [], [], [], []

@@ -1,8 +1,8 @@
-"""``WarpRaytracer``: the Renderer (impls.base protocol) around the stage kernels.
+"""``WarpRaytracer``: the Renderer (rastray.impls.base protocol) around the stage kernels.
 
 setup() uploads the scene, builds the accel (build_s), creates the kernel for this scene's
 specialisation and forces its compile with one 1x1 launch (compile_s), allocates the frame
-buffers and records one launch per row band (impls.tiles.TilePool). render() only replays
+buffers and records one launch per row band (rastray.impls.tiles.TilePool). render() only replays
 those launches on the pool (Warp releases the GIL, so bands run on every core).
 """
 import functools
@@ -12,7 +12,7 @@ import time
 import numpy as np
 import warp as wp
 
-from impls.base import Capabilities, Frame, Renderer, RenderError
+from rastray.impls.base import Capabilities, Frame, Renderer, RenderError
 
 from ._types import NO_ADJOINT as _NO_ADJOINT
 from ._types import Types, init, named, types_for
@@ -102,7 +102,7 @@ class WarpRaytracer(Renderer):
 
     @classmethod
     def capabilities(cls) -> Capabilities:
-        from scenes.features import ALL_FEATURES
+        from rastray.scenes.features import ALL_FEATURES
         return Capabilities(features=frozenset(ALL_FEATURES))
 
     @classmethod
@@ -114,7 +114,7 @@ class WarpRaytracer(Renderer):
         return True, ""
 
     def setup(self, scene) -> dict:
-        from impls.tiles import TilePool
+        from rastray.impls.tiles import TilePool
 
         init()
         self.close()

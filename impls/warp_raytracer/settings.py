@@ -3,12 +3,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from impls.base import Settings, choice
+from rastray.impls.base import Settings, choice
 
 
 @dataclass(frozen=True)
 class RaytracerSettings(Settings):
-    """Settings of ``warp_raytracer`` (and of :func:`impls.warp_raytracer.trace`).
+    """Settings of ``warp_raytracer`` (and of :func:`rastray.impls.warp_raytracer.trace`).
 
     ===========  =====  ============  ==============================================================
     field        type   default       what it trades

@@ -113,8 +113,8 @@ def _a(x, dtype):
 
 
 def make_mats(T: Types, scene, arrs: dict):
-    from scenes import Checker, ImageTexture, Mesh, Mirror, Phong, VertexColors
-    from scenes.material import base_texture
+    from rastray.scenes import Checker, ImageTexture, Mesh, Mirror, Phong, VertexColors
+    from rastray.scenes.material import base_texture
 
     ns = len(scene.shapes)
     mtype = np.zeros(ns, np.int32)
@@ -176,7 +176,7 @@ def make_mats(T: Types, scene, arrs: dict):
 
 
 def make_lights(T: Types, scene):
-    from scenes import PointLight
+    from rastray.scenes import PointLight
 
     n = len(scene.lights)
     kind = np.zeros(max(n, 1), np.int32); vec = np.zeros((max(n, 1), 3)); power = np.zeros((max(n, 1), 3))

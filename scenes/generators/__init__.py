@@ -1,14 +1,14 @@
 """Scene generators: deterministic functions ``name(width=256, height=256, **params) -> Scene``,
 registered by name and built from a dict by name (Mitsuba's plugin style)::
 
-    from scenes import generators
+    from rastray.scenes import generators
     scene = generators.make("spheres_checker", n_spheres=4, width=64, height=64)
 
 Every generator lives in its own module (one concept per file), takes ``width`` and ``height``
 plus its own parameters, all with defaults, is seeded where it is random, and stores
 ``meta = {"generator": name, "params": {every parameter after defaults}}`` (plus facts such as the
 exact triangle count) in the Scene it returns. Unknown generators or parameters raise
-:class:`~scenes.errors.SceneError` naming them and listing the valid ones.
+:class:`~rastray.scenes.errors.SceneError` naming them and listing the valid ones.
 """
 from __future__ import annotations
 

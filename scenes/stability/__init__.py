@@ -5,7 +5,7 @@ grazing rays, secondary-ray self-intersection); ``generators`` holds scenes (far
 shadow acne, coplanar quads, near plane, affine floor, degenerate input) and the clip-space quads
 of the fill-rule sweep; ``exact`` is the brute-force numpy intersector (float64 answers and a
 float32 emulation of Moller-Trumbore and watertight). The sweep grids live in
-``scenes/suites/stability.toml``; ``harness.stability`` runs them. Imports nothing from ``impls``
+``scenes/suites/stability.toml``; ``rastray.harness.stability`` runs them. Imports nothing from ``impls``
 or ``harness``.
 """
 from . import exact, generators, rays

@@ -20,11 +20,11 @@ def pytest_addoption(parser):
 
 
 def _plan(config):
-    from harness import env
+    from rastray.harness import env
 
     env.prepare(quiet=True)
-    from harness.plan import build_plan
-    from scenes.suite import load_suite
+    from rastray.harness.plan import build_plan
+    from rastray.scenes.suite import load_suite
 
     suite = load_suite(config.getoption("bench_suite"))
     return build_plan(suite, config.getoption("bench_impl") or None, source=getattr(suite, "path", ""))

@@ -8,7 +8,7 @@ pytestmark = pytest.mark.bench
 
 
 def test_render(benchmark, cell, bench_plan):
-    from impls import base
+    from rastray.impls import base
 
     scene = bench_plan.scenes[cell.scene_key]
     cls = base.get(cell.impl)
@@ -28,16 +28,16 @@ def test_render(benchmark, cell, bench_plan):
 
 @pytest.fixture(scope="module")
 def refs256():
-    from impls.mitsuba_reference import render_reference
-    from scenes import generators
+    from rastray.impls.mitsuba_reference import render_reference
+    from rastray.scenes import generators
 
     sc = generators.make("spheres_checker", width=256, height=256)
     return sc, {"visibility": render_reference(sc, "visibility"), "whitted": render_reference(sc, "whitted")}
 
 
 def test_cell_metrics_256(benchmark, refs256):
-    from harness.metrics import cell_metrics
-    from impls.base import Frame
+    from rastray.harness.metrics import cell_metrics
+    from rastray.impls.base import Frame
 
     sc, refs = refs256
     v = refs["visibility"].frame
@@ -48,7 +48,7 @@ def test_cell_metrics_256(benchmark, refs256):
 
 @pytest.mark.parametrize("mode", ["ldr", "hdr"])
 def test_flip_256(benchmark, refs256, mode):
-    from harness.metrics import flip
+    from rastray.harness.metrics import flip
 
     ref = refs256[1]["whitted"].frame.rgb
     out = benchmark(flip, ref, np.roll(ref, 1, axis=1), mode=mode)
@@ -56,7 +56,7 @@ def test_flip_256(benchmark, refs256, mode):
 
 
 def test_region_masks_256(benchmark, refs256):
-    from harness.regions import region_masks
+    from rastray.harness.regions import region_masks
 
     sc, refs = refs256
     masks, notes = benchmark(region_masks, refs["visibility"].frame, sc)

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from impls.base import Capabilities, Frame, Renderer, Settings, register
-from scenes.features import ALL_FEATURES
+from rastray.impls.base import Capabilities, Frame, Renderer, Settings, register
+from rastray.scenes.features import ALL_FEATURES
 
 
 @dataclass(frozen=True)
