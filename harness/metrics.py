@@ -298,7 +298,26 @@ def _z_critical(alpha: float) -> float:
     return 0.5 * (lo + hi)
 
 
-ZTEST_PASS_SHARE = 0.9975  # Mitsuba's render tests: 99.75 % of the pixels must pass
+ZTEST_PASS_SHARE = 0.9975
+
+# The metric columns ``cell_metrics`` writes (each also as ``NAME@REGION``), with the reference
+# each compares against, and the ones a gate computes from stored frames on demand. A gate rule
+# naming a metric outside these (or the run's other numeric columns) is a thresholds error.
+METRIC_REFERENCE = {
+    **{m: "whitted" for m in ("rmse", "psnr", "rel_mse", "ssim", "flip", "max_abs_err")},
+    **{m: "whitted_hi" for m in ("rmse_hi", "psnr_hi", "ref_alias_rmse")},
+    **{m: "path" for m in ("path_rmse", "path_psnr", "path_rel_mse", "path_noise_rmse",
+                           "path_ztest_pass", "path_ztest_ok", "path_ztest_alpha")},
+    **{m: "visibility" for m in ("prim_id_agreement", "depth_rel_err", "depth_rel_err_max",
+                                 "depth_abs_err", "depth_abs_err_max", "normal_angle_err",
+                                 "normal_angle_err_max")},
+}
+FRAME_ONLY_METRICS = {"flip_hdr": "whitted"}   # computed by the gate from the frames (too slow per cell)
+# The frame AOV a visibility metric needs: without it the renderer cannot be judged on it.
+METRIC_AOV = {"prim_id_agreement": "prim_id", "depth_rel_err": "depth", "depth_rel_err_max": "depth",
+              "depth_abs_err": "depth", "depth_abs_err_max": "depth", "normal_angle_err": "normal",
+              "normal_angle_err_max": "normal"}
+  # Mitsuba's render tests: 99.75 % of the pixels must pass
 
 
 # ------------------------------------------------------------------------------ cell metrics

@@ -328,10 +328,11 @@ def test_region_rule_computed_from_frames_matches_column(runs):
     row = next(r for r in run.rows() if r["scene"] == "spheres")
     stored = row["rmse@shadow"]
     row2 = {k: v for k, v in row.items() if k != "rmse@shadow"}
-    v, col, msg = gates._metric_value(run, row2, "rmse", "shadow")
+    v, col, msg, skip = gates._metric_value(run, row2, "rmse", "shadow")
+    assert not skip
     assert col == "rmse@shadow" and msg == "computed from frames"
     assert v == pytest.approx(stored, rel=1e-6, abs=1e-9)
-    v, _, msg = gates._metric_value(run, row, "flip_hdr", "~boundary&~background")
+    v, _, msg, _ = gates._metric_value(run, row, "flip_hdr", "~boundary&~background")
     assert np.isfinite(v) and v >= 0 and msg == "computed from frames"
 
 
@@ -378,6 +379,7 @@ def test_error_and_unsupported_cells(tmp_path):
         {"cell_id": "b--x--1", "scene": "b", "impl": "x", "settings_label": "default", "status": "unsupported",
          "error": "mirror"},
     ]).to_parquet(d / "results.parquet")
+    (d / "manifest.json").write_text(json.dumps({"cells_planned": 2, "finished": "2026-01-01T00:00:00Z"}))
     vs = gates.evaluate(d, gates.load_thresholds())
     assert [(v.cell_id, v.status) for v in vs] == [("a--x--1", "error"), ("b--x--1", "skipped")]
     assert gates.exit_code(vs) == gates.EXIT_FAIL
@@ -402,7 +404,7 @@ def test_thresholds_validation_names_the_problem(tmp_path):
             gates.load_thresholds(p)
         assert want in str(e.value), (body, str(e.value))
     # extends: the CI example starts from the defaults and adds its own rules
-    ci = gates.load_thresholds(Path(gates.__file__).parent / "thresholds" / "ci-example.toml")
+    ci = gates.load_thresholds(gates.DEFAULT_THRESHOLDS.parent / "ci-example.toml")
     assert {"psnr", "pixels", "speed_budget"} <= set(ci.rules) and ci.rules["psnr"]["fail_below"] == 30.0
     assert ci.rules["psnr"]["warn_below"] == 34.0  # inherited
 
@@ -519,3 +521,149 @@ def test_update_baseline_creates_a_missing_baseline(runs, tmp_path, capsys):
     assert set(pd.read_parquet(base / "results.parquet")["cell_id"]) == ids
     assert all(f"baseline added: {cid}" in out for cid in ids)
     assert _rastray("gate", str(runs[0]), "--baseline", str(base), "--no-append") == 0
+
+
+# ------------------------------------------------------------------ never vacuous (issue 10.3)
+def _gate_cli(*argv, capsys=None) -> tuple[int, str]:
+    code = _rastray("gate", *argv, "--no-append")
+    out = ""
+    if capsys is not None:
+        c = capsys.readouterr()
+        out = c.out + c.err
+    return code, out
+
+
+def _set_cell(run: Path, scene: str, **cols) -> None:
+    row = _cell(run, scene)
+
+    def fn(df):
+        sel = df["cell_id"] == row["cell_id"]
+        for k, v in cols.items():
+            if k not in df.columns:
+                df[k] = None if isinstance(v, (str, bool)) else np.nan
+            if isinstance(v, (str, bool)):
+                df[k] = df[k].astype(object)
+            df.loc[sel, k] = v
+        return df
+    _edit_results(run, fn)
+
+
+def _manifest(run: Path, **changes) -> None:
+    m = json.loads((run / "manifest.json").read_text())
+    for k, v in changes.items():
+        if v is None:
+            m.pop(k, None)
+        else:
+            m[k] = v
+    (run / "manifest.json").write_text(json.dumps(m))
+
+
+def test_vacuous_and_unusable_inputs_never_pass(runs, tmp_path, capsys):
+    """Each input that used to PASS (exit 0) or give the wrong code, measured before the fix:
+    a typo in a metric name, an empty thresholds file, every reference failed, a run killed at 5
+    of its cells, a NaN PSNR, a corrupt reference / frame, a cell nothing could be checked on, an
+    untrusted reference. Each now gets the code the README documents, with the reason."""
+    run1 = runs[0]
+    table = ["| input | exit | reason (first line) |", "|---|---|---|"]
+    seen = {}
+
+    def case(name, want, d, *extra, expect=""):
+        code, out = _gate_cli(str(d), *extra, capsys=capsys)
+        line = next((ln for ln in out.splitlines() if expect and expect in ln), out.strip().splitlines()[-1])
+        table.append(f"| {name} | {code} | {line[:110]} |")
+        seen[name] = (code, want, out, expect)
+
+    typo = tmp_path / "typo.toml"
+    typo.write_text("[rules.psnr]\nmetric = 'psnrr'\nfail_below = 28.0\n")
+    case("metric name typo", 3, _copy(run1, tmp_path / "a"), "--thresholds", str(typo),
+         expect="unknown metric 'psnrr'")
+    empty = tmp_path / "empty.toml"
+    empty.write_text("version = 1\n")
+    case("empty thresholds", 3, _copy(run1, tmp_path / "b"), "--thresholds", str(empty), expect="no enabled rule")
+    off = tmp_path / "off.toml"
+    off.write_text("extends = 'rastray:default'\n" + "".join(
+        f"[rules.{n}]\nenabled = false\n" for n in gates.load_thresholds().rules))
+    case("every default rule disabled", 2, _copy(run1, tmp_path / "b2"), "--thresholds", str(off),
+         expect="no enabled rule applies")
+
+    d = _copy(run1, tmp_path / "c")
+    keys = sorted({_cell(d, s)["scene_key"] for s in ("spheres", "phong")})
+    _manifest(d, reference_errors=[{"ref": f"{k}-whitted-1", "scene": "", "status": "error",
+                                    "message": "worker died"} for k in keys])
+    case("every reference failed", 3, d, expect="reference failed")
+
+    d = _copy(run1, tmp_path / "e")
+    _edit_results(d, lambda df: df.iloc[:5].reset_index(drop=True))
+    _manifest(d, finished=None)
+    case("run killed after 5 cells", 3, d, expect="incomplete run")
+    seen_allow = _gate_cli(str(d), "--allow-incomplete", capsys=capsys)
+
+    d = _copy(run1, tmp_path / "f")
+    _set_cell(d, "spheres", psnr=float("nan"))
+    case("NaN psnr", 2, d, expect="NaN")
+
+    d = _copy(run1, tmp_path / "g")
+    ref = d / _cell(d, "spheres")["ref_path"]
+    ref.write_bytes(ref.read_bytes()[:100])
+    case("truncated reference", 3, d, expect="unreadable reference")
+    d = _copy(run1, tmp_path / "h")
+    (d / _cell(d, "phong")["frame_path"]).write_bytes(b"garbage")
+    case("garbage frame", 3, d, expect="unreadable frame")
+
+    path_only = tmp_path / "path_only.toml"
+    path_only.write_text("[rules.path]\nmetric = 'path_psnr'\nfail_below = 20.0\n")
+    case("no rule evaluable", 2, _copy(run1, tmp_path / "i"), "--thresholds", str(path_only),
+         expect="no rule could be evaluated")
+
+    d = _copy(run1, tmp_path / "j")
+    _set_cell(d, "phong", ref_trusted=False, ref_untrusted_reason="path noise 12 % above its role's limit")
+    case("untrusted reference", 3, d, expect="cannot be trusted")
+
+    d = _copy(run1, tmp_path / "k")
+    _edit_frame(d, "spheres", gamma)
+    _set_cell(d, "spheres", ref_abs_agreement=0.62)
+    case("fails far from origin", 2, d, expect="float32 precision")
+
+    ov = tmp_path / "ov.toml"
+    ov.write_text("extends = 'rastray:default'\n[[overrides]]\nmatch = { impl = 'warp_raytracr' }\n"
+                  "[overrides.rules.psnr]\nfail_below = 10.0\n")
+    case("override matches nothing", 0, _copy(run1, tmp_path / "l"), "--thresholds", str(ov),
+         expect="matched no cell")
+
+    with capsys.disabled():
+        print("\n\ninputs that must never pass, and the gate's exit status")
+        print("\n".join(table) + "\n")
+    for name, (code, want, out, expect) in seen.items():
+        assert code == want, (name, out)
+        assert expect in out, (name, expect, out)
+    # with --allow-incomplete the 5 rows are judged (and pass): the incompleteness is a warning
+    assert seen_allow[0] == 0 and "incomplete run judged" in seen_allow[1]
+
+
+def test_thresholds_extend_a_packaged_file_from_another_project(runs, tmp_path, monkeypatch):
+    """A project keeps its own thresholds beside its code and extends ours by name."""
+    proj = tmp_path / "otherproject" / "ci"
+    proj.mkdir(parents=True)
+    (proj / "gate.toml").write_text("extends = 'rastray:default'\n[rules.psnr]\nfail_below = 30.0\n")
+    monkeypatch.chdir(tmp_path)
+    th = gates.load_thresholds(proj / "gate.toml")
+    assert th.rules["psnr"] == {"metric": "psnr", "fail_below": 30.0, "warn_below": 34.0}
+    assert "pixels" in th.rules and th.overrides  # inherited rules and overrides
+    assert gates.load_thresholds("rastray:ci-example").rules["psnr"]["fail_below"] == 30.0
+    with pytest.raises(gates.GateError, match="no packaged file nope.toml"):
+        gates.load_thresholds("rastray:nope")
+    (proj / "bad.toml").write_text("extends = 'rastray:nope'\n")
+    with pytest.raises(gates.GateError, match="packaged: rastray:ci-example, rastray:default"):
+        gates.load_thresholds(proj / "bad.toml")
+    assert gates.exit_code(gates.evaluate(runs[0], th)) in (gates.EXIT_PASS, gates.EXIT_WARN)
+
+
+def test_metric_names_are_checked_against_what_the_run_writes():
+    for ok in ("psnr", "psnr@mirror", "prim_id_agreement@~boundary", "flip_hdr", "path_ztest_pass",
+               "render_s", "stat_rays"):
+        gates.check_metric_name(ok, "t")
+    for bad, hint in (("psnrr", "did you mean psnr"), ("psnr@mirrors", "'mirrors' is not one of"),
+                      ("ssmi", "did you mean ssim")):
+        with pytest.raises(gates.GateError, match=None) as e:
+            gates.check_metric_name(bad, "t")
+        assert hint in str(e.value), (bad, str(e.value))
