@@ -151,11 +151,68 @@ def choice(default, choices, **kw):
 
 
 @dataclass(frozen=True)
+class EntryPoint:
+    """A low-level function a renderer offers the stability suite, named ``"module:function"``
+    and imported only when called (so ``capabilities()`` stays cheap and a broken import becomes
+    an 'unavailable' row, not a crash).
+
+    ``settings`` names the renderer settings the function honours, each with the values the
+    stability suite measures: ``(("intersector", ("watertight", "moller_trumbore")),
+    ("precision", ("float32", "float64")))`` (a dict is accepted). The suite sweeps every
+    combination, labelled ``intersector=watertight,precision=float32`` in that order.
+
+    Two kinds, each with a fixed signature (the suite calls nothing else):
+
+    ``Capabilities.trace`` (ray level)::
+
+        fn(positions, indices, origins, directions, *, tmin=0.0, count_all=False, **settings)
+            positions (N, 3) float64, indices (T, 3) int, origins (R, 3) or one (3,), directions
+            (R, 3) float64 (not necessarily unit); settings as keyword arguments.
+            -> dict(t (R,) float64 distance along the given direction, inf on a miss;
+                    prim (R,) int triangle index, -1 on a miss;
+                    hits (R,) int triangles crossed beyond tmin with count_all, else -1)
+
+    ``Capabilities.rasterize`` (raster level)::
+
+        fn(positions_clip, indices, width, height, settings, *, count_writes=True)
+            positions_clip (N, 4) OpenGL clip space (x_ndc = x / w, y up), indices (T, 3);
+            settings is the renderer's Settings built from one combination (None: defaults).
+            -> an object or dict whose ``count`` is (H, W) or (H, W, S) int: the fragments
+               generated per pixel sample (1 where a closed surface is drawn once)
+    """
+
+    target: str
+    settings: tuple = ()
+
+    def __post_init__(self):
+        if ":" not in self.target:
+            raise ValueError(f"EntryPoint.target: expected 'module:function', got {self.target!r}")
+        items = self.settings.items() if isinstance(self.settings, dict) else self.settings
+        object.__setattr__(self, "settings", tuple((str(k), tuple(v)) for k, v in items))
+
+    def load(self):
+        """The function itself (ImportError / AttributeError when it cannot be imported)."""
+        module, _, attr = self.target.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def combinations(self) -> list[dict]:
+        """Every combination of the declared settings values ([{}] when none are declared)."""
+        import itertools
+
+        keys = [k for k, _ in self.settings]
+        return [dict(zip(keys, vals)) for vals in itertools.product(*(v for _, v in self.settings))]
+
+
+@dataclass(frozen=True)
 class Capabilities:
-    """What a renderer can model: scene features (``rastray.scenes.features``) and AOVs it fills."""
+    """What a renderer can model: scene features (``rastray.scenes.features``) and AOVs it fills,
+    and the low-level entry points it offers the stability suite (:class:`EntryPoint`: ``trace``
+    at ray level, ``rasterize`` at raster level; None when it offers none)."""
 
     features: frozenset
     aovs: frozenset = frozenset(AOVS)
+    trace: EntryPoint | None = None
+    rasterize: EntryPoint | None = None
 
     def missing(self, required) -> list[str]:
         return sorted(set(required) - set(self.features))

@@ -16,6 +16,9 @@ from rastray.harness import stability as S
 from rastray.scenes import stability as st
 from rastray.scenes.stability import exact
 
+INTERSECTORS = ("watertight", "moller_trumbore")
+PRECISIONS = ("float32", "float64")
+
 
 # ------------------------------------------------------------------ exact answers (no renderer)
 def test_intersect_closed_form_and_methods_agree():
@@ -91,14 +94,14 @@ def test_predicted_affine_error_closed_form():
 def test_breaking_points_first_broken_along_sweep_order():
     import pandas as pd
 
-    rows = [S._row("x", "a", "l", "p", v, "m", e, 0.1) for v, e in
+    rows = [S.row("x", "a", "l", "p", v, "m", e, 0.1) for v, e in
             ((1e4, 0.0), (1e-4, 0.5), (1e2, 0.0), (1e-6, 0.9))]
-    rows += [S._row("x", "b", "l", "p", v, "m", 0.0, 0.1) for v in (1.0, 2.0)]
+    rows += [S.row("x", "b", "l", "p", v, "m", 0.0, 0.1) for v in (1.0, 2.0)]
     df = S.breaking_points(pd.DataFrame(rows).assign(variant=""))
     a = df[df.impl == "a"]
     assert (a["breaking_point"] == 1e-4).all()               # first in order, not the smallest
     assert df[df.impl == "b"]["breaking_point"].isna().all()
-    assert S._row("x", "a", "l", "p", 1, "m", float("nan"), 0.1)["broken"]
+    assert S.row("x", "a", "l", "p", 1, "m", float("nan"), 0.1)["broken"]
 
 
 # ------------------------------------------------------------------ the suite at small size
@@ -123,12 +126,15 @@ def _series(df, sweep, impl, label, variant=""):
 def test_no_renderer_unavailable(df):
     bad = df[df.status.isin(["unavailable", "unsupported"])]
     assert bad.empty, bad[["sweep", "impl", "settings_label", "message"]].drop_duplicates().to_string()
+    # found through capabilities: the ray-level and raster-level entry points of both renderers
+    assert {"warp_raytracer", "numpy_emulation"} <= set(df[df.sweep == "grazing"].impl)
+    assert "warp_rasterizer" in set(df[df.sweep == "fill_rule"].impl)
 
 
 @pytest.mark.parametrize("impl", ["warp_raytracer", "numpy_emulation"])
 @pytest.mark.parametrize("sweep", ["leak_translate", "leak_scale"])
 def test_watertight_never_leaks_and_mt_is_reported(df, sweep, impl):
-    for p in S.PRECISIONS:
+    for p in PRECISIONS:
         g = _series(df, sweep, impl, f"intersector=watertight,precision={p}")
         assert (g.leaks == 0).all(), g[["param_value", "leaks"]]
         assert np.isnan(g.breaking_point).all()
@@ -139,17 +145,85 @@ def test_watertight_never_leaks_and_mt_is_reported(df, sweep, impl):
         assert len(mt) == len(g) and (mt.leaks >= 0).all()   # reported, whatever it is
 
 
-def test_far_float64_holds_where_float32_breaks(df):
+def test_far_lit_float64_holds_where_float32_breaks(df):
+    thr = S.sweeps.gate_threshold("psnr")
+    assert thr == 28.0                                       # harness/thresholds/default.toml
     f32 = _series(df, "far", "warp_raytracer", "precision=float32")
     f64 = _series(df, "far", "warp_raytracer", "precision=float64")
     rel = _series(df, "far", "warp_raytracer", "precision=float32,coords=camera_relative")
+    assert (f32.error_metric == "psnr_db").all() and (f32.threshold == thr).all()
     bp = f32.breaking_point.iloc[0]
-    assert np.isfinite(bp) and bp >= 1e4                     # float32 spacing ~1 px there
-    assert np.isnan(f64.breaking_point).all() and (f64.error_value < 0.1).all()
-    assert np.isnan(rel.breaking_point).all()
-    # the untranslated point is exact, and the data is non-trivial
-    assert f32[f32.param_value == 1.0].error_value.iloc[0] < 0.1
-    assert (f32.silhouette_pixels > 50).all()
+    # a lit scene breaks two to three decades before the unlit silhouettes did (1e7)
+    assert np.isfinite(bp) and 1e3 <= bp <= 1e5, f32[["param_value", "error_value"]]
+    assert f32[f32.param_value == bp].error_value.iloc[0] < thr
+    assert (f32[f32.param_value < bp].error_value >= thr).all()
+    assert np.isnan(f64.breaking_point).all() and (f64.error_value > 100).all()
+    assert np.isnan(rel.breaking_point).all() and (rel.error_value > 40).all()
+    # far from the origin float32 falls apart (< 20 dB), and the data is non-trivial
+    assert f32[f32.param_value == 1e7].error_value.iloc[0] < 20
+    assert (f32.silhouette_pixels > 200).all() and (f32.pixels >= 128 * 128).all()
+    ras = _series(df, "far", "warp_rasterizer", "default")
+    assert np.isfinite(ras.breaking_point.iloc[0])
+
+
+def test_far_sweeps_every_renderer_that_supports_the_scene(df):
+    from rastray.impls import base
+
+    sc = st.lit_far_scene(0, 8)
+    want = {n for n in base.names() if base.get(n).available()[0]
+            and not base.get(n)().supports(sc)}
+    assert {"warp_raytracer", "warp_rasterizer"} <= want
+    got = df[(df.sweep == "far") & (df.status == "ok")]
+    assert want <= set(got.impl), (want, set(got.impl))
+
+
+def _user_scene(res: int):
+    """A user's lit scene, built apart from the sweep's: a Phong box, a Phong ball and a mirror
+    sphere on a 10 x 10 checker floor, two point lights, another camera."""
+    from rastray.scenes import Camera, Checker, Diffuse, Mesh, Mirror, Phong, PointLight, Scene
+    from rastray.scenes import Sphere
+    from rastray.scenes.generators._geometry import box, floor, rotate_y
+
+    b = rotate_y(box((-0.5, 0, -0.5), (0.5, 1.0, 0.5)), 30.0)
+    shapes = (floor(0.0, 5.0, material=Diffuse(Checker((0.8, 0.8, 0.8), (0.1, 0.1, 0.1),
+                                                         scale=10.0)), uvs=True),
+              Mesh(b.positions + [-1.0, 0, -0.6], b.indices, name="box",
+                   material=Phong((0.2, 0.4, 0.7), (0.5, 0.5, 0.5), 40.0)),
+              Sphere((0.9, 0.6, 0.2), 0.6, material=Mirror((0.85, 0.85, 0.85)), name="mirror"),
+              Sphere((0.0, 0.3, 1.2), 0.3, material=Phong((0.8, 0.7, 0.2), (0.3, 0.3, 0.3), 100.0),
+                     name="ball"))
+    lights = (PointLight((-2, 5, 4), (50, 50, 50)), PointLight((4, 3, -1), (15, 15, 20)))
+    cam = Camera(eye=(-0.5, 2.5, 5.5), target=(0, 0.4, 0), fov_y=45, width=res, height=res,
+                 near=0.05, far=200)
+    return Scene("user_lit", cam, shapes, lights)
+
+
+@pytest.mark.parametrize("impl,settings,label", [
+    ("warp_raytracer", {"precision": "float32"}, "precision=float32"),
+    ("warp_rasterizer", {}, "default"),
+])
+def test_far_breaking_point_predicts_a_user_scene(df, impl, settings, label):
+    """Issue 10.1: translate a user-like lit scene, find where float32 first falls below the
+    default gate's PSNR threshold against its untranslated render: the sweep predicts it within
+    2x (same offsets as the sweep, so both round up to the same grid)."""
+    from rastray.harness import lifecycle
+    from rastray.harness.metrics import psnr
+
+    thr = S.sweeps.gate_threshold("psnr")
+    spec = st.load_suite("small")["far"]
+    user = _user_scene(spec["res"])
+    base = lifecycle.render(impl, settings, user)
+    assert base.ok, base.message
+    assert base.frame.rgb.mean() > 0.05                      # lit, not black
+    curve = []
+    for v in spec["values"]:
+        f = lifecycle.render(impl, settings, user.translated((v, v, v)))
+        assert f.ok, f.message
+        curve.append((v, psnr(base.frame.rgb, f.frame.rgb)))
+    user_bp = next((v for v, p in curve if p < thr), np.nan)
+    sweep_bp = _series(df, "far", impl, label).breaking_point.iloc[0]
+    assert np.isfinite(user_bp), curve                        # float32 does break in range
+    assert 0.5 <= sweep_bp / user_bp <= 2.0, (sweep_bp, user_bp, curve)
 
 
 @pytest.mark.parametrize("fmt", ["unorm24", "float32", "reversed_float32"])
@@ -189,7 +263,7 @@ def test_degenerate_input_never_reaches_an_image(df):
 
 def test_grazing_float64_exact_float32_breaks(df):
     for impl in ("warp_raytracer", "numpy_emulation"):
-        for i in S.INTERSECTORS:
+        for i in INTERSECTORS:
             g64 = _series(df, "grazing", impl, f"intersector={i},precision=float64")
             assert (g64.error_value == 0).all() and (g64.false_hits == 0).all()
             assert (g64.design_mismatch_f64 == 0).all()
@@ -212,8 +286,8 @@ def test_tiny_and_needle_triangles(df):
 
 def test_self_intersection_offsets(df):
     for impl in ("warp_raytracer", "numpy_emulation"):
-        for i in S.INTERSECTORS:
-            for p in S.PRECISIONS:
+        for i in INTERSECTORS:
+            for p in PRECISIONS:
                 base = f"intersector={i},precision={p}"
                 sa = _series(df, "self_intersection", impl, base + ",ray_offset=scale_aware")
                 assert (sa.rehits == 0).all() and np.isnan(sa.breaking_point).all()
@@ -271,6 +345,7 @@ def test_cli_writes_parquet_and_csv_atomically(tmp_path):
 def test_suite_sizes_are_declared():
     small, full = st.load_suite("small"), st.load_suite("full")
     assert set(small) == set(full) == set(S.SWEEPS)
+    assert full["far"]["res"] >= 256 and small["far"]["res"] >= 128   # realistic resolutions
     for name in S.SWEEPS:
         assert "threshold" in small[name] and small[name]["description"]
         assert len(full[name]["values"]) >= len(small[name]["values"])
@@ -290,9 +365,68 @@ def test_exact_truth_agrees_with_mitsuba_visibility():
         assert hit.sum() > 100
         np.testing.assert_array_equal(ref.frame.prim_id >= 0, hit)
         # prim ids may differ only on edges shared by two triangles (both are right)
-        same_shape = S._shape_index(sc, ref.frame.prim_id) == S._shape_index(sc, ep["prim"])
+        same_shape = S.shape_index(sc, ref.frame.prim_id) == S.shape_index(sc, ep["prim"])
         assert same_shape.all() and (ref.frame.prim_id == ep["prim"]).mean() > 0.98, sc.name
         np.testing.assert_allclose(ref.frame.depth[hit], ep["depth"][hit], rtol=1e-4)
         if sc.name == "stability_floor":
             uv = S.exact_uv(sc)
             np.testing.assert_allclose(np.asarray(ref.uv)[hit], uv[hit], atol=1e-4)
+
+
+# ------------------------------------------------------------------ renderers by capability
+def test_harness_names_no_renderer_and_imports_no_warp():
+    from pathlib import Path
+
+    root = Path(S.__file__).parent
+    files = sorted(root.glob("*.py"))
+    assert len(files) >= 6                                   # the package, one concept per file
+    for p in files:
+        text = p.read_text()
+        for word in ("warp_raytracer", "warp_rasterizer", "mitsuba", "import warp"):
+            assert word not in text, f"{p.name} names {word!r}"
+
+
+def test_entry_points_declared_and_loadable():
+    from rastray.impls import base
+
+    ep = base.EntryPoint("m.n:f", {"a": (1, 2), "b": ("x",)})
+    assert ep.combinations() == [{"a": 1, "b": "x"}, {"a": 2, "b": "x"}]
+    assert base.EntryPoint("m:f").combinations() == [{}]
+    with pytest.raises(ValueError, match="module:function"):
+        base.EntryPoint("no_colon")
+    # a broken entry point is an 'unavailable' row, not a crash
+    sub = S.discover(["warp_raytracer"])
+    assert len([t for t in sub.tracers if t.impl == "warp_raytracer"]) == 4
+    assert sub.rasterizers == [] and sub.renderers == ["warp_raytracer"]
+
+
+def test_third_renderer_from_a_plugin_joins_the_suite(tmp_path):
+    """tests/plugins/rastray_stability_plugin.py registers a renderer with both entry points;
+    ``rastray stability`` measures it with no edit anywhere else."""
+    import os
+    import subprocess
+    import sys
+
+    import pandas as pd
+
+    out = tmp_path / "run"
+    env = dict(os.environ, RASTRAY_PLUGINS="rastray_stability_plugin")
+    cmd = [sys.executable, "-m", "rastray.harness.cli", "stability", "--out", str(out), "--size",
+           "small", "--impl", "test_stability_numpy", "--quiet"]
+    for sweep in ("grazing", "fill_rule", "near_plane", "far"):
+        cmd += ["--sweep", sweep]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    t = pd.read_parquet(out / "stability.parquet")
+    assert set(t.impl) == {"test_stability_numpy"}
+    g = t[(t.sweep == "grazing") & (t.settings_label == "precision=float64")]
+    assert len(g) >= 5 and (g.status == "ok").all() and (g.error_value == 0).all()
+    g32 = t[(t.sweep == "grazing") & (t.settings_label == "precision=float32")]
+    assert np.isfinite(g32.breaking_point.iloc[0])            # float32 breaks, as the emulation
+    fill = t[t.sweep == "fill_rule"]
+    assert len(fill) >= 20 and (fill.status == "ok").all() and (fill.error_value == 0).all()
+    assert (fill.covered_pixels > 300).all()
+    near = t[t.sweep == "near_plane"]
+    assert (near.status == "ok").all() and np.isnan(near.breaking_point).all()
+    far = t[t.sweep == "far"]
+    assert (far.status == "unsupported").all() and far.message.str.contains("phong").all()

@@ -83,7 +83,9 @@ class WarpRasterizer(Renderer):
 
     @classmethod
     def capabilities(cls) -> Capabilities:
-        return Capabilities(features=frozenset(ALL_FEATURES))
+        from rastray.impls.base import EntryPoint
+        return Capabilities(features=frozenset(ALL_FEATURES),
+                            rasterize=EntryPoint("rastray.impls.warp_rasterizer.raster:rasterize"))
 
     @classmethod
     def available(cls) -> tuple[bool, str]:

@@ -103,7 +103,10 @@ class WarpRaytracer(Renderer):
     @classmethod
     def capabilities(cls) -> Capabilities:
         from rastray.scenes.features import ALL_FEATURES
-        return Capabilities(features=frozenset(ALL_FEATURES))
+        from rastray.impls.base import EntryPoint
+        return Capabilities(features=frozenset(ALL_FEATURES), trace=EntryPoint(
+            "rastray.impls.warp_raytracer.trace:trace",
+            (("intersector", ("watertight", "moller_trumbore")), ("precision", ("float32", "float64")))))
 
     @classmethod
     def available(cls):

@@ -9,12 +9,12 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import SceneError
-from ..light import DirectionalLight
-from ..material import Diffuse
+from ..light import DirectionalLight, PointLight
+from ..material import Diffuse, Mirror, Phong
 from ..mesh import Mesh
 from ..scene import Scene
 from ..sphere import Sphere
-from ..texture import ImageTexture
+from ..texture import Checker, ImageTexture
 from .rays import icosphere
 
 
@@ -36,6 +36,30 @@ def far_scene(offset: float, res: int = 32) -> Scene:
     cam = Camera(eye=(0, 1.4, 3.6), target=(0, 0.45, 0), fov_y=40, width=res, height=res,
                  near=0.1, far=100)
     sc = Scene("stability_far", cam, shapes, meta={"generator": "far_scene", "offset": offset})
+    return sc.translated((offset, offset, offset)) if offset else sc
+
+
+def lit_far_scene(offset: float, res: int = 64) -> Scene:
+    """The scene a user renders (issue 10.1): a smooth Phong icosphere mesh, a mirror sphere and a
+    checker floor lit by two point lights (shadows, a specular highlight, a reflection), the
+    whole scene (camera and lights included) translated by (offset, offset, offset). Far from the
+    origin it breaks long before the unlit ``far_scene``: shading, shadow rays and the mirror
+    bounce all work on world positions whose float32 spacing grows with the offset."""
+    pos, idx = icosphere(3)
+    ball = Mesh(pos * 0.55 + [-0.65, 0.55, 0.1], idx, normals=pos,
+                material=Phong(kd=(0.7, 0.25, 0.2), ks=(0.4, 0.4, 0.4), exponent=60.0), name="ball")
+    ground = Mesh(np.array([[-3, 0, 3], [3, 0, 3], [3, 0, -3], [-3, 0, -3]], np.float64),
+                  np.array([[0, 1, 2], [0, 2, 3]]),
+                  uvs=np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float64),
+                  material=Diffuse(Checker((0.75, 0.75, 0.75), (0.15, 0.15, 0.2), scale=6.0)),
+                  name="ground")
+    mirror = Sphere((0.7, 0.5, -0.3), 0.5, material=Mirror((0.9, 0.9, 0.9)), name="mirror")
+    lights = (PointLight((2.5, 4.0, 3.0), (30.0, 30.0, 30.0)),
+              PointLight((-3.0, 3.0, 1.0), (12.0, 10.0, 8.0)))
+    cam = Camera(eye=(0.3, 1.6, 3.8), target=(0, 0.45, 0), fov_y=40, width=res, height=res,
+                 near=0.1, far=100)
+    sc = Scene("stability_far_lit", cam, (ground, ball, mirror), lights,
+               meta={"generator": "lit_far_scene", "offset": offset})
     return sc.translated((offset, offset, offset)) if offset else sc
 
 
