@@ -148,9 +148,10 @@ def test_watertight_never_leaks_and_mt_is_reported(df, sweep, impl):
 def test_far_lit_float64_holds_where_float32_breaks(df):
     thr = S.sweeps.gate_threshold("psnr")
     assert thr == 28.0                                       # harness/thresholds/default.toml
-    f32 = _series(df, "far", "warp_raytracer", "precision=float32")
-    f64 = _series(df, "far", "warp_raytracer", "precision=float64")
-    rel = _series(df, "far", "warp_raytracer", "precision=float32,coords=camera_relative")
+    f32 = _series(df, "far", "warp_raytracer", "precision=float32", "scene=lit")
+    f64 = _series(df, "far", "warp_raytracer", "precision=float64", "scene=lit")
+    rel = _series(df, "far", "warp_raytracer", "precision=float32,coords=camera_relative",
+                  "scene=lit")
     assert (f32.error_metric == "psnr_db").all() and (f32.threshold == thr).all()
     bp = f32.breaking_point.iloc[0]
     # a lit scene breaks two to three decades before the unlit silhouettes did (1e7)
@@ -162,7 +163,7 @@ def test_far_lit_float64_holds_where_float32_breaks(df):
     # far from the origin float32 falls apart (< 20 dB), and the data is non-trivial
     assert f32[f32.param_value == 1e7].error_value.iloc[0] < 20
     assert (f32.silhouette_pixels > 200).all() and (f32.pixels >= 128 * 128).all()
-    ras = _series(df, "far", "warp_rasterizer", "default")
+    ras = _series(df, "far", "warp_rasterizer", "default", "scene=lit")
     assert np.isfinite(ras.breaking_point.iloc[0])
 
 
@@ -221,7 +222,7 @@ def test_far_breaking_point_predicts_a_user_scene(df, impl, settings, label):
         assert f.ok, f.message
         curve.append((v, psnr(base.frame.rgb, f.frame.rgb)))
     user_bp = next((v for v, p in curve if p < thr), np.nan)
-    sweep_bp = _series(df, "far", impl, label).breaking_point.iloc[0]
+    sweep_bp = _series(df, "far", impl, label, "scene=lit").breaking_point.iloc[0]
     assert np.isfinite(user_bp), curve                        # float32 does break in range
     assert 0.5 <= sweep_bp / user_bp <= 2.0, (sweep_bp, user_bp, curve)
 
@@ -340,6 +341,8 @@ def test_cli_writes_parquet_and_csv_atomically(tmp_path):
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
     with pytest.raises(SystemExit):
         ap.parse_args(["stability", "--out", str(out), "--sweep", "nonsense"])
+    bad = ap.parse_args(["stability", "--out", str(out), "--impl", "no_such_renderer", "--quiet"])
+    assert bad.func(bad) == 2                               # one line naming it, no traceback
 
 
 def test_suite_sizes_are_declared():

@@ -45,7 +45,7 @@ def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None):
         if progress:
             progress(n, got, time.perf_counter() - t0)
     for impl, why in ctx.missing:
-        rows.append(row("entry_points", impl, "-", "-", np.nan, "-", np.nan, 0,
+        rows.append(row("renderers", impl, "-", "-", np.nan, "-", np.nan, 0,
                         status="unavailable", message=why))
     df = pd.DataFrame(rows)
     for c in COLUMNS:

@@ -105,15 +105,18 @@ class Subjects:
     tracers: list = field(default_factory=list)
     rasterizers: list = field(default_factory=list)
     renderers: list = field(default_factory=list)       # registered, available renderer names
-    missing: list = field(default_factory=list)         # [(impl, reason)]: entry points that failed
+    missing: list = field(default_factory=list)         # [(impl, reason)]: cannot run here
+    only: frozenset | None = None                       # the run's --impl restriction
 
     def settings(self, spec: dict) -> list[Setting]:
-        """The scene-level configurations of one sweep (see the module doc)."""
+        """The scene-level configurations of one sweep (see the module doc). A renderer the
+        suite lists that is not registered or cannot run here still gets its configurations:
+        the lifecycle turns them into 'unavailable' rows with the reason."""
         listed = spec.get("renderers", {})
+        names = [n for n in self.renderers if n in listed or not spec.get("listed_only", False)]
+        names += [n for n in listed if n not in names and (self.only is None or n in self.only)]
         out = []
-        for impl in self.renderers:
-            if impl not in listed and spec.get("listed_only", False):
-                continue
+        for impl in names:
             for values in listed.get(impl, [{}]):
                 values = dict(values)
                 coords = values.pop("coords", "")
@@ -122,7 +125,7 @@ class Subjects:
 
     def without_emulation(self) -> "Subjects":
         return Subjects([t for t in self.tracers if t.impl != EMULATION], self.rasterizers,
-                        self.renderers, self.missing)
+                        self.renderers, self.missing, self.only)
 
 
 def discover(impls=None) -> Subjects:
@@ -130,21 +133,21 @@ def discover(impls=None) -> Subjects:
     renderers, or ``numpy_emulation``)."""
     from rastray.impls import base
 
-    want = set(impls) if impls else None
-    sub = Subjects()
+    want = frozenset(impls) if impls else None
+    sub = Subjects(only=want)
     for name in base.names():
         if want is not None and name not in want:
             continue
         cls = base.get(name)
         ok, why = cls.available()
-        caps = cls.capabilities() if ok else None
-        if ok:
-            sub.renderers.append(name)
+        if not ok:
+            sub.missing.append((name, why))
+            continue
+        sub.renderers.append(name)
+        caps = cls.capabilities()
         for kind in ("trace", "rasterize"):
-            ep = getattr(caps, kind, None) if caps else None
+            ep = getattr(caps, kind, None)
             if ep is None:
-                if not ok and getattr(_declared(cls), kind, None) is not None:
-                    sub.missing.append((name, why))
                 continue
             try:
                 fn = ep.load()
@@ -168,14 +171,6 @@ def discover(impls=None) -> Subjects:
         for vals in itertools.product(*(v for _, v in EMULATED)):
             sub.tracers.append(Tracer(EMULATION, dict(zip(keys, vals)), _emulation))
     return sub
-
-
-def _declared(cls):
-    """Capabilities of an unavailable renderer, if it can still say what it would offer."""
-    try:
-        return cls.capabilities()
-    except Exception:
-        return None
 
 
 def render(setting: Setting, scene):

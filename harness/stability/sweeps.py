@@ -144,43 +144,47 @@ def gate_threshold(rule: str = "psnr", bound: str = "fail_below", gate: str = "d
 
 
 def sweep_far(spec, ctx, *, name="far"):
-    """The user's lit scene (``lit_far_scene``: Phong mesh, mirror sphere, checker floor, two
-    point lights, shadows) translated by (T, T, T), against the same renderer's untranslated
-    render: PSNR (peak 1, NaN counts as error), broken below the gate's PSNR threshold. Also
-    records the silhouette shift (pixels whose shape changed, per silhouette pixel)."""
+    """Each of the sweep's ``scenes`` (default ``lit``: ``lit_far_scene``, a Phong mesh, a mirror
+    sphere, a checker floor, two point lights, shadows) translated by (T, T, T), against the same
+    renderer's untranslated render: PSNR (peak 1, NaN counts as error), broken below the gate's
+    PSNR threshold; ``variant`` is ``scene=NAME``. Also records the silhouette shift (pixels whose
+    shape changed, per silhouette pixel)."""
     from rastray.harness.metrics import psnr
 
     rows = []
     res = spec["res"]
     thr = gate_threshold(spec.get("gate_rule", "psnr"))
-    base_scene = st.lit_far_scene(0, res)
     metric = "psnr_db"
-    for s in ctx.settings(spec):
-        base, status, msg = render(s, base_scene)
-        if base is None:
-            rows += failed_rows(name, s.impl, s.label, "translation", spec["values"], metric,
-                                thr, status, msg)
-            continue
-        ref = np.asarray(base.rgb, np.float64)
-        sh0 = shape_index(base_scene, base.prim_id) if base.prim_id is not None else None
-        edge = max(1, int(boundary(sh0).sum())) if sh0 is not None else 0
-        for v in spec["values"]:
-            sc = st.lit_far_scene(v, res)
-            f, status, msg = render(s, sc)
-            if f is None:
-                rows += failed_rows(name, s.impl, s.label, "translation", [v], metric, thr,
-                                    status, msg)
+    for scene_name in spec.get("scenes", ["lit"]):
+        variant = f"scene={scene_name}"
+        base_scene = st.far_scenes(scene_name, 0, res)
+        for s in ctx.settings(spec):
+            base, status, msg = render(s, base_scene)
+            if base is None:
+                rows += failed_rows(name, s.impl, s.label, "translation", spec["values"], metric,
+                                    thr, status, msg, variant)
                 continue
-            rgb = np.nan_to_num(np.asarray(f.rgb, np.float64), nan=1e3, posinf=1e3, neginf=1e3)
-            p = psnr(ref, rgb)
-            extra = dict(rgb_rmse=float(np.sqrt(np.mean((rgb - ref) ** 2))),
-                         nan_values=nan_count(f), pixels=int(ref.shape[0] * ref.shape[1]))
-            if sh0 is not None and f.prim_id is not None:
-                diff = int((shape_index(sc, f.prim_id) != sh0).sum())
-                extra.update(mismatched_pixels=diff, silhouette_pixels=edge,
-                             silhouette_shift_px=diff / edge)
-            rows.append(row(name, s.impl, s.label, "translation", v, metric, p, thr,
-                            broken=bool(not (p >= thr)), **extra))
+            ref = np.asarray(base.rgb, np.float64)
+            sh0 = shape_index(base_scene, base.prim_id) if base.prim_id is not None else None
+            edge = max(1, int(boundary(sh0).sum())) if sh0 is not None else 0
+            for v in spec["values"]:
+                sc = st.far_scenes(scene_name, v, res)
+                f, status, msg = render(s, sc)
+                if f is None:
+                    rows += failed_rows(name, s.impl, s.label, "translation", [v], metric, thr,
+                                        status, msg, variant)
+                    continue
+                rgb = np.nan_to_num(np.asarray(f.rgb, np.float64), nan=1e3, posinf=1e3,
+                                    neginf=1e3)
+                p = psnr(ref, rgb)
+                extra = dict(rgb_rmse=float(np.sqrt(np.mean((rgb - ref) ** 2))),
+                             nan_values=nan_count(f), pixels=int(ref.shape[0] * ref.shape[1]))
+                if sh0 is not None and f.prim_id is not None:
+                    diff = int((shape_index(sc, f.prim_id) != sh0).sum())
+                    extra.update(mismatched_pixels=diff, silhouette_pixels=edge,
+                                 silhouette_shift_px=diff / edge)
+                rows.append(row(name, s.impl, s.label, "translation", v, metric, p, thr,
+                                variant=variant, broken=bool(not (p >= thr)), **extra))
     return rows
 
 

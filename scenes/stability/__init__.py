@@ -11,7 +11,7 @@ or ``harness``.
 from . import exact, generators, rays
 from .exact import intersect, winding_number
 from .generators import (affine_uv_error, coplanar_scene, degenerate_cases, depth_resolution,
-                         far_scene, floor_scene, lit_far_scene, near_plane_scene, shadow_scene, shared_edge_quads,
+                         far_scene, far_scenes, floor_scene, lit_far_scene, near_plane_scene, shadow_scene, shared_edge_quads,
                          uv_ramp_texture)
 from .rays import (grazing_rays, icosphere, leak_rays, perturbed_sphere, scattered_triangles,
                    small_triangles)
@@ -36,7 +36,7 @@ def load_suite(size: str = "small") -> dict:
 
 __all__ = ["exact", "generators", "rays", "intersect", "winding_number", "affine_uv_error",
            "coplanar_scene", "degenerate_cases", "depth_resolution", "far_scene", "floor_scene",
-           "lit_far_scene",
+           "lit_far_scene", "far_scenes",
            "near_plane_scene", "shadow_scene", "shared_edge_quads", "uv_ramp_texture",
            "grazing_rays", "icosphere", "leak_rays", "perturbed_sphere", "scattered_triangles",
            "small_triangles", "load_suite"]

@@ -63,6 +63,20 @@ def lit_far_scene(offset: float, res: int = 64) -> Scene:
     return sc.translated((offset, offset, offset)) if offset else sc
 
 
+def far_scenes(name: str, offset: float, res: int) -> Scene:
+    """A scene of the ``far`` sweep by name, translated by (offset, offset, offset): ``lit``
+    (:func:`lit_far_scene`), ``unlit`` (:func:`far_scene`) or any registered generator
+    (``rastray.scenes.generators``, rendered res x res)."""
+    if name == "lit":
+        return lit_far_scene(offset, res)
+    if name == "unlit":
+        return far_scene(offset, res)
+    from .. import generators
+
+    sc = generators.make(name, width=res, height=res)
+    return sc.translated((offset, offset, offset)) if offset else sc
+
+
 # ------------------------------------------------------------------ 5: shadow acne / peter-panning
 SHADOW_AZIMUTH = 215.0   # the box's shadow falls toward the camera
 
