@@ -159,7 +159,9 @@ class EntryPoint:
     ``settings`` names the renderer settings the function honours, each with the values the
     stability suite measures: ``(("intersector", ("watertight", "moller_trumbore")),
     ("precision", ("float32", "float64")))`` (a dict is accepted). The suite sweeps every
-    combination, labelled ``intersector=watertight,precision=float32`` in that order.
+    combination, labelled ``intersector=watertight,precision=float32`` in that order. A declared
+    ``precision`` ("float32" | "float64") is how the suite knows which float type the function
+    computes in (rounding the exact answers it compares with); undeclared means float32.
 
     Two kinds, each with a fixed signature (the suite calls nothing else):
 

@@ -397,10 +397,27 @@ def test_entry_points_declared_and_loadable():
     assert base.EntryPoint("m:f").combinations() == [{}]
     with pytest.raises(ValueError, match="module:function"):
         base.EntryPoint("no_colon")
-    # a broken entry point is an 'unavailable' row, not a crash
     sub = S.discover(["warp_raytracer"])
     assert len([t for t in sub.tracers if t.impl == "warp_raytracer"]) == 4
     assert sub.rasterizers == [] and sub.renderers == ["warp_raytracer"]
+
+
+def test_broken_entry_point_is_an_unavailable_row(monkeypatch):
+    from rastray.impls import base
+
+    class Broken(base.get("warp_raytracer")):
+        name = "test_broken_entry"
+
+        @classmethod
+        def capabilities(cls):
+            return base.Capabilities(features=frozenset(), trace=base.EntryPoint("no_such_mod:f"))
+
+    base.names()
+    monkeypatch.setitem(base._REGISTRY, Broken.name, Broken)
+    df = S.run("small", ["grazing"], [Broken.name])
+    bad = df[df.impl == Broken.name]
+    assert len(bad) == 1 and bad.status.iloc[0] == "unavailable"
+    assert "no_such_mod" in bad.message.iloc[0]
 
 
 def test_third_renderer_from_a_plugin_joins_the_suite(tmp_path):
