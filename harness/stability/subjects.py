@@ -31,8 +31,8 @@ def _label(values: dict) -> str:
 
 @dataclass
 class Tracer:
-    """A ray-level entry point with one settings combination:
-    ``tracer(positions, indices, origins, directions, tmin=, count_all=) -> dict(t, prim, hits)``."""
+    """A ray-level entry point with one settings combination: ``tracer(positions, indices,
+    origins, directions, tmin=, count_all=) -> dict(t, prim, hits)``."""
 
     impl: str
     values: dict
@@ -73,7 +73,8 @@ class Rasterizer:
         out = self.fn(clip, idx, width, height, self.settings, count_writes=True)
         c = out.get("count") if isinstance(out, dict) else getattr(out, "count", None)
         if c is None:
-            raise RuntimeError(f"{self.impl}: rasterize returned {type(out).__name__} without 'count'")
+            raise RuntimeError(f"{self.impl}: rasterize returned {type(out).__name__} "
+                               "without 'count'")
         c = np.asarray(c)
         return c[..., 0] if c.ndim == 3 else c
 

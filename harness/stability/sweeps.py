@@ -40,12 +40,12 @@ def sweep_leak(spec, ctx, *, name):
             leak = ~np.isfinite(r["t"])
             wn = st.winding_number(cast(world, tr.dtype), idx, cast(o, tr.dtype))
             rows.append(row(name, tr.impl, tr.label, param, v, "leak_share", leak.mean(),
-                             spec["threshold"], rays=len(d), leaks=int(leak.sum()),
-                             double_hits=int((hits > 1).sum()),
-                             leaks_random=int(leak[kind == "random"].sum()),
-                             leaks_edge=int(leak[kind == "edge"].sum()),
-                             leaks_vertex=int(leak[kind == "vertex"].sum()),
-                             winding_number=wn))
+                            spec["threshold"], rays=len(d), leaks=int(leak.sum()),
+                            double_hits=int((hits > 1).sum()),
+                            leaks_random=int(leak[kind == "random"].sum()),
+                            leaks_edge=int(leak[kind == "edge"].sum()),
+                            leaks_vertex=int(leak[kind == "vertex"].sum()),
+                            winding_number=wn))
     return rows
 
 
@@ -65,8 +65,8 @@ def sweep_small(spec, ctx, *, name):
                 cache[key] = ex["prim"] == np.arange(len(I))
             ex_own = cache[key]
             rows.append(row(name, tr.impl, tr.label, "aspect" if needle else "size", v,
-                             "miss_share", 1.0 - own.mean(), spec["threshold"], rays=len(I),
-                             hits=int(own.sum()), hit_rate_exact_input=float(ex_own.mean())))
+                            "miss_share", 1.0 - own.mean(), spec["threshold"], rays=len(I),
+                            hits=int(own.sum()), hit_rate_exact_input=float(ex_own.mean())))
     return rows
 
 
@@ -86,11 +86,11 @@ def sweep_grazing(spec, ctx, *, name="grazing"):
             wrong = (should & ~hit) | (~should & hit) | bad_t
             both = should & hit
             rows.append(row(name, tr.impl, tr.label, "angle_rad", v, "wrong_share", wrong.mean(),
-                             spec["threshold"], rays=len(d), misses=int((should & ~hit).sum()),
-                             false_hits=int((~should & hit).sum()), bad_t=int(bad_t.sum()),
-                             t_rel_err_max=float(np.nanmax(terr)) if both.any() else np.nan,
-                             t_rel_err_median=float(np.nanmedian(terr)) if both.any() else np.nan,
-                             design_mismatch_f64=int((np.isfinite(ex["t"]) != should).sum())))
+                            spec["threshold"], rays=len(d), misses=int((should & ~hit).sum()),
+                            false_hits=int((~should & hit).sum()), bad_t=int(bad_t.sum()),
+                            t_rel_err_max=float(np.nanmax(terr)) if both.any() else np.nan,
+                            t_rel_err_median=float(np.nanmedian(terr)) if both.any() else np.nan,
+                            design_mismatch_f64=int((np.isfinite(ex["t"]) != should).sum())))
     return rows
 
 
@@ -121,11 +121,11 @@ def sweep_selfhit(spec, ctx, *, name="self_intersection"):
                 n_ok = int(own.sum())
                 # no primary hit (e.g. a determinant epsilon drops the triangles): unmeasurable
                 rows.append(row(name, tr.impl, f"{tr.label},ray_offset={m}", "magnitude", v,
-                                 "rehit_share", rehit.sum() / n_ok if n_ok else np.nan,
-                                 spec["threshold"], broken=bool(n_ok and rehit.sum() / n_ok >
-                                                               spec["threshold"]),
-                                 message="" if n_ok else "no primary ray hit its triangle",
-                                 rays=n_ok, rehits=int(rehit.sum())))
+                                "rehit_share", rehit.sum() / n_ok if n_ok else np.nan,
+                                spec["threshold"], broken=bool(n_ok and rehit.sum() / n_ok >
+                                                                spec["threshold"]),
+                                message="" if n_ok else "no primary ray hit its triangle",
+                                rays=n_ok, rehits=int(rehit.sum())))
     return rows
 
 
@@ -202,9 +202,9 @@ def sweep_shadow(spec, ctx, *, name):
             f, status, msg = render(s, sc)
             if f is None:
                 rows += failed_rows(name, s.impl, s.label, param, [v], "false_shadow_share",
-                                          spec["threshold"], status, msg)
+                                    spec["threshold"], status, msg)
                 rows += failed_rows(gap_name, s.impl, s.label, param, [v], "contact_gap_share",
-                                          spec["gap_threshold"], status, msg)
+                                    spec["gap_threshold"], status, msg)
                 continue
             ground, vis, _ = exact_shadow(sc)
             lit = 0.8 * math.sin(math.radians(elev))         # albedo/pi * E * cos, E = pi
@@ -216,11 +216,11 @@ def sweep_shadow(spec, ctx, *, name):
             common = dict(ground_pixels=int(on.sum()), lit_pixels=n_lit, shadow_pixels=n_sh,
                           falsely_shadowed=false_sh, falsely_lit=gap, nan_values=nan_count(f))
             rows.append(row(name, s.impl, s.label, param, v, "false_shadow_share",
-                             false_sh / n_lit if n_lit else np.nan, spec["threshold"], **common))
+                            false_sh / n_lit if n_lit else np.nan, spec["threshold"], **common))
             gshare = gap / n_sh if n_sh else np.nan
             rows.append(row(gap_name, s.impl, s.label, param, v, "contact_gap_share", gshare,
-                             spec["gap_threshold"], broken=bool(gshare > spec["gap_threshold"]),
-                             **common))
+                            spec["gap_threshold"], broken=bool(gshare > spec["gap_threshold"]),
+                            **common))
     return rows
 
 
@@ -252,13 +252,13 @@ def sweep_zfight(spec, ctx, *, name="zfight"):
                     wrong = w if wrong is None else (wrong | w)
                 if wrong is None or status != "ok":
                     rows += failed_rows(name, s.impl, s.label, "gap_over_resolution", [k],
-                                              "wrong_order_share", spec["threshold"], status, msg,
-                                              variant)
+                                        "wrong_order_share", spec["threshold"], status, msg,
+                                        variant)
                     continue
                 rows.append(row(name, s.impl, s.label, "gap_over_resolution", k,
-                                 "wrong_order_share", wrong.mean(), spec["threshold"],
-                                 variant=variant, depth=z, gap=gap, predicted_resolution=res_z,
-                                 wrong_pixels=int(wrong.sum())))
+                                "wrong_order_share", wrong.mean(), spec["threshold"],
+                                variant=variant, depth=z, gap=gap, predicted_resolution=res_z,
+                                wrong_pixels=int(wrong.sum())))
     return rows
 
 
@@ -311,14 +311,14 @@ def sweep_near(spec, ctx, *, name="near_plane"):
             f, status, msg = render(s, sc)
             if f is None:
                 rows += failed_rows(name, s.impl, s.label, "w", [v], "coverage_error_share",
-                                          spec["threshold"], status, msg)
+                                    spec["threshold"], status, msg)
                 continue
             got = np.asarray(f.prim_id) >= 0
             nans = nan_count(f)
             err = 1.0 if nans else float((got != cov).mean())
             rows.append(row(name, s.impl, s.label, "w", v, "coverage_error_share", err,
-                             spec["threshold"], nan_values=nans, expected_pixels=int(cov.sum()),
-                             covered_pixels=int(got.sum()), wrong_pixels=int((got != cov).sum())))
+                            spec["threshold"], nan_values=nans, expected_pixels=int(cov.sum()),
+                            covered_pixels=int(got.sum()), wrong_pixels=int((got != cov).sum())))
     return rows
 
 
@@ -337,14 +337,14 @@ def sweep_affine(spec, ctx, *, name="affine"):
             f, status, msg = render(s, sc)
             if f is None:
                 rows += failed_rows(name, s.impl, s.label, "depth_ratio", [v], "uv_err_max",
-                                          spec["threshold"], status, msg)
+                                    spec["threshold"], status, msg)
                 continue
             got = np.asarray(f.rgb, np.float64)[..., :2]
             m = np.isfinite(uv[..., 0]) & (np.asarray(f.prim_id) >= 0)
             err = np.abs(got[m] - uv[m]).max() / span if m.any() else np.nan
             rows.append(row(name, s.impl, s.label, "depth_ratio", v, "uv_err_max", err,
-                             spec["threshold"], predicted_affine=st.affine_uv_error(v),
-                             pixels=int(m.sum()), nan_values=nan_count(f)))
+                            spec["threshold"], predicted_affine=st.affine_uv_error(v),
+                            pixels=int(m.sum()), nan_values=nan_count(f)))
     return rows
 
 
@@ -385,20 +385,20 @@ def sweep_degenerate(spec, ctx, *, name="degenerate"):
             if sc is None:
                 ok = invalid and err.startswith("SceneError")
                 rows.append(row(name, s.impl, s.label, "case", i, "nan_values", 0 if ok else 1,
-                                 spec["threshold"], outcome="refused", message=err[:300], **common))
+                                spec["threshold"], outcome="refused", message=err[:300], **common))
                 continue
             if invalid:
                 rows.append(row(name, s.impl, s.label, "case", i, "nan_values", 1,
-                                 spec["threshold"], outcome="accepted", **common))
+                                spec["threshold"], outcome="accepted", **common))
                 continue
             f, status, msg = render(s, sc)
             if f is None:
                 rows.append(row(name, s.impl, s.label, "case", i, "nan_values", np.nan,
-                                 spec["threshold"], status=status, message=msg, outcome=status,
-                                 **common))
+                                spec["threshold"], status=status, message=msg, outcome=status,
+                                **common))
                 continue
             rows.append(row(name, s.impl, s.label, "case", i, "nan_values", nan_count(f),
-                             spec["threshold"], outcome="rendered", **common))
+                            spec["threshold"], outcome="rendered", **common))
     # ray level: every tracer must return a finite t or inf, never NaN
     for tr in ctx.tracers:
         for j, (case, P, I, o, d) in enumerate(degenerate_ray_cases()):
@@ -407,12 +407,12 @@ def sweep_degenerate(spec, ctx, *, name="degenerate"):
                 t = np.asarray(r["t"], np.float64)
                 bad = int(np.isnan(t).sum())
                 rows.append(row(name, tr.impl, tr.label, "case", len(cases) + j, "nan_values",
-                                 bad, spec["threshold"], case=case, expected="no_nan",
-                                 outcome="traced", hits_found=int(np.isfinite(t).sum())))
+                                bad, spec["threshold"], case=case, expected="no_nan",
+                                outcome="traced", hits_found=int(np.isfinite(t).sum())))
             except Exception as exc:
                 rows.append(row(name, tr.impl, tr.label, "case", len(cases) + j, "nan_values",
-                                 0, spec["threshold"], case=case, expected="no_nan",
-                                 outcome="refused", message=f"{type(exc).__name__}: {exc}"[:300]))
+                                0, spec["threshold"], case=case, expected="no_nan",
+                                outcome="refused", message=f"{type(exc).__name__}: {exc}"[:300]))
     return rows
 
 

@@ -102,8 +102,8 @@ class NumpyCaster(Renderer):
             base += len(s.positions)
             albedo.append(np.broadcast_to(np.asarray(s.material.albedo, np.float64),
                                           (len(s.indices), 3)))
-        r = exact.intersect(np.vstack(P), np.vstack(I), o, d, dtype=np.dtype(self.settings.precision),
-                            tmin=cam.near)
+        r = exact.intersect(np.vstack(P), np.vstack(I), o, d,
+                            dtype=np.dtype(self.settings.precision), tmin=cam.near)
         H, W = cam.height, cam.width
         hit = r["prim"] >= 0
         rgb = np.zeros((len(d), 3))
