@@ -450,3 +450,25 @@ def test_third_renderer_from_a_plugin_joins_the_suite(tmp_path):
     assert (near.status == "ok").all() and np.isnan(near.breaking_point).all()
     far = t[t.sweep == "far"]
     assert (far.status == "unsupported").all() and far.message.str.contains("phong").all()
+
+
+def test_every_declared_entry_point_keeps_its_signature():
+    """An invariant over every registered renderer that declares an entry point: a closed-form
+    ray set (t = 1 by construction, one miss) and a full-screen quad (every pixel once)."""
+    subs = S.discover()
+    assert subs.tracers and subs.rasterizers
+    P = np.array([[0.3, -0.2, 1.1], [1.7, 0.1, 0.4], [0.2, 1.4, 0.9]])
+    I = np.array([[0, 1, 2]])
+    tgt = np.array([[1 / 3, 1 / 3, 1 / 3], [0.2, 0.5, 0.3]]) @ P
+    o = tgt + [[0.1, 0.2, 1.5], [-0.3, 0.1, 2.0]]
+    o = np.vstack([o, [[5.0, 5.0, 5.0]]])
+    d = np.vstack([tgt - o[:2], [[1.0, 0.0, 0.0]]])
+    for tr in subs.tracers:
+        r = tr(P, I, o, d, count_all=True)
+        np.testing.assert_allclose(np.asarray(r["t"])[:2], 1.0, rtol=1e-5, err_msg=tr.impl)
+        assert np.isinf(r["t"][2]) and list(np.asarray(r["prim"])) == [0, 0, -1], tr.impl
+        assert list(np.asarray(r["hits"])) in ([1, 1, 0], [-1, -1, -1]), tr.impl
+    clip = np.array([[-1, -1, 0, 1], [1, -1, 0, 1], [1, 1, 0, 1], [-1, 1, 0, 1]], np.float64)
+    for ras in subs.rasterizers:
+        c = ras.count(clip, np.array([[0, 1, 2], [0, 2, 3]]), 12, 8)
+        assert c.shape == (8, 12) and (c == 1).all(), (ras.impl, ras.label)
