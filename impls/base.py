@@ -164,6 +164,11 @@ class Capabilities:
 class Renderer(ABC):
     name: ClassVar[str] = ""
     Settings: ClassVar[type] = Settings
+    # What the report compares: the visibility algorithm ('raytracing' | 'rasterization') and
+    # who wrote the renderer: 'ours' (this project's), 'peer' (a field engine: Embree, Mitsuba as
+    # Mitsuba runs, OpenGL) or 'reference' (timed for the record, never a speed contender).
+    family: ClassVar[str] = ""
+    origin: ClassVar[str] = "ours"
 
     def __init__(self, settings: Settings | None = None):
         self.settings = settings if settings is not None else self.Settings()

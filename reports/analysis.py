@@ -304,3 +304,112 @@ def json_key(d: dict) -> str:
     import json
 
     return json.dumps(d, sort_keys=True, default=str)
+
+
+# ------------------------------------------------------------------------------ the field
+FAMILIES = ("raytracing", "rasterization")
+
+
+def renderer_roles(results: pd.DataFrame) -> dict[str, tuple[str, str]]:
+    """impl -> (family, origin): the visibility algorithm ('raytracing' | 'rasterization') and who
+    wrote it ('ours' | 'peer' | 'reference'). From the rows' ``impl_family`` / ``impl_origin``
+    columns (the run stores the renderer's class attributes), else from the renderer registry."""
+    out: dict[str, tuple[str, str]] = {}
+    for impl in dict.fromkeys(results["impl"].astype(str)) if "impl" in results else []:
+        rows = results[results["impl"].astype(str) == impl]
+        fam = next((str(v) for v in rows.get("impl_family", pd.Series(dtype=object)) if isinstance(v, str) and v), "")
+        org = next((str(v) for v in rows.get("impl_origin", pd.Series(dtype=object)) if isinstance(v, str) and v), "")
+        if not fam or not org:
+            try:
+                from rastray.impls import base
+
+                cls = base.get(impl)
+                fam, org = fam or getattr(cls, "family", ""), org or getattr(cls, "origin", "ours")
+            except Exception:
+                org = org or "ours"
+        out[impl] = (fam, org)
+    return out
+
+
+def _finite(v) -> float | None:
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if not math.isnan(v) else None
+
+
+def field_verdicts(results: pd.DataFrame) -> list[dict]:
+    """Per scene, at default settings: the fastest raytracer and the fastest rasterizer (ours
+    and the peers'; the reference's own loop is not a contender), the rasterization speed-up
+    (raytracer time / rasterizer time), the quality each loses against the reference (PSNR, FLIP),
+    and for each of our renderers its time as a ratio of the fastest peer of its family.
+
+    Returns one dict per scene: ``scene``, ``raytracer`` / ``rasterizer`` (each None or a dict of
+    impl, render_s, psnr, flip, origin), ``speedup``, ``ours`` (list of impl, family, render_s,
+    peer, peer_s, ratio: > 1 means slower than the peer), ``sentence``."""
+    roles = renderer_roles(results)
+    base = baseline_rows(results)
+    if base.empty:
+        return []
+    base = base[base["settings_label"].astype(str) == "default"] if "settings_label" in base else base
+    out = []
+    for scene, rows in base.groupby("scene", sort=False):
+        best: dict[str, dict] = {}
+        cand: dict[tuple[str, str], list] = {}
+        for _, r in rows.iterrows():
+            fam, org = roles.get(str(r["impl"]), ("", "ours"))
+            t = _finite(r.get("render_s"))
+            if fam not in FAMILIES or org == "reference" or t is None or t <= 0:
+                continue
+            item = {"impl": str(r["impl"]), "render_s": t, "psnr": _finite(r.get("psnr")),
+                    "flip": _finite(r.get("flip")), "origin": org, "family": fam}
+            cand.setdefault((fam, org), []).append(item)
+            if fam not in best or t < best[fam]["render_s"]:
+                best[fam] = item
+        rt, ra = best.get("raytracing"), best.get("rasterization")
+        speedup = rt["render_s"] / ra["render_s"] if rt and ra else None
+        ours = []
+        for fam in FAMILIES:
+            peers = cand.get((fam, "peer"), [])
+            peer = min(peers, key=lambda i: i["render_s"]) if peers else None
+            for item in sorted(cand.get((fam, "ours"), []), key=lambda i: i["impl"]):
+                ours.append({"impl": item["impl"], "family": fam, "render_s": item["render_s"],
+                             "peer": peer["impl"] if peer else "", "peer_s": peer["render_s"] if peer else None,
+                             "ratio": item["render_s"] / peer["render_s"] if peer else None})
+        out.append({"scene": str(scene), "raytracer": rt, "rasterizer": ra, "speedup": speedup,
+                    "ours": ours, "sentence": _verdict_sentence(str(scene), rt, ra, speedup)})
+    return out
+
+
+def _q(item) -> str:
+    p, f = item.get("psnr"), item.get("flip")
+    ps = "exact" if p is not None and math.isinf(p) else (f"{p:.1f} dB" if p is not None else "no PSNR")
+    return ps + (f", FLIP {f:.3f}" if f is not None else "")
+
+
+def _t(s: float) -> str:
+    return f"{s:.3g} s" if s >= 1 else f"{s * 1e3:.3g} ms"
+
+
+def _verdict_sentence(scene, rt, ra, speedup) -> str:
+    if not rt and not ra:
+        return f"{scene}: no renderer finished at default settings."
+    if not rt or not ra:
+        only = rt or ra
+        return (f"{scene}: only {only['family']} finished at default settings: {only['impl']} in "
+                f"{_t(only['render_s'])} ({_q(only)}).")
+    faster = "faster" if speedup >= 1 else "slower"
+    x = speedup if speedup >= 1 else 1 / speedup
+    loss = ""
+    if rt.get("psnr") is not None and ra.get("psnr") is not None:
+        if math.isinf(rt["psnr"]) or math.isinf(ra["psnr"]):
+            loss = "; same PSNR" if rt["psnr"] == ra["psnr"] else f"; PSNR {_q(ra)} against {_q(rt)}"
+        else:
+            d = rt["psnr"] - ra["psnr"]
+            loss = (f"; it gives up {d:.1f} dB" if d > 0 else f"; it is {-d:.1f} dB closer to the reference"
+                    if d < 0 else "; same PSNR")
+        if rt.get("flip") is not None and ra.get("flip") is not None:
+            loss += f" and {ra['flip'] - rt['flip']:+.3f} FLIP"
+    return (f"{scene}: rasterization ({ra['impl']}, {_t(ra['render_s'])}, {_q(ra)}) is {x:.2g}x {faster} "
+            f"than raytracing ({rt['impl']}, {_t(rt['render_s'])}, {_q(rt)}){loss}.")

@@ -154,10 +154,45 @@ def _overview(run: Run, status: pd.Series, anchors: dict) -> pd.DataFrame:
         "speedup": sp, "versus": versus, "psnr": r.get("psnr"), "flip": r.get("flip"), "ssim": r.get("ssim"),
         "status": status, "error": r["error"],
     })
+    roles = analysis.renderer_roles(r)
+    df["origin"] = [roles.get(i, ("", "ours"))[1] for i in df["impl"]]
+    df["family"] = [roles.get(i, ("", "ours"))[0] for i in df["impl"]]
+    df["is_default"] = (df["settings"].astype(str) == "default")
+    # defaults first (the answer), every sweep point after them (folded on the page)
+    df = df.assign(_o=(~df["is_default"]).astype(int)).sort_values(["_o"], kind="stable").drop(columns="_o")
     df["anchor"] = [anchors.get(s, "") for s in df["scene"]]
     details = gate_details(run)
     df["gates"] = [details.get(c, []) for c in df["cell_id"]]
     return df
+
+
+def _field(run: Run, anchors: dict) -> dict:
+    """The first screen: per scene the fastest raytracer and rasterizer at default settings and
+    what rasterization costs in quality; then our renderers' time against the field's."""
+    verdicts = analysis.field_verdicts(run.results)
+    scenes = []
+    for v in verdicts:
+        def cell(item):
+            if not item:
+                return {"impl": "–", "time": "–", "psnr": "–", "flip": "–", "origin": ""}
+            return {"impl": item["impl"], "time": fmt_ms(item["render_s"]), "psnr": fmt(item["psnr"], ".1f"),
+                    "flip": fmt(item["flip"], ".3f"), "origin": item["origin"]}
+        scenes.append({"scene": v["scene"], "anchor": anchors.get(v["scene"], ""), "sentence": v["sentence"],
+                       "rt": cell(v["raytracer"]), "ra": cell(v["rasterizer"]), "speedup": fmt_x(v["speedup"])})
+    ours = {}
+    for v in verdicts:
+        for o in v["ours"]:
+            ours.setdefault(o["impl"], {"impl": o["impl"], "family": o["family"], "cells": {}})
+            ours[o["impl"]]["cells"][v["scene"]] = {
+                "ratio": fmt(o["ratio"], ".2f") + "x" if o["ratio"] is not None else "–",
+                "slower": o["ratio"] is not None and o["ratio"] > 1.0,
+                "peer": o["peer"] or "no peer ran", "time": fmt_ms(o["render_s"]),
+                "peer_time": fmt_ms(o["peer_s"])}
+    roles = analysis.renderer_roles(run.results)
+    peers = sorted(i for i, (_, o) in roles.items() if o == "peer")
+    refs = sorted(i for i, (_, o) in roles.items() if o == "reference")
+    return {"scenes": scenes, "ours": list(ours.values()), "scene_names": [v["scene"] for v in verdicts],
+            "peers": peers, "references": refs}
 
 
 def _cell_images(run: Run, w: ImageWriter, rows: pd.DataFrame, ref_rgb) -> tuple[list, str | None]:
@@ -456,10 +491,12 @@ def build_report(run_dir, *, out=None, against=None, target_psnr: float = DEFAUL
     stability = _stability(run, colours)
     compare = _compare(run, other) if other is not None else None
     counts = overview["status"].value_counts().to_dict()
+    field = _field(run, anchors)
     ctx = {"run": run.name, "run_path": str(run.path), "manifest": run.manifest, "machine": _machine(run.manifest),
            "suite": run.manifest.get("suite", ""), "overview": overview.to_dict("records"),
            "counts": counts, "sections": sections, "growth": growth, "stability": stability,
            "compare": compare, "target": target_psnr, "has_gates": not run.gates.empty,
+           "field": field,
            "plotly_js": figures.plotly_js(), "regions_doc": REGION_COLOURS}
     page = _jinja().get_template("report.html.j2").render(**ctx)
     _write(out / "index.html", page)
