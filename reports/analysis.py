@@ -411,5 +411,6 @@ def _verdict_sentence(scene, rt, ra, speedup) -> str:
                     if d < 0 else "; same PSNR")
         if rt.get("flip") is not None and ra.get("flip") is not None:
             loss += f" and {ra['flip'] - rt['flip']:+.3f} FLIP"
-    return (f"{scene}: rasterization ({ra['impl']}, {_t(ra['render_s'])}, {_q(ra)}) is {x:.2g}x {faster} "
+    xs = f"{x:.0f}" if x >= 10 else f"{x:.2g}"
+    return (f"{scene}: rasterization ({ra['impl']}, {_t(ra['render_s'])}, {_q(ra)}) is {xs}x {faster} "
             f"than raytracing ({rt['impl']}, {_t(rt['render_s'])}, {_q(rt)}){loss}.")

@@ -37,6 +37,8 @@ class MitsubaSettings(Settings):
 @register
 class MitsubaReference(Renderer):
     name = "mitsuba_reference"
+    family = "raytracing"
+    origin = "reference"
     Settings = MitsubaSettings
 
     @classmethod

@@ -79,6 +79,7 @@ class WarpRasterizer(Renderer):
     """Triangle rasterizer in Warp kernels on the CPU (see the package docstring)."""
 
     name = "warp_rasterizer"
+    family = "rasterization"
     Settings = RasterizerSettings
 
     @classmethod

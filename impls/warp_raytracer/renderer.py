@@ -93,6 +93,7 @@ class WarpRaytracer(Renderer):
     """Whitted raytracer in Warp kernels on the CPU (see the package docstring)."""
 
     name = "warp_raytracer"
+    family = "raytracing"
     Settings = RaytracerSettings
 
     def __init__(self, settings=None):
