@@ -218,10 +218,14 @@ def speedups(results: pd.DataFrame, *, with_names: bool = False):
     out = pd.Series(np.nan, index=results.index, dtype=float)
     names = pd.Series("", index=results.index, dtype=object)
     others = {}
-    for (scene, impl), t in zip(zip(base["scene"], base["impl"]), base["render_s"]):
-        others.setdefault(scene, []).append((impl, t))
-    for i, (scene, impl, t) in enumerate(zip(results["scene"], results["impl"], results.get("render_s"))):
-        cand = [(ot, oi) for oi, ot in others.get(scene, []) if oi != impl and np.isfinite(ot) and ot > 0]
+    # speed is compared within one host only (a Dask run may time cells on several)
+    bhost = base["host"] if "host" in base else pd.Series("", index=base.index)
+    rhost = results["host"] if "host" in results else pd.Series("", index=results.index)
+    for (scene, impl, host), t in zip(zip(base["scene"], base["impl"], bhost), base["render_s"]):
+        others.setdefault((scene, host), []).append((impl, t))
+    for i, (scene, impl, host, t) in enumerate(zip(results["scene"], results["impl"], rhost,
+                                                   results.get("render_s"))):
+        cand = [(ot, oi) for oi, ot in others.get((scene, host), []) if oi != impl and np.isfinite(ot) and ot > 0]
         if cand and t is not None and np.isfinite(t) and t > 0:
             best_t, best_i = min(cand)
             out.iloc[i] = best_t / t
@@ -354,7 +358,11 @@ def field_verdicts(results: pd.DataFrame) -> list[dict]:
         return []
     base = base[base["settings_label"].astype(str) == "default"] if "settings_label" in base else base
     out = []
-    for scene, rows in base.groupby("scene", sort=False):
+    # one verdict per scene and host: speed is never compared across machines
+    hosts = base["host"].astype(str) if "host" in base else pd.Series("", index=base.index)
+    multi = hosts.nunique() > 1
+    keyed = base.assign(_scene=base["scene"].astype(str) + ((" @ " + hosts) if multi else ""))
+    for scene, rows in keyed.groupby("_scene", sort=False):
         best: dict[str, dict] = {}
         cand: dict[tuple[str, str], list] = {}
         for _, r in rows.iterrows():
@@ -414,3 +422,52 @@ def _verdict_sentence(scene, rt, ra, speedup) -> str:
     xs = f"{x:.0f}" if x >= 10 else f"{x:.2g}"
     return (f"{scene}: rasterization ({ra['impl']}, {_t(ra['render_s'])}, {_q(ra)}) is {xs}x {faster} "
             f"than raytracing ({rt['impl']}, {_t(rt['render_s'])}, {_q(rt)}){loss}.")
+
+
+def field_table(results: pd.DataFrame) -> pd.DataFrame:
+    """Scene x renderer at default settings: warm median (ms), spread, family, origin, and the
+    time as a ratio of the fastest *peer* of the same family on the same scene and host
+    (``ratio`` > 1: slower than the field). The table ``rastray report --field`` prints."""
+    roles = renderer_roles(results)
+    base = baseline_rows(results)
+    if base.empty:
+        return pd.DataFrame(columns=["scene", "impl", "family", "origin", "render_ms", "iqr_ms",
+                                     "fastest_peer", "ratio"])
+    if "settings_label" in base:
+        base = base[base["settings_label"].astype(str) == "default"]
+    rows = []
+    hosts = base["host"].astype(str) if "host" in base else pd.Series("", index=base.index)
+    for (scene, host), g in base.assign(_h=hosts).groupby(["scene", "_h"], sort=False):
+        items = []
+        for _, r in g.iterrows():
+            fam, org = roles.get(str(r["impl"]), ("", "ours"))
+            t = _finite(r.get("render_s"))
+            items.append((str(r["impl"]), fam, org, t, _finite(r.get("render_iqr_s"))))
+        for impl, fam, org, t, iqr in items:
+            peers = [(pt, pi) for pi, pf, po, pt, _ in items
+                     if pf == fam and po == "peer" and pi != impl and pt]
+            best = min(peers) if peers else None
+            rows.append({"scene": str(scene), "host": host, "impl": impl, "family": fam, "origin": org,
+                         "render_ms": t * 1e3 if t else None, "iqr_ms": iqr * 1e3 if iqr is not None else None,
+                         "fastest_peer": best[1] if best else "",
+                         "ratio": (t / best[0]) if (best and t) else None})
+    df = pd.DataFrame(rows)
+    if df["host"].nunique() <= 1:
+        df = df.drop(columns="host")
+    return df
+
+
+def format_field_table(df: pd.DataFrame) -> str:
+    """The field table as aligned text (one line per scene x renderer)."""
+    if df.empty:
+        return "no cell finished at default settings"
+    lines = []
+    cols = [c for c in ("scene", "host", "impl", "family", "origin") if c in df]
+    head = " ".join(f"{c:<18}" for c in cols) + f" {'median ms':>10} {'IQR ms':>8}  ratio to fastest peer"
+    lines.append(head)
+    for _, r in df.iterrows():
+        ratio = f"{r['ratio']:.2f}x vs {r['fastest_peer']}" if r["ratio"] is not None and not pd.isna(r["ratio"]) else "-"
+        ms = f"{r['render_ms']:.2f}" if r["render_ms"] is not None and not pd.isna(r["render_ms"]) else "-"
+        iq = f"{r['iqr_ms']:.2f}" if r["iqr_ms"] is not None and not pd.isna(r["iqr_ms"]) else "-"
+        lines.append(" ".join(f"{str(r[c])[:18]:<18}" for c in cols) + f" {ms:>10} {iq:>8}  {ratio}")
+    return "\n".join(lines)

@@ -217,12 +217,23 @@ def _spread(row) -> float:
     return float(row.get("render_iqr_s") or 0.0)
 
 
-def run_calibration(rows: list[dict]) -> float | None:
-    """The run's calibration time: the median of calib_s over its ok cells. Each worker measures
-    calib_s just before its cell; the median over the run is robust to one cold or disturbed
-    measurement (a first calibration in a fresh worker measured 3x slower than the rest)."""
-    c = [float(r["calib_s"]) for r in rows if r.get("status") == "ok" and r.get("calib_s")]
+def run_calibration(rows: list[dict], host: str | None = None) -> float | None:
+    """The run's calibration time on one host: the median of calib_s over its ok cells timed
+    there (every host when ``host`` is None). Each worker measures calib_s just before its cell;
+    the median is robust to one cold or disturbed measurement (a first calibration in a fresh
+    worker measured 3x slower than the rest). Cells timed on different hosts (a Dask run) are
+    normalised by their own host's calibration, never by another's."""
+    c = [float(r["calib_s"]) for r in rows if r.get("status") == "ok" and r.get("calib_s")
+         and (host is None or r.get("host") == host)]
     return float(np.median(c)) if c else None
+
+
+def _calibrations(rows: list[dict]) -> dict:
+    """host -> calibration; None -> the run's (one host, or rows that record none)."""
+    out = {None: run_calibration(rows)}
+    for h in {r.get("host") for r in rows if r.get("host")}:
+        out[h] = run_calibration(rows, h)
+    return out
 
 
 def _noise_floor(row: dict, col: str) -> str:
@@ -234,7 +245,7 @@ def _noise_floor(row: dict, col: str) -> str:
     return f"reference noise floor (RMS std error of its mean) {_fmt(float(f))}" if f is not None else ""
 
 
-def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=(None, None)) -> list[Verdict]:
+def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=({None: None}, {None: None})) -> list[Verdict]:
     ids = dict(cell_id=row["cell_id"], scene=str(row.get("scene", "")), impl=str(row.get("impl", "")),
                settings_label=str(row.get("settings_label", "default")))
     status = row.get("status")
@@ -280,7 +291,7 @@ def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=(None, None)
             elif kind == "pixel":
                 v = _pixel_rule(run, row, r, v)
             elif kind == "perf":
-                val, msg = _norm_time(row, calib[0])
+                val, msg = _norm_time(row, calib[0].get(row.get("host"), calib[0][None]))
                 v.metric, v.value = "render_s/calib_s", val
                 lim = float(r["max_ratio"])
                 tol = float(r.get("tolerance", 0.0))
@@ -296,8 +307,8 @@ def _eval_cell(run, row, rules: dict, base_rows: dict | None, calib=(None, None)
                 elif kind == "perf_regression":
                     raw_now, raw_then = _norm_time(row, None)[0], _norm_time(brow, None)[0]
                     raw = raw_now / raw_then if raw_then > 0 else float("nan")
-                    now, m1 = _norm_time(row, calib[0])
-                    then, m2 = _norm_time(brow, calib[1])
+                    now, m1 = _norm_time(row, calib[0].get(row.get("host"), calib[0][None]))
+                    then, m2 = _norm_time(brow, calib[1].get(brow.get("host"), calib[1][None]))
                     if r.get("normalise", True) and not (m1 or m2):
                         normed = now / then if then > 0 else float("nan")
                         # called only when the slowdown shows in seconds *and* in calibration
@@ -391,14 +402,14 @@ def evaluate(run_dir, thresholds, baseline=None, *, allow_incomplete: bool = Fal
     ``allow_incomplete``; the returned list's ``notes`` hold warnings about the thresholds."""
     th = thresholds if isinstance(thresholds, Thresholds) else load_thresholds(thresholds)
     run = _RunData(run_dir)
-    base_rows, base_calib = None, None
+    base_rows, base_calib = None, {None: None}
     if baseline is not None:
         b = _RunData(baseline)
         brows = b.rows()
         base_rows = {r["cell_id"]: r for r in brows}
-        base_calib = run_calibration(brows)
+        base_calib = _calibrations(brows)
     rows = run.rows()
-    calib = (run_calibration(rows), base_calib)
+    calib = (_calibrations(rows), base_calib)
     verdicts = Verdicts(notes=unmatched_overrides(th, rows))
     if not rows:
         verdicts.append(_run_verdict("run_complete", "error", f"{UNUSABLE}the run has no rows: nothing to judge"))
