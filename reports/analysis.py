@@ -218,10 +218,14 @@ def speedups(results: pd.DataFrame, *, with_names: bool = False):
     out = pd.Series(np.nan, index=results.index, dtype=float)
     names = pd.Series("", index=results.index, dtype=object)
     others = {}
-    for (scene, impl), t in zip(zip(base["scene"], base["impl"]), base["render_s"]):
-        others.setdefault(scene, []).append((impl, t))
-    for i, (scene, impl, t) in enumerate(zip(results["scene"], results["impl"], results.get("render_s"))):
-        cand = [(ot, oi) for oi, ot in others.get(scene, []) if oi != impl and np.isfinite(ot) and ot > 0]
+    # speed is compared within one host only (a Dask run may time cells on several)
+    bhost = base["host"] if "host" in base else pd.Series("", index=base.index)
+    rhost = results["host"] if "host" in results else pd.Series("", index=results.index)
+    for (scene, impl, host), t in zip(zip(base["scene"], base["impl"], bhost), base["render_s"]):
+        others.setdefault((scene, host), []).append((impl, t))
+    for i, (scene, impl, host, t) in enumerate(zip(results["scene"], results["impl"], rhost,
+                                                   results.get("render_s"))):
+        cand = [(ot, oi) for oi, ot in others.get((scene, host), []) if oi != impl and np.isfinite(ot) and ot > 0]
         if cand and t is not None and np.isfinite(t) and t > 0:
             best_t, best_i = min(cand)
             out.iloc[i] = best_t / t
@@ -304,3 +308,166 @@ def json_key(d: dict) -> str:
     import json
 
     return json.dumps(d, sort_keys=True, default=str)
+
+
+# ------------------------------------------------------------------------------ the field
+FAMILIES = ("raytracing", "rasterization")
+
+
+def renderer_roles(results: pd.DataFrame) -> dict[str, tuple[str, str]]:
+    """impl -> (family, origin): the visibility algorithm ('raytracing' | 'rasterization') and who
+    wrote it ('ours' | 'peer' | 'reference'). From the rows' ``impl_family`` / ``impl_origin``
+    columns (the run stores the renderer's class attributes), else from the renderer registry."""
+    out: dict[str, tuple[str, str]] = {}
+    for impl in dict.fromkeys(results["impl"].astype(str)) if "impl" in results else []:
+        rows = results[results["impl"].astype(str) == impl]
+        fam = next((str(v) for v in rows.get("impl_family", pd.Series(dtype=object)) if isinstance(v, str) and v), "")
+        org = next((str(v) for v in rows.get("impl_origin", pd.Series(dtype=object)) if isinstance(v, str) and v), "")
+        if not fam or not org:
+            try:
+                from rastray.impls import base
+
+                cls = base.get(impl)
+                fam, org = fam or getattr(cls, "family", ""), org or getattr(cls, "origin", "ours")
+            except Exception:
+                org = org or "ours"
+        out[impl] = (fam, org)
+    return out
+
+
+def _finite(v) -> float | None:
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if not math.isnan(v) else None
+
+
+def field_verdicts(results: pd.DataFrame) -> list[dict]:
+    """Per scene, at default settings: the fastest raytracer and the fastest rasterizer (ours
+    and the peers'; the reference's own loop is not a contender), the rasterization speed-up
+    (raytracer time / rasterizer time), the quality each loses against the reference (PSNR, FLIP),
+    and for each of our renderers its time as a ratio of the fastest peer of its family.
+
+    Returns one dict per scene: ``scene``, ``raytracer`` / ``rasterizer`` (each None or a dict of
+    impl, render_s, psnr, flip, origin), ``speedup``, ``ours`` (list of impl, family, render_s,
+    peer, peer_s, ratio: > 1 means slower than the peer), ``sentence``."""
+    roles = renderer_roles(results)
+    base = baseline_rows(results)
+    if base.empty:
+        return []
+    base = base[base["settings_label"].astype(str) == "default"] if "settings_label" in base else base
+    out = []
+    # one verdict per scene and host: speed is never compared across machines
+    hosts = base["host"].astype(str) if "host" in base else pd.Series("", index=base.index)
+    multi = hosts.nunique() > 1
+    keyed = base.assign(_scene=base["scene"].astype(str) + ((" @ " + hosts) if multi else ""))
+    for scene, rows in keyed.groupby("_scene", sort=False):
+        best: dict[str, dict] = {}
+        cand: dict[tuple[str, str], list] = {}
+        for _, r in rows.iterrows():
+            fam, org = roles.get(str(r["impl"]), ("", "ours"))
+            t = _finite(r.get("render_s"))
+            if fam not in FAMILIES or org == "reference" or t is None or t <= 0:
+                continue
+            item = {"impl": str(r["impl"]), "render_s": t, "psnr": _finite(r.get("psnr")),
+                    "flip": _finite(r.get("flip")), "origin": org, "family": fam}
+            cand.setdefault((fam, org), []).append(item)
+            if fam not in best or t < best[fam]["render_s"]:
+                best[fam] = item
+        rt, ra = best.get("raytracing"), best.get("rasterization")
+        speedup = rt["render_s"] / ra["render_s"] if rt and ra else None
+        ours = []
+        for fam in FAMILIES:
+            peers = cand.get((fam, "peer"), [])
+            peer = min(peers, key=lambda i: i["render_s"]) if peers else None
+            for item in sorted(cand.get((fam, "ours"), []), key=lambda i: i["impl"]):
+                ours.append({"impl": item["impl"], "family": fam, "render_s": item["render_s"],
+                             "peer": peer["impl"] if peer else "", "peer_s": peer["render_s"] if peer else None,
+                             "ratio": item["render_s"] / peer["render_s"] if peer else None})
+        out.append({"scene": str(scene), "raytracer": rt, "rasterizer": ra, "speedup": speedup,
+                    "ours": ours, "sentence": _verdict_sentence(str(scene), rt, ra, speedup)})
+    return out
+
+
+def _q(item) -> str:
+    p, f = item.get("psnr"), item.get("flip")
+    ps = "exact" if p is not None and math.isinf(p) else (f"{p:.1f} dB" if p is not None else "no PSNR")
+    return ps + (f", FLIP {f:.3f}" if f is not None else "")
+
+
+def _t(s: float) -> str:
+    return f"{s:.3g} s" if s >= 1 else f"{s * 1e3:.3g} ms"
+
+
+def _verdict_sentence(scene, rt, ra, speedup) -> str:
+    if not rt and not ra:
+        return f"{scene}: no renderer finished at default settings."
+    if not rt or not ra:
+        only = rt or ra
+        return (f"{scene}: only {only['family']} finished at default settings: {only['impl']} in "
+                f"{_t(only['render_s'])} ({_q(only)}).")
+    faster = "faster" if speedup >= 1 else "slower"
+    x = speedup if speedup >= 1 else 1 / speedup
+    loss = ""
+    if rt.get("psnr") is not None and ra.get("psnr") is not None:
+        if math.isinf(rt["psnr"]) or math.isinf(ra["psnr"]):
+            loss = "; same PSNR" if rt["psnr"] == ra["psnr"] else f"; PSNR {_q(ra)} against {_q(rt)}"
+        else:
+            d = rt["psnr"] - ra["psnr"]
+            loss = (f"; it gives up {d:.1f} dB" if d > 0 else f"; it is {-d:.1f} dB closer to the reference"
+                    if d < 0 else "; same PSNR")
+        if rt.get("flip") is not None and ra.get("flip") is not None:
+            loss += f" and {ra['flip'] - rt['flip']:+.3f} FLIP"
+    xs = f"{x:.0f}" if x >= 10 else f"{x:.2g}"
+    return (f"{scene}: rasterization ({ra['impl']}, {_t(ra['render_s'])}, {_q(ra)}) is {xs}x {faster} "
+            f"than raytracing ({rt['impl']}, {_t(rt['render_s'])}, {_q(rt)}){loss}.")
+
+
+def field_table(results: pd.DataFrame) -> pd.DataFrame:
+    """Scene x renderer at default settings: warm median (ms), spread, family, origin, and the
+    time as a ratio of the fastest *peer* of the same family on the same scene and host
+    (``ratio`` > 1: slower than the field). The table ``rastray report --field`` prints."""
+    roles = renderer_roles(results)
+    base = baseline_rows(results)
+    if base.empty:
+        return pd.DataFrame(columns=["scene", "impl", "family", "origin", "render_ms", "iqr_ms",
+                                     "fastest_peer", "ratio"])
+    if "settings_label" in base:
+        base = base[base["settings_label"].astype(str) == "default"]
+    rows = []
+    hosts = base["host"].astype(str) if "host" in base else pd.Series("", index=base.index)
+    for (scene, host), g in base.assign(_h=hosts).groupby(["scene", "_h"], sort=False):
+        items = []
+        for _, r in g.iterrows():
+            fam, org = roles.get(str(r["impl"]), ("", "ours"))
+            t = _finite(r.get("render_s"))
+            items.append((str(r["impl"]), fam, org, t, _finite(r.get("render_iqr_s"))))
+        for impl, fam, org, t, iqr in items:
+            peers = [(pt, pi) for pi, pf, po, pt, _ in items
+                     if pf == fam and po == "peer" and pi != impl and pt]
+            best = min(peers) if peers else None
+            rows.append({"scene": str(scene), "host": host, "impl": impl, "family": fam, "origin": org,
+                         "render_ms": t * 1e3 if t else None, "iqr_ms": iqr * 1e3 if iqr is not None else None,
+                         "fastest_peer": best[1] if best else "",
+                         "ratio": (t / best[0]) if (best and t) else None})
+    df = pd.DataFrame(rows)
+    if df["host"].nunique() <= 1:
+        df = df.drop(columns="host")
+    return df
+
+
+def format_field_table(df: pd.DataFrame) -> str:
+    """The field table as aligned text (one line per scene x renderer)."""
+    if df.empty:
+        return "no cell finished at default settings"
+    lines = []
+    cols = [c for c in ("scene", "host", "impl", "family", "origin") if c in df]
+    head = " ".join(f"{c:<18}" for c in cols) + f" {'median ms':>10} {'IQR ms':>8}  ratio to fastest peer"
+    lines.append(head)
+    for _, r in df.iterrows():
+        ratio = f"{r['ratio']:.2f}x vs {r['fastest_peer']}" if r["ratio"] is not None and not pd.isna(r["ratio"]) else "-"
+        ms = f"{r['render_ms']:.2f}" if r["render_ms"] is not None and not pd.isna(r["render_ms"]) else "-"
+        iq = f"{r['iqr_ms']:.2f}" if r["iqr_ms"] is not None and not pd.isna(r["iqr_ms"]) else "-"
+        lines.append(" ".join(f"{str(r[c])[:18]:<18}" for c in cols) + f" {ms:>10} {iq:>8}  {ratio}")
+    return "\n".join(lines)
