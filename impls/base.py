@@ -259,3 +259,37 @@ def broken() -> dict[str, str]:
     """Plugins that failed to load, with the reason."""
     _load()
     return dict(_BROKEN)
+
+
+# ---------------------------------------------------------------- reference providers
+class ReferenceCorrupt(Exception):
+    """A stored reference failed verification: empty, truncated or garbage file, checksum
+    mismatch, or an entry stored under another key. The message starts with the file's path.
+    Callers move the entry aside and render it again; it is never used."""
+
+
+_PROVIDERS: dict[str, object] = {}
+
+
+def register_reference(role: str, provider) -> None:
+    """Register a reference provider under ``role`` (entry points do this for installed ones)."""
+    _PROVIDERS[role] = provider
+
+
+def reference_provider(role: str = "reference"):
+    """The reference provider registered under ``role`` in the ``rastray.references`` entry-point
+    group (or by :func:`register_reference`). It offers ``name``, ``default_max_depth``,
+    ``identity()``, ``render(scene, mode, spp=1, *, max_depth=None, seed=0)``,
+    ``save(ref, path, *, key)`` and ``load(path, *, key=None)`` (``ReferenceCorrupt`` on a bad
+    file). Loading it imports no renderer backend (Mitsuba loads on the first render)."""
+    if role not in _PROVIDERS:
+        _load()  # RASTRAY_PLUGINS may register test providers
+        from importlib.metadata import entry_points
+
+        eps = {ep.name: ep for ep in entry_points(group="rastray.references")}
+        if role not in _PROVIDERS:
+            if role not in eps:
+                raise KeyError(f"no reference provider {role!r}; registered: "
+                               f"{sorted(set(eps) | set(_PROVIDERS))}")
+            _PROVIDERS[role] = eps[role].load()
+    return _PROVIDERS[role]

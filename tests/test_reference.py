@@ -1,12 +1,19 @@
-"""The Mitsuba 3 reference against closed forms, brute force in numpy and the scene conventions.
+"""The Mitsuba 3 reference against closed forms, brute force in numpy and the scene conventions;
+its camera-relative frame far from the origin, its self-check and trust verdict, the codec, the
+identity and the provider.
 
 Scenes are tiny (<= 64 px) and built with the scene model directly. Expected values are computed
 by hand in float64 numpy from our own camera rays (``Camera.rays``), so every check ties Mitsuba's
 answer to the conventions in scenes/ (camera, texture, sphere uv, prim ids, radiometry).
+
+The closed-form tests run in every variant (``RASTRAY_MITSUBA_VARIANT=scalar_rgb`` included);
+only tests that need wide Dr.Jit arrays or the LLVM variant's speed skip, saying why. The
+closed forms use ``render`` (no self-check: it leaves the arrays unchanged and is tested below).
 """
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,18 +21,28 @@ import pytest
 from rastray.scenes import (Camera, Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
                     PointLight, Scene, Sphere, VertexColors)
 
-from rastray.impls.mitsuba_reference import (MitsubaReference, build, load_reference,  # noqa: E402
-                                     reference_identity, render_reference, sample_rays,
-                                     save_reference)
-from rastray.impls.mitsuba_reference import _mi  # noqa: E402
+from rastray.impls.base import ReferenceCorrupt
+from rastray.impls.mitsuba_reference import (PROVIDER, MitsubaReference, build, load_reference,
+                                             reference_identity, render_reference, sample_rays,
+                                             save_reference, source_sha256)
+from rastray.impls.mitsuba_reference import _mi
+
+needs_llvm = pytest.mark.skipif(not _mi.is_vectorized(),
+                                reason="needs a JIT (llvm) variant: wide Dr.Jit arrays")
+slow_in_scalar = pytest.mark.skipif(
+    not _mi.is_vectorized(),
+    reason="high-spp path / Python Phong per sample: minutes in scalar_rgb (runs under llvm)")
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _need_mitsuba():
     ok, why = MitsubaReference.available()
     assert ok, why  # mitsuba is a dependency of the project: its absence is a failure
-    if not _mi.is_vectorized():
-        pytest.skip("these tests need a JIT (llvm) variant; scalar_rgb only runs 'path' fast")
+
+
+def render(scene, mode, spp=1, **kw):
+    """render_reference without the self-check (the closed forms test the arrays)."""
+    return render_reference(scene, mode, spp, check=False, **kw)
 
 
 # ------------------------------------------------------------------ helpers
@@ -75,6 +92,7 @@ def rel_err(a, b):
 
 
 # ------------------------------------------------------------------ camera / rays
+@needs_llvm
 @pytest.mark.parametrize("spp", [1, 4])
 def test_rays_match_camera_convention(spp):
     cam = Camera(eye=(1.0, 2.0, 5.0), target=(0.0, 0.3, -0.2), up=(0.1, 1.0, 0.0), fov_y=35.0,
@@ -98,7 +116,7 @@ def test_rays_match_camera_convention(spp):
 def test_sphere_depth_and_normal_at_centre():
     cam = Camera(eye=(0.3, 0.4, 6.0), target=(0.3, 0.4, 0.0), fov_y=30.0, width=33, height=33)
     c, r = (0.3, 0.4, 0.0), 1.25
-    ref = render_reference(Scene("s", cam, (Sphere(center=c, radius=r),)), "visibility")
+    ref = render(Scene("s", cam, (Sphere(center=c, radius=r),)), "visibility")
     f = ref.frame
     assert ref.frame.rgb is None and ref.mode == "visibility" and ref.spp == 1
     assert abs(f.depth[16, 16] - (6.0 - r)) < 1e-5
@@ -125,7 +143,7 @@ def test_sphere_uv_follows_scene_convention():
     cam = Camera(eye=(0.0, -5.0, 1.0), target=(0.0, 0.0, 0.0), up=(0, 0, 1), fov_y=30.0,
                  width=32, height=32)
     c, r = np.array([0.2, 0.1, -0.1]), 1.0
-    ref = render_reference(Scene("uv", cam, (Sphere(center=tuple(c), radius=r),)), "visibility")
+    ref = render(Scene("uv", cam, (Sphere(center=tuple(c), radius=r),)), "visibility")
     hit = np.isfinite(ref.frame.depth)
     eye, d = cam.rays()
     d = d[:, :, 0]
@@ -182,7 +200,7 @@ def test_prim_ids_two_meshes_and_a_sphere():
     ball = Sphere(center=(0.0, 0.0, 0.5), radius=0.7)
     scene = Scene("ids", cam, (left, ball, right))
     assert scene.prim_offsets == (0, 2, 3)
-    f = render_reference(scene, "visibility").frame
+    f = render(scene, "visibility").frame
     want, depth = _brute_force_ids(scene)
     assert set(np.unique(want)) == {-1, 0, 1, 2, 3, 4, 5}  # every prim is visible: non-trivial
     agree = np.mean(f.prim_id == want)
@@ -198,7 +216,7 @@ def test_point_light_on_diffuse_plane():
     albedo, lp, inten = (0.5, 0.6, 0.7), (0.7, 0.4, 2.0), (9.0, 7.0, 5.0)
     scene = Scene("pl", cam, (quad(half=6.0, material=Diffuse(albedo)),),
                   (PointLight(lp, inten),))
-    ref = render_reference(scene, "whitted")
+    ref = render(scene, "whitted")
     p, _ = plane_hits(cam)
     want = lambert_point(p, np.array([0, 0, 1.0]), albedo, lp, inten)
     assert ref.frame.rgb.shape == (32, 40, 3) and want.min() > 1e-3
@@ -212,7 +230,7 @@ def test_point_light_below_a_two_sided_plane():
     cam = Camera(eye=(0.0, -2.0, -4.0), target=(0.0, 0.0, 0.0), fov_y=40.0, width=24, height=24)
     scene = Scene("under", cam, (quad(half=5.0, material=Diffuse((0.8, 0.8, 0.8))),),
                   (PointLight((0.3, 0.0, -1.5), (4.0, 4.0, 4.0)),))
-    ref = render_reference(scene, "whitted")
+    ref = render(scene, "whitted")
     p, _ = plane_hits(cam)
     want = lambert_point(p, np.array([0, 0, -1.0]), (0.8, 0.8, 0.8), (0.3, 0.0, -1.5), (4, 4, 4))
     assert rel_err(ref.frame.rgb, want).max() < 1e-4
@@ -222,7 +240,7 @@ def test_point_light_below_a_two_sided_plane():
 def test_light_behind_the_surface_gives_black():
     cam = Camera(eye=(0.0, -2.0, 4.0), target=(0.0, 0.0, 0.0), width=16, height=16)
     scene = Scene("behind", cam, (quad(half=5.0),), (PointLight((0.0, 0.0, -1.0), (5, 5, 5)),))
-    rgb = render_reference(scene, "whitted").frame.rgb
+    rgb = render(scene, "whitted").frame.rgb
     assert np.all(rgb == 0)
 
 
@@ -235,7 +253,7 @@ def test_directional_light_on_tilted_plane():
     tilted = q.replace(positions=q.positions @ rot.T)
     n = rot @ [0, 0, 1.0]
     light = DirectionalLight(direction=(0.3, 0.2, -1.0), irradiance=(2.0, 3.0, 4.0))
-    ref = render_reference(Scene("dir", cam, (tilted,), (light,)), "whitted")
+    ref = render(Scene("dir", cam, (tilted,), (light,)), "whitted")
     wi = -np.asarray(light.direction)
     want = np.array([0.3, 0.5, 0.9]) / math.pi * np.array([2.0, 3.0, 4.0]) * max(0.0, n @ wi)
     hit = np.isfinite(ref.frame.depth)
@@ -262,7 +280,7 @@ def test_phong_plane_closed_form():
     lp, inten = (0.0, 1.2, 2.0), (6.0, 6.0, 6.0)
     scene = Scene("phong", cam, (quad(half=6.0, material=Phong(kd, ks, e)),),
                   (PointLight(lp, inten),))
-    rgb = render_reference(scene, "whitted").frame.rgb
+    rgb = render(scene, "whitted").frame.rgb
     p, _ = plane_hits(cam)
     want = _phong_expected(p, np.array([0, 0, 1.0]), cam.eye, lp, inten, kd, ks, e)
     assert rel_err(rgb, want).max() < 1e-3
@@ -277,11 +295,12 @@ def test_phong_at_the_mirror_direction():
     kd, ks, e = (0.3, 0.3, 0.3), (0.6, 0.5, 0.4), 50.0
     scene = Scene("peak", cam, (quad(half=4.0, material=Phong(kd, ks, e)),),
                   (PointLight((0.0, 0.0, 2.0), (2.0, 2.0, 2.0)),))
-    rgb = render_reference(scene, "whitted").frame.rgb
+    rgb = render(scene, "whitted").frame.rgb
     f = np.asarray(kd) / math.pi + np.asarray(ks) * (e + 2) / (2 * math.pi)
     assert rel_err(rgb[8, 8], f * 2.0 / 4.0).max() < 1e-4
 
 
+@needs_llvm
 def test_phong_bsdf_energy_and_sampling():
     """At normal incidence the normalized lobe reflects exactly kd + ks (quadrature over the
     hemisphere); pdf integrates to 1; sample() weight = eval / pdf."""
@@ -327,7 +346,7 @@ def test_vertex_colour_triangle_centre_is_the_mean_colour():
     pos -= pos.mean(axis=0)  # centroid on the centre ray
     cols = np.array([[1.0, 0.1, 0.0], [0.0, 0.9, 0.2], [0.1, 0.3, 1.0]])
     tri = Mesh(positions=pos, indices=[[0, 1, 2]], colors=cols, material=Diffuse(VertexColors()))
-    rgb = render_reference(Scene("vc", cam, (tri,)), "whitted").frame.rgb
+    rgb = render(Scene("vc", cam, (tri,)), "whitted").frame.rgb
     assert np.abs(rgb[16, 16] - cols.mean(axis=0)).max() < 1e-5
     assert np.ptp(rgb[np.isfinite(rgb).all(-1) & (rgb.sum(-1) > 0)], axis=0).min() > 0.3
 
@@ -345,7 +364,7 @@ def _unlit_plane(material, uv_lo, uv_hi, size=40):
 def test_checker_texture_convention():
     chk = Checker(color0=(0.9, 0.2, 0.1), color1=(0.05, 0.3, 0.8), scale=3.0)
     scene, uv = _unlit_plane(Diffuse(chk), (0.0, 0.0), (2.0, 1.5))
-    ref = render_reference(scene, "whitted")
+    ref = render(scene, "whitted")
     assert np.abs(ref.uv - uv).max() < 1e-4  # our uv on the plane
     fu, fv = np.mod(uv[..., 0] * 3.0, 1.0), np.mod(uv[..., 1] * 3.0, 1.0)
     want = np.where(((fu > 0.5) == (fv > 0.5))[..., None], chk.color0, chk.color1)
@@ -361,7 +380,7 @@ def test_image_texture_convention_bilinear_repeat():
     tex = rng.random((5, 4, 3)).astype(np.float32)  # non-square: catches transposes
     tex[0, 0] = (1.0, 0.0, 0.0)                      # and a marked corner texel (row 0, col 0)
     scene, uv = _unlit_plane(Diffuse(ImageTexture(tex)), (-0.5, -0.25), (1.5, 1.25))
-    rgb = render_reference(scene, "whitted").frame.rgb
+    rgb = render(scene, "whitted").frame.rgb
     want = bilinear_repeat(tex, uv)
     assert np.abs(rgb - want).max() < 2e-4
     # flipping v would be wrong: the test can tell
@@ -372,7 +391,7 @@ def test_image_texture_convention_bilinear_repeat():
 def test_unlit_phong_shows_kd():
     cam = Camera(eye=(0.0, -1.0, 3.0), target=(0, 0, 0), width=16, height=16)
     scene = Scene("kd", cam, (quad(half=5.0, material=Phong(kd=(0.2, 0.4, 0.6))),))
-    rgb = render_reference(scene, "whitted").frame.rgb
+    rgb = render(scene, "whitted").frame.rgb
     assert np.allclose(rgb, (0.2, 0.4, 0.6), atol=1e-6)
 
 
@@ -382,7 +401,7 @@ def test_smooth_normals_interpolate():
     pos -= pos.mean(axis=0)
     nrm = np.array([[-0.5, 0.0, 1.0], [0.5, 0.1, 1.0], [0.0, 0.6, 1.0]])
     tri = Mesh(positions=pos, indices=[[0, 1, 2]], normals=nrm)
-    f = render_reference(Scene("sn", cam, (tri,)), "visibility").frame
+    f = render(Scene("sn", cam, (tri,)), "visibility").frame
     nn = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     want = nn.mean(axis=0)
     want /= np.linalg.norm(want)
@@ -401,7 +420,7 @@ def test_mirror_sphere_reflects_lit_floor_brute_force():
                  material=Diffuse(tuple(alb)))
     ball = Sphere(center=(0.0, 0.0, 0.0), radius=1.0, material=Mirror(tuple(tint)))
     scene = Scene("mirror", cam, (floor, ball), (PointLight(tuple(lp), tuple(inten)),))
-    rgb = render_reference(scene, "whitted", max_depth=4).frame.rgb
+    rgb = render(scene, "whitted", max_depth=4).frame.rgb
 
     # numpy: primary -> sphere (mirror) -> reflected -> floor -> point light with a shadow ray
     eye, d = cam.rays()
@@ -432,7 +451,7 @@ def test_mirror_sphere_reflects_lit_floor_brute_force():
     assert safe.sum() > 150 and (want[safe].sum(-1) > 0).sum() > 50
     assert np.abs(rgb[safe] - want[safe]).max() < 1e-3 * want.max() + 1e-6
     # with no bounce allowed the mirror is black (a ray needing more returns 0)
-    rgb0 = render_reference(scene, "whitted", max_depth=0).frame.rgb
+    rgb0 = render(scene, "whitted", max_depth=0).frame.rgb
     assert np.all(rgb0[on_ball & (disc > 0.02)] == 0)
 
 
@@ -449,8 +468,8 @@ def test_planar_mirror_bounce_depth():
     n = rot @ [0, 0, 1.0]
     r = np.array([0, 0, -1.0]) - 2 * np.dot([0, 0, -1.0], n) * n
     assert np.allclose(r, [1, 0, 0], atol=1e-9)
-    f1 = render_reference(scene, "whitted", max_depth=1).frame
-    f0 = render_reference(scene, "whitted", max_depth=0).frame
+    f1 = render(scene, "whitted", max_depth=1).frame
+    f0 = render(scene, "whitted", max_depth=0).frame
     assert f1.prim_id[8, 8] in (0, 1)
     e = 0.8 / math.pi * 4.0 * 1.0 / 4.0  # hit (4, 0, 0): cos = 1, r^2 = 4
     assert rel_err(f1.rgb[8, 8], 0.5 * e).max() < 1e-4
@@ -468,11 +487,11 @@ def _shadow_scene(light):
                                    PointLight((0.0, 0.0, 4.0), (20.0, 20.0, 20.0))])
 def test_shadowed_pixel_is_black(light):
     scene = _shadow_scene(light)
-    f = render_reference(scene, "whitted").frame
+    f = render(scene, "whitted").frame
     assert f.prim_id[16, 16] in (0, 1)      # the plane at the origin, under the occluder
     assert np.all(f.rgb[16, 16] == 0)
     # the same pixel without the occluder is lit (so the 0 above is the shadow)
-    lit = render_reference(scene.replace(shapes=scene.shapes[:1]), "whitted").frame.rgb
+    lit = render(scene.replace(shapes=scene.shapes[:1]), "whitted").frame.rgb
     assert lit[16, 16].min() > 0.1
     assert np.count_nonzero(f.rgb.sum(-1) == 0) > 4
 
@@ -481,12 +500,12 @@ def test_shadowed_pixel_is_black(light):
 def test_whitted_spp_is_mean_of_shared_samples_and_aovs_at_centre():
     cam = Camera(eye=(0.5, -3.0, 4.0), target=(0.0, 0.0, 0.0), fov_y=45.0, width=16, height=12)
     scene = Scene("aa", cam, (quad(half=6.0),), (PointLight((0.7, 0.4, 2.0), (9, 7, 5)),))
-    ref = render_reference(scene, "whitted", spp=4)
+    ref = render(scene, "whitted", spp=4)
     p, _ = plane_hits(cam, spp=4)
     want = lambert_point(p, np.array([0, 0, 1.0]), (0.5, 0.6, 0.7), (0.7, 0.4, 2.0),
                          (9, 7, 5)).mean(axis=2)
     assert ref.spp == 4 and rel_err(ref.frame.rgb, want).max() < 1e-4
-    centre = render_reference(scene, "visibility")
+    centre = render(scene, "visibility")
     assert np.array_equal(ref.frame.depth, centre.frame.depth)
     assert np.array_equal(ref.frame.prim_id, centre.frame.prim_id)
 
@@ -505,20 +524,21 @@ def _mixed_scene(size=32):
 def test_determinism_bit_identical():
     scene = _mixed_scene()
     for mode in ("visibility", "whitted"):
-        a, b = render_reference(scene, mode), render_reference(scene, mode)
+        a, b = render(scene, mode), render(scene, mode)
         for k, v in a.frame.arrays().items():
             assert np.array_equal(v, getattr(b.frame, k), equal_nan=True), (mode, k)
         assert np.array_equal(a.uv, b.uv)
-    assert render_reference(scene, "whitted").frame.rgb.max() > 0.1
+    assert render(scene, "whitted").frame.rgb.max() > 0.1
 
 
+@slow_in_scalar
 def test_path_agrees_with_whitted_on_a_lit_plane():
     cam = Camera(eye=(0.5, -3.0, 4.0), target=(0.0, 0.0, 0.0), fov_y=45.0, width=16, height=16)
     for mat in (Diffuse((0.5, 0.6, 0.7)), Phong((0.3, 0.3, 0.3), (0.4, 0.4, 0.4), 8.0)):
         scene = Scene("pp", cam, (quad(half=6.0, material=mat),),
                       (PointLight((0.7, 0.4, 2.0), (9.0, 7.0, 5.0)),))
-        path = render_reference(scene, "path", spp=256, seed=3)
-        wh = render_reference(scene, "whitted", spp=64)  # the pixel-area mean, stratified
+        path = render(scene, "path", spp=256, seed=3)
+        wh = render(scene, "whitted", spp=64)  # the pixel-area mean, stratified
         assert path.variance is not None and path.variance.shape == (16, 16, 3)
         assert np.all(path.variance > 0)
         sigma = np.sqrt(path.variance)
@@ -530,9 +550,9 @@ def test_path_agrees_with_whitted_on_a_lit_plane():
 
 def test_path_is_reproducible_and_seeded():
     scene = _mixed_scene(16)
-    a = render_reference(scene, "path", spp=16, seed=1)
-    b = render_reference(scene, "path", spp=16, seed=1)
-    c = render_reference(scene, "path", spp=16, seed=2)
+    a = render(scene, "path", spp=16, seed=1)
+    b = render(scene, "path", spp=16, seed=1)
+    c = render(scene, "path", spp=16, seed=2)
     assert np.array_equal(a.frame.rgb, b.frame.rgb)
     assert not np.array_equal(a.frame.rgb, c.frame.rgb)
 
@@ -540,8 +560,8 @@ def test_path_is_reproducible_and_seeded():
 # ------------------------------------------------------------------ storage, identity, renderer
 def test_save_load_roundtrip(tmp_path):
     ref = render_reference(_mixed_scene(16), "path", spp=16)
-    path = save_reference(ref, tmp_path / "refs" / "x.npz")
-    back = load_reference(path)
+    path = PROVIDER.save(ref, tmp_path / "refs" / "x.npz", key="k-path-16")
+    back = PROVIDER.load(path, key="k-path-16")
     assert back.mode == "path" and back.spp == ref.spp and back.meta == ref.meta
     for k, v in ref.frame.arrays().items():
         got = getattr(back.frame, k)
@@ -554,7 +574,10 @@ def test_save_load_roundtrip(tmp_path):
 
 def test_identity_names_version_and_variant():
     ident = reference_identity()
+    assert ident == PROVIDER.identity()
     assert ident["variant"] == _mi.variant() and ident["mitsuba"].startswith("3.")
+    assert ident["frame"] == "camera_relative" and ident["format"] == 2
+    assert len(ident["source_sha256"]) == 64
 
 
 def test_renderer_protocol_matches_render_reference():
@@ -573,7 +596,7 @@ def test_renderer_protocol_matches_render_reference():
     assert "compile_s" in stages
     r.render()
     frame = r.frame().check(24, 24)
-    ref = render_reference(scene, "whitted", spp=4, max_depth=3)
+    ref = render(scene, "whitted", spp=4, max_depth=3)
     for k, v in ref.frame.arrays().items():
         assert np.array_equal(getattr(frame, k), v), k
     r.close()
@@ -595,6 +618,7 @@ save_reference(render_reference(_mixed_scene(12), "whitted", 4, max_depth=3), sy
 """
 
 
+@needs_llvm
 def test_scalar_variant_agrees_with_llvm(tmp_path):
     """The scalar_rgb fallback (per-ray loop) gives the LLVM variant's answers."""
     import os
@@ -609,7 +633,7 @@ def test_scalar_variant_agrees_with_llvm(tmp_path):
                        env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     s = load_reference(out)
-    v = render_reference(_mixed_scene(12), "whitted", 4, max_depth=3)
+    v = render(_mixed_scene(12), "whitted", 4, max_depth=3)
     assert s.meta["variant"] == "scalar_rgb" and v.meta["variant"] != "scalar_rgb"
     assert np.array_equal(s.frame.prim_id, v.frame.prim_id)
     assert np.abs(s.frame.rgb - v.frame.rgb).max() < 1e-4 * max(1.0, float(v.frame.rgb.max()))
@@ -624,8 +648,302 @@ def test_albedo_above_one_is_rendered_not_refused():
     cam = Camera(eye=(0.0, -1.0, 3.0), target=(0, 0, 0), width=16, height=16)
     alb = (1.5, 0.5, 2.0)
     unlit = Scene("hi", cam, (quad(half=5.0, material=Diffuse(alb)),))
-    assert np.allclose(render_reference(unlit, "whitted").frame.rgb, alb, atol=1e-6)
+    assert np.allclose(render(unlit, "whitted").frame.rgb, alb, atol=1e-6)
     lit = unlit.replace(lights=(PointLight((0.2, 0.1, 1.0), (3.0, 3.0, 3.0)),))
     p, _ = plane_hits(cam)
     want = lambert_point(p, np.array([0, 0, 1.0]), alb, (0.2, 0.1, 1.0), (3, 3, 3))
-    assert rel_err(render_reference(lit, "whitted").frame.rgb, want).max() < 1e-4
+    assert rel_err(render(lit, "whitted").frame.rgb, want).max() < 1e-4
+
+
+# ------------------------------------------------------------------ far from the origin (issue 10.1)
+def _icosphere(subdiv=1, radius=0.8, center=(0.9, -0.2, 0.3)):
+    """An icosahedron subdivided ``subdiv`` times (numpy only), with smooth normals."""
+    t = (1.0 + 5 ** 0.5) / 2
+    v = [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t],
+         [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]]
+    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+         [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+         [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]]
+    v = [np.asarray(p, float) / np.linalg.norm(p) for p in v]
+    for _ in range(subdiv):
+        mid, nf = {}, []
+
+        def m(a, b):
+            k = (min(a, b), max(a, b))
+            if k not in mid:
+                p = v[a] + v[b]
+                v.append(p / np.linalg.norm(p))
+                mid[k] = len(v) - 1
+            return mid[k]
+
+        for a, b, c in f:
+            ab, bc, ca = m(a, b), m(b, c), m(c, a)
+            nf += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
+        f = nf
+    n = np.asarray(v)
+    return n * radius + np.asarray(center), np.asarray(f), n
+
+
+def lit_scene(size=32):
+    """Phong mesh, mirror sphere, checker floor, two point lights (issue 10.1's scene kind)."""
+    cam = Camera(eye=(0.3, 1.6, 5.0), target=(0.0, 0.0, 0.0), fov_y=40.0, width=size, height=size)
+    floor = Mesh(positions=[[-6, -1, -6], [6, -1, -6], [6, -1, 6], [-6, -1, 6]],
+                 indices=[[0, 2, 1], [0, 3, 2]], uvs=[[0, 0], [1, 0], [1, 1], [0, 1]],
+                 material=Diffuse(Checker((0.8, 0.8, 0.8), (0.1, 0.1, 0.1), scale=6.0)), name="floor")
+    pos, tri, nrm = _icosphere()
+    blob = Mesh(positions=pos, indices=tri, normals=nrm, name="blob",
+                material=Phong((0.5, 0.2, 0.15), (0.4, 0.4, 0.4), 24.0))
+    ball = Sphere(center=(-1.0, -0.1, -0.2), radius=0.9, material=Mirror((0.9, 0.9, 0.9)))
+    return Scene("lit", cam, (floor, blob, ball),
+                 (PointLight((2.0, 4.0, 3.0), (30.0, 30.0, 30.0)),
+                  PointLight((-3.0, 3.0, 1.0), (12.0, 10.0, 8.0))))
+
+
+def _gate_psnr() -> float:
+    import tomllib
+    from importlib.resources import files
+
+    rules = tomllib.loads(files("rastray.harness").joinpath("thresholds/default.toml").read_text())
+    return float(rules["rules"]["psnr"]["fail_below"])
+
+
+def _warp(scene, precision):
+    from rastray.impls.warp_raytracer import RaytracerSettings, WarpRaytracer
+
+    r = WarpRaytracer(RaytracerSettings(precision=precision, max_depth=16))
+    try:
+        r.setup(scene)
+        r.render()
+        return r.frame()
+    finally:
+        r.close()
+
+
+@pytest.fixture(scope="module")
+def near_ref():
+    return render_reference(lit_scene(), "whitted")
+
+
+@needs_llvm  # whitted at 32 px three times per offset, plus both raytracer precisions
+@pytest.mark.parametrize("offset", [1e5, 1e6])
+def test_camera_relative_reference_holds_far_from_origin(near_ref, offset):
+    from rastray.harness.metrics import psnr
+
+    scene = lit_scene()
+    far = scene.translated((offset, offset, offset))
+    ref = render_reference(far, "whitted")
+    old = render(far, "whitted", frame="absolute")  # what the reference was before issue 10
+    base = near_ref.frame.rgb
+    assert base.max() > 1.0 and np.ptp(near_ref.frame.prim_id) > 50  # lit, many prims: non-trivial
+    p_new, p_old = psnr(base, ref.frame.rgb), psnr(base, old.frame.rgb)
+    print(f"offset {offset:g}: camera-relative {p_new:.1f} dB, absolute {p_old:.1f} dB "
+          f"(self-check {ref.meta['self_check_s']:.2f} s vs render {ref.meta['time_s']:.2f} s)")
+    assert p_new >= 60.0
+    assert p_old < 30.0  # the float32 failure this guards against is real at this offset
+    # against one high-quality answer (float64 raytracer, untranslated): within 1 dB
+    truth = _warp(scene, "float64").rgb
+    assert abs(psnr(truth, ref.frame.rgb) - psnr(truth, base)) <= 1.0
+    # depth, prim ids and normals are invariant under the shift
+    assert np.mean(ref.frame.prim_id == near_ref.frame.prim_id) >= 0.999
+    hit = np.isfinite(near_ref.frame.depth) & (ref.frame.prim_id == near_ref.frame.prim_id)
+    assert rel_err(ref.frame.depth[hit], near_ref.frame.depth[hit]).max() < 1e-4
+    assert np.abs(ref.frame.normal[hit] - near_ref.frame.normal[hit]).max() < 1e-3
+    # provenance and self-check: beyond float32 in absolute coordinates, still trusted
+    assert ref.meta["frame"] == "camera_relative" and near_ref.meta["frame"] == "camera_relative"
+    assert ref.meta["scene_key"] == far.key and np.allclose(ref.meta["frame_offset"], -np.asarray(far.camera.eye))
+    assert near_ref.meta["abs_agreement"] == 1.0 and ref.meta["abs_agreement"] < 1.0
+    assert ref.meta["abs_psnr"] < 30.0 and near_ref.meta["abs_psnr"] > 60.0
+    assert ref.meta["trusted"] and near_ref.meta["trusted"], ref.meta["untrusted_reason"]
+    assert ref.meta["shift_agreement"] >= 0.99 and ref.meta["shift_psnr"] >= 60.0
+    # the float64 raytracer passes the default gate against it; float32 does not
+    gate = _gate_psnr()
+    f64, f32 = _warp(far, "float64").rgb, _warp(far, "float32").rgb
+    print(f"  raytracer float64 {psnr(ref.frame.rgb, f64):.1f} dB, float32 "
+          f"{psnr(ref.frame.rgb, f32):.1f} dB (gate {gate})")
+    assert psnr(ref.frame.rgb, f64) >= gate > psnr(ref.frame.rgb, f32)
+
+
+def _far_eye_scene(distance, size=24):
+    """The eye ``distance`` from a unit Phong sphere it looks at, inside a floor's box."""
+    w = 4 * distance
+    cam = Camera(eye=(0.0, 0.5, distance), target=(0.0, 0.0, 0.0), width=size, height=size,
+                 fov_y=math.degrees(2 * math.atan(2.0 / distance)), near=distance / 2,
+                 far=2 * distance)
+    floor = Mesh(positions=[[-w, -1, -w], [w, -1, -w], [w, -1, w], [-w, -1, w]],
+                 indices=[[0, 2, 1], [0, 3, 2]], material=Diffuse((0.6, 0.6, 0.6)))
+    ball = Sphere((0.0, 0.0, 0.0), 1.0, Phong((0.5, 0.2, 0.1), (0.4, 0.4, 0.4), 20.0))
+    return Scene("far-eye", cam, (floor, ball), (PointLight((2.0, 4.0, 3.0), (30.0, 30.0, 30.0)),))
+
+
+@needs_llvm  # the radiance shift check runs in JIT variants
+def test_unstable_camera_relative_frame_is_untrusted():
+    # the eye 1e7 from the sphere: float32 cannot hold it even camera-relative (measured 21 dB
+    # from a float64 raytracer); prim ids barely tell, radiance under the shift does
+    bad = render_reference(_far_eye_scene(1e7), "whitted")
+    good = render_reference(_far_eye_scene(1e2), "whitted")
+    assert good.meta["trusted"] and good.meta["untrusted_reason"] == ""
+    assert good.meta["shift_psnr"] > 80.0
+    assert bad.frame.rgb.max() > 0.5  # it rendered something: the verdict is about precision
+    assert not bad.meta["trusted"]
+    assert "unstable" in bad.meta["untrusted_reason"] and "\n" not in bad.meta["untrusted_reason"]
+    assert bad.meta["shift_psnr"] < 36.0
+
+
+def test_trust_verdict_rules():
+    from rastray.impls.base import Frame
+    from rastray.impls.mitsuba_reference import trust
+
+    ok = Frame(rgb=np.full((4, 4, 3), 0.5, np.float32), depth=np.full((4, 4), np.inf, np.float32),
+               normal=np.zeros((4, 4, 3), np.float32), prim_id=np.full((4, 4), -1, np.int32))
+    assert trust.verdict({"mode": "whitted", "shift_agreement": 1.0}, ok) == (True, "")
+    nan = Frame(rgb=ok.rgb.copy(), depth=ok.depth, normal=ok.normal, prim_id=ok.prim_id)
+    nan.rgb[1, 2] = np.nan
+    t, why = trust.verdict({"mode": "whitted"}, nan)
+    assert not t and "non-finite" in why and "1 px" in why
+    # a low abs_agreement alone does not make a reference untrusted
+    assert trust.verdict({"mode": "whitted", "abs_agreement": 0.2}, ok)[0]
+    assert not trust.verdict({"mode": "visibility", "shift_agreement": 0.9}, ok)[0]
+    assert not trust.verdict({"mode": "path", "path_rse": 0.5}, ok)[0]
+    assert not trust.verdict({"mode": "path", "path_rse": None}, ok)[0]
+    assert trust.verdict({"mode": "path", "path_rse": 0.01}, ok)[0]
+    assert trust.psnr(np.zeros(3), np.full(3, 0.1)) == pytest.approx(20.0)
+
+
+def test_path_noise_decides_trust():
+    cam = Camera(eye=(0.5, -3.0, 4.0), target=(0.0, 0.0, 0.0), fov_y=45.0, width=12, height=12)
+    scene = Scene("pn", cam, (quad(half=6.0),), (PointLight((0.7, 0.4, 2.0), (9.0, 7.0, 5.0)),))
+    calm = render_reference(scene, "path", spp=64)
+    assert calm.meta["trusted"] and 0 < calm.meta["path_rse"] < 0.05, calm.meta
+    noisy = render_reference(_mixed_scene(12), "path", spp=4)   # mirror + Phong at 4 spp
+    assert not noisy.meta["trusted"] and "relative standard error" in noisy.meta["untrusted_reason"]
+    one = render_reference(scene, "path", spp=1)
+    assert not one.meta["trusted"] and "no variance" in one.meta["untrusted_reason"]
+
+
+# ------------------------------------------------------------------ the codec (issue 10.2)
+@pytest.fixture(scope="module")
+def small_ref():
+    return render_reference(_mixed_scene(12), "visibility")
+
+
+def test_codec_roundtrip_atomic_and_not_written_through_links(tmp_path, small_ref):
+    import os
+
+    p = PROVIDER.save(small_ref, tmp_path / "a.npz", key="scene-a")
+    back = PROVIDER.load(p, key="scene-a")
+    assert back.meta == small_ref.meta and back.meta["trusted"] in (True, False)
+    assert np.array_equal(back.frame.prim_id, small_ref.frame.prim_id)
+    assert PROVIDER.load(p).mode == "visibility"  # no key: verified, any key
+    assert [q.name for q in tmp_path.iterdir()] == ["a.npz"]  # no temp file left behind
+    link = tmp_path / "link.npz"
+    os.link(p, link)
+    other = render(_mixed_scene(12).translated((0.3, 0, 0)), "visibility")
+    PROVIDER.save(other, p, key="scene-a2")  # rewrite: a new inode, the link keeps the old one
+    assert PROVIDER.load(link, key="scene-a").meta == small_ref.meta
+    assert PROVIDER.load(p, key="scene-a2").meta["scene_key"] != small_ref.meta["scene_key"]
+
+
+def _corruptions(good: Path, other: Path):
+    data = good.read_bytes()
+    yield "empty", b"", "0 bytes"
+    yield "truncated", data[: len(data) // 2], "unreadable"
+    yield "garbage", bytes(np.random.default_rng(3).integers(0, 256, len(data), dtype=np.uint8)), "unreadable"
+    yield "other-key", other.read_bytes(), "key"
+
+
+def test_codec_refuses_bad_files_naming_them(tmp_path, small_ref):
+    good = PROVIDER.save(small_ref, tmp_path / "good.npz", key="scene-a")
+    other = PROVIDER.save(small_ref, tmp_path / "other.npz", key="scene-b")  # valid, another key
+    for name, data, why in _corruptions(good, other):
+        bad = tmp_path / f"{name}.npz"
+        bad.write_bytes(data)
+        with pytest.raises(ReferenceCorrupt) as e:
+            PROVIDER.load(bad, key="scene-a")
+        msg = str(e.value)
+        assert msg.startswith(str(bad)) and why in msg and "\n" not in msg, (name, msg)
+    # checksum: a valid zip whose array changed after writing
+    with np.load(good) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["frame_prim_id"] = arrays["frame_prim_id"].copy()
+    arrays["frame_prim_id"][0, 0] += 1
+    flipped = tmp_path / "flipped.npz"
+    np.savez_compressed(flipped, **arrays)
+    with pytest.raises(ReferenceCorrupt, match="checksum"):
+        PROVIDER.load(flipped, key="scene-a")
+    # a format-1 entry (no key, no checksum) is refused, not trusted
+    old = tmp_path / "old.npz"
+    np.savez_compressed(old, frame_depth=arrays["frame_depth"],
+                        header=np.frombuffer(b'{"mode": "visibility", "spp": 1, "meta": {}}', np.uint8))
+    with pytest.raises(ReferenceCorrupt, match="format"):
+        load_reference(old)
+    with pytest.raises(FileNotFoundError):
+        PROVIDER.load(tmp_path / "missing.npz")
+
+
+# ------------------------------------------------------------------ identity and provider (issue 11)
+def test_source_hash_follows_the_reference_source(tmp_path):
+    import shutil
+
+    from rastray.impls.mitsuba_reference import identity
+
+    pkg = Path(identity.__file__).parent
+    copy = tmp_path / "pkg"
+    shutil.copytree(pkg, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert source_sha256(copy) == source_sha256() == PROVIDER.identity()["source_sha256"]
+    before = source_sha256(copy)
+    phong = copy / "phong.py"
+    phong.write_text(phong.read_text().replace("(e + 2.0) * 0.5", "(e + 1.0) * 0.5"))
+    assert source_sha256(copy) != before
+    (copy / "phong.py").write_text((pkg / "phong.py").read_text())
+    assert source_sha256(copy) == before
+    (copy / "extra.py").write_text("# a new module counts too\n")
+    assert source_sha256(copy) != before
+
+
+_IDENTITY_SCRIPT = r"""
+import sys
+from rastray.impls.base import reference_provider
+p = reference_provider("reference")
+ident = p.identity()
+assert p.name == "mitsuba_reference" and ident["source_sha256"], ident
+assert "drjit" not in sys.modules and "mitsuba" not in sys.modules, "identity imported Mitsuba"
+print(p.default_max_depth)
+"""
+
+
+def test_provider_is_registered_and_identity_is_light():
+    import subprocess
+    import sys
+
+    from rastray.impls import base
+    from rastray.impls.mitsuba_reference import DEFAULT_MAX_DEPTH, MitsubaSettings
+
+    assert base.reference_provider() is PROVIDER
+    with pytest.raises(KeyError, match="no reference provider"):
+        base.reference_provider("nope")
+    r = subprocess.run([sys.executable, "-c", _IDENTITY_SCRIPT], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    # the reference's max_depth default lives in one place
+    assert int(r.stdout.strip()) == PROVIDER.default_max_depth == DEFAULT_MAX_DEPTH
+    assert MitsubaSettings().max_depth == DEFAULT_MAX_DEPTH
+
+
+def test_provider_render_uses_its_default_depth():
+    cam = Camera(eye=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), fov_y=20.0, width=9, height=9)
+    scene = Scene("d", cam, (quad(half=4.0, material=Mirror()),), (PointLight((0, 0, 3), (1, 1, 1)),))
+    ref = PROVIDER.render(scene, "whitted")
+    assert ref.meta["max_depth"] == PROVIDER.default_max_depth
+    assert PROVIDER.render(scene, "whitted", max_depth=2).meta["max_depth"] == 2
+
+
+def test_no_import_cycle_between_reference_and_scalar():
+    import ast
+
+    from rastray.impls.mitsuba_reference import scalar
+
+    def imported(mod):
+        tree = ast.parse(Path(mod.__file__).read_text())
+        return {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 1}
+
+    assert "reference" not in imported(scalar)

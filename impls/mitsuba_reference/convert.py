@@ -43,6 +43,7 @@ class Built:
     prim_offsets: np.ndarray    # Scene.prim_offsets, int64
     eye: np.ndarray             # float64 (3,)
     forward: np.ndarray         # float64 (3,)
+    near: float = 0.0           # where primary rays start (distance along forward)
     build_s: float = 0.0
 
 
@@ -128,6 +129,17 @@ def clip_range(scene) -> tuple[float, float]:
     extent = float(np.linalg.norm(far_pt)) + float(np.linalg.norm(hi - lo))
     far = max(4.0 * extent, 1e-3)
     near = min(scene.camera.near, far * 1e-6)
+    # Mitsuba starts camera rays on the near plane. A camera far outside the scene's box (a
+    # telephoto view) gets its near plane moved up to the box, so primary rays start near the
+    # geometry: float32 sphere and triangle tests lose the object otherwise (|o - c|^2 ~ 1e8
+    # swallows r^2 at 1e4). No point of the box lies before it (cos of the half-diagonal fov).
+    gap = float(np.linalg.norm(np.maximum(np.maximum(lo - eye, eye - hi), 0.0)))
+    box = float(np.linalg.norm(hi - lo))
+    if gap > 2.0 * box:
+        cam = scene.camera
+        t = np.tan(np.radians(cam.fov_y) / 2.0)
+        cos_half_diag = 1.0 / np.sqrt(1.0 + t * t * (1.0 + (cam.width / cam.height) ** 2))
+        near = max(near, (gap - box) * cos_half_diag)
     return near, far
 
 
@@ -170,7 +182,7 @@ def build(scene, *, integrator: dict | None = None) -> Built:
     return Built(mi_scene=ms, sensor=ms.sensors()[0], shape_ids=ids,
                  prim_offsets=np.asarray(scene.prim_offsets, dtype=np.int64),
                  eye=np.asarray(scene.camera.eye, dtype=np.float64), forward=f,
-                 build_s=time.perf_counter() - t0)
+                 near=clip_range(scene)[0], build_s=time.perf_counter() - t0)
 
 
 def _shape_registry_id(mi, dr, shape) -> int:

@@ -7,8 +7,9 @@
   ``ray_test``, any shape blocks), ``bsdf.eval`` through the ``twosided`` wrappers (``eval``
   includes the cosine), mirror bounces from the conductor's ``sample`` up to ``max_depth`` (a ray
   that would need more returns 0); an unlit scene shows ``eval_diffuse_reflectance``. Rays go
-  through exactly our sample positions (``sensor.sample_ray`` at ``(sx/W, sy/H)``); rgb is the
-  plain mean over the shared ``spp`` samples; AOVs come from the pixel-centre ray.
+  through exactly our sample positions (made in float64 from ``Camera.rays``, starting on the
+  sensor's near plane: samples.py); rgb is the plain mean over the shared ``spp`` samples; AOVs
+  come from the pixel-centre ray.
   Deterministic: no random numbers are drawn.
 * **path**: Mitsuba's ``path`` integrator, ``mi.render`` in ``batches`` independent batches
   (seeds ``(seed * 1000 + b) * 1000 + pass``; a batch is split into passes of at most
@@ -17,23 +18,35 @@
   means / batches). Mitsuba's ``max_depth`` counts path vertices, so ours (mirror bounces) maps to
   ``max_depth + 2`` (k bounces, then the lit surface and its light); ``meta['mitsuba_max_depth']``
   records it. AOVs as in visibility. An unlit scene is black here (nothing emits).
+
+**Frame.** Mitsuba's variants are float32, so every mode renders *camera-relative*: the scene
+(camera, meshes, spheres, lights) is shifted on the host in float64 by -eye (by -the nearest
+point of the scene's box when the camera is far outside it) before Mitsuba sees it
+(:func:`framed`). Depth, normals, prim ids, uv and radiance are invariant under the shift.
+``meta['frame']`` and ``meta['frame_offset']`` record it; ``frame="absolute"`` renders where the
+scene is (for measurements). **Self-check** (trust.py): ``meta['abs_agreement']``,
+``abs_psnr``, ``shift_agreement``, ``shift_psnr``, ``path_rse``, ``self_check_s``, and the
+verdict ``meta['trusted']`` / ``meta['untrusted_reason']``.
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from rastray.impls.base import Frame
 
-from . import _mi
+from . import _mi, trust
 from .convert import Built, build
+from .identity import FRAME, identity
+from .samples import film_positions, primary_rays
+from .scalar import visibility_scalar, whitted_scalar
 
 MODES = ("visibility", "whitted", "path")
+FRAMES = ("camera_relative", "absolute")
+DEFAULT_MAX_DEPTH = 16  # mirror bounces: the one default (the provider's, the renderer's)
 PATH_BATCHES = 8
 MAX_LANES = 1 << 19  # rays (whitted) or samples (path) per Dr.Jit launch: bounds memory
 
@@ -49,27 +62,22 @@ class Reference:
 
 
 def reference_identity() -> dict:
-    """What a cached reference depends on besides the scene and mode: Mitsuba and its variant."""
-    return {"renderer": "mitsuba_reference", "mitsuba": _mi.version(), "variant": _mi.variant(),
-            "format": 1}
+    """Alias of ``PROVIDER.identity()`` (identity.py)."""
+    return identity()
 
 
 # ------------------------------------------------------------------ rays
-def film_positions(camera, spp: int) -> np.ndarray:
-    """(H*W*spp, 2) film positions in [0, 1]^2 of our shared samples, pixel-major."""
-    pos = camera.sample_positions(spp).reshape(-1, 2)
-    return np.stack([pos[:, 0] / camera.width, pos[:, 1] / camera.height], axis=1)
-
 
 def sample_rays(built: Built, camera, spp: int, lo: int = 0, hi: int | None = None):
-    """Mitsuba rays through exactly our sample positions ``[lo:hi]`` (one wide Dr.Jit array)."""
+    """Mitsuba rays through exactly our sample positions ``[lo:hi]`` (one wide Dr.Jit array),
+    made in float64 (samples.primary_rays) and starting on the near plane."""
     mi, dr = _mi.load()
-    fp = film_positions(camera, spp)[lo:hi]
-    n = len(fp)
-    film = mi.Point2f(mi.Float(fp[:, 0].astype(np.float32)), mi.Float(fp[:, 1].astype(np.float32)))
-    ray, _ = built.sensor.sample_ray(dr.zeros(mi.Float, n), dr.full(mi.Float, 0.5, n), film,
-                                     dr.full(mi.Point2f, 0.5, n))
-    return ray
+    o, d = primary_rays(camera, spp, built.near, lo, hi)
+
+    def vec(a, cls):
+        return cls(*[mi.Float(np.ascontiguousarray(a[:, i], dtype=np.float32)) for i in range(3)])
+
+    return mi.Ray3f(vec(o, mi.Point3f), vec(d, mi.Vector3f))
 
 
 def ray_arrays(ray) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +113,6 @@ def _aovs(built: Built, ray, si, camera) -> tuple[Frame, np.ndarray]:
 def visibility(built: Built, camera) -> tuple[Frame, np.ndarray]:
     """Frame (rgb None) and uv from the pixel-centre rays."""
     if not _mi.is_vectorized():
-        from .scalar import visibility_scalar
         return visibility_scalar(built, camera)
     ray = sample_rays(built, camera, 1)
     si = built.mi_scene.ray_intersect(ray)
@@ -158,7 +165,6 @@ def trace_whitted(built: Built, ray, max_depth: int, lit: bool):
 def whitted(built: Built, scene, spp: int, max_depth: int):
     """(Frame with rgb and AOVs, uv)."""
     if not _mi.is_vectorized():
-        from .scalar import whitted_scalar
         return whitted_scalar(built, scene, spp, max_depth)
     cam = scene.camera
     total = cam.width * cam.height * spp
@@ -209,12 +215,78 @@ def path(built: Built, scene, spp: int, seed: int, batches: int = PATH_BATCHES):
     return mean.astype(np.float32), None if var is None else var.astype(np.float32), nb * per
 
 
+# ------------------------------------------------------------------ frames
+def frame_origin(scene) -> np.ndarray:
+    """Where the camera-relative frame puts its origin: the eye, or, for a camera far outside
+    the scene's box (a telephoto view), the point of the box nearest the eye, so that the
+    geometry the camera sees has small coordinates (measured on a lit scene 1e4 in front of a
+    telephoto camera: 25 dB with the origin at the eye, 60+ dB at the box)."""
+    eye = np.asarray(scene.camera.eye, dtype=np.float64)
+    lo, hi = scene.bounds()
+    return np.clip(eye, lo, hi) if float(np.linalg.norm(np.clip(eye, lo, hi) - eye)) > float(
+        np.linalg.norm(hi - lo)) else eye
+
+
+def framed(scene, frame: str = FRAME, extra=None):
+    """(the scene as Mitsuba sees it, the offset applied): ``camera_relative`` shifts everything
+    by -eye in float64 on the host (then float32 holds what the camera sees, wherever the scene
+    is); ``absolute`` leaves it where it is (what a float32 renderer in world space sees).
+    ``extra`` adds a further shift (the self-check's). Depth, normals, prim ids, uv and radiance
+    are invariant under the shift."""
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
+    off = np.zeros(3) if frame == "absolute" else -frame_origin(scene)
+    if extra is not None:
+        off = off + np.asarray(extra, dtype=np.float64)
+    return (scene.translated(off) if off.any() else scene), off
+
+
+def self_check(scene, work, frame_name: str, mode: str, spp: int, max_depth: int, frame: Frame,
+               variance, policy: trust.TrustPolicy = trust.POLICY) -> dict:
+    """The self-check figures of a reference (trust.py says what each means)."""
+    t0 = time.perf_counter()
+    out: dict = {"abs_psnr": None}
+    if frame_name == "absolute":
+        out["abs_agreement"] = 1.0
+    else:
+        absb = build(scene)
+        if mode == "whitted" and policy.abs_psnr and _mi.is_vectorized():
+            af, _ = whitted(absb, scene, spp, max_depth)
+            out["abs_psnr"] = trust.psnr(frame.rgb, af.rgb)
+        else:
+            af, _ = visibility(absb, scene.camera)
+        out["abs_agreement"] = trust.agreement(af.prim_id, frame.prim_id)
+    delta = trust.shift_vector(frame.depth, work.camera, policy.shift_fraction)
+    shifted = work.translated(delta)
+    out["shift_psnr"] = None
+    if mode == "whitted" and policy.shift_radiance and _mi.is_vectorized():
+        sf, _ = whitted(build(shifted), shifted, spp, max_depth)
+        out["shift_psnr"] = trust.psnr(frame.rgb, sf.rgb)
+    else:
+        sf, _ = visibility(build(shifted), shifted.camera)
+    out["shift_agreement"] = trust.agreement(sf.prim_id, frame.prim_id)
+    out["shift"] = [float(x) for x in delta]
+    if mode == "path":
+        rse = trust.path_rse(frame.rgb, variance)
+        out["path_rse"] = None if math.isnan(rse) else rse
+    out["self_check_s"] = time.perf_counter() - t0
+    return out
+
+
 # ------------------------------------------------------------------ entry point
-def render_reference(scene, mode: str, spp: int = 1, *, max_depth: int = 16,
-                     seed: int = 0) -> Reference:
-    """Render the reference of ``scene`` in ``mode`` (see the module docstring)."""
+def render_reference(scene, mode: str, spp: int = 1, *, max_depth: int | None = None,
+                     seed: int = 0, frame: str = FRAME, check: bool = True) -> Reference:
+    """Render the reference of ``scene`` in ``mode`` (see the module docstring).
+
+    ``max_depth`` None is ``DEFAULT_MAX_DEPTH``. ``frame`` is ``camera_relative`` (references)
+    or ``absolute`` (what Mitsuba in world space gives; for measurements). ``check`` runs the
+    self-check (trust.py) and sets ``meta['trusted']`` / ``meta['untrusted_reason']``.
+    """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    max_depth = DEFAULT_MAX_DEPTH if max_depth is None else int(max_depth)
+    if max_depth < 0:
+        raise ValueError(f"max_depth must be >= 0, got {max_depth}")
     if mode == "visibility":
         spp = 1
     if mode != "path":
@@ -224,51 +296,32 @@ def render_reference(scene, mode: str, spp: int = 1, *, max_depth: int = 16,
     elif spp < 1:
         raise ValueError(f"spp must be >= 1, got {spp}")
     t0 = time.perf_counter()
+    work, off = framed(scene, frame)
     integ = path_integrator(max_depth) if mode == "path" else None
-    built = build(scene, integrator=integ)
-    meta = {**reference_identity(), "max_depth": int(max_depth), "mode": mode}
+    built = build(work, integrator=integ)
+    meta = {**identity(), "frame": frame, "frame_offset": [float(x) for x in off],
+            "scene_key": scene.key, "max_depth": max_depth, "mode": mode}
     variance = None
     if mode == "visibility":
-        frame, uv = visibility(built, scene.camera)
+        fr, uv = visibility(built, work.camera)
     elif mode == "whitted":
-        frame, uv = whitted(built, scene, spp, max_depth)
+        fr, uv = whitted(built, work, spp, max_depth)
     else:
-        rgb, variance, total = path(built, scene, spp, seed)
-        frame, uv = visibility(built, scene.camera)
-        frame.rgb = rgb
+        rgb, variance, total = path(built, work, spp, seed)
+        fr, uv = visibility(built, work.camera)
+        fr.rgb = rgb
         meta.update(seed=int(seed), batches=path_batches(spp)[0], spp_total=int(total),
                     mitsuba_max_depth=path_integrator(max_depth)["max_depth"],
                     sample_positions="mitsuba independent sampler, box filter")
         spp = total
     meta["time_s"] = time.perf_counter() - t0
-    frame.check(scene.camera.width, scene.camera.height)
-    return Reference(mode=mode, spp=int(spp), frame=frame, uv=uv, variance=variance, meta=meta)
-
-
-# ------------------------------------------------------------------ storage
-def save_reference(ref: Reference, path) -> Path:
-    """Write one .npz (atomic: temp file + rename)."""
-    path = Path(path)
-    arrays = {f"frame_{k}": v for k, v in ref.frame.arrays().items()}
-    if ref.uv is not None:
-        arrays["uv"] = ref.uv
-    if ref.variance is not None:
-        arrays["variance"] = ref.variance
-    head = {"mode": ref.mode, "spp": ref.spp, "meta": ref.meta}
-    arrays["header"] = np.frombuffer(json.dumps(head, sort_keys=True).encode(), dtype=np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
-    tmp.replace(path)
-    return path
-
-
-def load_reference(path) -> Reference:
-    with np.load(Path(path), allow_pickle=False) as z:
-        head = json.loads(bytes(z["header"]).decode())
-        frame = Frame(**{k[6:]: z[k] for k in z.files if k.startswith("frame_")})
-        uv = z["uv"] if "uv" in z.files else None
-        var = z["variance"] if "variance" in z.files else None
-    return Reference(mode=head["mode"], spp=head["spp"], frame=frame, uv=uv, variance=var,
-                     meta=head["meta"])
+    fr.check(scene.camera.width, scene.camera.height)
+    if check:
+        meta.update(self_check(scene, work, frame, mode, spp if mode != "path" else 1, max_depth,
+                               fr, variance))
+    if mode == "path":
+        meta.setdefault("path_rse", None if variance is None else
+                        trust.path_rse(fr.rgb, variance))
+    ok, why = trust.verdict(meta, fr)
+    meta.update(trusted=ok, untrusted_reason=why)
+    return Reference(mode=mode, spp=int(spp), frame=fr, uv=uv, variance=variance, meta=meta)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from rastray.impls.base import Capabilities, Frame, Renderer, RenderError, Settings, choice, register
 
 from . import _mi
+from .reference import DEFAULT_MAX_DEPTH
 
 
 @dataclass(frozen=True)
@@ -21,12 +22,15 @@ class MitsubaSettings(Settings):
     threads    int    0         Dr.Jit worker threads (``dr.set_thread_count``); 0 = every core
     mode       str    whitted   ``whitted`` (deterministic direct light + mirrors) or ``path``
                                 (Mitsuba's path integrator, physically based, noisy)
-    max_depth  int    16        mirror bounces followed (path: Mitsuba max_depth + 2)
+    max_depth  int    16        mirror bounces followed (path: Mitsuba max_depth + 2);
+                                ``reference.DEFAULT_MAX_DEPTH``, the provider's default
     =========  =====  ========  ==============================================================
+
+    Renders camera-relative, as the references do (no self-check: that is not timed work).
     """
 
     mode: str = choice("whitted", ("whitted", "path"))
-    max_depth: int = 16
+    max_depth: int = DEFAULT_MAX_DEPTH
 
     def validate(self) -> None:
         super().validate()
@@ -60,10 +64,10 @@ class MitsubaReference(Renderer):
         s = self.settings
         if _mi.is_vectorized():  # process-wide in Dr.Jit: set it for every setup
             dr.set_thread_count(s.num_threads)
-        self._scene = scene
+        self._scene, _ = R.framed(scene)  # camera-relative, as the reference
         self._frame: Frame | None = None
         integ = R.path_integrator(s.max_depth) if s.mode == "path" else None
-        self._built = build(scene, integrator=integ)
+        self._built = build(self._scene, integrator=integ)
         t0 = time.perf_counter()
         self.render()  # warm Dr.Jit's kernel cache
         return {"build_s": self._built.build_s, "compile_s": time.perf_counter() - t0}

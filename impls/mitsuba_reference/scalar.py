@@ -9,7 +9,7 @@ import numpy as np
 from rastray.impls.base import Frame
 
 from . import _mi
-from .convert import build
+from .samples import primary_rays
 
 
 def _shape_index(shape) -> int:
@@ -63,8 +63,8 @@ def _aov(built, ray, si, out, i):
     pid[i] = built.prim_offsets[_shape_index(si.shape)] + int(si.prim_index)
 
 
-def _camera_ray(mi, sensor, fx, fy):
-    return sensor.sample_ray(0.0, 0.5, mi.Point2f(float(fx), float(fy)), mi.Point2f(0.5, 0.5))[0]
+def _camera_ray(mi, o, d):
+    return mi.Ray3f(mi.Point3f(*(float(x) for x in o)), mi.Vector3f(*(float(x) for x in d)))
 
 
 def _frame(out, cam, rgb=None):
@@ -81,30 +81,27 @@ def _empty(n):
 
 
 def visibility_scalar(built, camera):
-    from .reference import film_positions
-
     mi, dr = _mi.load()
     n = camera.height * camera.width
     out = _empty(n)
-    for i, (fx, fy) in enumerate(film_positions(camera, 1)):
-        ray = _camera_ray(mi, built.sensor, fx, fy)
+    for i, (o, d) in enumerate(zip(*primary_rays(camera, 1, built.near))):
+        ray = _camera_ray(mi, o, d)
         _aov(built, ray, built.mi_scene.ray_intersect(ray), out, i)
     return _frame(out, camera)
 
 
 def whitted_scalar(built, scene, spp: int, max_depth: int):
-    from .reference import film_positions
-
     mi, dr = _mi.load()
     cam = scene.camera
     n = cam.height * cam.width
     out = _empty(n)
-    fp = film_positions(cam, spp).reshape(n, spp, 2)
+    o, d = primary_rays(cam, spp, built.near)
+    o, d = o.reshape(n, spp, 3), d.reshape(n, spp, 3)
     acc = np.zeros((n, 3))
     lit = bool(scene.lights)
     for i in range(n):
         for k in range(spp):
-            ray = _camera_ray(mi, built.sensor, *fp[i, k])
+            ray = _camera_ray(mi, o[i, k], d[i, k])
             L, si = _trace(built.mi_scene, ray, max_depth, lit)
             acc[i] += L
             if spp == 1:
