@@ -618,7 +618,7 @@ save_reference(render_reference(_mixed_scene(12), "whitted", 4, max_depth=3), sy
 """
 
 
-@needs_llvm
+@pytest.mark.skipif(not _mi.is_vectorized(), reason="compares scalar_rgb with the llvm variant")
 def test_scalar_variant_agrees_with_llvm(tmp_path):
     """The scalar_rgb fallback (per-ray loop) gives the LLVM variant's answers."""
     import os
@@ -724,7 +724,6 @@ def near_ref():
     return render_reference(lit_scene(), "whitted")
 
 
-@needs_llvm  # whitted at 32 px three times per offset, plus both raytracer precisions
 @pytest.mark.parametrize("offset", [1e5, 1e6])
 def test_camera_relative_reference_holds_far_from_origin(near_ref, offset):
     from rastray.harness.metrics import psnr
@@ -752,9 +751,11 @@ def test_camera_relative_reference_holds_far_from_origin(near_ref, offset):
     assert ref.meta["frame"] == "camera_relative" and near_ref.meta["frame"] == "camera_relative"
     assert ref.meta["scene_key"] == far.key and np.allclose(ref.meta["frame_offset"], -np.asarray(far.camera.eye))
     assert near_ref.meta["abs_agreement"] == 1.0 and ref.meta["abs_agreement"] < 1.0
-    assert ref.meta["abs_psnr"] < 30.0 and near_ref.meta["abs_psnr"] > 60.0
     assert ref.meta["trusted"] and near_ref.meta["trusted"], ref.meta["untrusted_reason"]
-    assert ref.meta["shift_agreement"] >= 0.99 and ref.meta["shift_psnr"] >= 60.0
+    assert ref.meta["shift_agreement"] >= 0.99
+    if _mi.is_vectorized():  # radiance checks run in JIT variants (trust.py)
+        assert ref.meta["abs_psnr"] < 30.0 and near_ref.meta["abs_psnr"] > 60.0
+        assert ref.meta["shift_psnr"] >= 60.0
     # the float64 raytracer passes the default gate against it; float32 does not
     gate = _gate_psnr()
     f64, f32 = _warp(far, "float64").rgb, _warp(far, "float32").rgb
@@ -775,7 +776,8 @@ def _far_eye_scene(distance, size=24):
     return Scene("far-eye", cam, (floor, ball), (PointLight((2.0, 4.0, 3.0), (30.0, 30.0, 30.0)),))
 
 
-@needs_llvm  # the radiance shift check runs in JIT variants
+@pytest.mark.skipif(not _mi.is_vectorized(),
+                    reason="the radiance shift check runs in JIT variants only (trust.py)")
 def test_unstable_camera_relative_frame_is_untrusted():
     # the eye 1e7 from the sphere: float32 cannot hold it even camera-relative (measured 21 dB
     # from a float64 raytracer); prim ids barely tell, radiance under the shift does
