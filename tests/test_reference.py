@@ -949,3 +949,27 @@ def test_no_import_cycle_between_reference_and_scalar():
         return {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 1}
 
     assert "reference" not in imported(scalar)
+
+
+def test_telephoto_view_from_afar_holds():
+    # the eye 1e4 in front of the lit scene with a narrow lens: with the origin at the eye and
+    # Mitsuba's float32 camera rays this reference was 25 dB from a float64 raytracer; the frame
+    # origin at the scene's box and float64 primary rays bring it to the float32 floor
+    from rastray.harness.metrics import psnr
+
+    scene = lit_scene()
+    cam = scene.camera
+    dist = 1e4
+    f = cam.basis()[0]
+    near_dist = float(np.linalg.norm(np.asarray(cam.eye) - cam.target))
+    fov = math.degrees(2 * math.atan(math.tan(math.radians(cam.fov_y) / 2) * near_dist / dist))
+    tele = scene.replace(camera=cam.replace(eye=tuple(np.asarray(cam.target) - f * dist), fov_y=fov,
+                                            near=dist / 2, far=2 * dist))
+    ref = render_reference(tele, "whitted")
+    lo, hi = tele.bounds()
+    assert np.allclose(ref.meta["frame_offset"], -np.clip(tele.camera.eye, lo, hi))
+    truth = _warp(tele, "float64")
+    assert truth.rgb.max() > 1.0 and np.ptp(truth.prim_id) > 50
+    assert psnr(truth.rgb, ref.frame.rgb) >= 60.0, psnr(truth.rgb, ref.frame.rgb)
+    assert np.mean(truth.prim_id == ref.frame.prim_id) >= 0.995
+    assert ref.meta["trusted"], ref.meta["untrusted_reason"]
