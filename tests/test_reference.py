@@ -724,8 +724,14 @@ def near_ref():
     return render_reference(lit_scene(), "whitted")
 
 
+@pytest.fixture(scope="module")
+def near_truth():
+    """The high-quality answer both sides are compared with: the float64 raytracer, untranslated."""
+    return _warp(lit_scene(), "float64").rgb
+
+
 @pytest.mark.parametrize("offset", [1e5, 1e6])
-def test_camera_relative_reference_holds_far_from_origin(near_ref, offset):
+def test_camera_relative_reference_holds_far_from_origin(near_ref, near_truth, offset):
     from rastray.harness.metrics import psnr
 
     scene = lit_scene()
@@ -740,8 +746,7 @@ def test_camera_relative_reference_holds_far_from_origin(near_ref, offset):
     assert p_new >= 60.0
     assert p_old < 30.0  # the float32 failure this guards against is real at this offset
     # against one high-quality answer (float64 raytracer, untranslated): within 1 dB
-    truth = _warp(scene, "float64").rgb
-    assert abs(psnr(truth, ref.frame.rgb) - psnr(truth, base)) <= 1.0
+    assert abs(psnr(near_truth, ref.frame.rgb) - psnr(near_truth, base)) <= 1.0
     # depth, prim ids and normals are invariant under the shift
     assert np.mean(ref.frame.prim_id == near_ref.frame.prim_id) >= 0.999
     hit = np.isfinite(near_ref.frame.depth) & (ref.frame.prim_id == near_ref.frame.prim_id)

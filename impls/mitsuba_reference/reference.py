@@ -41,7 +41,7 @@ from rastray.impls.base import Frame
 from . import _mi, trust
 from .convert import Built, build
 from .identity import FRAME, identity
-from .samples import film_positions, primary_rays
+from .samples import film_positions, primary_rays  # noqa: F401  (film_positions: re-exported)
 from .scalar import visibility_scalar, whitted_scalar
 
 MODES = ("visibility", "whitted", "path")
