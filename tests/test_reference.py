@@ -6,8 +6,8 @@ Scenes are tiny (<= 64 px) and built with the scene model directly. Expected val
 by hand in float64 numpy from our own camera rays (``Camera.rays``), so every check ties Mitsuba's
 answer to the conventions in scenes/ (camera, texture, sphere uv, prim ids, radiometry).
 
-The closed-form tests run in every variant (``RASTRAY_MITSUBA_VARIANT=scalar_rgb`` included);
-only tests that need wide Dr.Jit arrays or the LLVM variant's speed skip, saying why. The
+The closed-form tests run in every variant (``RASTRAY_MITSUBA_VARIANT=scalar_rgb`` included:
+~25 s there); only tests that need wide Dr.Jit arrays or the LLVM variant skip, saying why. The
 closed forms use ``render`` (no self-check: it leaves the arrays unchanged and is tested below).
 """
 from __future__ import annotations
@@ -29,9 +29,6 @@ from rastray.impls.mitsuba_reference import _mi
 
 needs_llvm = pytest.mark.skipif(not _mi.is_vectorized(),
                                 reason="needs a JIT (llvm) variant: wide Dr.Jit arrays")
-slow_in_scalar = pytest.mark.skipif(
-    not _mi.is_vectorized(),
-    reason="high-spp path / Python Phong per sample: minutes in scalar_rgb (runs under llvm)")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -531,7 +528,6 @@ def test_determinism_bit_identical():
     assert render(scene, "whitted").frame.rgb.max() > 0.1
 
 
-@slow_in_scalar
 def test_path_agrees_with_whitted_on_a_lit_plane():
     cam = Camera(eye=(0.5, -3.0, 4.0), target=(0.0, 0.0, 0.0), fov_y=45.0, width=16, height=16)
     for mat in (Diffuse((0.5, 0.6, 0.7)), Phong((0.3, 0.3, 0.3), (0.4, 0.4, 0.4), 8.0)):
