@@ -974,3 +974,16 @@ def test_telephoto_view_from_afar_holds():
     assert psnr(truth.rgb, ref.frame.rgb) >= 60.0, psnr(truth.rgb, ref.frame.rgb)
     assert np.mean(truth.prim_id == ref.frame.prim_id) >= 0.995
     assert ref.meta["trusted"], ref.meta["untrusted_reason"]
+
+
+@needs_llvm  # the chunking is the vectorised path's (scalar_rgb traces ray by ray)
+def test_whitted_in_chunks_equals_one_launch(monkeypatch):
+    from rastray.impls.mitsuba_reference import reference as R
+
+    scene = _mixed_scene(12)
+    whole = render(scene, "whitted", spp=4, max_depth=3)
+    monkeypatch.setattr(R, "MAX_LANES", 64)  # 16 whole pixels per launch: 9 launches
+    parts = render(scene, "whitted", spp=4, max_depth=3)
+    assert whole.frame.rgb.max() > 0.1
+    assert np.array_equal(whole.frame.rgb, parts.frame.rgb)
+    assert np.array_equal(whole.frame.prim_id, parts.frame.prim_id)

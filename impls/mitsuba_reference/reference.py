@@ -71,8 +71,12 @@ def reference_identity() -> dict:
 def sample_rays(built: Built, camera, spp: int, lo: int = 0, hi: int | None = None):
     """Mitsuba rays through exactly our sample positions ``[lo:hi]`` (one wide Dr.Jit array),
     made in float64 (samples.primary_rays) and starting on the near plane."""
+    return mi_rays(*primary_rays(camera, spp, built.near, lo, hi))
+
+
+def mi_rays(o: np.ndarray, d: np.ndarray):
+    """A wide Mitsuba ray from float64 (n, 3) origins and directions (rounded once to float32)."""
     mi, dr = _mi.load()
-    o, d = primary_rays(camera, spp, built.near, lo, hi)
 
     def vec(a, cls):
         return cls(*[mi.Float(np.ascontiguousarray(a[:, i], dtype=np.float32)) for i in range(3)])
@@ -169,9 +173,10 @@ def whitted(built: Built, scene, spp: int, max_depth: int):
     cam = scene.camera
     total = cam.width * cam.height * spp
     step = max(1, MAX_LANES // spp) * spp  # whole pixels per chunk
+    o, d = primary_rays(cam, spp, built.near)  # once: the chunks slice it
     parts = []
     for lo in range(0, total, step):
-        ray = sample_rays(built, cam, spp, lo, min(total, lo + step))
+        ray = mi_rays(o[lo:lo + step], d[lo:lo + step])
         L, si0 = trace_whitted(built, ray, max_depth, bool(scene.lights))
         parts.append(np.asarray(L, dtype=np.float64).T)
     rgb = np.concatenate(parts).reshape(cam.height, cam.width, spp, 3).mean(axis=2)
