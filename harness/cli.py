@@ -9,6 +9,14 @@ Subcommands
   gate       check a run against thresholds (exit 0 pass, 1 warnings, 2 failure, 3 unusable input)
   report     write the HTML/Markdown speed/quality report of a run
   stability  run the numerical-stability sweeps into a run directory
+
+Exit status (every command)
+  0  success (gate: pass)         1  gate: warnings only
+  2  bad input: a scene, suite or thresholds file, a flag, a --set or --param (gate: a failing check)
+  3  unusable data: a corrupt or incomplete run directory, results table or frame
+  4  an internal error of rastray (please report it with the --debug traceback)
+Bad input is one line on stderr naming the file (or flag) and the field; --debug, anywhere on
+the command line, shows the traceback as well.
 """
 from __future__ import annotations
 
@@ -19,14 +27,17 @@ import sys
 from pathlib import Path
 
 from rastray.harness import env
+from rastray.scenes.errors import EXIT_INPUT, EXIT_UNUSABLE, InputError, RastrayError, UnusableData
+
+EXIT_INTERNAL = 4
 
 
-def _parse_sets(items) -> dict:
+def _parse_sets(items, flag: str = "--set") -> dict:
     """--set key=value (value parsed as JSON when it can be: 4, 1e-4, true, "x")."""
     out = {}
     for it in items or []:
-        if "=" not in it:
-            raise SystemExit(f"rastray: --set expects key=value, got {it!r}")
+        if "=" not in it or not it.split("=", 1)[0].strip():
+            raise InputError(f"{flag}: expected key=value, got {it!r}")
         k, v = it.split("=", 1)
         try:
             out[k.strip()] = json.loads(v)
@@ -36,11 +47,26 @@ def _parse_sets(items) -> dict:
 
 
 def _load_scene_arg(args):
+    if getattr(args, "generator", None) and getattr(args, "scene", None):
+        raise InputError("give --scene FILE or --generator NAME, not both")
     if getattr(args, "generator", None):
+        from rastray.scenes.errors import SceneError
         from rastray.scenes.generators import make
-        return make(args.generator, **_parse_sets(getattr(args, "param", None)))
+        params = _parse_sets(getattr(args, "param", None), "--param")
+        try:
+            return make(args.generator, **params)
+        except SceneError as exc:
+            if exc.source:
+                raise
+            raise SceneError(str(exc)[len(f"[{exc.field}]"):].strip() if exc.field else str(exc),
+                             source=f"generator {args.generator}", field=exc.field) from exc
+        except (TypeError, ValueError, OverflowError) as exc:  # a parameter of the wrong type
+            raise InputError(f"--param: generator {args.generator}: {type(exc).__name__}: "
+                             f"{exc}") from exc
+    if getattr(args, "param", None):
+        raise InputError("--param is for --generator; a scene file has its own parameters")
     if not getattr(args, "scene", None):
-        raise SystemExit("rastray: give --scene FILE or --generator NAME")
+        raise InputError("give --scene FILE or --generator NAME")
     from rastray.scenes.io import load_scene
     return load_scene(args.scene)
 
@@ -98,7 +124,10 @@ def cmd_scenes(args) -> int:
 
     names = [args.suite] if args.suite else list_suites()
     for n in names:
-        s = load_suite(n)
+        try:
+            s = load_suite(n)
+        except FileNotFoundError as exc:
+            raise InputError(f"--suite: {exc}") from exc
         print(f"suite {s.name}: {s.description}")
         for ss in s.scenes:
             sc = ss.scene
@@ -114,17 +143,23 @@ def cmd_render(args) -> int:
     from rastray.impls import base
 
     sc = _load_scene_arg(args)
-    cls = base.get(args.impl)
+    try:
+        cls = base.get(args.impl)
+    except KeyError as exc:
+        raise InputError(f"--impl: {exc.args[0]}") from exc
     ok, why = cls.available()
     if not ok:
-        print(f"rastray render: {args.impl} unavailable: {why}", file=sys.stderr)
-        return 2
-    settings = cls.Settings.from_dict(_parse_sets(args.set), source="--set")
+        raise InputError(f"--impl: {args.impl} unavailable: {why}")
+    try:
+        settings = cls.Settings.from_dict(_parse_sets(args.set), source="--set")
+    except (TypeError, ValueError) as exc:
+        msg = str(exc)
+        raise InputError(msg if msg.startswith("--set") else f"--set: {msg}") from exc
     r = cls(settings)
     missing = r.supports(sc)
     if missing:
-        print(f"rastray render: {args.impl} cannot model {', '.join(missing)}", file=sys.stderr)
-        return 2
+        raise InputError(f"--impl: {args.impl} cannot model {', '.join(missing)} "
+                         f"({sc.source or sc.name})")
     t0 = time.perf_counter()
     stages = r.setup(sc)
     t1 = time.perf_counter()
@@ -179,6 +214,8 @@ def cmd_doctor(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rastray", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--debug", action="store_true",
+                   help="show the traceback of an error (accepted anywhere on the command line)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
     r = sub.add_parser("run", help="run a suite: references, timings, metrics, one row per cell")
@@ -226,7 +263,30 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def error_line(exc: BaseException) -> tuple[int, str]:
+    """(exit status, one-line message) of an exception raised by a command.
+
+    The taxonomy (rastray.scenes.errors) decides: InputError (SceneError included) is 2,
+    UnusableData 3. A few standard errors are input by nature (a file named on the command line
+    that does not exist, a file that cannot be read). Anything else is an internal error (4).
+    """
+    if isinstance(exc, RastrayError):
+        return exc.exit_code, str(exc)
+    if isinstance(exc, FileNotFoundError):
+        name = exc.filename or (exc.args[0] if exc.args else "")
+        return EXIT_INPUT, f"{name}: not found" if exc.filename else str(exc)
+    if isinstance(exc, (PermissionError, IsADirectoryError, NotADirectoryError)):
+        return EXIT_INPUT, f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc)
+    if isinstance(exc, MemoryError):
+        return EXIT_INPUT, "out of memory (choose a smaller image or scene)"
+    text = " ".join(str(exc).split()) or "no message"
+    return EXIT_INTERNAL, f"internal error: {type(exc).__name__}: {text} (rerun with --debug for the traceback)"
+
+
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("RASTRAY_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
     env.prepare(quiet=True)
     os.environ.setdefault("WARP_QUIET", "1")
     parser = build_parser()
@@ -234,7 +294,20 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print(f"rastray {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        code, line = error_line(exc)
+        if debug:
+            import traceback
+
+            traceback.print_exc()
+        # one line: the message may hold newlines (a nested error), the user reads the first
+        print(f"rastray {args.command}: {' '.join(line.split())}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

@@ -15,32 +15,63 @@ def add_cli(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def check_run_dir(path, flag: str = "RUN_DIR") -> None:
+    """Refuse a run directory the report cannot use, in the CLI's error taxonomy: a path that is
+    not a directory is bad input (exit 2); a directory without readable results is unusable
+    data (exit 3), named with the file that failed."""
+    from pathlib import Path
+
+    from rastray.scenes.errors import InputError, UnusableData
+
+    from .rundir import load_run
+
+    if not Path(path).is_dir():
+        raise InputError(f"{flag} {path}: not a directory")
+    try:
+        load_run(path)
+    except FileNotFoundError as exc:
+        raise UnusableData(str(exc)) from exc
+    except Exception as exc:  # pyarrow, pandas and json raise many types for a corrupt table
+        text = " ".join(str(exc).split())
+        raise UnusableData(f"{path}: unreadable run directory: {type(exc).__name__}: {text}") from exc
+
+
 def run(args) -> int:
     from .build import DEFAULT_TARGET_PSNR, build_report
 
-    try:
-        path = build_report(args.run_dir, out=args.out, against=args.against,
-                            target_psnr=args.target_psnr if args.target_psnr is not None else DEFAULT_TARGET_PSNR,
-                            previews=not args.no_preview)
-    except FileNotFoundError as exc:
-        print(f"rastray report: {exc}", file=sys.stderr)
-        return 3
+    if args.target_psnr is not None and not (0 < args.target_psnr < float("inf")):
+        from rastray.scenes.errors import InputError
+
+        raise InputError(f"--target-psnr: expected a positive number of dB, got {args.target_psnr}")
+    check_run_dir(args.run_dir)
+    if args.against is not None:
+        check_run_dir(args.against, "--against")
+    path = build_report(args.run_dir, out=args.out, against=args.against,
+                        target_psnr=args.target_psnr if args.target_psnr is not None else DEFAULT_TARGET_PSNR,
+                        previews=not args.no_preview)
     print(f"report: {path}")
     print(f"summary: {path.with_name('summary.md')}")
     return 0
 
 
 def main(argv=None) -> int:
+    """``python -m rastray.reports.cli report RUN_DIR ...``: as ``rastray report``, with the same
+    one-line errors for the taxonomy's errors (rastray.scenes.errors)."""
     import argparse
 
     from rastray.harness import env
+    from rastray.scenes.errors import RastrayError
 
     env.prepare(quiet=True)
     ap = argparse.ArgumentParser(prog="python -m rastray.reports.cli")
     sub = ap.add_subparsers(dest="command", required=True)
     add_cli(sub)
     a = ap.parse_args(argv)
-    return a.func(a)
+    try:
+        return a.func(a)
+    except RastrayError as exc:
+        print(f"rastray report: {exc}", file=sys.stderr)
+        return exc.exit_code
 
 
 if __name__ == "__main__":
