@@ -20,8 +20,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._arrays import finite_positive, vec3
+from ._arrays import finite_positive, show, vec3
 from .errors import SceneError
+
+# One frame's AOVs (rgb and normal 3 x float32, depth float32, prim_id int32) are 32 bytes a
+# pixel; the reference, the metrics and the frame store hold several such frames at once. A
+# camera whose single frame needs more than MAX_FRAME_BYTES is refused up front, with the
+# number, rather than failing with MemoryError (or swapping) in the middle of a run.
+FRAME_BYTES_PER_PIXEL = 32
+MAX_FRAME_BYTES = 2 * 2**30
+MAX_FRAME_PIXELS = MAX_FRAME_BYTES // FRAME_BYTES_PER_PIXEL
 
 
 def sample_offsets(spp: int) -> np.ndarray:
@@ -60,9 +68,16 @@ class Camera:
         for name in ("width", "height"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1 or v > 16384:
-                raise SceneError(f"expected an integer in 1..16384, got {v!r}", source=src,
+                raise SceneError(f"expected an integer in 1..16384, got {show(v)}", source=src,
                                  field=f"camera.{name}")
             object.__setattr__(self, name, int(v))
+        need = self.width * self.height * FRAME_BYTES_PER_PIXEL
+        if need > MAX_FRAME_BYTES:
+            raise SceneError(f"{self.width}x{self.height} needs about {need / 2**30:.1f} GiB per "
+                             f"frame ({FRAME_BYTES_PER_PIXEL} bytes a pixel: rgb, depth, normal, "
+                             f"prim_id); the limit is {MAX_FRAME_BYTES / 2**30:.0f} GiB "
+                             f"({MAX_FRAME_PIXELS} pixels, e.g. 8192x8192)", source=src,
+                             field="camera.width")
         near = finite_positive(self.near, source=src, field="camera.near")
         far = finite_positive(self.far, source=src, field="camera.far")
         if far <= near:
@@ -72,6 +87,9 @@ class Camera:
         fwd = np.subtract(self.target, self.eye)
         if np.linalg.norm(fwd) == 0:
             raise SceneError("eye and target coincide", source=src, field="camera.target")
+        if not any(self.up):
+            raise SceneError("up is zero; give a direction, e.g. [0, 1, 0]", source=src,
+                             field="camera.up")
         if np.linalg.norm(np.cross(fwd, self.up)) <= 1e-12 * np.linalg.norm(fwd) * np.linalg.norm(self.up):
             raise SceneError("up is parallel to the viewing direction", source=src, field="camera.up")
 

@@ -1,9 +1,10 @@
 """Scene files and mesh files.
 
-``load_mesh(path)`` reads any mesh file trimesh reads (OBJ, PLY, STL, OFF, GLB ...) into a
-:class:`~rastray.scenes.mesh.Mesh`, keeping the per-vertex normals, uvs and colours the file has (8-bit
-vertex colours are taken as sRGB and decoded to linear, like image textures; face colours are
-ignored). ``load_scene(path)`` reads a scene written by hand, TOML or JSON by extension;
+``load_mesh(path)`` reads an OBJ file strictly (rastray.scenes.obj: every reference checked,
+polygons ear-clipped) and any other mesh file trimesh reads (PLY, STL, OFF, GLB ...) into a
+:class:`~rastray.scenes.mesh.Mesh`, keeping the per-vertex normals, uvs and colours the file has
+(8-bit colours are taken as sRGB and decoded to linear, like image textures; a file's face
+colours become per-vertex colours on vertices of their own, so each face stays flat). ``load_scene(path)`` reads a scene written by hand, TOML or JSON by extension;
 ``save_scene(scene, path)`` writes one back (meshes inline). ``warnings_for(scene)`` lists what
 was kept but deserves a look (degenerate triangles are kept and counted, never dropped).
 
@@ -80,6 +81,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._arrays import MAX_MAGNITUDE, show
 from .camera import Camera
 from .errors import SceneError
 from .light import DirectionalLight, PointLight
@@ -119,6 +121,12 @@ def load_mesh(path, *, material=None, name: str | None = None) -> Mesh:
     p = Path(path)
     if not p.is_file():
         raise SceneError("mesh file not found", source=src, field="file")
+    kw = {} if material is None else {"material": material}
+    if p.suffix.lower() == ".obj":
+        from .obj import read_obj
+
+        arrays = read_obj(p)
+        return Mesh(**arrays, name=name if name is not None else p.stem, source=src, **kw)
     try:
         import trimesh
 
@@ -138,30 +146,43 @@ def load_mesh(path, *, material=None, name: str | None = None) -> Mesh:
     for m, has_normals in parts:
         v = np.asarray(m.vertices, dtype=np.float64)
         f = np.asarray(m.faces, dtype=np.int64)
-        pos.append(v)
-        idx.append(f + base)
-        base += len(v)
-        nrm.append(np.asarray(m.vertex_normals, dtype=np.float64) if has_normals else None)
+        if f.size and (f.min() < 0 or f.max() >= len(v)):
+            raise SceneError(f"face index {int(f.max() if f.max() >= len(v) else f.min())} out "
+                             f"of range 0..{len(v) - 1}", source=src, field="indices")
+        n = np.asarray(m.vertex_normals, dtype=np.float64) if has_normals else None
         visual = getattr(m, "visual", None)
         kind = getattr(visual, "kind", None)
         uv = getattr(visual, "uv", None) if kind == "texture" else None
-        uvs.append(np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(v) else None)
+        uv = np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(v) else None
+        c = None
         if kind == "vertex":
-            c = np.asarray(visual.vertex_colors)[:, :3]
-            c = srgb_to_linear(c / 255.0) if c.dtype == np.uint8 else np.asarray(c, np.float64)
-            cols.append(c)
-        else:
-            cols.append(None)
+            c = _decode_colors(np.asarray(visual.vertex_colors)[:, :3])
+        elif kind == "face":
+            # a colour per face: every face gets its own three vertices, so the colour stays flat
+            fc = _decode_colors(np.asarray(visual.face_colors)[:, :3])
+            corners = f.reshape(-1)
+            v, f = v[corners], np.arange(len(corners), dtype=np.int64).reshape(-1, 3)
+            n = None if n is None else n[corners]
+            uv = None if uv is None else uv[corners]
+            c = np.repeat(fc, 3, axis=0)
+        pos.append(v)
+        idx.append(f + base)
+        base += len(v)
+        nrm.append(n)
+        uvs.append(uv)
+        cols.append(c)
 
     def joined(chunks):
         return None if any(c is None for c in chunks) else np.concatenate(chunks)
 
-    kw = {}
-    if material is not None:
-        kw["material"] = material
     return Mesh(positions=np.concatenate(pos), indices=np.concatenate(idx), normals=joined(nrm),
                 uvs=joined(uvs), colors=joined(cols), name=name if name is not None else p.stem,
                 source=src, **kw)
+
+
+def _decode_colors(c: np.ndarray) -> np.ndarray:
+    """8-bit colours are sRGB (decoded to linear, like image textures); floats are linear."""
+    return srgb_to_linear(c / 255.0) if c.dtype == np.uint8 else np.asarray(c, np.float64)
 
 
 def _trimesh_parts(obj) -> list:
@@ -300,6 +321,8 @@ class _Reader:
         check(value)
         try:
             arr = np.array(value, dtype=np.float64)
+        except OverflowError as exc:  # an integer beyond float64 (JSON integers are unbounded)
+            raise self.err(field, f"a number exceeds {MAX_MAGNITUDE:g} in magnitude") from exc
         except ValueError as exc:  # ragged rows
             raise self.err(field, f"rows of unequal length ({exc})") from exc
         if width is not None and (arr.ndim != 2 or arr.shape[1] != width):
@@ -307,6 +330,10 @@ class _Reader:
         if not np.all(np.isfinite(arr)):
             bad = np.argwhere(~np.isfinite(arr))[0]
             raise self.err(field, f"non-finite value at {tuple(int(b) for b in bad)}")
+        big = np.argwhere(np.abs(arr) > MAX_MAGNITUDE)
+        if len(big):
+            at = tuple(int(b) for b in big[0])
+            raise self.err(field, f"{arr[at]:g} at {at} exceeds {MAX_MAGNITUDE:g} in magnitude")
         return arr
 
     def vec(self, value, field: str) -> tuple:
@@ -317,7 +344,11 @@ class _Reader:
 
     def number(self, value, field: str) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.err(field, f"expected a number, got {type(value).__name__} {value!r}")
+            raise self.err(field, f"expected a number, got {type(value).__name__} {show(value)}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self.err(field, f"non-finite value {value!r}")
+        if abs(value) > MAX_MAGNITUDE:
+            raise self.err(field, f"{show(value)} exceeds {MAX_MAGNITUDE:g} in magnitude")
         return value
 
     # ---- sections
@@ -359,7 +390,7 @@ class _Reader:
                 kw[k] = self.vec(v, f)
             elif k in ("width", "height"):
                 if isinstance(v, bool) or not isinstance(v, int):
-                    raise self.err(f, f"expected an integer, got {type(v).__name__} {v!r}")
+                    raise self.err(f, f"expected an integer, got {type(v).__name__} {show(v)}")
                 kw[k] = v
             else:
                 kw[k] = self.number(v, f)
