@@ -1,7 +1,12 @@
 """pytest plugin (entry point ``pytest11: rastray``): one test per cell of a rastray suite.
 
     pytest --rastray-suite smoke [--rastray-only] [--rastray-thresholds FILE] [--rastray-baseline DIR]
+    pytest --rastray-suite ci/suite.toml    # a suite file of the user's project
     pytest --rastray-run runs/ci            # gate an existing run directory instead
+
+Works from any folder of any project: paths given to the options are resolved against the
+folder pytest was started in, and the suite runs in a child ``python -P -m rastray.harness.cli``
+(``-P``: the project's own folders, whatever their names, never shadow the installed package).
 
 Collection plans the suite (``rastray.harness.plan``: no rendering) and yields one item per cell, marked
 ``rastray``; the suite runs once, when the first item runs (``rastray run --suite NAME --out
@@ -46,6 +51,23 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "rastray: one cell of a rastray suite, judged by rastray.harness.gates")
 
 
+def _path(config, value):
+    """An option's path, absolute against the folder pytest was started in (None stays None)."""
+    if value is None:
+        return None
+    return os.path.join(str(config.invocation_params.dir), os.path.expanduser(str(value)))
+
+
+def _suite_arg(config, value):
+    """A suite name stays a name; a suite file becomes an absolute path."""
+    if value is None:
+        return None
+    s = str(value)
+    if "/" not in s and os.sep not in s and not s.endswith(".toml"):
+        return s
+    return _path(config, s)
+
+
 class GateFailure(Exception):
     def __init__(self, verdicts):
         super().__init__(f"{len(verdicts)} failing checks")
@@ -57,8 +79,8 @@ class _State:
 
     def __init__(self, config):
         self.config = config
-        self.suite = config.getoption("rastray_suite")
-        self.run_dir = config.getoption("rastray_run")
+        self.suite = _suite_arg(config, config.getoption("rastray_suite"))
+        self.run_dir = _path(config, config.getoption("rastray_run"))
         self.verdicts = None
         self.error = None
 
@@ -88,11 +110,12 @@ class _State:
             return
         try:
             if not self.run_dir:
-                out = self.config.getoption("rastray_out") or tempfile.mkdtemp(prefix="rastray-run-")
+                out = _path(self.config, self.config.getoption("rastray_out")) or tempfile.mkdtemp(prefix="rastray-run-")
                 if os.path.exists(os.path.join(out, "manifest.json")):
                     out = tempfile.mkdtemp(prefix="rastray-run-", dir=out)
-                cmd = [sys.executable, "-m", "rastray.harness.cli", "run", "--suite", self.suite, "--out", out,
-                       "--no-progress"]
+                safe = ["-P"] if sys.version_info >= (3, 11) else []
+                cmd = [sys.executable, *safe, "-m", "rastray.harness.cli", "run", "--suite", self.suite,
+                       "--out", out, "--no-progress"]
                 for impl in self.config.getoption("rastray_impl") or []:
                     cmd += ["--impl", impl]
                 r = subprocess.run(cmd, capture_output=True, text=True)
@@ -102,11 +125,11 @@ class _State:
                 self.run_dir = out
             from rastray.harness import gates
 
-            th = gates.load_thresholds(self.config.getoption("rastray_thresholds"))
-            self.verdicts = gates.evaluate(self.run_dir, th, baseline=self.config.getoption("rastray_baseline"))
+            baseline = _path(self.config, self.config.getoption("rastray_baseline"))
+            th = gates.load_thresholds(_path(self.config, self.config.getoption("rastray_thresholds")))
+            self.verdicts = gates.evaluate(self.run_dir, th, baseline=baseline)
             gates.write_markdown(self.verdicts, os.path.join(self.run_dir, "gate", "summary.md"))
-            gates.append_verdicts(self.run_dir, self.verdicts, thresholds=th,
-                                  baseline=self.config.getoption("rastray_baseline"))
+            gates.append_verdicts(self.run_dir, self.verdicts, thresholds=th, baseline=baseline)
         except Exception as exc:  # reported by every item, never a crash of the session
             self.error = f"{type(exc).__name__}: {exc}"
 

@@ -160,7 +160,7 @@ def _base_row(cell: Cell, scene, suite_name: str) -> dict:
         "scene_key": cell.scene_key,
         "generator": spec.get("generator") or f"file:{spec.get('file')}",
         "scene_params": json.dumps(spec.get("params", {}), sort_keys=True, default=str),
-        "features": ",".join(sorted(scene.requires)),
+        "features": ",".join(sorted(scene.requires)), "scene_description": scene.description,
         "width": scene.camera.width, "height": scene.camera.height,
         "pixels": scene.camera.width * scene.camera.height,
         "num_triangles": scene.num_triangles, "num_spheres": len(scene.spheres),

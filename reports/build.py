@@ -251,6 +251,7 @@ def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, 
         pixels = int(_num(first.get("pixels")) or 0) or int((_num(first.get("width")) or 0) * (_num(first.get("height")) or 0))
         sec = {"name": scene, "anchor": anchors[scene], "key": text(first.get("scene_key")),
                "generator": text(first.get("generator")), "params": text(first.get("scene_params")),
+               "description": text(first.get("scene_description")),
                "features": [f for f in text(first.get("features")).split(",") if f],
                "size": f"{fmt(first.get('width'), '.0f')}×{fmt(first.get('height'), '.0f')} px, "
                        f"{fmt(first.get('num_triangles'), '.0f')} triangles, "

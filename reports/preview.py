@@ -150,10 +150,11 @@ def render_previews(jobs: list[dict], *, timeout: float | None = None) -> list[d
         jf, rf = Path(td) / "jobs.json", Path(td) / "results.json"
         jf.write_text(json.dumps(jobs))
         env = dict(os.environ)
-        root = str(Path(__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        # -P: the current folder is not put first on sys.path, so a user's project with its own
+        # scenes/ or reports/ (or rastray/) folder cannot shadow the installed package
+        safe = ["-P"] if sys.version_info >= (3, 11) else []
         try:
-            r = subprocess.run([sys.executable, "-m", "rastray.reports.preview", "--jobs", str(jf),
+            r = subprocess.run([sys.executable, *safe, "-m", "rastray.reports.preview", "--jobs", str(jf),
                                 "--results", str(rf)], capture_output=True, text=True,
                                timeout=timeout, env=env)
             why = "" if r.returncode == 0 else (

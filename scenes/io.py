@@ -14,7 +14,8 @@ Every bad input raises :class:`~rastray.scenes.errors.SceneError` naming the fil
 The scene file format (TOML; JSON has the same structure), a complete example::
 
     name = "two shapes"                 # optional, default: the file's stem
-    description = "free text"           # optional
+    description = "free text"           # optional; kept on Scene.description, shown in the
+                                        # report (not part of the scene's key)
 
     [camera]                            # every key optional (defaults of rastray.scenes.camera.Camera)
     eye = [0, 1, 4]
@@ -357,7 +358,7 @@ class _Reader:
         data = self.table(data, "")
         self.keys(data, SCENE_KEYS, "")
         name = self.text(data, "name", "", required=False) or default_name
-        self.text(data, "description", "", required=False)
+        description = self.text(data, "description", "", required=False) or ""
         camera = self.camera(data.get("camera", {}))
         mats = data.get("materials", [])
         if not isinstance(mats, list):
@@ -378,7 +379,7 @@ class _Reader:
         lights = [self.light(li, f"lights[{i}]") for i, li in enumerate(lights_in)]
         with self.model(""):
             return Scene(name=name, camera=camera, shapes=shapes, lights=lights, source=self.src,
-                         meta={"file": self.src})
+                         meta={"file": self.src}, description=description)
 
     def camera(self, d) -> Camera:
         d = self.table(d, "camera")
@@ -557,7 +558,7 @@ class _Reader:
 def scene_to_dict(scene: Scene) -> dict:
     """The scene as a file-format dict (meshes inline, materials named m0, m1 ...)."""
     cam = scene.camera
-    out: dict = {"name": scene.name,
+    out: dict = {"name": scene.name, **({"description": scene.description} if scene.description else {}),
                  "camera": {k: (list(getattr(cam, k)) if k in ("eye", "target", "up")
                                 else getattr(cam, k)) for k in CAMERA_KEYS},
                  "materials": [], "shapes": [], "lights": []}

@@ -54,6 +54,7 @@ class Scene:
     lights: tuple = ()
     meta: dict = field(default_factory=dict, compare=False)  # generator name and parameters
     source: str = field(default="", compare=False)
+    description: str = field(default="", compare=False)  # free text; not part of ``key``
 
     def __post_init__(self):
         object.__setattr__(self, "shapes", tuple(self.shapes))
