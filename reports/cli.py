@@ -15,7 +15,7 @@ def add_cli(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def check_run_dir(path, flag: str = "RUN_DIR") -> None:
+def check_run_dir(path, flag: str = "RUN_DIR", *, load: bool = True) -> None:
     """Refuse a run directory the report cannot use, in the CLI's error taxonomy: a path that is
     not a directory is bad input (exit 2); a directory without readable results is unusable
     data (exit 3), named with the file that failed."""
@@ -27,6 +27,8 @@ def check_run_dir(path, flag: str = "RUN_DIR") -> None:
 
     if not Path(path).is_dir():
         raise InputError(f"{flag} {path}: not a directory")
+    if not load:
+        return
     try:
         load_run(path)
     except FileNotFoundError as exc:
@@ -43,9 +45,11 @@ def run(args) -> int:
         from rastray.scenes.errors import InputError
 
         raise InputError(f"--target-psnr: expected a positive number of dB, got {args.target_psnr}")
-    check_run_dir(args.run_dir)
-    if args.against is not None:
-        check_run_dir(args.against, "--against")
+    runs = [(args.run_dir, "RUN_DIR")] + ([(args.against, "--against")] if args.against is not None else [])
+    for path, flag in runs:  # bad input (exit 2) before unusable data (exit 3)
+        check_run_dir(path, flag, load=False)
+    for path, flag in runs:
+        check_run_dir(path, flag)
     path = build_report(args.run_dir, out=args.out, against=args.against,
                         target_psnr=args.target_psnr if args.target_psnr is not None else DEFAULT_TARGET_PSNR,
                         previews=not args.no_preview)

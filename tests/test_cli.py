@@ -93,3 +93,120 @@ def test_run_rejects_bad_arguments_up_front(tmp_path):
     r = rastray("run", "--suite", "smoke", "--impl", "no_such_renderer", "--out", str(tmp_path / "y"))
     assert r.returncode == 2 and "no_such_renderer" in r.stderr
     assert not (tmp_path / "y").exists()
+
+
+# ------------------------------------------------------------------ one-line errors (issue 10.5)
+
+BAD_SCENE = '[camera]\nup = [0, 0, 0]\n[[shapes]]\ntype = "sphere"\n'
+
+
+def _one_line(capsys, argv, code, *needles):
+    """``rastray ARGV`` in process: exit ``code``, exactly one line on stderr naming ``needles``."""
+    from rastray.harness.cli import main
+
+    rc = main(list(argv))
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("Warp CUDA warning")]
+    assert rc == code, (rc, err)
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"rastray {argv[0]}: "), lines[0]
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+@pytest.fixture
+def bad_files(tmp_path):
+    (tmp_path / "bad.toml").write_text(BAD_SCENE)
+    (tmp_path / "ok.toml").write_text('[camera]\nwidth = 8\nheight = 8\n[[shapes]]\ntype = "sphere"\n')
+    corrupt = tmp_path / "corrupt_run"
+    corrupt.mkdir()
+    (corrupt / "results.parquet").write_bytes(b"PAR1 this is not a parquet file")
+    (tmp_path / "empty_run").mkdir()
+    (tmp_path / "a_file").write_text("x")
+    return tmp_path
+
+
+@pytest.mark.parametrize("case", [
+    "render_scene", "render_missing", "render_impl", "render_set", "render_set_syntax",
+    "render_param", "render_generator", "render_both", "preview_scene", "preview_generator",
+    "scenes_suite", "report_not_dir", "report_corrupt", "report_empty", "report_against",
+    "report_target"])
+def test_every_command_prints_one_line_and_its_exit_code(capsys, bad_files, case):
+    t = bad_files
+    out = str(t / "o.png")
+    bad, ok = str(t / "bad.toml"), str(t / "ok.toml")
+    argv, code, needles = {
+        "render_scene": (["render", "--scene", bad, "--impl", "warp_raytracer", "--out", out], 2,
+                         [bad, "[camera.up]", "up is zero"]),
+        "render_missing": (["render", "--scene", str(t / "nope.toml"), "--impl", "warp_raytracer",
+                            "--out", out], 2, ["nope.toml", "[file]", "not found"]),
+        "render_impl": (["render", "--scene", ok, "--impl", "no_such_renderer", "--out", out], 2,
+                        ["--impl", "no_such_renderer", "warp_raytracer"]),
+        "render_set": (["render", "--scene", ok, "--impl", "warp_raytracer", "--set", "spp=3",
+                        "--out", out], 2, ["--set", "spp", "perfect square"]),
+        "render_set_syntax": (["render", "--scene", ok, "--impl", "warp_raytracer", "--set", "spp",
+                               "--out", out], 2, ["--set", "key=value", "'spp'"]),
+        "render_param": (["render", "--generator", "spheres_checker", "--param", "width=abc",
+                          "--impl", "warp_raytracer", "--out", out], 2,
+                         ["generator spheres_checker", "[camera.width]", "'abc'"]),
+        "render_generator": (["render", "--generator", "no_such_gen", "--impl", "warp_raytracer",
+                              "--out", out], 2, ["[generator]", "no_such_gen", "spheres_checker"]),
+        "render_both": (["render", "--generator", "spheres_checker", "--scene", ok, "--impl",
+                         "warp_raytracer", "--out", out], 2, ["not both"]),
+        "preview_scene": (["preview", "--scene", bad, "--out", out], 2, [bad, "[camera.up]"]),
+        "preview_generator": (["preview", "--generator", "spheres_checker", "--param", "nope=1",
+                               "--out", out], 2, ["generator spheres_checker", "[nope]"]),
+        "scenes_suite": (["scenes", "--suite", "no_such_suite"], 2, ["no_such_suite", "[suite]"]),
+        "report_not_dir": (["report", str(t / "a_file")], 2, ["a_file", "not a directory"]),
+        "report_corrupt": (["report", str(t / "corrupt_run"), "--no-preview"], 3,
+                           ["corrupt_run", "results.parquet", "unreadable"]),
+        "report_empty": (["report", str(t / "empty_run"), "--no-preview"], 3,
+                         ["empty_run", "no results"]),
+        "report_against": (["report", str(t / "corrupt_run"), "--against", str(t / "nowhere")], 2,
+                           ["--against", "nowhere"]),
+        "report_target": (["report", str(t / "empty_run"), "--target-psnr", "-1"], 2,
+                          ["--target-psnr"]),
+    }[case]
+    _one_line(capsys, argv, code, *needles)
+
+
+def test_stability_bad_out_is_one_line(capsys, bad_files, monkeypatch):
+    """The stability command's bad --out: one line, exit 2 (the sweep itself is stubbed: the
+    error is the CLI's, not the sweep's)."""
+    import pandas as pd
+
+    from rastray.harness import stability
+
+    monkeypatch.setattr(stability, "run", lambda *a, **k: pd.DataFrame(
+        {"sweep": ["far"], "impl": ["x"], "settings_label": ["d"], "status": ["ok"], "message": [""]}))
+    _one_line(capsys, ["stability", "--out", str(bad_files / "a_file"), "--quiet"], 2, "a_file")
+
+
+def test_internal_errors_are_one_line_exit_4_and_debug_shows_the_traceback(capsys, monkeypatch):
+    from rastray.harness import cli
+
+    def boom(args):
+        raise ZeroDivisionError("a bug\nover two lines")
+
+    monkeypatch.setattr(cli, "cmd_scenes", boom)
+    line = _one_line(capsys, ["scenes"], 4, "internal error", "ZeroDivisionError", "--debug")
+    assert "a bug over two lines" in line
+    rc = cli.main(["scenes", "--debug"])
+    err = capsys.readouterr().err
+    assert rc == 4 and "Traceback" in err and "ZeroDivisionError" in err
+
+
+def test_debug_flag_anywhere_and_exit_codes_in_help(tmp_path):
+    (tmp_path / "bad.toml").write_text(BAD_SCENE)
+    r = rastray("--debug", "preview", "--scene", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "p.png"),
+                timeout=120)
+    assert r.returncode == 2 and "Traceback" in r.stderr and "SceneError" in r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("rastray preview: ")
+    r = rastray("preview", "--scene", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "p.png"),
+                timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    r = rastray("--help", timeout=120)
+    assert r.returncode == 0
+    for code in ("2  bad input", "3  unusable data", "4  an internal error", "--debug"):
+        assert code in r.stdout, code
