@@ -44,7 +44,7 @@ def test_smoke_run_has_a_row_per_planned_cell(smoke_run):
                 "setup_s", "render_s", "render_iqr_s", "repeats", "ref_mode", "rmse", "psnr",
                 "prim_id_agreement", "depth_rel_err", "spp"):
         assert col in df.columns, col
-    assert (df.render_s > 0).all() and (df.setup_s >= df.render_s * 0).all()
+    assert (df.render_s > 0).all() and (df.setup_s > 0).all()
     assert df.settings.map(json.loads).map(lambda d: "spp" in d).all()
 
 
@@ -53,15 +53,26 @@ def test_smoke_renderers_agree_with_mitsuba(smoke_run):
     df = pd.read_parquet(out / "results.parquet")
     rt = df[df.impl == "warp_raytracer"]
     # the raytracer models the same physics as the whitted reference: deterministic agreement
-    assert (rt.psnr >= 50).all(), rt[["scene", "psnr"]].to_string()
-    assert (rt.prim_id_agreement >= 0.99).all()
-    assert (rt.depth_rel_err <= 1e-5).all()
+    # (measured 100-150 dB; float32 rounding alone is ~140 dB), and its visibility is exact
+    assert (rt.psnr >= 80).all(), rt[["scene", "psnr"]].to_string()
+    assert (rt.prim_id_agreement == 1.0).all(), rt[["scene", "prim_id_agreement"]].to_string()
+    assert (rt.depth_rel_err <= 1e-6).all()
     ra = df[df.impl == "warp_rasterizer"]
-    assert (ra.prim_id_agreement >= 0.97).all(), ra[["scene", "prim_id_agreement"]].to_string()
-    assert (ra.psnr >= 25).all(), ra[["scene", "psnr"]].to_string()
+    # no looser than the default gate (fail below 28 dB, warn below 99.5% prim agreement)
+    assert (ra.prim_id_agreement >= 0.995).all(), ra[["scene", "prim_id_agreement"]].to_string()
+    assert (ra.psnr >= 28).all(), ra[["scene", "psnr"]].to_string()
     # mitsuba against itself is exact
     mi = df[df.impl == "mitsuba_reference"]
     assert np.isinf(mi.psnr).all()
+
+
+def test_smoke_run_passes_the_default_gate(smoke_run):
+    out, _ = smoke_run
+    r = rastray("gate", str(out), "--no-append", "--quiet", "--junit", str(out.parent / "j.xml"),
+                "--markdown", str(out.parent / "g.md"), timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    n = len(pd.read_parquet(out / "results.parquet"))
+    assert "PASS" in r.stdout and f"{n} pass" in r.stdout, r.stdout
 
 
 def test_scenes_render_and_doctor_commands(tmp_path):

@@ -757,3 +757,257 @@ def test_suite_scenes_rebuild_from_their_spec(suite):
         again = (generators.make(x.generator, **json.loads(json.dumps(x.params))) if x.generator
                  else io.load_scene(x.file))
         assert again.key == x.scene.key, x.scene.name
+
+
+# ------------------------------------------------------------------ loader gaps (issue 10.5)
+
+_JSON_BASE = {"camera": {"width": 8, "height": 8, "eye": [0, 1, 4], "target": [0, 0, 0]},
+              "materials": [{"name": "p", "type": "phong"}],
+              "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "p"},
+                         {"type": "mesh", "positions": [[0, 0, 0], [1, 0, 0], [0, 1, 0]],
+                          "indices": [[0, 1, 2]]}],
+              "lights": [{"type": "point", "position": [2, 4, 3], "intensity": [20, 20, 20]}]}
+HUGE_INT = 10 ** 400  # JSON integers are unbounded; float(HUGE_INT) is an OverflowError
+
+# (path in the scene dict, value, field the error must name): each failed before with
+# OverflowError, IndexError (BVH), a math domain error, or was accepted
+OVERFLOW_CASES = {
+    "fov_int": (("camera", "fov_y"), HUGE_INT, "camera.fov_y"),
+    "radius_int": (("shapes", 0, "radius"), HUGE_INT, "shapes[0].radius"),
+    "center_int": (("shapes", 0, "center"), [HUGE_INT, 0, 0], "shapes[0].center"),
+    "rotate_int": (("shapes", 1, "transform"), {"rotate": [HUGE_INT, 0, 0]}, "shapes[1].transform.rotate"),
+    "scale_1e308": (("shapes", 1, "transform"), {"scale": 1e308}, "shapes[1].transform.scale"),
+    "positions_1e308": (("shapes", 1, "positions"), [[0, 0, 0], [1e308, 0, 0], [0, 1e308, 0]],
+                        "shapes[1].positions"),
+    "index_int": (("shapes", 1, "indices"), [[0, 1, HUGE_INT]], "shapes[1].indices"),
+    "eye_1e308": (("camera", "eye"), [0, 0, 1e308], "camera.eye"),
+    "radius_1e308": (("shapes", 0, "radius"), 1e308, "shapes[0].radius"),
+    "intensity_1e308": (("lights", 0, "intensity"), [1e308] * 3, "lights[0].intensity"),
+    "far_1e308": (("camera", "far"), 1e308, "camera.far"),
+    "exponent_1e308": (("materials", 0, "exponent"), 1e308, "materials[0].exponent"),
+    "width_int": (("camera", "width"), HUGE_INT, "camera.width"),
+}
+
+
+def _json_scene(tmp_path, path=(), value=None, name="s.json"):
+    import copy
+
+    d = copy.deepcopy(_JSON_BASE)
+    if path:
+        node = d
+        for k in path[:-1]:
+            node = node[k]
+        node[path[-1]] = value
+    p = tmp_path / name
+    p.write_text(json.dumps(d))
+    return p
+
+
+@pytest.mark.parametrize("case", sorted(OVERFLOW_CASES))
+def test_huge_numbers_are_scene_errors_naming_file_and_field(tmp_path, case):
+    path, value, field = OVERFLOW_CASES[case]
+    io.load_scene(_json_scene(tmp_path, name="good.json"))  # the base is valid
+    p = _json_scene(tmp_path, path, value)
+    with pytest.raises(SceneError) as e:
+        io.load_scene(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}: [{field}]"), msg
+    assert len(msg) < 300  # a 401-digit integer is not printed whole
+
+
+def test_magnitude_limit_is_inclusive_and_scenes_at_it_work(tmp_path):
+    from rastray.scenes._arrays import MAX_MAGNITUDE
+
+    sc = io.load_scene(_json_scene(tmp_path, ("shapes", 0, "center"), [MAX_MAGNITUDE, 0, 0]))
+    assert sc.shapes[0].center[0] == MAX_MAGNITUDE
+    lo, hi = sc.bounds()
+    assert np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and sc.key
+    with pytest.raises(SceneError, match="exceeds"):
+        Sphere(center=(np.nextafter(MAX_MAGNITUDE, np.inf), 0, 0), radius=1)
+
+
+def test_zero_up_is_named_zero_not_parallel(tmp_path):
+    p = _json_scene(tmp_path, ("camera", "up"), [0, 0, 0])
+    with pytest.raises(SceneError) as e:
+        io.load_scene(p)
+    assert str(e.value).startswith(f"{p}: [camera.up] up is zero"), str(e.value)
+    p = _json_scene(tmp_path, ("camera", "up"), [0, 2, 8])  # along eye -> target
+    with pytest.raises(SceneError, match="parallel"):
+        io.load_scene(p)
+
+
+def test_image_too_large_for_memory_is_refused_with_the_number(tmp_path):
+    from rastray.scenes import Camera
+    from rastray.scenes.camera import MAX_FRAME_PIXELS
+
+    d = {"width": 16384, "height": 16384}
+    p = _json_scene(tmp_path, ("camera",), {**_JSON_BASE["camera"], **d})
+    with pytest.raises(SceneError) as e:
+        io.load_scene(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}: [camera.width] 16384x16384 needs about 8.0 GiB"), msg
+    assert "limit is 2 GiB" in msg
+    assert Camera(width=8192, height=8192).width * 8192 == MAX_FRAME_PIXELS  # at the limit: ok
+    with pytest.raises(SceneError, match="GiB"):
+        Camera(width=8192, height=8193)
+
+
+def test_description_is_kept_saved_and_not_in_the_key(tmp_path):
+    p = write(tmp_path / "d.toml", 'description = "two shapes, one light"\n' + BASE + TRI)
+    sc = io.load_scene(p)
+    assert sc.description == "two shapes, one light"
+    assert sc.key == io.load_scene(write(tmp_path / "n.toml", BASE + TRI)).key
+    back = io.load_scene(io.save_scene(sc, tmp_path / "back.toml"))
+    assert back.description == sc.description and back.key == sc.key
+
+
+OBJ4 = ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\nv 2 1 0\n"
+        "v 0 0 1\nv 0 0 2\nv 0 0 3\nv 1 0 3\nv 1 1 3\nv 0 1 3\n"
+        "f 1 2 3\nf 1 3 4\nf 2 5 6\nf 12 11 10\n")
+
+
+def test_truncated_obj_never_drops_faces_silently(tmp_path):
+    # the issue's file: cut inside the second face ("f 1 "); trimesh loaded 1 of 4 faces
+    p = tmp_path / "cut.obj"
+    p.write_text(OBJ4[:OBJ4.index("f 1 3 4") + 4])
+    with pytest.raises(SceneError) as e:
+        io.load_mesh(p)
+    assert str(p) in str(e.value) and "truncated" in str(e.value) and e.value.field == "indices"
+    # every cut inside a line: an error naming the file, or every complete face it still holds
+    checked = 0
+    for n in range(1, len(OBJ4)):
+        if OBJ4[n - 1] == "\n" or OBJ4[n] == "\n":
+            continue  # a cut at a line break leaves a valid, shorter file
+        text = OBJ4[:n]
+        p.write_text(text)
+        faces = sum(1 for ln in text.splitlines() if ln.startswith("f ") and len(ln.split()) >= 4)
+        try:
+            m = io.load_mesh(p)
+        except SceneError as exc:
+            assert str(p) in str(exc)
+            continue
+        assert m.num_triangles == faces, (text, m.num_triangles)
+        checked += 1
+    assert checked >= 1  # "f 12 11 1" (a cut inside the last index) loads: not all errors
+
+
+@pytest.mark.parametrize("text,field", [
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/5 3/1\n", "uvs"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//9 3//1\n", "normals"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/0 2/1 3/1\n", "uvs"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -4\n", "indices"),
+    ("v 0 0 0\nv 1 0\nv 0 1 0\nf 1 2 3\n", "positions"),
+    ("v 0 0 0\nv 1 0 x\nv 0 1 0\nf 1 2 3\n", "positions"),
+])
+def test_obj_references_out_of_range_are_errors(tmp_path, text, field):
+    p = tmp_path / "r.obj"
+    p.write_text(text)
+    with pytest.raises(SceneError) as e:
+        io.load_mesh(p)
+    assert str(e.value).startswith(f"{p}: [{field}] line "), str(e.value)
+
+
+def test_obj_negative_references_and_mixed_corners(tmp_path):
+    p = write(tmp_path / "neg.obj", """
+        v 0 0 0
+        v 1 0 0
+        v 0 1 0
+        vt 0 0
+        vt 1 0
+        vt 0 1
+        f -3/-3 -2/-2 -1/-1
+    """)
+    m = io.load_mesh(p)
+    np.testing.assert_allclose(m.uvs, [[0, 0], [1, 0], [0, 1]])
+    assert m.indices.tolist() == [[0, 1, 2]]
+
+
+def _inside_polygon(pt, poly) -> bool:
+    """Even-odd rule, brute force (written here, not the loader's code)."""
+    x, y = pt
+    inside = False
+    for (x0, y0), (x1, y1) in zip(poly, np.roll(poly, -1, axis=0)):
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
+CONCAVE = {
+    "arrow": [(0, 0), (2, 0), (2, 2), (1, 0.5), (0, 2)],
+    "L": [(2, 0), (2, 1), (1, 1), (1, 2), (0, 2), (0, 0)],  # a fan from (0, 0) would be right
+    "star": [(np.cos(a) * r, np.sin(a) * r) for a, r in
+             zip(np.linspace(0, 2 * np.pi, 10, endpoint=False), [2, 0.8] * 5)],
+    "comb": [(0, 0), (5, 0), (5, 3), (4, 3), (4, 1), (3, 1), (3, 3), (2, 3), (2, 1), (1, 1),
+             (1, 3), (0, 3)],
+}
+
+
+@pytest.mark.parametrize("name", sorted(CONCAVE))
+def test_concave_obj_polygons_cover_exactly_their_outline(tmp_path, name):
+    poly2 = np.asarray(CONCAVE[name], dtype=np.float64)
+    # in a tilted plane, so the triangulation must work in the polygon's own plane
+    rot = np.linalg.qr(np.array([[0.3, 1.2, -0.4], [0.9, -0.2, 0.5], [0.1, 0.4, 1.1]]))[0]
+    pts3 = np.c_[poly2, np.zeros(len(poly2))] @ rot.T + (1.0, 2.0, 3.0)
+    p = tmp_path / f"{name}.obj"
+    p.write_text("".join(f"v {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in pts3)
+                 + "f " + " ".join(str(i + 1) for i in range(len(pts3))) + "\n")
+    m = io.load_mesh(p)
+    assert m.num_triangles == len(poly2) - 2
+    # back to the polygon's plane: every triangle keeps the polygon's winding
+    flat = (m.positions - (1.0, 2.0, 3.0)) @ rot
+    assert np.abs(flat[:, 2]).max() < 1e-9
+    tri2 = flat[m.indices][:, :, :2]
+    e1, e2 = tri2[:, 1] - tri2[:, 0], tri2[:, 2] - tri2[:, 0]
+    assert (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] > 0).all()
+    # brute force on a grid: inside the outline <=> inside exactly one triangle
+    lo, hi = poly2.min(axis=0), poly2.max(axis=0)
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 41)[1:-1] + 1e-3, np.linspace(lo[1], hi[1], 41)[1:-1] + 2e-3)
+    wrong = 0
+    for q in np.c_[gx.ravel(), gy.ravel()]:
+        d = tri2 - q
+        c = [d[:, k, 0] * d[:, (k + 1) % 3, 1] - d[:, k, 1] * d[:, (k + 1) % 3, 0] for k in range(3)]
+        hits = int(np.count_nonzero((c[0] > 0) & (c[1] > 0) & (c[2] > 0)))
+        wrong += hits != int(_inside_polygon(q, poly2))
+    assert wrong == 0
+    # the fan the loader used before covers points outside the outline (the test can fail)
+    fan = np.array([[0, i, i + 1] for i in range(1, len(poly2) - 1)])
+    def area2(a, b, c):
+        (ux, uy), (vx, vy) = poly2[b] - poly2[a], poly2[c] - poly2[a]
+        return abs(ux * vy - uy * vx) / 2
+
+    fan_area = sum(area2(a, b, c) for a, b, c in fan)
+    x, y = poly2[:, 0], poly2[:, 1]
+    area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    assert fan_area > area * 1.01
+
+
+def test_ply_face_colours_are_read_flat_per_face(tmp_path):
+    p = write(tmp_path / "fc.ply", """
+        ply
+        format ascii 1.0
+        element vertex 4
+        property float x
+        property float y
+        property float z
+        element face 2
+        property list uchar int vertex_indices
+        property uchar red
+        property uchar green
+        property uchar blue
+        end_header
+        0 0 0
+        1 0 0
+        0 1 0
+        1 1 0
+        3 0 1 2 255 0 0
+        3 1 3 2 0 188 0
+    """)
+    m = io.load_mesh(p)
+    assert m.colors is not None and m.num_triangles == 2
+    srgb188 = ((188 / 255 + 0.055) / 1.055) ** 2.4
+    corner_colours = m.colors[m.indices]  # (2 faces, 3 corners, rgb)
+    np.testing.assert_allclose(corner_colours[0], [[1, 0, 0]] * 3, atol=1e-12)
+    np.testing.assert_allclose(corner_colours[1], [[0, srgb188, 0]] * 3, atol=1e-12)
+    np.testing.assert_allclose(m.positions[m.indices[1]], [[1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    sc = generators.make("mesh_file", path=str(p), material="vertex_colors", width=8, height=8)
+    assert "vertex_colors" in sc.requires
