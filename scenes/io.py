@@ -161,6 +161,12 @@ def load_mesh(path, *, material=None, name: str | None = None) -> Mesh:
         elif kind == "face":
             # a colour per face: every face gets its own three vertices, so the colour stays flat
             fc = _decode_colors(np.asarray(visual.face_colors)[:, :3])
+            if len(fc) != len(f):
+                # trimesh splits polygon faces into triangles but keeps one colour per polygon,
+                # reordered: the mapping is lost, and a wrong one would be silently wrong
+                raise SceneError(f"{len(fc)} face colours for {len(f)} triangles: face colours "
+                                 "of polygon faces cannot be mapped; triangulate the file",
+                                 source=src, field="colors")
             corners = f.reshape(-1)
             v, f = v[corners], np.arange(len(corners), dtype=np.int64).reshape(-1, 3)
             n = None if n is None else n[corners]
