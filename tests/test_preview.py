@@ -57,7 +57,7 @@ def test_render_previews_in_a_subprocess(tmp_path):
     assert [r["ok"] for r in res] == [True, False, False]
     assert (tmp_path / "ok.png").is_file() and not (tmp_path / "bad.png").exists()
     assert "no_such_generator" in res[1]["reason"]
-    assert res[2]["reason"]
+    assert "/nonexistent/scene.toml" in res[2]["reason"] and "not found" in res[2]["reason"], res[2]
 
 
 def test_render_previews_timeout_is_a_reason(tmp_path):
@@ -77,5 +77,7 @@ def test_scene_from_row_rebuilds_generator_and_file_scenes():
     f = Path(__file__).resolve().parent.parent / "scenes" / "data" / "example_scene.toml"
     b = scene_from_row(f"file:{f}", '{"width": 20, "height": 10}')
     assert (b.camera.width, b.camera.height) == (20, 10) and b.shapes
-    with pytest.raises(Exception):
+    from rastray.scenes.errors import SceneError
+
+    with pytest.raises(SceneError, match="no_such_generator"):
         scene_from_row("no_such_generator", "{}")
