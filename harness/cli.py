@@ -272,10 +272,8 @@ def error_line(exc: BaseException) -> tuple[int, str]:
     """
     if isinstance(exc, RastrayError):
         return exc.exit_code, str(exc)
-    if isinstance(exc, FileNotFoundError):
-        name = exc.filename or (exc.args[0] if exc.args else "")
-        return EXIT_INPUT, f"{name}: not found" if exc.filename else str(exc)
-    if isinstance(exc, (PermissionError, IsADirectoryError, NotADirectoryError, FileExistsError)):
+    if isinstance(exc, (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError,
+                        FileExistsError)):
         return EXIT_INPUT, f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc)
     if isinstance(exc, MemoryError):
         return EXIT_INPUT, "out of memory (choose a smaller image or scene)"

@@ -111,11 +111,13 @@ IMAGE_KEYS = ("image", "max_size", "srgb")
 
 
 def load_mesh(path, *, material=None, name: str | None = None) -> Mesh:
-    """Read a mesh file through trimesh (no processing: vertices are neither merged nor dropped).
+    """Read a mesh file: OBJ with rastray.scenes.obj (strict), anything else through trimesh (no
+    processing: vertices are neither merged nor dropped).
 
-    Keeps per-vertex normals, uvs and colours the file has. A file holding several meshes is
-    concatenated (with their scene transforms). Raises SceneError (source = the file) for a
-    missing or unreadable file, no triangles, non-finite vertices, out-of-range indices or a mesh
+    Keeps per-vertex normals, uvs and colours the file has; face colours become flat per-face
+    colours. A file holding several meshes is concatenated (with their scene transforms). Raises
+    SceneError (source = the file) for a missing or unreadable file, no triangles, non-finite or
+    too large vertices, out-of-range indices (vertex, uv or normal), a truncated OBJ, or a mesh
     whose triangles all have zero area.
     """
     src = str(path)

@@ -86,6 +86,19 @@ def test_scenes_render_and_doctor_commands(tmp_path):
 
     img = np.asarray(Image.open(png))
     assert img.shape == (24, 32, 3) and img.std() > 5
+    # beside the PNG, the linear EXR: radiance and view-space depth (inf on a miss)
+    from rastray.harness.images import read_exr
+
+    exr = read_exr(png.with_suffix(".exr"))
+    rgb, z = exr["RGB"], exr["Z"]
+    assert rgb.shape == (24, 32, 3) and z.shape == (24, 32)
+    assert np.isfinite(rgb).all() and rgb.min() >= 0 and rgb.max() > 0.05
+    hit = np.isfinite(z)
+    assert 0.2 < hit.mean() < 1.0 and (z[hit] > 0).all()  # the floor and spheres, and the sky
+    # a brighter linear pixel is a brighter PNG pixel (the preview is a monotone tone map)
+    lum, png_lum = rgb.sum(axis=2).ravel(), img.astype(float).sum(axis=2).ravel()
+    order = np.argsort(lum)
+    assert png_lum[order[-10:]].mean() > png_lum[order[:10]].mean() + 30
     r = rastray("render", "--generator", "spheres_checker", "--impl", "warp_raytracer",
                 "--set", "no_such_knob=1", "--out", str(png))
     assert r.returncode != 0 and "no_such_knob" in r.stderr
