@@ -1011,3 +1011,56 @@ def test_ply_face_colours_are_read_flat_per_face(tmp_path):
     np.testing.assert_allclose(m.positions[m.indices[1]], [[1, 0, 0], [1, 1, 0], [0, 1, 0]])
     sc = generators.make("mesh_file", path=str(p), material="vertex_colors", width=8, height=8)
     assert "vertex_colors" in sc.requires
+
+
+def test_obj_reader_agrees_with_trimesh_on_valid_files(tmp_path):
+    """On a valid triangle file the strict reader gives trimesh's triangles, uvs and normals
+    corner for corner (the vertex order may differ), in each corner form."""
+    import trimesh
+
+    tm = trimesh.creation.icosphere(subdivisions=2)
+    rng = np.random.default_rng(3)
+    uv, nrm = rng.random((len(tm.vertices), 2)), tm.vertex_normals
+    # vt / vn numbered in reverse, so a reader mixing up the columns fails
+    rev = len(tm.vertices) - np.arange(len(tm.vertices))
+    forms = {"v": "{v}", "vt": "{v}/{t}", "vtn": "{v}/{t}/{n}", "vn": "{v}//{n}"}
+    for name, form in forms.items():
+        lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in tm.vertices.tolist()]
+        lines += [f"vt {u!r} {w!r}" for u, w in uv[::-1].tolist()]
+        lines += [f"vn {x!r} {y!r} {z!r}" for x, y, z in nrm[::-1].tolist()]
+        lines += ["f " + " ".join(form.format(v=i + 1, t=rev[i], n=rev[i]) for i in f)
+                  for f in tm.faces.tolist()]
+        p = tmp_path / f"{name}.obj"
+        p.write_text("\n".join(lines) + "\n")
+        m = io.load_mesh(p)
+        np.testing.assert_allclose(m.positions[m.indices], tm.vertices[tm.faces], atol=1e-12)
+        if "t" in name:
+            np.testing.assert_allclose(m.uvs[m.indices], uv[tm.faces], atol=1e-12)
+        else:
+            assert m.uvs is None
+        if "n" in name[1:]:
+            np.testing.assert_allclose(m.normals[m.indices], nrm[tm.faces], atol=1e-9)
+        else:
+            assert m.normals is None
+    assert len(tm.faces) == 320
+
+
+def test_obj_quads_split_inside_the_quad(tmp_path):
+    # a convex quad and a dart (reflex corner 3): the diagonal used lies inside each
+    p = write(tmp_path / "q.obj", """
+        v 0 0 0
+        v 2 0 0
+        v 2 2 0
+        v 0 2 0
+        v 10 0 0
+        v 12 1 0
+        v 10 2 0
+        v 10.5 1 0
+        f 1 2 3 4
+        f 5 6 7 8
+    """)
+    m = io.load_mesh(p)
+    assert m.num_triangles == 4
+    area = m.triangle_areas()
+    assert area[:2].sum() == pytest.approx(4.0) and area[2:].sum() == pytest.approx(1.5)
+    assert (m.face_normals()[:, 2] > 0.99).all()  # the file's winding (+z) kept
