@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 
 from rastray.harness import env
-from rastray.scenes.errors import EXIT_INPUT, EXIT_UNUSABLE, InputError, RastrayError, UnusableData
+from rastray.scenes.errors import EXIT_INPUT, InputError, RastrayError
 
 EXIT_INTERNAL = 4
 
@@ -58,8 +58,8 @@ def _load_scene_arg(args):
         except SceneError as exc:
             if exc.source:
                 raise
-            raise SceneError(str(exc)[len(f"[{exc.field}]"):].strip() if exc.field else str(exc),
-                             source=f"generator {args.generator}", field=exc.field) from exc
+            raise SceneError(exc.message, source=f"generator {args.generator}",
+                             field=exc.field) from exc
         except (TypeError, ValueError, OverflowError) as exc:  # a parameter of the wrong type
             raise InputError(f"--param: generator {args.generator}: {type(exc).__name__}: "
                              f"{exc}") from exc

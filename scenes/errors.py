@@ -44,5 +44,6 @@ class SceneError(InputError):
     def __init__(self, message: str, *, source: str = "", field: str = ""):
         self.source = source
         self.field = field
+        self.message = message  # without the "source: [field]" prefix
         where = " ".join(p for p in (source and f"{source}:", field and f"[{field}]") if p)
         super().__init__(f"{where} {message}".strip())

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import SceneError
-from .polygon import newell_normal, triangulate
+from .polygon import triangulate
 
 
 class _Rows:
@@ -254,5 +254,3 @@ def _triangles(sizes: np.ndarray, corner: np.ndarray, corner_pos: np.ndarray) ->
             out[toff[i] + k] = (ids[x], ids[y], ids[z])
     return out
 
-
-__all__ = ["read_obj", "newell_normal"]

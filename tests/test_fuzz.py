@@ -10,14 +10,14 @@ from __future__ import annotations
 import copy
 import json
 
+import hypothesis
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+from rastray.scenes import SceneError, io
 
-from rastray.scenes import SceneError, io  # noqa: E402
 
 def fuzz(n: int):
     """Seeded (derandomized), no example database, no deadline: ``n`` cases, the same every run."""
