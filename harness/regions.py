@@ -120,49 +120,12 @@ def _segment_blocked_mesh(o, w, tmax, mesh, chunk=2048) -> np.ndarray:
     return hit
 
 
-def _occlusion_kernel():
-    """Warp any-hit kernel, built on first use (Warp is imported only when a scene needs it)."""
-    global _KERNEL
-    if _KERNEL is None:
-        import warp as wp
-
-        wp.config.quiet = True
-        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)  # no banner, no module-load lines
-        wp.init()
-
-        @wp.kernel
-        def occluded(mesh: wp.uint64, orig: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec3),
-                     tmax: wp.array(dtype=wp.float32), out: wp.array(dtype=wp.int32)):
-            tid = wp.tid()
-            if wp.mesh_query_ray_anyhit(mesh, orig[tid], dirs[tid], tmax[tid]):
-                out[tid] = 1
-
-        _KERNEL = occluded
-    return _KERNEL
-
-
-_KERNEL = None
-
-
 def _segment_blocked_bvh(o, w, tmax, meshes) -> np.ndarray:
-    import warp as wp
+    """Warp's BVH any-hit query (``rastray.impls.warp_common.occlusion``; Warp imported only
+    when a scene needs it)."""
+    from rastray.impls.warp_common.occlusion import segments_blocked
 
-    kernel = _occlusion_kernel()
-    pts, idx, k = [], [], 0
-    for m in meshes:
-        pts.append(m.positions)
-        idx.append(m.indices + k)
-        k += len(m.positions)
-    dev = "cpu"
-    mesh = wp.Mesh(points=wp.array(np.concatenate(pts).astype(np.float32), dtype=wp.vec3, device=dev),
-                   indices=wp.array(np.concatenate(idx).astype(np.int32).ravel(), dtype=wp.int32, device=dev))
-    n = len(o)
-    out = wp.zeros(n, dtype=wp.int32, device=dev)
-    tm = np.minimum(tmax, 3.0e38).astype(np.float32)
-    wp.launch(kernel, dim=n, inputs=[mesh.id, wp.array(o.astype(np.float32), dtype=wp.vec3, device=dev),
-                                     wp.array(w.astype(np.float32), dtype=wp.vec3, device=dev),
-                                     wp.array(tm, dtype=wp.float32, device=dev), out], device=dev)
-    return out.numpy().astype(bool)
+    return segments_blocked(meshes, o, w, tmax)
 
 
 def shadow_mask(scene, depth: np.ndarray, normal: np.ndarray, eligible: np.ndarray, *,

@@ -209,13 +209,18 @@ def safe_inverse(T: Types):
 
 
 @functools.lru_cache(maxsize=None)
-def closest(T: Types, intersector: str):
-    """bvh_closest(pos, tri, lo, hi, a, b, n, order, o, d, tmin, tmax) -> (hit, t, tri, u, v)."""
+def traverse(T: Types, intersector: str, any_hit: bool):
+    """bvh_traverse(pos, tri, lo, hi, a, b, n, order, o, d, tmin, tmax) -> (hit, t, tri, u, v).
+
+    One traversal, two queries (``any_hit`` is static): closest hit (tmax shrinks to the best
+    hit; nearer child first) or any hit (shadow rays: returns at the first triangle found in
+    (tmin, tmax), left child first; t, tri, u, v are then that triangle's)."""
     real, vec3 = T.real, T.vec3
     tri_fn = triangle_test(T, intersector)
     box = box_test(T)
     sinv = safe_inverse(T)
     stack_t = wp.types.vector(length=STACK, dtype=wp.int32)
+    ANY = any_hit
 
     def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), lo: wp.array(dtype=vec3),
            hi: wp.array(dtype=vec3), na: wp.array(dtype=wp.int32), nb: wp.array(dtype=wp.int32),
@@ -241,6 +246,8 @@ def closest(T: Types, intersector: str):
                     f = tri[ti]
                     h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
                     if h:
+                        if wp.static(ANY):
+                            return True, t, ti, u, v
                         best = t
                         found = ti
                         bu = u
@@ -255,12 +262,16 @@ def closest(T: Types, intersector: str):
                 hl, tl = box(lo[left], hi[left], o, inv, tmin, best)
                 hr, tr = box(lo[right], hi[right], o, inv, tmin, best)
                 if hl and hr:
-                    if tl <= tr:
+                    if wp.static(ANY):
                         stack[sp] = right
                         node = left
                     else:
-                        stack[sp] = left
-                        node = right
+                        if tl <= tr:
+                            stack[sp] = right
+                            node = left
+                        else:
+                            stack[sp] = left
+                            node = right
                     sp += 1
                 elif hl:
                     node = left
@@ -273,70 +284,16 @@ def closest(T: Types, intersector: str):
                     node = stack[sp]
         return found >= 0, best, found, bu, bv
 
-    return wp.func(named(fn, f"rt_bvh_closest_{intersector}_{T.sfx}"))
+    return wp.func(named(fn, f"rt_bvh_{'any' if any_hit else 'closest'}_{intersector}_{T.sfx}"))
 
 
 @functools.lru_cache(maxsize=None)
-def any_hit(T: Types, intersector: str):
-    """bvh_any(pos, tri, lo, hi, a, b, n, order, o, d, tmin, tmax) -> bool (shadow rays)."""
+def brute(T: Types, intersector: str, any_hit: bool):
+    """brute(pos, tri, ntri, o, d, tmin, tmax) -> (hit, t, tri, u, v) over every triangle:
+    closest hit, or (``any_hit``) the first triangle found."""
     real, vec3 = T.real, T.vec3
     tri_fn = triangle_test(T, intersector)
-    box = box_test(T)
-    sinv = safe_inverse(T)
-    stack_t = wp.types.vector(length=STACK, dtype=wp.int32)
-
-    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), lo: wp.array(dtype=vec3),
-           hi: wp.array(dtype=vec3), na: wp.array(dtype=wp.int32), nb: wp.array(dtype=wp.int32),
-           nn: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32), o: vec3, d: vec3,
-           tmin: real, tmax: real):
-        inv = sinv(d)
-        stack = stack_t()
-        sp = int(0)
-        node = int(0)
-        hroot, troot = box(lo[0], hi[0], o, inv, tmin, tmax)
-        if not hroot:
-            return False
-        while True:
-            cnt = nn[node]
-            if cnt > 0:
-                first = na[node]
-                for k in range(first, first + cnt):
-                    f = tri[order[k]]
-                    h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, tmax)
-                    if h:
-                        return True
-                if sp == 0:
-                    break
-                sp -= 1
-                node = stack[sp]
-            else:
-                left = na[node]
-                right = nb[node]
-                hl, tl = box(lo[left], hi[left], o, inv, tmin, tmax)
-                hr, tr = box(lo[right], hi[right], o, inv, tmin, tmax)
-                if hl and hr:
-                    stack[sp] = right
-                    sp += 1
-                    node = left
-                elif hl:
-                    node = left
-                elif hr:
-                    node = right
-                else:
-                    if sp == 0:
-                        break
-                    sp -= 1
-                    node = stack[sp]
-        return False
-
-    return wp.func(named(fn, f"rt_bvh_any_{intersector}_{T.sfx}"))
-
-
-@functools.lru_cache(maxsize=None)
-def brute_closest(T: Types, intersector: str):
-    """brute_closest(pos, tri, ntri, o, d, tmin, tmax) -> (hit, t, tri, u, v): every triangle."""
-    real, vec3 = T.real, T.vec3
-    tri_fn = triangle_test(T, intersector)
+    ANY = any_hit
 
     def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), ntri: int, o: vec3, d: vec3,
            tmin: real, tmax: real):
@@ -348,30 +305,15 @@ def brute_closest(T: Types, intersector: str):
             f = tri[ti]
             h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
             if h:
+                if wp.static(ANY):
+                    return True, t, ti, u, v
                 best = t
                 found = ti
                 bu = u
                 bv = v
         return found >= 0, best, found, bu, bv
 
-    return wp.func(named(fn, f"rt_brute_closest_{intersector}_{T.sfx}"))
-
-
-@functools.lru_cache(maxsize=None)
-def brute_any(T: Types, intersector: str):
-    real, vec3 = T.real, T.vec3
-    tri_fn = triangle_test(T, intersector)
-
-    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), ntri: int, o: vec3, d: vec3,
-           tmin: real, tmax: real):
-        for ti in range(ntri):
-            f = tri[ti]
-            h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, tmax)
-            if h:
-                return True
-        return False
-
-    return wp.func(named(fn, f"rt_brute_any_{intersector}_{T.sfx}"))
+    return wp.func(named(fn, f"rt_brute_{'any' if any_hit else 'closest'}_{intersector}_{T.sfx}"))
 
 
 @functools.lru_cache(maxsize=None)

@@ -173,10 +173,8 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
     real, vec3 = T.real, T.vec3
     G = geom_struct(T)
     sph = sphere_test(T)
-    if mode == "bvh":
-        tri_closest, tri_any = bvh_mod.closest(T, intersector), bvh_mod.any_hit(T, intersector)
-    else:
-        tri_closest, tri_any = bvh_mod.brute_closest(T, intersector), bvh_mod.brute_any(T, intersector)
+    walk = bvh_mod.traverse if mode == "bvh" else bvh_mod.brute
+    tri_closest, tri_any = walk(T, intersector, False), walk(T, intersector, True)
     MESH = mode == "mesh"
     BVH = mode == "bvh"
     TRIS = tris
@@ -235,9 +233,11 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
             if wp.static(MESH):
                 return wp.mesh_query_ray_anyhit(g.mesh, o + tmin * d, d, tmax - tmin)
             elif wp.static(BVH):
-                return tri_any(g.pos, g.tri, g.lo, g.hi, g.na, g.nb, g.nn, g.order, o, d, tmin, tmax)
+                h, t, f, u, v = tri_any(g.pos, g.tri, g.lo, g.hi, g.na, g.nb, g.nn, g.order, o, d, tmin, tmax)
+                return h
             else:
-                return tri_any(g.pos, g.tri, g.ntri, o, d, tmin, tmax)
+                h, t, f, u, v = tri_any(g.pos, g.tri, g.ntri, o, d, tmin, tmax)
+                return h
         return False
 
     return (wp.func(named(closest, f"rt_closest_{tag}")),

@@ -1,5 +1,6 @@
 """Ray-primitive tests, one factory per precision: sphere (quadratic), Moller-Trumbore and
-watertight (Woop, Benthin & Wald 2013) ray-triangle tests.
+watertight (Woop, Benthin & Wald 2013, shared: ``rastray.impls.warp_common.triangle``)
+ray-triangle tests.
 
 Every test takes a ray (o, d), an open interval (tmin, tmax) and returns ``(hit, t, u, v)``;
 triangle barycentrics follow Mitsuba: p = (1 - u - v) A + u B + v C.
@@ -10,6 +11,8 @@ types are closure variables.
 import functools
 
 import warp as wp
+
+from rastray.impls.warp_common.triangle import watertight
 
 from ._types import Types, named
 
@@ -111,73 +114,6 @@ def moller_trumbore(T: Types):
         return hit, t, u, v
 
     return wp.func(named(fn, f"rt_moller_trumbore_{T.sfx}"))
-
-
-@functools.lru_cache(maxsize=None)
-def watertight(T: Types):
-    real, vec3 = T.real, T.vec3
-    F32 = T.name == "float32"
-
-    def fn(o: vec3, d: vec3, a: vec3, b: vec3, c: vec3, tmin: real, tmax: real):
-        # Woop, Benthin & Wald 2013: shear/scale so the ray is +z, then 2D edge functions.
-        # An edge function that is exactly 0 is recomputed in double (float32 only), and a ray
-        # through a shared edge/vertex is accepted when all signs agree (or are zero): no leaks.
-        ax = wp.abs(d[0])
-        ay = wp.abs(d[1])
-        az = wp.abs(d[2])
-        kz = int(2)
-        if ax > ay and ax > az:
-            kz = 0
-        elif ay > az:
-            kz = 1
-        kx = kz + 1
-        if kx == 3:
-            kx = 0
-        ky = kx + 1
-        if ky == 3:
-            ky = 0
-        if d[kz] < real(0.0):
-            tmp = kx
-            kx = ky
-            ky = tmp
-        sx = d[kx] / d[kz]
-        sy = d[ky] / d[kz]
-        sz = real(1.0) / d[kz]
-        pa = a - o
-        pb = b - o
-        pc = c - o
-        ax_ = pa[kx] - sx * pa[kz]
-        ay_ = pa[ky] - sy * pa[kz]
-        bx_ = pb[kx] - sx * pb[kz]
-        by_ = pb[ky] - sy * pb[kz]
-        cx_ = pc[kx] - sx * pc[kz]
-        cy_ = pc[ky] - sy * pc[kz]
-        eu = cx_ * by_ - cy_ * bx_
-        ev = ax_ * cy_ - ay_ * cx_
-        ew = bx_ * ay_ - by_ * ax_
-        if wp.static(F32):
-            if eu == real(0.0) or ev == real(0.0) or ew == real(0.0):
-                eu = real(wp.float64(cx_) * wp.float64(by_) - wp.float64(cy_) * wp.float64(bx_))
-                ev = real(wp.float64(ax_) * wp.float64(cy_) - wp.float64(ay_) * wp.float64(cx_))
-                ew = real(wp.float64(bx_) * wp.float64(ay_) - wp.float64(by_) * wp.float64(ax_))
-        hit = False
-        t = real(0.0)
-        u = real(0.0)
-        v = real(0.0)
-        neg = eu < real(0.0) or ev < real(0.0) or ew < real(0.0)
-        pos = eu > real(0.0) or ev > real(0.0) or ew > real(0.0)
-        if not (neg and pos):
-            det = eu + ev + ew
-            if det != real(0.0):
-                tt = (eu * (sz * pa[kz]) + ev * (sz * pb[kz]) + ew * (sz * pc[kz])) / det
-                if tt > tmin and tt < tmax:
-                    hit = True
-                    t = tt
-                    u = ev / det
-                    v = ew / det
-        return hit, t, u, v
-
-    return wp.func(named(fn, f"rt_watertight_{T.sfx}"))
 
 
 def triangle_test(T: Types, intersector: str):

@@ -19,21 +19,22 @@ from ._types import Types, init, named, types_for
 from .camera import cam_struct, make_cam, offsets_array, primary_ray
 from .geometry import geom_struct, queries, upload_scene
 from .settings import RaytracerSettings
-from .shade import Spec, lights_struct, make_lights, make_mats, mats_struct, radiance_func, surface_func
+from .shade import (Spec, attributes_struct, lights_struct, make_attributes, make_lights, make_materials,
+                    materials_struct, radiance_func, surface_func)
 
 
 @functools.lru_cache(maxsize=None)
 def render_kernel(spec: Spec):
     T = spec.T
     real, vec3 = T.real, T.vec3
-    G, M, LS, C = geom_struct(T), mats_struct(T), lights_struct(T), cam_struct(T)
+    G, M, A, LS, C = geom_struct(T), materials_struct(T), attributes_struct(T), lights_struct(T), cam_struct(T)
     ray = primary_ray(T)
     radiance = radiance_func(spec)
     closest, _ = queries(T, spec.intersector, spec.mode, spec.tris, spec.spheres)
     surface = surface_func(spec)
     MULTI = spec.multi
 
-    def k(g: G, m: M, lights: LS, cam: C, offs: wp.array(dtype=T.vec2), spp: int, max_depth: int,
+    def k(g: G, m: M, a: A, lights: LS, cam: C, offs: wp.array(dtype=T.vec2), spp: int, max_depth: int,
           eps: real, y0: int, rgb: wp.array2d(dtype=wp.vec3f), depth: wp.array2d(dtype=wp.float32),
           normal: wp.array2d(dtype=wp.vec3f), prim: wp.array2d(dtype=wp.int32),
           rays: wp.array2d(dtype=wp.int32)):
@@ -50,7 +51,7 @@ def render_kernel(spec: Spec):
         for s in range(spp):
             off = offs[s]
             d = ray(cam, real(x) + off[0], real(y) + off[1])
-            L, t, kind, idx, n, r = radiance(g, m, lights, cam.eye, d, max_depth, eps)
+            L, t, kind, idx, n, r = radiance(g, m, a, lights, cam.eye, d, max_depth, eps)
             acc = acc + L
             nr += r
             if wp.static(not MULTI):
@@ -68,7 +69,7 @@ def render_kernel(spec: Spec):
             kind0 = kc
             idx0 = ic
             if kc >= 0:
-                p, ng, ns, uv, shape, vcol = surface(g, m, kc, ic, uc, vc, cam.eye, d0, tc)
+                p, ng, ns, uv, shape, vcol = surface(g, a, kc, ic, uc, vc, cam.eye, d0, tc)
                 n0 = ns
         acc = acc / real(spp)
         rgb[y, x] = wp.vec3f(wp.float32(acc[0]), wp.float32(acc[1]), wp.float32(acc[2]))
@@ -125,7 +126,8 @@ class WarpRaytracer(Renderer):
         self.scene = scene
         self.geom, arrs = upload_scene(scene, T, s.intersector, s.accel)
         self.spec = Spec.of(scene, T, s.intersector, self.geom.mode, s.ray_offset, s.spp)
-        self.mats = make_mats(T, scene, arrs)
+        self.mats = make_materials(T, scene)
+        self.attrs = make_attributes(T, scene, arrs)
         self.lights = make_lights(T, scene)
         self.cam = make_cam(T, cam)
         self.offs = offsets_array(T, s.spp)
@@ -138,7 +140,7 @@ class WarpRaytracer(Renderer):
         self.kernel = render_kernel(self.spec)
 
         def inputs(y0):
-            return [self.geom.struct, self.mats, self.lights, self.cam, self.offs, s.spp, s.max_depth,
+            return [self.geom.struct, self.mats, self.attrs, self.lights, self.cam, self.offs, s.spp, s.max_depth,
                     T.real(s.ray_epsilon), y0, self.rgb, self.depth, self.normal, self.prim, self.rays]
 
         t0 = time.perf_counter()
