@@ -35,18 +35,13 @@ from .clip import GUARD_PX, all_outside, clip_funcs, clip_polygon, needs_clip, p
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
 
 FAR = 1.0e300  # the cleared z-buffer value
-_WP_READY = False
 
 
 def init_warp() -> None:
-    """wp.init() once, quietly (kernels are defined at import; launching needs the runtime)."""
-    global _WP_READY
-    if not _WP_READY:
-        wp.config.quiet = True
-        if hasattr(wp, "LOG_WARNING") and getattr(wp.config, "log_level", None) == getattr(wp, "LOG_INFO", None):
-            wp.config.log_level = wp.LOG_WARNING  # no "Module ... load" line per kernel
-        wp.init()
-        _WP_READY = True
+    """Warp started once, quietly (the shared start-up: ``rastray.impls.warp_common.init``)."""
+    from rastray.impls.warp_common import init
+
+    init()
 
 
 @wp.func

@@ -22,16 +22,17 @@ from rastray.impls.base import Capabilities, Frame, Renderer, RenderError, regis
 from rastray.impls.tiles import TilePool, split_rows
 from rastray.scenes import sample_offsets
 from rastray.scenes.features import ALL_FEATURES
-from rastray.scenes.material import Mirror, Phong, base_texture
+from rastray.impls.warp_common import F32, init
+from rastray.impls.warp_common.materials import make_lights, make_materials
+from rastray.scenes.material import Mirror
 from rastray.scenes.mesh import Mesh
-from rastray.scenes.texture import Checker, ImageTexture, VertexColors
 
 from .interpolate import DEPTH_CODES
-from .raster import RasterTarget, bin_kernel, init_warp, raster_kernel, replay, shadow_kernel
+from .raster import RasterTarget, bin_kernel, raster_kernel, replay, shadow_kernel
 from .reflections import Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
-from .shade import Geometry, Materials, mirror_request_kernel, shade_kernel
-from .shadow_map import Lights, shadow_faces, shadow_requests
+from .shade import FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel
+from .shadow_map import ShadowMaps, shadow_faces, shadow_requests
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
@@ -95,9 +96,15 @@ class WarpRasterizer(Renderer):
 
     # ------------------------------------------------------------------ setup
     def setup(self, scene) -> dict[str, float]:
-        init_warp()
+        init()
         t0 = time.perf_counter()
         s = self.settings
+        if DEPTH_CODES[s.depth_format] == DEPTH_CODES["float64"]:
+            # camera-relative: the whole scene moved by -eye in float64 on the host, so the
+            # float32 stages after the float64 raster (shading positions, lights, shadow maps)
+            # hold coordinates relative to the eye, precise wherever the scene is. Depth, normals,
+            # prim ids and radiance are invariant under the shift.
+            scene = scene.translated(-np.asarray(scene.camera.eye, np.float64))
         self.scene = scene
         cam = scene.camera
         req = set(scene.requires)
@@ -341,7 +348,7 @@ class WarpRasterizer(Renderer):
     def _build_geometry(self, scene) -> None:
         s = self.settings
         pos, nrm, uv, col, tri, tshape, tprim, tfn = [], [], [], [], [], [], [], []
-        kind, mat, centre, mirror_of = [], [], [], []
+        kind, has_uv, mat, centre, mirror_of = [], [], [], [], []
         bounds, ntri = [], []  # per shape: bounding sphere, triangle count
         base = 0
         mirror_i = 0
@@ -357,7 +364,8 @@ class WarpRasterizer(Renderer):
                 col.append(shp.colors if shp.colors is not None else np.zeros((nv, 3)))
                 tprim.append(off + np.arange(len(f)))
                 tfn.append(shp.face_normals())
-                kind.append(1 if shp.normals is not None else 0)
+                kind.append(SMOOTH_MESH if shp.normals is not None else FLAT_MESH)
+                has_uv.append(int(shp.uvs is not None))
                 centre.append((0.0, 0.0, 0.0))
             else:
                 v, f = icosphere(s.tessellation)
@@ -368,7 +376,8 @@ class WarpRasterizer(Renderer):
                 col.append(np.zeros((nv, 3)))
                 tprim.append(np.full(len(f), off))
                 tfn.append(np.zeros((len(f), 3)))
-                kind.append(2)
+                kind.append(SPHERE)
+                has_uv.append(0)
                 centre.append(shp.center)
             tri.append(f + base)
             tshape.append(np.full(len(f), si))
@@ -395,6 +404,7 @@ class WarpRasterizer(Renderer):
         g.tri_prim = _arr(np.concatenate(tprim).astype(np.int32), wp.int32)
         g.tri_fn = _arr(np.concatenate(tfn).astype(np.float32), wp.vec3)
         g.shape_kind = _arr(np.array(kind, np.int32), wp.int32)
+        g.shape_has_uv = _arr(np.array(has_uv, np.int32), wp.int32)
         g.shape_mat = _arr(np.array(mat, np.int32), wp.int32)
         g.shape_center = _arr(np.array(centre, np.float32), wp.vec3)
         g.shape_mirror = _arr(np.array(mirror_of, np.int32), wp.int32)
@@ -406,69 +416,22 @@ class WarpRasterizer(Renderer):
         self.ntris = int(g.tri.shape[0])
 
     def _build_materials(self, scene) -> None:
-        n = len(scene.shapes)
-        kind = np.zeros(n, np.int32)
-        kd = np.zeros((n, 3), np.float32)
-        ks = np.zeros((n, 3), np.float32)
-        ex = np.ones(n, np.float32)
-        tint = np.zeros((n, 3), np.float32)
-        tex = np.zeros(n, np.int32)
-        c1 = np.zeros((n, 3), np.float32)
-        scale = np.ones(n, np.float32)
-        img = np.zeros((n, 3), np.int32)
-        texels = []
-        toff = 0
-        for i, shp in enumerate(scene.shapes):
-            m = shp.material
-            if isinstance(m, Mirror):
-                kind[i] = 2
-                tint[i] = m.tint
-                continue
-            if isinstance(m, Phong):
-                kind[i] = 1
-                ks[i] = m.ks
-                ex[i] = m.exponent
-            t = base_texture(m)
-            if isinstance(t, Checker):
-                tex[i], kd[i], c1[i], scale[i] = 1, t.color0, t.color1, t.scale
-            elif isinstance(t, ImageTexture):
-                h, w = t.pixels.shape[:2]
-                tex[i] = 2
-                img[i] = (toff, w, h)
-                texels.append(t.pixels.reshape(-1, 3))
-                toff += w * h
-            elif isinstance(t, VertexColors):
-                tex[i] = 3
-            else:
-                kd[i] = t
-        mt = Materials()
-        mt.kind, mt.kd, mt.ks = _arr(kind, wp.int32), _arr(kd, wp.vec3), _arr(ks, wp.vec3)
-        mt.exponent, mt.tint, mt.tex = _arr(ex, wp.float32), _arr(tint, wp.vec3), _arr(tex, wp.int32)
-        mt.c1, mt.scale, mt.img = _arr(c1, wp.vec3), _arr(scale, wp.float32), _arr(img, wp.vec3i)
-        mt.texels = _arr(np.concatenate(texels).astype(np.float32) if texels else np.zeros((0, 3)), wp.vec3)
-        self.mats = mt
+        self.mats = make_materials(F32, scene)  # the shared table: row i = shape i
 
     def _build_lights(self, scene, faces, face0, sm_depth) -> None:
-        from rastray.scenes import PointLight
-
         s = self.settings
-        lt = Lights()
-        lt.count = len(scene.lights)
-        lt.kind = _arr(np.array([0 if isinstance(li, PointLight) else 1 for li in scene.lights], np.int32), wp.int32)
-        lt.pos = _arr(np.array([li.position if isinstance(li, PointLight) else li.direction
-                                for li in scene.lights], np.float32).reshape(-1, 3), wp.vec3)
-        lt.value = _arr(np.array([li.intensity if isinstance(li, PointLight) else li.irradiance
-                                  for li in scene.lights], np.float32).reshape(-1, 3), wp.vec3)
-        lt.face0 = _arr(np.array(face0, np.int32), wp.int32)
-        lt.sm_mat = _arr(np.array([f["matrix"] for f in faces], np.float32).reshape(-1, 4, 4), wp.mat44)
-        lt.sm_eye = _arr(np.array([f["eye"] for f in faces], np.float32).reshape(-1, 3), wp.vec3)
-        lt.sm_fwd = _arr(np.array([f["fwd"] for f in faces], np.float32).reshape(-1, 3), wp.vec3)
-        lt.sm_texel = _arr(np.array([f["texel"] for f in faces], np.float32), wp.float32)
-        lt.sm_size = s.shadow_map_size
-        lt.sm_depth = sm_depth
-        lt.bias = float(s.shadow_bias)
-        lt.pcf = int(s.pcf)
-        self.lights = lt
+        self.lights = make_lights(F32, scene)
+        sm = ShadowMaps()
+        sm.face0 = _arr(np.array(face0, np.int32), wp.int32)
+        sm.sm_mat = _arr(np.array([f["matrix"] for f in faces], np.float32).reshape(-1, 4, 4), wp.mat44)
+        sm.sm_eye = _arr(np.array([f["eye"] for f in faces], np.float32).reshape(-1, 3), wp.vec3)
+        sm.sm_fwd = _arr(np.array([f["fwd"] for f in faces], np.float32).reshape(-1, 3), wp.vec3)
+        sm.sm_texel = _arr(np.array([f["texel"] for f in faces], np.float32), wp.float32)
+        sm.sm_size = s.shadow_map_size
+        sm.sm_depth = sm_depth
+        sm.bias = float(s.shadow_bias)
+        sm.pcf = int(s.pcf)
+        self.maps = sm
 
     # ------------------------------------------------------------------ render
     def _bin(self, p: _Pass, t0: int, t1: int, rect=None) -> None:
@@ -496,7 +459,7 @@ class WarpRasterizer(Renderer):
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
         replay(self.cmds, ("req", id(p), band), shadow_requests, (y1 - y0) * p.width, lambda: [
-            self.lights, self.geo.tri, self.geo.pos, tgt.tbuf, tgt.bbuf, tgt.S,
+            self.lights, self.maps, self.geo.tri, self.geo.pos, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
             self.rects, self.mirrors.cube_mask, p.mask0])
 
@@ -525,7 +488,7 @@ class WarpRasterizer(Renderer):
             plane = wp.vec4(float(n[0]), float(n[1]), float(n[2]), float(d))
         S = tgt.S
         replay(self.cmds, ("shade", id(p), band), p.shade_k, (y1 - y0) * p.width, lambda: [
-            g, self.mats, self.lights, self.mirrors, tgt.zbuf, tgt.tbuf, tgt.bbuf, p.clip,
+            g, self.mats, self.lights, self.maps, self.mirrors, tgt.zbuf, tgt.tbuf, tgt.bbuf, p.clip,
             S, self.spp if p.kind != "aux" else 1, self.aov_slot if main else 0, p.width, y0,
             p.eye, plane, p.near, p.far, p.rgb,
             p.srgb if p.kind == "planar" else self.dummy_v,

@@ -24,16 +24,18 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from rastray.impls.warp_common import F32
+from rastray.impls.warp_common.materials import POINT, lights_struct
+
 from .vertex import CUBE_FACES, cube_face_matrices, look_at, orthographic
+
+Lights = lights_struct(F32)  # the shared light table (rastray.impls.warp_common.materials)
 
 
 @wp.struct
-class Lights:
-    count: int
-    kind: wp.array(dtype=wp.int32)        # 0 point, 1 directional
-    pos: wp.array(dtype=wp.vec3)          # point: position; directional: travel direction
-    value: wp.array(dtype=wp.vec3)        # intensity or irradiance
-    face0: wp.array(dtype=wp.int32)       # first shadow-map face, -1 without one
+class ShadowMaps:
+    """Every light's shadow-map faces (light li's first face is ``face0[li]``)."""
+    face0: wp.array(dtype=wp.int32)       # per light: first shadow-map face, -1 without one
     sm_mat: wp.array(dtype=wp.mat44)      # world -> clip per face
     sm_eye: wp.array(dtype=wp.vec3)
     sm_fwd: wp.array(dtype=wp.vec3)
@@ -67,11 +69,11 @@ def shadow_faces(scene, light, size: int) -> list[dict]:
 
 
 @wp.func
-def shadow_face(lights: Lights, li: int, p0: wp.vec3) -> int:
+def shadow_face(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3) -> int:
     """The map face a point is looked up in (point lights: the major axis of p - light)."""
-    face = lights.face0[li]
-    if lights.kind[li] == 0:
-        d = p0 - lights.pos[li]
+    face = maps.face0[li]
+    if lights.kind[li] == POINT:
+        d = p0 - lights.position[li]
         ax = int(0)
         if wp.abs(d[1]) > wp.abs(d[0]):
             ax = 1
@@ -84,27 +86,28 @@ def shadow_face(lights: Lights, li: int, p0: wp.vec3) -> int:
 
 
 @wp.func
-def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_theta: float) -> float:
-    face = shadow_face(lights, li, p0)
+def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
+                      cos_theta: float) -> float:
+    face = shadow_face(lights, maps, li, p0)
     # world size of a texel at p (perspective faces: grows with depth)
-    texel = lights.sm_texel[face]
-    if lights.kind[li] == 0:
-        texel = texel * wp.dot(p0 - lights.sm_eye[face], lights.sm_fwd[face])
+    texel = maps.sm_texel[face]
+    if lights.kind[li] == POINT:
+        texel = texel * wp.dot(p0 - maps.sm_eye[face], maps.sm_fwd[face])
     cs = wp.max(cos_theta, 1.0e-4)
     tan_t = wp.min(wp.sqrt(wp.max(1.0 - cs * cs, 0.0)) / cs, 10.0)
-    pcf = lights.pcf
-    scale = lights.bias * texel * float(pcf + 1) * 0.5
+    pcf = maps.pcf
+    scale = maps.bias * texel * float(pcf + 1) * 0.5
     # normal offset (one bias footprint along the normal), then a constant + slope depth bias
     p = p0 + n * scale
     bias = scale * (1.0 + tan_t)
-    c = wp.mul(lights.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
-    size = lights.sm_size
+    c = wp.mul(maps.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
+    size = maps.sm_size
     fs = float(size)
     tx = (c[0] / c[3] * 0.5 + 0.5) * fs
     ty = (0.5 - 0.5 * c[1] / c[3]) * fs
-    D = wp.dot(p - lights.sm_eye[face], lights.sm_fwd[face])
-    if lights.kind[li] == 0:
-        D = wp.length(p - lights.pos[li])
+    D = wp.dot(p - maps.sm_eye[face], maps.sm_fwd[face])
+    if lights.kind[li] == POINT:
+        D = wp.length(p - lights.position[li])
     ix = int(wp.floor(tx)) - pcf / 2
     iy = int(wp.floor(ty)) - pcf / 2
     lit = float(0.0)
@@ -114,13 +117,13 @@ def shadow_visibility(lights: Lights, li: int, p0: wp.vec3, n: wp.vec3, cos_thet
         for dx in range(pcf):
             X = wp.clamp(ix + dx, 0, size - 1)
             Y = wp.clamp(iy + dy, 0, size - 1)
-            if Db <= lights.sm_depth[base + Y * size + X]:
+            if Db <= maps.sm_depth[base + Y * size + X]:
                 lit += 1.0
     return lit / float(pcf * pcf)
 
 
 @wp.kernel(enable_backward=False)
-def shadow_requests(lights: Lights, tri: wp.array(dtype=wp.vec3i), pos: wp.array(dtype=wp.vec3),
+def shadow_requests(lights: Lights, maps: ShadowMaps, tri: wp.array(dtype=wp.vec3i), pos: wp.array(dtype=wp.vec3),
                     tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
                     spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
                     rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int):
@@ -134,7 +137,7 @@ def shadow_requests(lights: Lights, tri: wp.array(dtype=wp.vec3i), pos: wp.array
     if mask0 >= 0:
         if mask[mask0 + pix] == 0:
             return  # a cube-map texel that is not shaded this frame
-    size = lights.sm_size
+    size = maps.sm_size
     fs = float(size)
     for k in range(spp):
         idx = pix * S + k
@@ -145,10 +148,10 @@ def shadow_requests(lights: Lights, tri: wp.array(dtype=wp.vec3i), pos: wp.array
         iv = tri[t]
         p = (1.0 - b[0] - b[1]) * pos[iv[0]] + b[0] * pos[iv[1]] + b[1] * pos[iv[2]]
         for li in range(lights.count):
-            if lights.face0[li] < 0:
+            if maps.face0[li] < 0:
                 continue
-            face = shadow_face(lights, li, p)
-            c = wp.mul(lights.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
+            face = shadow_face(lights, maps, li, p)
+            c = wp.mul(maps.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
             tx = (c[0] / c[3] * 0.5 + 0.5) * fs
             ty = (0.5 - 0.5 * c[1] / c[3]) * fs
             r = wp.vec4i(0, 0, size - 1, size - 1)  # unsure where: the whole face
