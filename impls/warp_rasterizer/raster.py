@@ -31,7 +31,9 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .clip import GUARD_PX, all_outside, clip_funcs, clip_polygon, needs_clip, plane_dist, vec9
+from rastray.impls.warp_common import named
+
+from .clip import GUARD_PX, clip_funcs
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
 
 FAR = 1.0e300  # the cleared z-buffer value
@@ -108,29 +110,23 @@ def row_span(f0: wp.float64, f1: wp.float64, f2: wp.float64, d0: wp.float64, d1:
 
 
 @lru_cache(maxsize=None)
-def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: bool,
-                  count: bool, f64: bool = False):
-    """The raster kernel specialised on the settings that change its code. ``f64``: clip-space
-    positions (wp.vec4d), clipping and the divide by w in float64 (depth_format='float64')."""
+def prologue_func(f64: bool, subpixel_bits: int, clip_near: bool):
+    """The triangle prologue both raster kernels share (the main/view raster and the depth-only
+    shadow raster): clip-space vertices -> (ok, n, x, y, w, sx, sy): near-plane / guard-band
+    clipping (``clip_near``, skipped when bin_kernel found nothing to clip: ``noclip``), then the
+    divide by w to pixel coordinates of the n polygon vertices. ok == 0: nothing to draw
+    (trivially rejected, clipped away, or, with clipping='none', coordinates too large: counted
+    in stats). ``f64``: float64 clip positions (depth_format='float64'; the shadow raster is
+    float32)."""
     F = wp.float64 if f64 else wp.float32
     V4 = wp.vec4d if f64 else wp.vec4
     plane_dist_, needs_clip_, all_outside_, clip_polygon_, V9 = clip_funcs(F)
-    CT = wp.float64 if subpixel_bits > 0 else wp.float32
     SCALE = float(2 ** subpixel_bits)
-    INV_SCALE = 1.0 / SCALE
     # largest |coordinate| accepted without clipping: keeps snapped values below 2^24 units
     SAFE = float(2 ** 24) / SCALE if subpixel_bits > 0 else 1.0e7
 
-    @wp.func
-    def raster_tri(t: int, iv: wp.vec3i, c0: V4, c1: V4, c2: V4, W: float, H: float,
-                   world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float,
-                   plane_eps: float, offsets: wp.array(dtype=wp.vec2), S: int, width: int,
-                   y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
-                   zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
-                   bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
-                   stats: wp.array(dtype=wp.int32), band: int, noclip: int,
-                   mask: wp.array(dtype=wp.int32), mask0: int):
-        # the heavy part in its own function: its locals exist only for triangles that reach it
+    def prologue(c0: V4, c1: V4, c2: V4, W: float, H: float, noclip: int,
+                 stats: wp.array(dtype=wp.int32), band: int):
         gx = F(1.0) + F(2.0 * GUARD_PX) / F(W)
         gy = F(1.0) + F(2.0 * GUARD_PX) / F(H)
         x = V9()
@@ -150,22 +146,68 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         w[1] = c1[3]
         w[2] = c2[3]
         n = int(3)
+        ok = int(1)
         if wp.static(clip_near):
             if noclip == 0:  # bin_kernel found nothing to clip
                 # trivial reject: the whole triangle outside one plane
                 for k in range(5):
                     if all_outside_(k, x, y, z, w, gx, gy) == 1:
-                        return
-                clipped = int(0)
-                for k in range(5):
-                    if n >= 3:
-                        if needs_clip_(k, x, y, z, w, n, gx, gy) == 1:
-                            x, y, z, w, n = clip_polygon_(k, x, y, z, w, n, gx, gy)
-                            clipped = 1
-                if clipped == 1:
-                    stats[band * 4 + 0] += 1
-                if n < 3:
-                    return
+                        ok = 0
+                if ok == 1:
+                    clipped = int(0)
+                    for k in range(5):
+                        if n >= 3:
+                            if needs_clip_(k, x, y, z, w, n, gx, gy) == 1:
+                                x, y, z, w, n = clip_polygon_(k, x, y, z, w, n, gx, gy)
+                                clipped = 1
+                    if clipped == 1:
+                        stats[band * 4 + 0] += 1
+                    if n < 3:
+                        ok = 0
+        # project (the divide by w)
+        sx = V9()
+        sy = V9()
+        if ok == 1:
+            for j in range(n):
+                iw = F(1.0) / w[j]
+                fx = (x[j] * iw * F(0.5) + F(0.5)) * F(W)
+                fy = (F(0.5) - F(0.5) * y[j] * iw) * F(H)
+                if not (wp.abs(fx) < F(SAFE) and wp.abs(fy) < F(SAFE)):
+                    ok = 0
+                sx[j] = fx
+                sy[j] = fy
+            if ok == 0:
+                stats[band * 4 + 1] += 1  # only reachable with clipping='none'
+        return ok, n, x, y, w, sx, sy
+
+    return wp.func(named(prologue, f"raster_prologue_{int(f64)}_{subpixel_bits}_{int(clip_near)}"))
+
+
+@lru_cache(maxsize=None)
+def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: bool,
+                  count: bool, f64: bool = False):
+    """The raster kernel specialised on the settings that change its code. ``f64``: clip-space
+    positions (wp.vec4d), clipping and the divide by w in float64 (depth_format='float64')."""
+    F = wp.float64 if f64 else wp.float32
+    V4 = wp.vec4d if f64 else wp.vec4
+    prologue = prologue_func(f64, subpixel_bits, clip_near)
+    CT = wp.float64 if subpixel_bits > 0 else wp.float32
+    SCALE = float(2 ** subpixel_bits)
+    INV_SCALE = 1.0 / SCALE
+
+    @wp.func
+    def raster_tri(t: int, iv: wp.vec3i, c0: V4, c1: V4, c2: V4, W: float, H: float,
+                   world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float,
+                   plane_eps: float, offsets: wp.array(dtype=wp.vec2), S: int, width: int,
+                   y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
+                   zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
+                   bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
+                   stats: wp.array(dtype=wp.int32), band: int, noclip: int,
+                   mask: wp.array(dtype=wp.int32), mask0: int):
+        # the heavy part in its own function: its locals exist only for triangles that reach it
+        ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
+        if ok == 0:
+            return
         # triangle setup in float64: M^-1 of the original triangle's (x, y, w) columns
         m = wp.mat33d(wp.float64(c0[0]), wp.float64(c1[0]), wp.float64(c2[0]),
                       wp.float64(c0[1]), wp.float64(c1[1]), wp.float64(c2[1]),
@@ -178,18 +220,6 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         p0 = world[iv[0]]
         p1 = world[iv[1]]
         p2 = world[iv[2]]
-        # project (the divide by w) and snap
-        sx = V9()
-        sy = V9()
-        for j in range(n):
-            iw = F(1.0) / w[j]
-            fx = (x[j] * iw * F(0.5) + F(0.5)) * F(W)
-            fy = (F(0.5) - F(0.5) * y[j] * iw) * F(H)
-            if not (wp.abs(fx) < F(SAFE) and wp.abs(fy) < F(SAFE)):
-                stats[band * 4 + 1] += 1  # only reachable with clipping='none'
-                return
-            sx[j] = fx
-            sy[j] = fy
         frags = int(0)
         for j in range(1, n - 1):
             a0 = CT(sx[0])
@@ -391,8 +421,8 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
     CT = wp.float64 if subpixel_bits > 0 else wp.float32
     SCALE = float(2 ** subpixel_bits)
     INV_SCALE = 1.0 / SCALE
-    SAFE = float(2 ** 24) / SCALE if subpixel_bits > 0 else 1.0e7
     SNAP = subpixel_bits > 0
+    prologue = prologue_func(False, subpixel_bits, clip_near)
 
     @wp.func
     def snap(v: float) -> CT:
@@ -406,40 +436,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                    x0: int, x1: int, y0: int, y1: int, near: wp.float64, far: wp.float64,
                    ortho: int, zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32),
                    band: int, noclip: int):
-        gx = 1.0 + 2.0 * float(GUARD_PX) / W
-        gy = 1.0 + 2.0 * float(GUARD_PX) / H
-        x = vec9()
-        y = vec9()
-        z = vec9()
-        w = vec9()
-        x[0] = c0[0]
-        x[1] = c1[0]
-        x[2] = c2[0]
-        y[0] = c0[1]
-        y[1] = c1[1]
-        y[2] = c2[1]
-        z[0] = c0[2]
-        z[1] = c1[2]
-        z[2] = c2[2]
-        w[0] = c0[3]
-        w[1] = c1[3]
-        w[2] = c2[3]
-        n = int(3)
-        if wp.static(clip_near):
-            if noclip == 0:  # bin_kernel found nothing to clip
-                for k in range(5):
-                    if all_outside(k, x, y, z, w, gx, gy) == 1:
-                        return
-                clipped = int(0)
-                for k in range(5):
-                    if n >= 3:
-                        if needs_clip(k, x, y, z, w, n, gx, gy) == 1:
-                            x, y, z, w, n = clip_polygon(k, x, y, z, w, n, gx, gy)
-                            clipped = 1
-                if clipped == 1:
-                    stats[band * 4 + 0] += 1
-                if n < 3:
-                    return
+        ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
+        if ok == 0:
+            return
         m = wp.mat33d(wp.float64(c0[0]), wp.float64(c1[0]), wp.float64(c2[0]),
                       wp.float64(c0[1]), wp.float64(c1[1]), wp.float64(c2[1]),
                       wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
@@ -452,17 +451,6 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
         zX = wp.float64(0.0)
         zY = wp.float64(0.0)
         zC = wp.float64(0.0)
-        sx = vec9()
-        sy = vec9()
-        for j in range(n):
-            iw = 1.0 / w[j]
-            fx = (x[j] * iw * 0.5 + 0.5) * W
-            fy = (0.5 - 0.5 * y[j] * iw) * H
-            if not (wp.abs(fx) < float(SAFE) and wp.abs(fy) < float(SAFE)):
-                stats[band * 4 + 1] += 1
-                return
-            sx[j] = fx
-            sy[j] = fy
         dnx = wp.float64(2.0) / wp.float64(W)
         dny = wp.float64(2.0) / wp.float64(H)
         frags = int(0)

@@ -47,8 +47,10 @@ class RasterizerSettings(Settings):
                                          ``cube_map`` (every mirror by a cube map from its
                                          centre), ``auto`` (planar for planar, cube for curved)
     cube_map_size    int    256          texels per cube-map face side
-    max_depth        int    2            mirror bounces; 0 = mirrors black. Only one level is
-                                         rasterized: a mirror seen inside a reflection is black
+    max_depth        int    1            mirror bounces rasterized: 0 (mirrors black) or 1
+                                         (one reflection pass; a mirror seen inside a
+                                         reflection is black). Only these two are accepted:
+                                         a deeper value would claim bounces that are not drawn
     ===============  =====  ===========  ===================================================
     """
 
@@ -63,7 +65,7 @@ class RasterizerSettings(Settings):
     pcf: int = 1
     reflections: str = choice("auto", ("none", "planar", "cube_map", "auto"))
     cube_map_size: int = 256
-    max_depth: int = 2
+    max_depth: int = choice(1, (0, 1))
 
     def validate(self) -> None:
         super().validate()
@@ -80,5 +82,3 @@ class RasterizerSettings(Settings):
             raise ValueError(f"{name}.shadow_bias: must be >= 0, got {self.shadow_bias}")
         if not 1 <= self.pcf <= 15:
             raise ValueError(f"{name}.pcf: must be in 1..15, got {self.pcf}")
-        if self.max_depth < 0:
-            raise ValueError(f"{name}.max_depth: must be >= 0, got {self.max_depth}")
