@@ -26,8 +26,9 @@ normal, and tested against every sphere analytically and every triangle (Moller-
 per-mesh bounding-box cull. This is exact for the reference's own hit points (unlike comparing the
 Whitted image against an unshadowed estimate, which needs every texture re-evaluated). Brute force
 costs O(pixels x triangles) (2e7 tests/s measured); above ``BRUTE_FORCE_TESTS`` per light the
-triangles go into a ``wp.Mesh`` BVH and Warp's any-hit ray query answers instead (float32; the
-two agree on the test scenes, tests/test_metrics.py). Masks are cached per (scene key, reference).
+triangles go into a ``wp.Mesh`` BVH and Warp's any-hit ray query answers instead
+(``rastray.impls.warp_common.occlusion``, float32; the two agree on the test scenes,
+tests/test_metrics.py and tests/test_warp_common.py). Masks are cached per (scene key, reference).
 """
 from __future__ import annotations
 

@@ -92,8 +92,10 @@ def test_aovs_do_not_depend_on_spp(name, scenes):
         frames.append(r.frame())
         r.close()
     a, b = frames
-    if a.prim_id is not None:
-        assert (a.prim_id == b.prim_id).mean() >= 0.99
+    for aov in ("prim_id", "depth", "normal"):
+        # the contract: one extra pixel-centre ray (fragment) gives the AOVs, so they are exact
+        if getattr(a, aov) is not None:
+            np.testing.assert_array_equal(getattr(a, aov), getattr(b, aov), err_msg=f"{name} {aov}")
     if a.rgb is not None:
         assert not np.array_equal(a.rgb, b.rgb), "4 spp should anti-alias edges"
         assert abs(float(a.rgb.mean()) - float(b.rgb.mean())) < 0.05 * max(float(a.rgb.mean()), 1e-3) + 0.01

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from rastray.harness.metrics import psnr
 from rastray.impls.warp_rasterizer import RasterizerSettings as RS
 from rastray.impls.warp_rasterizer import WarpRasterizer, rasterize
 from rastray.scenes import Camera, Checker, Diffuse, Mesh, Scene
@@ -70,7 +71,9 @@ def test_visibility_and_depth_match_mitsuba_on_mesh_scenes(fmt):
         assert inner.sum() > 0.3 * inner.size, f"{name}: too few interior pixels to judge"
         agree = (f.prim_id == ref.prim_id)[inner].mean()
         assert agree >= 0.999, f"{name} {fmt}: prim_id agreement {agree:.5f} off boundaries"
-        assert (f.prim_id == ref.prim_id).mean() >= 0.99
+        # the boundaries too: with the shared sample positions and the fill rule only samples
+        # within rounding of an edge may differ (measured 0.9985-0.9998)
+        assert (f.prim_id == ref.prim_id).mean() >= 0.998, (name, fmt)
         same = inner & (f.prim_id == ref.prim_id)
         err = np.abs(f.depth[same].astype(np.float64) - ref.depth[same])
         tol = _depth_tolerance(fmt, ref.depth[same], sc.camera.near, sc.camera.far)
@@ -114,8 +117,8 @@ def test_shading_matches_mitsuba_whitted(name):
     ref = _ref(sc, "whitted").frame.rgb
     assert ref.max() > 0.05 and ref.std() > 0.01, "reference must be non-trivial"
     f, _ = _render(sc, shadow_map_size=512, threads=2)
-    err = float(np.sqrt(np.mean((f.rgb - ref) ** 2)))
-    assert err < 0.01 * max(1.0, float(ref.max())), (name, err)
+    # well above the default gate (psnr fails below 28, warns below 34; measured 45-145 dB)
+    assert psnr(ref, f.rgb) >= 40.0, (name, psnr(ref, f.rgb))
     assert (np.abs(f.rgb - ref).max(-1) > 0.05).mean() < 0.01, name
 
 
@@ -205,14 +208,10 @@ def test_triangle_behind_camera_is_clipped_like_the_reference():
 
 
 def test_without_clipping_the_frame_is_wrong_but_nothing_crashes():
-    from rastray.impls.base import RenderError
-
     sc = make("triangle_behind_camera", width=N, height=N)
     vis = _ref(sc, "visibility").frame
-    try:
-        f, _ = _render(sc, clipping="none")
-    except RenderError:
-        return
+    f, st = _render(sc, clipping="none")  # must render (no RenderError), however wrong
+    assert st["triangles_clipped"] == 0
     assert (f.prim_id == vis.prim_id).mean() < 0.9  # measured as wrong
     assert np.isfinite(f.rgb).all()
     # a vertex exactly on the eye plane (w = 0) projects to infinity: dropped and counted
@@ -394,3 +393,71 @@ def test_settings_validation():
         RS(pcf=0)
     from rastray.impls import base
     assert base.get("warp_rasterizer") is WarpRasterizer
+    with pytest.raises(ValueError, match="max_depth"):
+        RS(max_depth=2)  # only one reflection level is rasterized: 2 would claim what is not drawn
+    assert RS().max_depth == 1 and RS(max_depth=0).max_depth == 0
+
+
+# ---------------------------------------------------------------- the texture-coordinate rule
+def test_checker_on_a_mesh_without_uvs_uses_barycentrics_like_raytracer_and_mitsuba():
+    """DESIGN.md: a mesh without uvs uses the triangle's barycentric coordinates as uv (Mitsuba's
+    rule). Unlit, so radiance = albedo: rasterizer == raytracer == Mitsuba off checker edges."""
+    from rastray.impls.warp_raytracer import RaytracerSettings, WarpRaytracer
+
+    pos = [[-2, -1, -2], [2, -1, -2], [2, -1, 2], [-2, -1, 2], [0, 1.5, -1.5]]
+    mesh = Mesh(positions=pos, indices=[[0, 2, 1], [0, 3, 2], [0, 1, 4]],
+                material=Diffuse(Checker((0.9, 0.7, 0.2), (0.1, 0.2, 0.6), scale=6)))
+    sc = Scene("checker_no_uvs", Camera(eye=(0.5, 2.5, 4), target=(0, 0, -0.5), width=48, height=48),
+               shapes=(mesh,))
+    assert mesh.uvs is None and "checker" in sc.requires
+    ref = _ref(sc, "whitted").frame.rgb
+    r = WarpRaytracer(RaytracerSettings())
+    r.setup(sc)
+    r.render()
+    rt = r.frame().rgb
+    r.close()
+    ra = _render(sc)[0].rgb
+    vis = _ref(sc, "visibility").frame.prim_id
+    inner = _interior(vis)
+    # both checker colours show (the rule is exercised, not a flat colour0)
+    c0 = np.abs(ref - [0.9, 0.7, 0.2]).max(-1) < 1e-3
+    c1 = np.abs(ref - [0.1, 0.2, 0.6]).max(-1) < 1e-3
+    assert c0[inner].mean() > 0.2 and c1[inner].mean() > 0.2
+    for name, img in (("raytracer", rt), ("rasterizer", ra)):
+        same = np.abs(img - ref).max(-1) < 1e-4
+        assert same[inner].mean() >= 0.98, (name, same[inner].mean())  # checker edges apart
+        assert psnr(ref, img) >= 28.0, (name, psnr(ref, img))          # passes the default gate
+
+
+# ---------------------------------------------------------------- float64 far from the origin
+def _lit_scene(res=32):
+    """Phong icosphere, mirror sphere (cube map), checker floor, a point and a directional light."""
+    from rastray.scenes import DirectionalLight, Mirror, Phong, PointLight, Sphere
+    from rastray.scenes.generators._geometry import floor, geodesic_sphere
+
+    p, t = geodesic_sphere(3)
+    shapes = (floor(0.0, 4.0, material=Diffuse(Checker((0.8, 0.8, 0.8), (0.15, 0.15, 0.15), scale=8)), uvs=True),
+              Mesh(p * 0.6 + [-0.7, 0.6, 0], t, normals=p,
+                   material=Phong(kd=(0.45, 0.12, 0.1), ks=(0.35,) * 3, exponent=40)),
+              Sphere((0.8, 0.55, 0.2), 0.55, material=Mirror((0.9, 0.9, 0.9))))
+    cam = Camera(eye=(0, 1.6, 3.8), target=(0, 0.45, 0), fov_y=45, width=res, height=res, near=0.05, far=100)
+    return Scene("lit", cam, shapes, (PointLight((-1.5, 3.0, 2.5), (14.0,) * 3),
+                                      DirectionalLight((0.4, -1.0, -0.5), (0.7,) * 3)))
+
+
+def test_float64_depth_format_shades_far_from_the_origin_as_at_the_origin():
+    """depth_format=float64 renders camera-relative (the scene shifted by -eye in float64 on the
+    host), so the float32 shading stages see small coordinates: a lit scene moved by 1e5 / 1e6
+    renders as at the origin (before: 36.5 / 20.5 dB). float32 visibly fails at 1e6."""
+    sc = _lit_scene()
+    base64, _ = _render(sc, depth_format="float64")
+    base32, _ = _render(sc)
+    assert base64.rgb.std() > 0.05 and (base64.prim_id >= 0).mean() > 0.5
+    for off in (1e5, 1e6):
+        far = sc.translated((off, off, off))
+        f, _ = _render(far, depth_format="float64")
+        assert psnr(base64.rgb, f.rgb) >= 80.0, (off, psnr(base64.rgb, f.rgb))
+        np.testing.assert_array_equal(f.prim_id, base64.prim_id)
+        np.testing.assert_allclose(f.depth, base64.depth, rtol=1e-6)
+    f32, _ = _render(sc.translated((1e6, 1e6, 1e6)))
+    assert psnr(base32.rgb, f32.rgb) < 28.0  # float32 world positions: the gate would fail it

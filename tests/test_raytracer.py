@@ -355,8 +355,32 @@ def test_float64_stays_accurate_far_from_the_origin():
     agree32 = (f32.prim_id == near.prim_id).mean()
     err64 = np.max(np.abs(f64.depth[hit] - near.depth[hit]) / near.depth[hit])
     err32 = np.nanmax(np.abs(f32.depth[hit] - near.depth[hit]) / near.depth[hit])
-    assert agree64 >= 0.99 and err64 < 1e-6
+    assert agree64 == 1.0 and err64 < 1e-6, (agree64, err64)
     assert agree32 < 0.9 or err32 > 1e-2, (agree32, err32)  # float32 visibly fails here
+
+
+def test_float64_shading_far_from_the_origin_matches_the_origin():
+    """Lit: Phong, mirror, checker, point + directional light, shadows (measured 181 / 162 dB
+    at 1e5 / 1e6 at 64 px); float32 fails the default gate there."""
+    from rastray.harness.metrics import psnr as psnr1  # peak 1, as the gate
+    from rastray.scenes.generators._geometry import floor, geodesic_sphere
+
+    p, t = geodesic_sphere(3)
+    shapes = (floor(0.0, 4.0, material=Diffuse(Checker((0.8, 0.8, 0.8), (0.15, 0.15, 0.15), scale=8)), uvs=True),
+              Mesh(p * 0.6 + [-0.7, 0.6, 0], t, normals=p,
+                   material=Phong(kd=(0.45, 0.12, 0.1), ks=(0.35,) * 3, exponent=40)),
+              Sphere((0.8, 0.55, 0.2), 0.55, material=Mirror((0.9, 0.9, 0.9))))
+    cam = Camera(eye=(0, 1.6, 3.8), target=(0, 0.45, 0), fov_y=45, width=32, height=32, near=0.05, far=100)
+    sc = Scene("lit", cam, shapes, (PointLight((-1.5, 3.0, 2.5), (14.0,) * 3),
+                                    DirectionalLight((0.4, -1.0, -0.5), (0.7,) * 3)))
+    base, _, _ = render(sc, precision="float64")
+    assert base.rgb.std() > 0.05
+    for off in (1e5, 1e6):
+        f, _, _ = render(sc.translated((off, off, off)), precision="float64")
+        assert psnr1(base.rgb, f.rgb) >= 120.0, (off, psnr1(base.rgb, f.rgb))
+        np.testing.assert_array_equal(f.prim_id, base.prim_id)
+    f32, _, _ = render(sc.translated((1e6, 1e6, 1e6)), precision="float32")
+    assert psnr1(base.rgb, f32.rgb) < 28.0
 
 
 # ------------------------------------------------------------------ Mitsuba references

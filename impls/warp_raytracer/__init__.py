@@ -2,8 +2,11 @@
 
 Stages, one file each: ``camera`` (rays through the shared sample positions), ``intersect``
 (sphere quadratic, Moller-Trumbore, watertight Woop), ``bvh`` (our BVH + brute force),
-``geometry`` (upload, wp.Mesh, scene-level closest/occluded queries), ``shade`` (Whitted
-radiance, textures, ray offsets), ``renderer`` (the Renderer), ``settings`` (the knobs).
+``geometry`` (upload, wp.Mesh, scene-level closest/occluded queries: one BVH traversal with a
+static any-hit flag), ``shade`` (Whitted radiance, ray offsets), ``renderer`` (the Renderer),
+``settings`` (the knobs). Materials, lights, textures and the uv rule, the BRDFs, light
+incidence, the watertight test and Warp's start-up are shared with the rasterizer
+(``rastray.impls.warp_common``).
 
 Low-level API (stable, used by the stability suite)::
 
