@@ -5,7 +5,10 @@ One file per stage: ``vertex`` (model -> view -> clip; matrices; sphere tessella
 z-buffer / visibility buffer), ``interpolate`` (perspective-correct or affine weights, depth
 formats), ``shade`` (Whitted shading per pixel), ``shadow_map``, ``reflections`` (planar passes,
 cube maps), ``settings`` (the knobs, table in ``RasterizerSettings``), ``renderer``.
-``python -m rastray.impls.warp_rasterizer [WIDTH]`` runs a headless example.
+``python -m rastray.impls.warp_rasterizer [WIDTH]`` runs a headless example. Materials, lights,
+textures and the uv rule, the BRDFs and light incidence are the shared ones
+(``rastray.impls.warp_common``), so its shading differs from the raytracer's only in visibility
+(shadow maps, planar reflections / cube maps, tessellated spheres).
 
 Threads: each pass bins its triangles to row ranges (triangle chunks on the pool), then row bands
 (``rastray.impls.tiles.split_rows``, 2 per thread) clear, rasterise and shade on the pool; a band only
@@ -19,7 +22,10 @@ planar passes and the main view are shaded. What is never read is never computed
 is the same as with full maps. Shadow maps store float32 depth (their format: distance to the
 light); back faces of spheres seen from outside are culled in the bin; shapes whose bounding
 sphere is outside a view's planes are not binned. ``depth_format='float64'`` rasterises float64
-clip positions (clipping, divide, setup), so it is float64 all the way.
+clip positions (clipping, divide, setup) and renders camera-relative: the scene is shifted by
+-eye in float64 on the host, so the float32 shading stages (world positions, lights, shadow
+maps) hold small coordinates and a scene 1e6 from the origin renders as at the origin.
+``max_depth`` is 0 (mirrors black) or 1 (one reflection pass): only one level is rasterized.
 
 Public API (kept stable; the stability suite uses the low-level call)::
 

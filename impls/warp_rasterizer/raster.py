@@ -31,19 +31,12 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from rastray.impls.warp_common import named
+from rastray.impls.warp_common import init, named
 
 from .clip import GUARD_PX, clip_funcs
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
 
 FAR = 1.0e300  # the cleared z-buffer value
-
-
-def init_warp() -> None:
-    """Warp started once, quietly (the shared start-up: ``rastray.impls.warp_common.init``)."""
-    from rastray.impls.warp_common import init
-
-    init()
 
 
 @wp.func
@@ -107,6 +100,31 @@ def row_span(f0: wp.float64, f1: wp.float64, f2: wp.float64, d0: wp.float64, d1:
     lo = span_lo(f2, d2, span_lo(f1, d1, span_lo(f0, d0, 0)))
     hi = span_hi(f2, d2, span_hi(f1, d1, span_hi(f0, d0, n)))
     return lo, hi
+
+
+@wp.struct
+class View:
+    """What the raster kernel writes and how: one view's visibility buffer (per sample: stored
+    depth, triangle, weights, write count), its sample pattern, depth decoding, and the
+    optional user clip plane (planar reflections) and texel mask (cube-map faces)."""
+    offsets: wp.array(dtype=wp.vec2)    # the S sample offsets within a pixel
+    S: int
+    width: int
+    height: int
+    near: wp.float64
+    far: wp.float64
+    ortho: int                          # 1: orthographic projection
+    zfromw: int                         # 1: window z from w (standard perspective matrix)
+    use_plane: int                      # 1: keep fragments on plane_side of plane only
+    plane: wp.vec4                      # (n, d): dot(n, p) = d
+    plane_side: float
+    plane_eps: float
+    zbuf: wp.array(dtype=wp.float64)
+    tbuf: wp.array(dtype=wp.int32)
+    bbuf: wp.array(dtype=wp.vec2)
+    cnt: wp.array(dtype=wp.int32)
+    mask: wp.array(dtype=wp.int32)      # cube-map texels read this frame (mask0 >= 0)
+    mask0: int
 
 
 @lru_cache(maxsize=None)
@@ -196,15 +214,29 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     INV_SCALE = 1.0 / SCALE
 
     @wp.func
-    def raster_tri(t: int, iv: wp.vec3i, c0: V4, c1: V4, c2: V4, W: float, H: float,
-                   world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float,
-                   plane_eps: float, offsets: wp.array(dtype=wp.vec2), S: int, width: int,
-                   y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
-                   zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
-                   bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
-                   stats: wp.array(dtype=wp.int32), band: int, noclip: int,
-                   mask: wp.array(dtype=wp.int32), mask0: int):
+    def raster_tri(t: int, iv: wp.vec3i, c0: V4, c1: V4, c2: V4, world: wp.array(dtype=wp.vec3),
+                   view: View, y0: int, y1: int, stats: wp.array(dtype=wp.int32), band: int,
+                   noclip: int):
         # the heavy part in its own function: its locals exist only for triangles that reach it
+        W = float(view.width)
+        H = float(view.height)
+        width = view.width
+        offsets = view.offsets
+        S = view.S
+        near = view.near
+        far = view.far
+        ortho = view.ortho
+        zfromw = view.zfromw
+        use_plane = view.use_plane
+        plane = view.plane
+        plane_side = view.plane_side
+        plane_eps = view.plane_eps
+        zbuf = view.zbuf
+        tbuf = view.tbuf
+        bbuf = view.bbuf
+        cnt = view.cnt
+        mask = view.mask
+        mask0 = view.mask0
         ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
         if ok == 0:
             return
@@ -381,26 +413,14 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=V4), tri: wp.array(dtype=wp.vec3i),
-               rows: wp.array(dtype=wp.vec3i), world: wp.array(dtype=wp.vec3), use_plane: int, plane: wp.vec4, plane_side: float, plane_eps: float,
-               offsets: wp.array(dtype=wp.vec2), S: int, width: int, height: int, y0: int, y1: int,
-               near: wp.float64, far: wp.float64, ortho: int, zfromw: int,
-               zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
-               bbuf: wp.array(dtype=wp.vec2), cnt: wp.array(dtype=wp.int32),
-               stats: wp.array(dtype=wp.int32), band: int, start: int,
-               mask: wp.array(dtype=wp.int32), mask0: int):
+               rows: wp.array(dtype=wp.vec3i), world: wp.array(dtype=wp.vec3), view: View,
+               y0: int, y1: int, stats: wp.array(dtype=wp.int32), band: int, start: int):
         t = start + wp.tid()
         r = rows[t]  # from bin_kernel: the rows this triangle may touch
         if r[1] < y0 or r[0] >= y1:
             return
         iv = tri[t]
-        c0 = clip[iv[0]]
-        c1 = clip[iv[1]]
-        c2 = clip[iv[2]]
-        W = float(width)
-        H = float(height)
-        raster_tri(t, iv, c0, c1, c2, W, H, world, use_plane, plane, plane_side, plane_eps, offsets,
-                   S, width, y0, y1, near, far, ortho, zfromw, zbuf, tbuf, bbuf, cnt, stats, band, r[2],
-                   mask, mask0)
+        raster_tri(t, iv, clip[iv[0]], clip[iv[1]], clip[iv[2]], world, view, y0, y1, stats, band, r[2])
 
     return raster
 
@@ -718,14 +738,21 @@ class RasterTarget:
                ranges=None, mask=None, mask0: int = -1) -> None:
         if mask is None:
             mask = self.cnt  # unused when mask0 < 0
+
+        def view():
+            v = View()
+            v.offsets, v.S, v.width, v.height = self.offsets, self.S, self.width, self.height
+            v.near, v.far, v.ortho, v.zfromw = float(near), float(far), int(ortho), int(zfromw)
+            v.use_plane = int(plane_side != 0.0)
+            v.plane = wp.vec4(*[float(x) for x in plane])
+            v.plane_side, v.plane_eps = float(plane_side), float(plane_eps)
+            v.zbuf, v.tbuf, v.bbuf, v.cnt, v.mask, v.mask0 = self.zbuf, self.tbuf, self.bbuf, self.cnt, mask, int(mask0)
+            return v
+
         for t0, t1 in ranges if ranges is not None else [(0, tri.shape[0])]:
             # a target belongs to one view: the key is what varies between its launches
             replay(self.cmds, ("raster", id(kernel), y0, y1, band, t0, t1), kernel, t1 - t0, lambda: [
-                clip, tri, rows, world, int(plane_side != 0.0),
-                wp.vec4(*[float(v) for v in plane]), float(plane_side), float(plane_eps), self.offsets,
-                self.S, self.width, self.height, int(y0), int(y1), float(near), float(far), int(ortho), int(zfromw),
-                self.zbuf, self.tbuf, self.bbuf, self.cnt, stats, int(band), int(t0), mask,
-                int(mask0)])
+                clip, tri, rows, world, view(), int(y0), int(y1), stats, int(band), int(t0)])
 
 
 @dataclass
@@ -758,7 +785,7 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     from .interpolate import decode_np
     from .settings import RasterizerSettings
 
-    init_warp()
+    init()
     s = settings if settings is not None else RasterizerSettings()
     code = DEPTH_CODES[s.depth_format]
     f64 = code == DEPTH_CODES["float64"]  # float64 depth: float64 positions all the way
