@@ -18,9 +18,12 @@ import numpy as np
 import warp as wp
 
 
+MIRROR_BLACK, MIRROR_PLANAR, MIRROR_CUBE = 0, 1, 2  # Mirrors.kind: how a mirror is drawn
+
+
 @wp.struct
 class Mirrors:
-    kind: wp.array(dtype=wp.int32)        # per mirror: 0 black, 1 planar, 2 cube map
+    kind: wp.array(dtype=wp.int32)        # per mirror: MIRROR_BLACK | MIRROR_PLANAR | MIRROR_CUBE
     slot: wp.array(dtype=wp.int32)        # planar buffer or cube-map index
     npix: int                             # samples per planar buffer (H * W * S)
     planar_rgb: wp.array(dtype=wp.vec3)   # planar buffers, per sample of the main view

@@ -29,7 +29,7 @@ from rastray.scenes.mesh import Mesh
 
 from .interpolate import DEPTH_CODES
 from .raster import RasterTarget, bin_kernel, raster_kernel, replay, shadow_kernel
-from .reflections import Mirrors, mirror_centre, mirror_plane
+from .reflections import MIRROR_BLACK, MIRROR_CUBE, MIRROR_PLANAR, Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
 from .shade import FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel
 from .shadow_map import ShadowMaps, shadow_faces, shadow_requests
@@ -163,17 +163,17 @@ class WarpRasterizer(Renderer):
             if not isinstance(shp.material, Mirror):
                 continue
             planar = isinstance(shp, Mesh) and shp.is_planar()
-            kind = 0
+            kind = MIRROR_BLACK
             if s.max_depth >= 1:
                 if planar and refl in ("planar", "auto"):
-                    kind = 1
+                    kind = MIRROR_PLANAR
                 elif refl == "cube_map" or (not planar and refl == "auto"):
-                    kind = 2
+                    kind = MIRROR_CUBE
             mirror_kind.append(kind)
-            if kind == 1:
+            if kind == MIRROR_PLANAR:
                 mirror_slot.append(len(planar_list))
                 planar_list.append(si)
-            elif kind == 2:
+            elif kind == MIRROR_CUBE:
                 mirror_slot.append(len(cube_list))
                 cube_list.append(si)
             else:

@@ -19,7 +19,7 @@ from rastray.impls.warp_common import F32, shading
 from rastray.impls.warp_common.materials import MIRROR, lights_struct, materials_struct
 
 from .interpolate import decode_depth
-from .reflections import Mirrors, cube_lookup, cube_request
+from .reflections import MIRROR_CUBE, MIRROR_PLANAR, Mirrors, cube_lookup, cube_request
 from .shadow_map import ShadowMaps, shadow_visibility
 
 # the shared tables (rastray.impls.warp_common), in the rasterizer's precision (float32)
@@ -120,9 +120,9 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
             if wp.static(MIRRORS):
                 mi = geo.shape_mirror[s]
                 kind = mirrors.kind[mi]
-                if kind == 1:
+                if kind == MIRROR_PLANAR:
                     out = wp.cw_mul(mats.tint[m], mirrors.planar_rgb[mirrors.slot[mi] * mirrors.npix + idx])
-                if kind == 2:
+                if kind == MIRROR_CUBE:
                     out = wp.cw_mul(mats.tint[m], cube_lookup(mirrors, mirrors.slot[mi], reflect(-wo, n)))
             return out
         vcol = wp.vec3(0.0)
@@ -212,7 +212,7 @@ def mirror_request_kernel(features: frozenset):
             if mats.kind[geo.shape_mat[s]] != MIRROR:
                 continue
             mi = geo.shape_mirror[s]
-            if mirrors.kind[mi] != 2:
+            if mirrors.kind[mi] != MIRROR_CUBE:
                 continue
             wo = wp.normalize(eye - p)
             if wp.dot(n, wo) < 0.0:

@@ -35,16 +35,16 @@ def geom_struct(T: Types):
         tri_prim: wp.array(dtype=wp.int32)
         ntri: int
         mesh: wp.uint64
-        lo: wp.array(dtype=vec3)
-        hi: wp.array(dtype=vec3)
-        na: wp.array(dtype=wp.int32)
-        nb: wp.array(dtype=wp.int32)
-        nn: wp.array(dtype=wp.int32)
-        order: wp.array(dtype=wp.int32)
-        sph_c: wp.array(dtype=vec3)
-        sph_r: wp.array(dtype=real)
-        sph_prim: wp.array(dtype=wp.int32)
-        nsph: int
+        node_lo: wp.array(dtype=vec3)        # BVH node boxes (bvh.py)
+        node_hi: wp.array(dtype=vec3)
+        node_left: wp.array(dtype=wp.int32)  # left child, or first leaf slot of a leaf
+        node_right: wp.array(dtype=wp.int32)
+        node_count: wp.array(dtype=wp.int32) # triangles of a leaf, 0 for an inner node
+        leaf_tri: wp.array(dtype=wp.int32)   # leaf slot -> triangle
+        sphere_center: wp.array(dtype=vec3)
+        sphere_radius: wp.array(dtype=real)
+        sphere_prim: wp.array(dtype=wp.int32)
+        nspheres: int
 
     named(Geom, f"RtGeom_{T.sfx}")
     return wp.struct(Geom)
@@ -104,22 +104,22 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
         host = bvh_mod.HostBVH(lo=np.zeros((1, 3)), hi=np.zeros((1, 3)), a=np.zeros(1, np.int32),
                                b=np.zeros(1, np.int32), n=np.ones(1, np.int32),
                                order=np.zeros(1, np.int32), depth=0)
-    G.lo = _arr(host.lo.astype(T.np), T.vec3)
-    G.hi = _arr(host.hi.astype(T.np), T.vec3)
-    G.na = _arr(host.a, wp.int32)
-    G.nb = _arr(host.b, wp.int32)
-    G.nn = _arr(host.n, wp.int32)
-    G.order = _arr(host.order, wp.int32)
+    G.node_lo = _arr(host.lo.astype(T.np), T.vec3)
+    G.node_hi = _arr(host.hi.astype(T.np), T.vec3)
+    G.node_left = _arr(host.a, wp.int32)
+    G.node_right = _arr(host.b, wp.int32)
+    G.node_count = _arr(host.n, wp.int32)
+    G.leaf_tri = _arr(host.order, wp.int32)
     if nsph:
         c = np.ascontiguousarray(centers, dtype=T.np).reshape(-1, 3)
         r = np.ascontiguousarray(radii, dtype=T.np).ravel()
         sp = np.ascontiguousarray(sph_prim if sph_prim is not None else np.arange(nsph), dtype=np.int32)
     else:
         c, r, sp = np.zeros((1, 3), T.np), np.ones(1, T.np), np.zeros(1, np.int32)
-    G.sph_c = _arr(c, T.vec3)
-    G.sph_r = _arr(r, T.real)
-    G.sph_prim = _arr(sp, wp.int32)
-    G.nsph = nsph
+    G.sphere_center = _arr(c, T.vec3)
+    G.sphere_radius = _arr(r, T.real)
+    G.sphere_prim = _arr(sp, wp.int32)
+    G.nspheres = nsph
     keep.append(G.pos)
     return GeomData(T=T, mode=mode, struct=G, keep=keep, build_s=build_s, ntri=ntri, nsph=nsph,
                     bvh_depth=depth)
@@ -198,7 +198,7 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
                     bu = q.v
                     bv = real(1.0) - q.u - q.v
             elif wp.static(BVH):
-                h, t, f, u, v = tri_closest(g.pos, g.tri, g.lo, g.hi, g.na, g.nb, g.nn, g.order,
+                h, t, f, u, v = tri_closest(g.pos, g.tri, g.node_lo, g.node_hi, g.node_left, g.node_right, g.node_count, g.leaf_tri,
                                             o, d, tmin, best)
                 if h:
                     best = t
@@ -215,8 +215,8 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
                     bu = u
                     bv = v
         if wp.static(SPH):
-            for s in range(g.nsph):
-                h, t = sph(g.sph_c[s], g.sph_r[s], o, d, tmin, best)
+            for s in range(g.nspheres):
+                h, t = sph(g.sphere_center[s], g.sphere_radius[s], o, d, tmin, best)
                 if h:
                     best = t
                     kind = 1
@@ -225,15 +225,15 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
 
     def occluded(g: G, o: vec3, d: vec3, tmin: real, tmax: real):
         if wp.static(SPH):
-            for s in range(g.nsph):
-                h, t = sph(g.sph_c[s], g.sph_r[s], o, d, tmin, tmax)
+            for s in range(g.nspheres):
+                h, t = sph(g.sphere_center[s], g.sphere_radius[s], o, d, tmin, tmax)
                 if h:
                     return True
         if wp.static(TRIS):
             if wp.static(MESH):
                 return wp.mesh_query_ray_anyhit(g.mesh, o + tmin * d, d, tmax - tmin)
             elif wp.static(BVH):
-                h, t, f, u, v = tri_any(g.pos, g.tri, g.lo, g.hi, g.na, g.nb, g.nn, g.order, o, d, tmin, tmax)
+                h, t, f, u, v = tri_any(g.pos, g.tri, g.node_lo, g.node_hi, g.node_left, g.node_right, g.node_count, g.leaf_tri, o, d, tmin, tmax)
                 return h
             else:
                 h, t, f, u, v = tri_any(g.pos, g.tri, g.ntri, o, d, tmin, tmax)
@@ -259,8 +259,8 @@ def counter(T: Types, intersector: str, tris: bool, spheres: bool):
         if wp.static(TRIS):
             n += cnt(g.pos, g.tri, g.ntri, o, d, tmin)
         if wp.static(SPH):
-            for s in range(g.nsph):
-                n += scnt(g.sph_c[s], g.sph_r[s], o, d, tmin)
+            for s in range(g.nspheres):
+                n += scnt(g.sphere_center[s], g.sphere_radius[s], o, d, tmin)
         return n
 
     return wp.func(named(count, f"rt_count_{intersector}_{int(tris)}{int(spheres)}_{T.sfx}"))

@@ -84,7 +84,7 @@ def render_kernel(spec: Spec):
             if kind0 == 0:
                 prim[y, x] = g.tri_prim[idx0]
             else:
-                prim[y, x] = g.sph_prim[idx0]
+                prim[y, x] = g.sphere_prim[idx0]
 
     named(k, f"rt_render_{spec.tag}")
     return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)

@@ -197,8 +197,8 @@ def surface_func(spec: Spec):
                     vcol = w * a.colors[f[0]] + u * a.colors[f[1]] + v * a.colors[f[2]]
         if wp.static(SPH):
             if kind == 1:
-                cen = g.sph_c[idx]
-                r = g.sph_r[idx]
+                cen = g.sphere_center[idx]
+                r = g.sphere_radius[idx]
                 ln = wp.normalize(p - cen)
                 p = cen + r * ln
                 ng = ln
