@@ -163,3 +163,15 @@ def test_both_renderers_shade_the_same(uvs):
     # checker edges: a sample a few ulps either side of an edge may take the other colour
     close = np.abs(a.rgb - b.rgb).max(-1) <= 2e-4 * np.maximum(a.rgb.max(-1), 1.0)
     assert close[hit].mean() >= 0.99, close[hit].mean()
+
+
+def test_warp_is_started_in_one_place():
+    """One quiet start-up for every Warp user: no ``wp.init()`` outside warp_common.runtime,
+    and no Warp kernel in the harness."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    inits = [str(p.relative_to(root)) for d in ("impls", "harness", "scenes", "reports")
+             for p in (root / d).rglob("*.py") if "wp.init()" in p.read_text()]
+    assert inits == ["impls/warp_common/runtime.py"], inits
+    assert not [p for p in (root / "harness").rglob("*.py") if "@wp.kernel" in p.read_text()]

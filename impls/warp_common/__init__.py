@@ -20,7 +20,10 @@ objects with unique names (:func:`named`). Module-level kernels would be the War
 ``Any`` cannot carry: the precision (the raytracer's float64 mode needs float64 structs and
 literals) and the scene's features (``wp.static`` branches on closure constants, so a scene pays
 only for what it requires). A factory is a module-level definition called with those constants;
-its product is cached, so each specialisation compiles once.
+its product is cached, so each specialisation compiles once. The rule for both renderers: what a
+scene or a setting specialises is made by a factory; the few kernels nothing specialises
+(clearing a band, vertex transforms, shadow-map requests) stay plain module-level definitions,
+since a factory without arguments would be the same thing.
 
 Bit-for-bit: the formulas here are the raytracer's as they were (its frames are unchanged); the
 rasterizer's shading now rounds as the raytracer does (ulp-level differences, see the report).
