@@ -1,0 +1,541 @@
+"""OpenGLRenderer: the scene drawn by OpenGL 3.3 core through moderngl (registered as ``opengl``).
+
+``setup()`` creates the headless EGL context and everything a frame uses: one interleaved vertex
+buffer and one index buffer for all shapes (spheres tessellated with warp_rasterizer's icosphere;
+meshes without uvs that need them de-indexed so each corner carries its barycentric uv), the
+per-shape uniforms, the face-normal and image textures, the shadow-map depth textures, the planar
+mirror targets and the float render targets, then draws one warm-up frame (llvmpipe compiles its
+shader variants on first use: that is ``compile_s``). ``render()`` only draws, then ``finish()``
+and reads back what the Frame needs; ``frame()`` flips rows and marks misses.
+
+Per frame: each shadow face (depth only, every texel), then per sample of the shared pattern (a
+jittered projection) the planar-mirror passes and the main view, accumulated with weight 1/spp;
+with spp > 1 one extra pixel-centre pass draws the AOVs only.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from rastray.impls.base import Capabilities, Frame, Renderer, RenderError, register
+from rastray.scenes import sample_offsets
+from rastray.scenes.features import ALL_FEATURES
+from rastray.scenes.material import Mirror, Phong, base_texture
+from rastray.scenes.mesh import Mesh
+from rastray.scenes.texture import Checker, ImageTexture, VertexColors
+
+from . import shaders
+from .context import create_context, probe
+from .settings import OpenGLSettings
+
+MAX_SHAPES = 256   # per-shape uniform arrays (7 vec4 each) within llvmpipe's 4096 vectors
+MAX_UNITS = 16     # texture units a GL 3.3 fragment shader is guaranteed
+FIXED_UNITS = 2    # face normals, the shape's image
+BLACK, PLANAR, CUBE = 0, 1, 2  # how a mirror is drawn
+
+
+def _shadow_faces_of(scene, settings) -> int:
+    from rastray.scenes import PointLight
+
+    req = scene.requires
+    if settings.shadows != "shadow_map" or "shadows" not in req or "direct_light" not in req:
+        return 0
+    return sum(6 if isinstance(li, PointLight) else 1 for li in scene.lights)
+
+
+def mirror_kinds(scene, settings) -> dict[int, int]:
+    """Shape index -> BLACK, PLANAR or CUBE for every mirror (warp_rasterizer's choice)."""
+    out = {}
+    for i, shp in enumerate(scene.shapes):
+        if not isinstance(shp.material, Mirror):
+            continue
+        planar = isinstance(shp, Mesh) and shp.is_planar()
+        kind = BLACK
+        if settings.max_depth >= 1:
+            if planar and settings.reflections in ("planar", "auto"):
+                kind = PLANAR
+            elif settings.reflections == "cube_map" or (not planar and settings.reflections == "auto"):
+                kind = CUBE
+        out[i] = kind
+    return out
+
+
+def texture_units(scene, settings) -> int:
+    """Texture units a frame binds at once: face normals, image, shadow faces, mirror buffers."""
+    kinds = list(mirror_kinds(scene, settings).values())
+    return (FIXED_UNITS + _shadow_faces_of(scene, settings) + kinds.count(PLANAR)
+            + 6 * kinds.count(CUBE))
+
+
+def _jitter(ox: float, oy: float, width: int, height: int) -> np.ndarray:
+    """Clip-space shift (x += sx w, y += sy w) that moves image position (x + ox, y + oy) onto
+    GL's sample at the pixel centre: the shared sample pattern, exactly where our camera puts it."""
+    j = np.eye(4)
+    j[0, 3] = 2.0 * (0.5 - ox) / width
+    j[1, 3] = 2.0 * (oy - 0.5) / height  # image y grows downward, NDC y upward
+    return j
+
+
+class _Draws:
+    """The shapes' index ranges in the shared index buffer: one draw each (``gl_PrimitiveID``
+    counts from 0 in every draw, so the shape's first prim id comes in as a uniform)."""
+
+    def __init__(self):
+        self.first: list[int] = []
+        self.count: list[int] = []
+        self.image: list[int] = []  # image texture index, -1 none
+
+
+@register
+class OpenGLRenderer(Renderer):
+    """OpenGL 3.3 core rasterizer on Mesa llvmpipe via EGL (see the package docstring)."""
+
+    name = "opengl"
+    Settings = OpenGLSettings
+
+    @classmethod
+    def capabilities(cls) -> Capabilities:
+        return Capabilities(features=frozenset(ALL_FEATURES))
+
+    @classmethod
+    def available(cls) -> tuple[bool, str]:
+        ok, why = probe()
+        return (True, "") if ok else (False, why)
+
+    def supports(self, scene) -> list[str]:
+        missing = self.capabilities().missing(scene.requires)
+        if len(scene.shapes) > MAX_SHAPES:
+            missing.append(f"more than {MAX_SHAPES} shapes")
+        units = texture_units(scene, self.settings)
+        if units > MAX_UNITS:
+            missing.append(f"{units} texture units (2 + shadow faces + planar mirrors + 6 per "
+                           f"cube-mapped mirror) > {MAX_UNITS}")
+        return missing
+
+    # ------------------------------------------------------------------ setup
+    def setup(self, scene) -> dict[str, float]:
+        import moderngl
+
+        missing = self.supports(scene)
+        if missing:
+            raise RenderError(f"opengl cannot render {scene.name}: unsupported {', '.join(missing)}")
+        t0 = time.perf_counter()
+        s = self.settings
+        self.scene = scene
+        cam = scene.camera
+        W, H = cam.width, cam.height
+        self.ctx = ctx = create_context()
+        self._mgl = moderngl
+        verts, index, draws, fn, images = self._geometry(scene)
+        self.draws = draws
+        self.vbo = ctx.buffer(verts.tobytes())
+        self.ibo = ctx.buffer(index.tobytes())
+        rows = -(-len(fn) // shaders.FN_WIDTH)
+        if rows > 16384:
+            raise RenderError(f"{len(fn)} triangles exceed the face-normal texture "
+                              f"({shaders.FN_WIDTH} x 16384)")
+        fnp = np.zeros((rows * shaders.FN_WIDTH, 3), np.float32)
+        fnp[:len(fn)] = fn
+        self.fn_tex = ctx.texture((shaders.FN_WIDTH, rows), 3, fnp.tobytes(), dtype="f4")
+        self.images = [ctx.texture((im.shape[1], im.shape[0]), 3,
+                                   np.ascontiguousarray(im, np.float32).tobytes(), dtype="f4")
+                       for im in images]
+        self.dummy_img = ctx.texture((1, 1), 3, np.zeros(3, np.float32).tobytes(), dtype="f4")
+        for t in (self.fn_tex, self.dummy_img, *self.images):
+            t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+
+        # lights and shadow maps (the faces, matrices and bias inputs of warp_rasterizer)
+        from rastray.impls.warp_rasterizer.shadow_map import shadow_faces
+        from rastray.scenes import PointLight
+
+        use_shadows = _shadow_faces_of(scene, s) > 0
+        faces, face0 = [], []
+        for li in scene.lights:
+            face0.append(len(faces) if use_shadows else -1)
+            if use_shadows:
+                faces.extend(shadow_faces(scene, li, s.shadow_map_size))
+        self.faces = faces
+        sz = s.shadow_map_size
+        self.sm_tex, self.sm_fbo = [], []
+        for _ in faces:
+            t = ctx.depth_texture((sz, sz))
+            t.compare_func = ""  # read the stored value; the comparison is ours (bias, PCF)
+            t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self.sm_tex.append(t)
+            self.sm_fbo.append(ctx.framebuffer(depth_attachment=t))
+
+        # planar mirrors: a reflected render of the same samples to a texture each
+        from rastray.impls.warp_rasterizer.reflections import mirror_centre, mirror_plane
+        from rastray.impls.warp_rasterizer.vertex import cube_face_matrices, reflection
+
+        lo, hi = scene.bounds()
+        extent = float(np.linalg.norm(hi - lo)) + 1e-6
+        self.planar, self.cubes = [], []
+        kinds = mirror_kinds(scene, s)
+        cs = s.cube_map_size
+        for si in (i for i, k in kinds.items() if k == CUBE):
+            c, rad = mirror_centre(scene.shapes[si])
+            # a sphere hides everything closer than r; a mesh's bbox radius does not
+            near = max((0.5 if hasattr(scene.shapes[si], "radius") else 0.02) * rad, 1e-4 * extent)
+            far = float(np.linalg.norm(np.maximum(np.abs(hi - c), np.abs(lo - c)))) * 2.0 + near
+            texs = [ctx.texture((cs, cs), 4, dtype="f4") for _ in range(6)]
+            if not self.cubes:
+                self.cube_z = ctx.depth_texture((cs, cs))
+            self.cubes.append(dict(shape=si, centre=c, mats=cube_face_matrices(c, near, far), texs=texs,
+                                   fbos=[ctx.framebuffer([t], self.cube_z) for t in texs]))
+        for si in (i for i, k in kinds.items() if k == PLANAR):
+            n, d = mirror_plane(scene.shapes[si])
+            side = 1.0 if float(n @ np.asarray(cam.eye)) - d >= 0 else -1.0
+            tex = ctx.texture((W, H), 4, dtype="f4")
+            rb = ctx.depth_texture((W, H))
+            self.planar.append(dict(shape=si, reflect=reflection(n, d), plane=(*map(float, n), float(d)),
+                                    side=side, eps=1e-6 * extent, tex=tex,
+                                    fbo=ctx.framebuffer([tex], rb)))
+        slot = {p["shape"]: k for k, p in enumerate(self.planar)}
+        slot.update({c["shape"]: -k - 2 for k, c in enumerate(self.cubes)})
+
+        # programs
+        units_sm = FIXED_UNITS
+        units_pl = units_sm + len(faces)
+        units_cu = units_pl + len(self.planar)
+        kw = dict(nshapes=len(scene.shapes), nlights=len(scene.lights), nfaces=len(faces),
+                  nplanar=len(self.planar), ncube=len(self.cubes), sm_size=sz, cube_size=cs, pcf=s.pcf)
+        spp = s.spp
+        self.spp = spp
+        self.prog_main = ctx.program(vertex_shader=shaders.SURFACE_VS,
+                                     fragment_shader=shaders.surface_fs(planar=False, aov_only=False, **kw))
+        progs = [self.prog_main]
+        self.prog_planar = self.prog_aov = self.prog_aux = None
+        if self.cubes:
+            self.prog_aux = ctx.program(vertex_shader=shaders.SURFACE_VS,
+                                        fragment_shader=shaders.surface_fs(aux=True, **kw))
+            progs.append(self.prog_aux)
+        if self.planar:
+            self.prog_planar = ctx.program(vertex_shader=shaders.SURFACE_VS,
+                                           fragment_shader=shaders.surface_fs(planar=True, aov_only=False, **kw))
+            progs.append(self.prog_planar)
+        if spp > 1:
+            self.prog_aov = ctx.program(vertex_shader=shaders.SURFACE_VS,
+                                        fragment_shader=shaders.surface_fs(planar=False, aov_only=True, **kw))
+            progs.append(self.prog_aov)
+        layout = [(self.vbo, "3f 3f 2f 3f", "in_pos", "in_nrm", "in_uv", "in_col")]
+        self.vaos = {id(p): ctx.vertex_array(p, layout, self.ibo, index_element_size=4, skip_errors=True)
+                     for p in progs}
+        info, mat, kd, ks, c1, tint, centre = self._shape_uniforms(scene, slot)
+        for p in progs:
+            self._set(p, "u_sh_info", info)
+            self._set(p, "u_sh_mat", mat)
+            self._set(p, "u_sh_kd", kd)
+            self._set(p, "u_sh_ks", ks)
+            self._set(p, "u_sh_c1", c1)
+            self._set(p, "u_sh_tint", tint)
+            self._set(p, "u_sh_center", centre)
+            self._set(p, "u_fn", 0)
+            self._set(p, "u_img", 1)
+            self._set(p, "u_eye", tuple(map(float, cam.eye)))
+            self._set(p, "u_fwd", tuple(map(float, cam.basis()[0])))
+            if scene.lights:
+                self._set(p, "u_lkind", [0 if isinstance(li, PointLight) else 1 for li in scene.lights])
+                self._set(p, "u_lpos", [tuple(map(float, li.position if isinstance(li, PointLight) else li.direction))
+                                        for li in scene.lights])
+                self._set(p, "u_lval", [tuple(map(float, li.intensity if isinstance(li, PointLight) else li.irradiance))
+                                        for li in scene.lights])
+                self._set(p, "u_face0", face0)
+            if faces:
+                self._set(p, "u_sm_mat", [tuple(np.asarray(f["matrix"], np.float32).T.reshape(-1)) for f in faces])
+                self._set(p, "u_sm_eye", [tuple(map(float, f["eye"])) for f in faces])
+                self._set(p, "u_sm_fwd", [tuple(map(float, f["fwd"])) for f in faces])
+                self._set(p, "u_sm_texel", [float(f["texel"]) for f in faces])
+                self._set(p, "u_sm_far", [float(f["far"]) for f in faces])
+                self._set(p, "u_bias", float(s.shadow_bias))
+                for i in range(len(faces)):
+                    self._set(p, f"u_sm{i}", units_sm + i)
+            for i in range(len(self.planar)):
+                self._set(p, f"u_pl{i}", units_pl + i)
+            if self.cubes:
+                self._set(p, "u_cube_mat", [tuple(np.asarray(m, np.float32).T.reshape(-1))
+                                            for c in self.cubes for m in c["mats"]])
+                self._set(p, "u_cube_center", [tuple(map(float, c["centre"])) for c in self.cubes])
+                for i in range(6 * len(self.cubes)):
+                    self._set(p, f"u_cu{i}", units_cu + i)
+        self.prog_shadow = None
+        if faces:
+            self.prog_shadow = ctx.program(vertex_shader=shaders.SHADOW_VS, fragment_shader=shaders.SHADOW_FS)
+            self.vao_shadow = ctx.vertex_array(self.prog_shadow, [(self.vbo, "3f 32x", "in_pos")], self.ibo,
+                                               index_element_size=4)
+
+        # the main view's targets: rgb, view depth, normal, prim_id + 1, and a float depth buffer
+        self.t_rgb = ctx.texture((W, H), 4, dtype="f4")
+        self.t_depth = ctx.texture((W, H), 1, dtype="f4")
+        self.t_nrm = ctx.texture((W, H), 3, dtype="f4")
+        self.t_prim = ctx.texture((W, H), 1, dtype="i4")
+        self.zbuf = ctx.depth_texture((W, H))
+        self.fbo = ctx.framebuffer([self.t_rgb, self.t_depth, self.t_nrm, self.t_prim], self.zbuf)
+        self.t_acc = self.fbo_acc = self.fbo_sample = None
+        if spp > 1:
+            self.t_sample = ctx.texture((W, H), 4, dtype="f4")
+            self.fbo_sample = ctx.framebuffer([self.t_sample], self.zbuf)
+            self.t_acc = ctx.texture((W, H), 4, dtype="f4")
+            self.fbo_acc = ctx.framebuffer([self.t_acc])
+            self.prog_acc = ctx.program(vertex_shader=shaders.ACCUM_VS, fragment_shader=shaders.ACCUM_FS)
+            self.prog_acc["u_src"].value = 0
+            self.prog_acc["u_weight"].value = 1.0 / spp
+            self.vao_acc = ctx.vertex_array(self.prog_acc, [])
+
+        # world -> clip per sample (and the pixel centre for the AOVs)
+        view_proj = cam.projection_matrix() @ cam.view_matrix()
+        offs = sample_offsets(spp)
+        self.sample_mats = [_jitter(ox, oy, W, H) @ view_proj for ox, oy in offs]
+        self.centre_mat = _jitter(0.5, 0.5, W, H) @ view_proj
+
+        # host buffers the readback fills (allocated once)
+        self.h_rgb = np.empty((H, W, 3), np.float32)
+        self.h_depth = np.empty((H, W), np.float32)
+        self.h_nrm = np.empty((H, W, 3), np.float32)
+        self.h_prim = np.empty((H, W), np.int32)
+        self.ntris = int(sum(draws.count) // 3)
+        build_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        self.render()  # llvmpipe JIT-compiles its shader variants at the first draw
+        compile_s = time.perf_counter() - t1
+        self._rendered = False
+        return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
+
+    @staticmethod
+    def _set(prog, name, value) -> None:
+        """Set a uniform the linker kept (unused ones are optimised away)."""
+        if name not in prog:
+            return
+        u = prog[name]
+        if isinstance(value, list):
+            arr = np.asarray(value)
+            dt = "i4" if arr.dtype.kind in "iu" else "f4"
+            u.write(np.ascontiguousarray(arr, dtype=dt).tobytes())
+        else:
+            u.value = value
+
+    def _geometry(self, scene):
+        """Interleaved vertices (pos, normal, uv, colour: 11 float32), indices (uint32), the
+        draws, face normals per triangle (zero for spheres) and the image textures."""
+        from rastray.impls.warp_rasterizer.vertex import icosphere
+
+        s = self.settings
+        chunks, idx, fns, images = [], [], [], []
+        draws = _Draws()
+        base = 0
+        first = 0
+        self.kinds, self.tri0 = [], []
+        tri0 = 0
+        for shp in scene.shapes:
+            tex = base_texture(shp.material)
+            if isinstance(shp, Mesh):
+                f = shp.indices
+                nv = len(shp.positions)
+                cols = [shp.positions,
+                        shp.normals if shp.normals is not None else np.zeros((nv, 3)),
+                        shp.uvs if shp.uvs is not None else np.zeros((nv, 2)),
+                        shp.colors if shp.colors is not None else np.zeros((nv, 3))]
+                if shp.uvs is None and isinstance(tex, (Checker, ImageTexture)):
+                    # no uvs: the triangle's barycentric (u, v) is the uv (as Mitsuba does), so
+                    # every triangle gets its own corners (0, 0), (1, 0), (0, 1)
+                    flat = f.reshape(-1)
+                    cols = [c[flat] for c in cols]
+                    cols[2] = np.tile(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), (len(f), 1))
+                    f = np.arange(3 * len(f)).reshape(-1, 3)
+                    nv = 3 * len(shp.indices)
+                fns.append(shp.face_normals())
+                self.kinds.append(1 if shp.normals is not None else 0)
+            else:
+                v, f = icosphere(s.tessellation)
+                nv = len(v)
+                cols = [np.asarray(shp.center) + shp.radius * v, v, np.zeros((nv, 2)), np.zeros((nv, 3))]
+                fns.append(np.zeros((len(f), 3)))
+                self.kinds.append(2)
+            chunks.append(np.concatenate(cols, axis=1).astype(np.float32))
+            idx.append((f + base).astype(np.uint32).reshape(-1))
+            draws.first.append(first)
+            draws.count.append(3 * len(f))
+            if isinstance(tex, ImageTexture):
+                draws.image.append(len(images))
+                images.append(tex.pixels)
+            else:
+                draws.image.append(-1)
+            self.tri0.append(tri0)
+            tri0 += len(f)
+            first += 3 * len(f)
+            base += nv
+        return (np.ascontiguousarray(np.concatenate(chunks)), np.concatenate(idx), draws,
+                np.concatenate(fns).astype(np.float32), images)
+
+    def _shape_uniforms(self, scene, slot):
+        info, mat, kd, ks, c1, tint, centre = [], [], [], [], [], [], []
+        for si, (shp, off) in enumerate(zip(scene.shapes, scene.prim_offsets)):
+            m = shp.material
+            info.append((self.kinds[si], int(off), self.tri0[si], slot.get(si, -1)))
+            k_kd, k_ks, k_c1, k_tint = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0)
+            kind, texk = 0, 0
+            if isinstance(m, Mirror):
+                kind, k_tint = 2, tuple(m.tint)
+            else:
+                if isinstance(m, Phong):
+                    kind, k_ks = 1, (*m.ks, float(m.exponent))
+                t = base_texture(m)
+                if isinstance(t, Checker):
+                    texk, k_kd, k_c1 = 1, tuple(t.color0), (*t.color1, float(t.scale))
+                elif isinstance(t, ImageTexture):
+                    texk = 2
+                elif isinstance(t, VertexColors):
+                    texk = 3
+                else:
+                    k_kd = tuple(t)
+            mat.append((kind, texk))
+            kd.append(k_kd)
+            ks.append(k_ks)
+            c1.append(k_c1)
+            tint.append(k_tint)
+            centre.append(tuple(shp.center) if not isinstance(shp, Mesh) else (0.0, 0.0, 0.0))
+        return info, mat, kd, ks, c1, tint, centre
+
+    # ------------------------------------------------------------------ render
+    @staticmethod
+    def _mat(m) -> bytes:
+        """A float64 row-major matrix as GLSL's column-major float32 mat4."""
+        return np.ascontiguousarray(np.asarray(m, np.float64).astype(np.float32).T).tobytes()
+
+    def _draw_shapes(self, vao, prog, *, images: bool, skip: int = -1) -> None:
+        d = self.draws
+        u_shape = prog["u_shape"] if "u_shape" in prog else None
+        for si in range(len(d.first)):
+            if si == skip:
+                continue
+            if u_shape is not None:
+                u_shape.value = si
+            if images and d.image[si] >= 0:
+                self.images[d.image[si]].use(1)
+            vao.render(self._mgl.TRIANGLES, vertices=d.count[si], first=d.first[si])
+
+    def _shadow_pass(self) -> None:
+        p = self.prog_shadow
+        sz = self.settings.shadow_map_size
+        for f, fbo in zip(self.faces, self.sm_fbo):
+            fbo.use()
+            self.ctx.viewport = (0, 0, sz, sz)
+            fbo.clear(depth=1.0)
+            p["u_clip"].write(self._mat(f["matrix"]))
+            p["u_ortho"].value = int(f["ortho"])
+            p["u_eye"].value = tuple(map(float, f["eye"]))
+            if "u_fwd" in p:
+                p["u_fwd"].value = tuple(map(float, f["fwd"]))
+            p["u_far"].value = float(f["far"])
+            self.vao_shadow.render(self._mgl.TRIANGLES)
+
+    def _bind_textures(self) -> None:
+        self.fn_tex.use(0)
+        self.dummy_img.use(1)
+        for i, t in enumerate(self.sm_tex):
+            t.use(FIXED_UNITS + i)
+        u = FIXED_UNITS + len(self.sm_tex)
+        for i, pl in enumerate(self.planar):
+            pl["tex"].use(u + i)
+        u += len(self.planar)
+        for i, t in enumerate(t for c in self.cubes for t in c["texs"]):
+            t.use(u + i)
+
+    def _cube_passes(self) -> None:
+        """Six faces per curved mirror from its centre, without the mirror, mirrors black."""
+        prog = self.prog_aux
+        vao = self.vaos[id(prog)]
+        cs = self.settings.cube_map_size
+        for c in self.cubes:
+            self._set(prog, "u_eye", tuple(map(float, c["centre"])))
+            for m, fbo in zip(c["mats"], c["fbos"]):
+                fbo.use()
+                self.ctx.viewport = (0, 0, cs, cs)
+                fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+                prog["u_clip"].write(self._mat(m))
+                self._draw_shapes(vao, prog, images=True, skip=c["shape"])
+
+    def _surface_pass(self, prog, fbo, clip) -> None:
+        fbo.use()
+        self.ctx.viewport = (0, 0, self.scene.camera.width, self.scene.camera.height)
+        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        prog["u_clip"].write(self._mat(clip))
+        self._draw_shapes(self.vaos[id(prog)], prog, images=True)
+
+    def _planar_passes(self, vp) -> None:
+        prog = self.prog_planar
+        for pl in self.planar:
+            self._set(prog, "u_plane", pl["plane"])
+            self._set(prog, "u_plane_side", pl["side"])
+            self._set(prog, "u_plane_eps", pl["eps"])
+            self._surface_pass(prog, pl["fbo"], vp @ pl["reflect"])
+
+    def render(self) -> None:
+        """Shadow faces, then per sample the planar passes and the main view (accumulated),
+        the pixel-centre AOV pass when spp > 1; finish; read back."""
+        mgl = self._mgl
+        ctx = self.ctx
+        ctx.enable(mgl.DEPTH_TEST)
+        ctx.disable(mgl.CULL_FACE | mgl.BLEND)
+        ctx.depth_func = "<"
+        if self.faces:
+            self._shadow_pass()
+        self._bind_textures()
+        if self.cubes:
+            self._cube_passes()
+        if self.spp == 1:
+            if self.planar:
+                self._planar_passes(self.sample_mats[0])
+            self._surface_pass(self.prog_main, self.fbo, self.sample_mats[0])
+            rgb_fbo, rgb_att = self.fbo, 0
+        else:
+            self.fbo_acc.use()
+            self.fbo_acc.clear(0.0, 0.0, 0.0, 0.0)
+            for vp in self.sample_mats:
+                ctx.disable(mgl.BLEND)
+                ctx.enable(mgl.DEPTH_TEST)
+                if self.planar:
+                    self._planar_passes(vp)
+                self._surface_pass(self.prog_main, self.fbo_sample, vp)
+                # add this sample, weighted 1/spp
+                self.fbo_acc.use()
+                ctx.disable(mgl.DEPTH_TEST)
+                ctx.enable(mgl.BLEND)
+                ctx.blend_func = mgl.ONE, mgl.ONE
+                self.t_sample.use(0)
+                self.vao_acc.render(mgl.TRIANGLES, vertices=3)
+                self._bind_textures()
+            ctx.disable(mgl.BLEND)
+            ctx.enable(mgl.DEPTH_TEST)
+            self._surface_pass(self.prog_aov, self.fbo, self.centre_mat)
+            rgb_fbo, rgb_att = self.fbo_acc, 0
+        ctx.finish()
+        rgb_fbo.read_into(self.h_rgb, components=3, attachment=rgb_att, dtype="f4")
+        self.fbo.read_into(self.h_depth, components=1, attachment=1, dtype="f4")
+        self.fbo.read_into(self.h_nrm, components=3, attachment=2, dtype="f4")
+        self.fbo.read_into(self.h_prim, components=1, attachment=3, dtype="i4")
+        self._rendered = True
+
+    def frame(self) -> Frame:
+        if not self._rendered:
+            raise RenderError("frame() before render()")
+        cam = self.scene.camera
+        prim = self.h_prim[::-1] - 1  # GL rows count from the bottom
+        miss = prim < 0
+        depth = np.where(miss, np.float32(np.inf), self.h_depth[::-1]).astype(np.float32)
+        nrm = np.where(miss[..., None], np.float32(0.0), self.h_nrm[::-1]).astype(np.float32)
+        return Frame(rgb=np.ascontiguousarray(self.h_rgb[::-1]), depth=depth, normal=nrm,
+                     prim_id=np.ascontiguousarray(prim, dtype=np.int32)).check(cam.width, cam.height)
+
+    def stats(self) -> dict:
+        return {"triangles": getattr(self, "ntris", 0), "shadow_faces": len(getattr(self, "faces", [])),
+                "planar_passes": len(getattr(self, "planar", [])),
+                "cube_faces": 6 * len(getattr(self, "cubes", [])), "samples": self.settings.spp,
+                "gl_renderer": self.ctx.info["GL_RENDERER"] if getattr(self, "ctx", None) else ""}
+
+    def close(self) -> None:
+        ctx = getattr(self, "ctx", None)
+        if ctx is not None:
+            ctx.release()
+            self.ctx = None
