@@ -199,24 +199,25 @@ class OpenGLRenderer(Renderer):
         units_sm = FIXED_UNITS
         units_pl = units_sm + len(faces)
         units_cu = units_pl + len(self.planar)
-        kw = dict(nshapes=len(scene.shapes), nlights=len(scene.lights), nfaces=len(faces),
+        feats = scene.requires
+        kw = dict(features=feats, nshapes=len(scene.shapes), nlights=len(scene.lights), nfaces=len(faces),
                   nplanar=len(self.planar), ncube=len(self.cubes), sm_size=sz, cube_size=cs, pcf=s.pcf)
         spp = s.spp
         self.spp = spp
-        self.prog_main = ctx.program(vertex_shader=shaders.SURFACE_VS,
+        self.prog_main = ctx.program(vertex_shader=shaders.surface_vs(feats),
                                      fragment_shader=shaders.surface_fs(planar=False, aov_only=False, **kw))
         progs = [self.prog_main]
         self.prog_planar = self.prog_aov = self.prog_aux = None
         if self.cubes:
-            self.prog_aux = ctx.program(vertex_shader=shaders.SURFACE_VS,
+            self.prog_aux = ctx.program(vertex_shader=shaders.surface_vs(feats),
                                         fragment_shader=shaders.surface_fs(aux=True, **kw))
             progs.append(self.prog_aux)
         if self.planar:
-            self.prog_planar = ctx.program(vertex_shader=shaders.SURFACE_VS,
+            self.prog_planar = ctx.program(vertex_shader=shaders.surface_vs(feats),
                                            fragment_shader=shaders.surface_fs(planar=True, aov_only=False, **kw))
             progs.append(self.prog_planar)
         if spp > 1:
-            self.prog_aov = ctx.program(vertex_shader=shaders.SURFACE_VS,
+            self.prog_aov = ctx.program(vertex_shader=shaders.surface_vs(feats),
                                         fragment_shader=shaders.surface_fs(planar=False, aov_only=True, **kw))
             progs.append(self.prog_aov)
         layout = [(self.vbo, "3f 3f 2f 3f", "in_pos", "in_nrm", "in_uv", "in_col")]
@@ -234,6 +235,7 @@ class OpenGLRenderer(Renderer):
             self._set(p, "u_fn", 0)
             self._set(p, "u_img", 1)
             self._set(p, "u_eye", tuple(map(float, cam.eye)))
+            self._set(p, "u_cam_eye", tuple(map(float, cam.eye)))
             self._set(p, "u_fwd", tuple(map(float, cam.basis()[0])))
             if scene.lights:
                 self._set(p, "u_lkind", [0 if isinstance(li, PointLight) else 1 for li in scene.lights])

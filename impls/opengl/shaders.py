@@ -20,35 +20,48 @@ from __future__ import annotations
 
 FN_WIDTH = 4096  # texels per row of the face-normal texture (indexed by triangle)
 
-SURFACE_VS = """#version 330 core
+SURFACE_VS = """
 in vec3 in_pos;
-in vec3 in_nrm;
-in vec2 in_uv;
-in vec3 in_col;
 uniform mat4 u_clip;   // world -> clip of the pass (jittered; planar passes: reflection first)
-uniform vec3 u_eye;
-uniform vec3 u_fwd;
 out vec3 v_pos;
+#if HAS_NRM
+in vec3 in_nrm;
 out vec3 v_nrm;
+#endif
+#if HAS_UV
+in vec2 in_uv;
 out vec2 v_uv;
+#endif
+#if HAS_COL
+in vec3 in_col;
 out vec3 v_col;
-out float v_depth;
+#endif
 void main() {
     v_pos = in_pos;
+#if HAS_NRM
     v_nrm = in_nrm;
+#endif
+#if HAS_UV
     v_uv = in_uv;
+#endif
+#if HAS_COL
     v_col = in_col;
-    v_depth = dot(in_pos - u_eye, u_fwd);
+#endif
     gl_Position = u_clip * vec4(in_pos, 1.0);
 }
 """
 
 SURFACE_FS = """
 in vec3 v_pos;
+#if HAS_NRM
 in vec3 v_nrm;
+#endif
+#if HAS_UV
 in vec2 v_uv;
+#endif
+#if HAS_COL
 in vec3 v_col;
-in float v_depth;
+#endif
 layout(location = 0) out vec4 o_rgb;
 layout(location = 1) out float o_depth;
 layout(location = 2) out vec3 o_nrm;
@@ -69,6 +82,8 @@ uniform sampler2D u_fn;             // face normals, FN_WIDTH per row
 uniform sampler2D u_img;            // the shape's image texture (bound per draw)
 
 uniform vec3 u_eye;
+uniform vec3 u_cam_eye;             // the camera (the depth AOV: along its forward axis)
+uniform vec3 u_fwd;
 uniform vec4 u_plane;               // planar pass: mirror plane (n, d)
 uniform float u_plane_side;
 uniform float u_plane_eps;
@@ -233,9 +248,15 @@ vec3 radiance(int s, vec3 p, vec3 n, vec2 uv, vec3 wo) {
     }
     vec3 alb = u_sh_kd[s];
     int tex = u_sh_mat[s].y;
+#if HAS_CHECKER
     if (tex == 1) alb = checker(s, uv);
+#endif
+#if HAS_IMAGE
     if (tex == 2) alb = image_lookup(uv);
+#endif
+#if HAS_COL
     if (tex == 3) alb = v_col;
+#endif
 #if NLIGHTS == 0
     return alb;
 #else
@@ -278,12 +299,20 @@ void main() {
     if ((dot(u_plane.xyz, p) - u_plane.w) * u_plane_side <= u_plane_eps) discard;
 #endif
     vec3 n;
+#if HAS_UV
     vec2 uv = v_uv;
+#else
+    vec2 uv = vec2(0.0);
+#endif
     if (info.x == 2) {
         n = normalize(p - u_sh_center[s]);
+#if HAS_CHECKER || HAS_IMAGE
         uv = sphere_uv(n);
+#endif
+#if HAS_NRM
     } else if (info.x == 1) {
         n = normalize(v_nrm);
+#endif
     } else {
         int t = info.z + gl_PrimitiveID;
         n = texelFetch(u_fn, ivec2(t % FN_WIDTH, t / FN_WIDTH), 0).xyz;
@@ -301,7 +330,7 @@ void main() {
 #else
     o_rgb = vec4(radiance(s, p, n, uv, wo), 1.0);
 #endif
-    o_depth = v_depth;
+    o_depth = dot(p - u_cam_eye, u_fwd);
     o_nrm = n;
     o_prim = (info.x == 2 ? info.y : info.y + gl_PrimitiveID) + 1;
 }
@@ -346,13 +375,27 @@ void main() {
 """
 
 
-def surface_fs(*, nshapes: int, nlights: int, nfaces: int, nplanar: int, ncube: int, sm_size: int,
-               cube_size: int, pcf: int, planar: bool = False, aov_only: bool = False,
-               aux: bool = False) -> str:
+def features_head(features) -> list[str]:
+    """#defines of the vertex attributes and albedo kinds a scene uses (the rest is compiled out:
+    fewer varyings are less triangle setup, which is llvmpipe's cost on big meshes)."""
+    f = set(features)
+    uv = bool(f & {"checker", "image_texture"})
+    return ["#version 330 core", f"#define HAS_NRM {int('smooth_normals' in f)}",
+            f"#define HAS_UV {int(uv)}", f"#define HAS_COL {int('vertex_colors' in f)}",
+            f"#define HAS_CHECKER {int('checker' in f)}", f"#define HAS_IMAGE {int('image_texture' in f)}"]
+
+
+def surface_vs(features) -> str:
+    return "\n".join(features_head(features)) + SURFACE_VS
+
+
+def surface_fs(*, features, nshapes: int, nlights: int, nfaces: int, nplanar: int, ncube: int,
+               sm_size: int, cube_size: int, pcf: int, planar: bool = False,
+               aov_only: bool = False, aux: bool = False) -> str:
     """The surface fragment shader of one pass kind. Shadow faces, planar buffers and cube-map
     faces are one sampler each (GLSL 3.30 indexes sampler arrays only with constants, so each
     gets a branch in its fetch function); the renderer binds them to units."""
-    head = ["#version 330 core",
+    head = [*features_head(features),
             f"#define NSHAPES {max(nshapes, 1)}", f"#define NLIGHTS {nlights}",
             f"#define NFACES {nfaces}", f"#define NPLANAR {nplanar}", f"#define SM_SIZE {sm_size}",
             f"#define PCF {pcf}", f"#define PLANAR {int(planar)}", f"#define AOV_ONLY {int(aov_only)}",
