@@ -62,10 +62,15 @@ def mirror_kinds(scene, settings) -> dict[int, int]:
 
 
 def texture_units(scene, settings) -> int:
-    """Texture units a frame binds at once: face normals, image, shadow faces, mirror buffers."""
+    """Texture units a frame binds at once: face normals, image, one shadow atlas per light,
+    mirror buffers (one per planar mirror, six faces per cube-mapped one)."""
     kinds = list(mirror_kinds(scene, settings).values())
-    return (FIXED_UNITS + _shadow_faces_of(scene, settings) + kinds.count(PLANAR)
-            + 6 * kinds.count(CUBE))
+    shadows = len(scene.lights) if _shadow_faces_of(scene, settings) else 0
+    return FIXED_UNITS + shadows + kinds.count(PLANAR) + 6 * kinds.count(CUBE)
+
+
+ATLAS = (3, 2)     # a point light's six faces in its shadow atlas: columns, rows
+MAX_TEXTURE = 16384
 
 
 def _jitter(ox: float, oy: float, width: int, height: int) -> np.ndarray:
@@ -109,8 +114,11 @@ class OpenGLRenderer(Renderer):
             missing.append(f"more than {MAX_SHAPES} shapes")
         units = texture_units(scene, self.settings)
         if units > MAX_UNITS:
-            missing.append(f"{units} texture units (2 + shadow faces + planar mirrors + 6 per "
-                           f"cube-mapped mirror) > {MAX_UNITS}")
+            missing.append(f"{units} texture units (2 + a shadow atlas per light + planar mirrors "
+                           f"+ 6 per cube-mapped mirror) > {MAX_UNITS}")
+        if _shadow_faces_of(scene, self.settings) and ATLAS[0] * self.settings.shadow_map_size > MAX_TEXTURE:
+            missing.append(f"shadow_map_size {self.settings.shadow_map_size} (the 3 x 2 face atlas "
+                           f"exceeds {MAX_TEXTURE} texels)")
         return missing
 
     # ------------------------------------------------------------------ setup
@@ -157,13 +165,22 @@ class OpenGLRenderer(Renderer):
                 faces.extend(shadow_faces(scene, li, s.shadow_map_size))
         self.faces = faces
         sz = s.shadow_map_size
-        self.sm_tex, self.sm_fbo = [], []
-        for _ in faces:
-            t = ctx.depth_texture((sz, sz))
+        # one depth atlas per light: a directional light's one face, a point light's six in 3 x 2
+        self.sm_tex, self.sm_fbo, self.face_vp, self.sm_off = [], [], [], []
+        for li, f0 in zip(scene.lights, face0):
+            nf = 6 if isinstance(li, PointLight) else 1
+            size = (ATLAS[0] * sz, ATLAS[1] * sz) if nf == 6 else (sz, sz)
+            t = ctx.depth_texture(size if f0 >= 0 else (1, 1))
             t.compare_func = ""  # read the stored value; the comparison is ours (bias, PCF)
             t.filter = (moderngl.NEAREST, moderngl.NEAREST)
             self.sm_tex.append(t)
-            self.sm_fbo.append(ctx.framebuffer(depth_attachment=t))
+            if f0 < 0:
+                continue
+            fbo = ctx.framebuffer(depth_attachment=t)
+            for j in range(nf):
+                off = ((j % ATLAS[0]) * sz, (j // ATLAS[0]) * sz)
+                self.sm_off.append(off)
+                self.face_vp.append((fbo, (*off, sz, sz), j == 0))
 
         # planar mirrors: a reflected render of the same samples to a texture each
         from rastray.impls.warp_rasterizer.reflections import mirror_centre, mirror_plane
@@ -182,14 +199,16 @@ class OpenGLRenderer(Renderer):
             texs = [ctx.texture((cs, cs), 4, dtype="f4") for _ in range(6)]
             if not self.cubes:
                 self.cube_z = ctx.depth_texture((cs, cs))
-            self.cubes.append(dict(shape=si, centre=c, mats=cube_face_matrices(c, near, far), texs=texs,
+            self.cubes.append(dict(shape=si, centre=c, near=near, mats=cube_face_matrices(c, near, far), texs=texs,
                                    fbos=[ctx.framebuffer([t], self.cube_z) for t in texs]))
         for si in (i for i, k in kinds.items() if k == PLANAR):
             n, d = mirror_plane(scene.shapes[si])
             side = 1.0 if float(n @ np.asarray(cam.eye)) - d >= 0 else -1.0
             tex = ctx.texture((W, H), 4, dtype="f4")
             rb = ctx.depth_texture((W, H))
+            eye_r = np.asarray(cam.eye) - 2.0 * (float(n @ np.asarray(cam.eye)) - d) * n
             self.planar.append(dict(shape=si, reflect=reflection(n, d), plane=(*map(float, n), float(d)),
+                                    eye=eye_r,
                                     side=side, eps=1e-6 * extent, tex=tex,
                                     fbo=ctx.framebuffer([tex], rb)))
         slot = {p["shape"]: k for k, p in enumerate(self.planar)}
@@ -197,7 +216,7 @@ class OpenGLRenderer(Renderer):
 
         # programs
         units_sm = FIXED_UNITS
-        units_pl = units_sm + len(faces)
+        units_pl = units_sm + (len(self.sm_tex) if faces else 0)
         units_cu = units_pl + len(self.planar)
         feats = scene.requires
         kw = dict(features=feats, nshapes=len(scene.shapes), nlights=len(scene.lights), nfaces=len(faces),
@@ -250,8 +269,9 @@ class OpenGLRenderer(Renderer):
                 self._set(p, "u_sm_fwd", [tuple(map(float, f["fwd"])) for f in faces])
                 self._set(p, "u_sm_texel", [float(f["texel"]) for f in faces])
                 self._set(p, "u_sm_far", [float(f["far"]) for f in faces])
+                self._set(p, "u_sm_off", [tuple(o) for o in self.sm_off])
                 self._set(p, "u_bias", float(s.shadow_bias))
-                for i in range(len(faces)):
+                for i in range(len(scene.lights)):
                     self._set(p, f"u_sm{i}", units_sm + i)
             for i in range(len(self.planar)):
                 self._set(p, f"u_pl{i}", units_pl + i)
@@ -291,6 +311,20 @@ class OpenGLRenderer(Renderer):
         self.sample_mats = [_jitter(ox, oy, W, H) @ view_proj for ox, oy in offs]
         self.centre_mat = _jitter(0.5, 0.5, W, H) @ view_proj
 
+        # what each pass draws: the shapes inside its view, spheres' back faces culled
+        mats = [*self.sample_mats, self.centre_mat]
+        t = cam.tan_half_fov
+        k_cam = float(np.sqrt(1.0 + t * t * (1.0 + cam.aspect ** 2)))  # near-plane corner / near
+        self.main_list = self._draw_list(scene, mats, cam.eye, cam.near * k_cam)
+        for pl in self.planar:
+            pl["list"] = self._draw_list(scene, [m @ pl["reflect"] for m in mats], pl["eye"],
+                                         cam.near * k_cam, plane=pl["plane"])
+        for c in self.cubes:
+            c["lists"] = [self._draw_list(scene, [m], c["centre"], c["near"] * 1.8, exclude=c["shape"])
+                          for m in c["mats"]]
+        self.face_lists = [self._draw_list(scene, [f["matrix"]], f["eye"], f["near"] * 1.8,
+                                           ortho=bool(f["ortho"])) for f in faces]
+
         # host buffers the readback fills (allocated once)
         self.h_rgb = np.empty((H, W, 3), np.float32)
         self.h_depth = np.empty((H, W), np.float32)
@@ -327,7 +361,7 @@ class OpenGLRenderer(Renderer):
         draws = _Draws()
         base = 0
         first = 0
-        self.kinds, self.tri0 = [], []
+        self.kinds, self.tri0, self.bounds = [], [], []
         tri0 = 0
         for shp in scene.shapes:
             tex = base_texture(shp.material)
@@ -354,6 +388,9 @@ class OpenGLRenderer(Renderer):
                 cols = [np.asarray(shp.center) + shp.radius * v, v, np.zeros((nv, 2)), np.zeros((nv, 3))]
                 fns.append(np.zeros((len(f), 3)))
                 self.kinds.append(2)
+            pp = cols[0]
+            cen = 0.5 * (pp.min(0) + pp.max(0))
+            self.bounds.append((cen, float(np.sqrt(((pp - cen) ** 2).sum(1)).max())))
             chunks.append(np.concatenate(cols, axis=1).astype(np.float32))
             idx.append((f + base).astype(np.uint32).reshape(-1))
             draws.first.append(first)
@@ -405,39 +442,88 @@ class OpenGLRenderer(Renderer):
         """A float64 row-major matrix as GLSL's column-major float32 mat4."""
         return np.ascontiguousarray(np.asarray(m, np.float64).astype(np.float32).T).tobytes()
 
-    def _draw_shapes(self, vao, prog, *, images: bool, skip: int = -1) -> None:
-        d = self.draws
-        u_shape = prog["u_shape"] if "u_shape" in prog else None
-        for si in range(len(d.first)):
-            if si == skip:
+    def _draw_list(self, scene, mats, eye, near_reach: float, *, exclude: int = -1, ortho: bool = False,
+                   plane=None) -> list[tuple[int, bool]]:
+        """(shape, cull back faces) for the shapes a view with world -> clip ``mats`` (the union
+        of them) can show. A shape whose bounding sphere is outside one of the frustum planes is
+        not drawn (the clipper would drop every triangle of it). A tessellated sphere's back faces
+        are culled when the eye is outside it by more than the near plane reaches (``near_reach``)
+        and no clip plane cuts it (the hidden half of a closed convex surface)."""
+        eye = np.asarray(eye, np.float64)
+        out = []
+        for si, shp in enumerate(scene.shapes):
+            if si == exclude:
                 continue
+            c, r = self.bounds[si]
+            pad = r * 1.001 + 1e-6 * (1.0 + float(np.abs(c).max()))
+            seen = False
+            for M in mats:
+                M = np.asarray(M, np.float64)
+                planes = (M[3] + M[0], M[3] - M[0], M[3] + M[1], M[3] - M[1], M[3] + M[2], M[3] - M[2])
+                inside = True
+                for pl in planes:
+                    nrm = float(np.linalg.norm(pl[:3]))
+                    if nrm > 0 and (float(pl[:3] @ c) + pl[3]) / nrm < -pad:
+                        inside = False
+                        break
+                if inside:
+                    seen = True
+                    break
+            if not seen:
+                continue
+            cull = self.kinds[si] == 2 and (ortho or float(np.linalg.norm(c - eye)) > r * (1 + 1e-6) + near_reach)
+            if plane is not None:
+                cull = cull and abs(float(np.asarray(plane[:3]) @ c) - plane[3]) > r * (1 + 1e-6)
+            out.append((si, bool(cull)))
+        return out
+
+    def _draw_shapes(self, vao, prog, lst, *, reflected: bool = False) -> None:
+        """One draw per shape of ``lst`` (see ``_draw_list``); a reflected view flips winding."""
+        d = self.draws
+        mgl, ctx = self._mgl, self.ctx
+        u_shape = prog["u_shape"] if "u_shape" in prog else None
+        ctx.front_face = "cw" if reflected else "ccw"
+        culling = False
+        for si, cull in lst:
+            if cull != culling:
+                (ctx.enable if cull else ctx.disable)(mgl.CULL_FACE)
+                culling = cull
             if u_shape is not None:
                 u_shape.value = si
-            if images and d.image[si] >= 0:
+            if d.image[si] >= 0:
                 self.images[d.image[si]].use(1)
-            vao.render(self._mgl.TRIANGLES, vertices=d.count[si], first=d.first[si])
+            vao.render(mgl.TRIANGLES, vertices=d.count[si], first=d.first[si])
+        if culling:
+            ctx.disable(mgl.CULL_FACE)
 
     def _shadow_pass(self) -> None:
         p = self.prog_shadow
         sz = self.settings.shadow_map_size
-        for f, fbo in zip(self.faces, self.sm_fbo):
+        for f, (fbo, vp, first), lst in zip(self.faces, self.face_vp, self.face_lists):
             fbo.use()
-            self.ctx.viewport = (0, 0, sz, sz)
-            fbo.clear(depth=1.0)
+            if first:  # a new atlas
+                fbo.scissor = None
+                fbo.clear(depth=1.0)
+            self.ctx.viewport = vp
+            fbo.scissor = vp  # a face never draws into its neighbours
             p["u_clip"].write(self._mat(f["matrix"]))
             p["u_ortho"].value = int(f["ortho"])
             p["u_eye"].value = tuple(map(float, f["eye"]))
             if "u_fwd" in p:
                 p["u_fwd"].value = tuple(map(float, f["fwd"]))
             p["u_far"].value = float(f["far"])
-            self.vao_shadow.render(self._mgl.TRIANGLES)
+            self._draw_shapes(self.vao_shadow, p, lst)
+        for fbo, _, first in self.face_vp:
+            if first:
+                fbo.scissor = None
 
     def _bind_textures(self) -> None:
         self.fn_tex.use(0)
         self.dummy_img.use(1)
-        for i, t in enumerate(self.sm_tex):
+        ns = len(self.sm_tex) if self.faces else 0
+        for i, t in enumerate(self.sm_tex[:ns]):
             t.use(FIXED_UNITS + i)
-        u = FIXED_UNITS + len(self.sm_tex)
+        u = FIXED_UNITS + ns
         for i, pl in enumerate(self.planar):
             pl["tex"].use(u + i)
         u += len(self.planar)
@@ -451,19 +537,19 @@ class OpenGLRenderer(Renderer):
         cs = self.settings.cube_map_size
         for c in self.cubes:
             self._set(prog, "u_eye", tuple(map(float, c["centre"])))
-            for m, fbo in zip(c["mats"], c["fbos"]):
+            for m, fbo, lst in zip(c["mats"], c["fbos"], c["lists"]):
                 fbo.use()
                 self.ctx.viewport = (0, 0, cs, cs)
                 fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
                 prog["u_clip"].write(self._mat(m))
-                self._draw_shapes(vao, prog, images=True, skip=c["shape"])
+                self._draw_shapes(vao, prog, lst)
 
-    def _surface_pass(self, prog, fbo, clip) -> None:
+    def _surface_pass(self, prog, fbo, clip, lst, reflected: bool = False) -> None:
         fbo.use()
         self.ctx.viewport = (0, 0, self.scene.camera.width, self.scene.camera.height)
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         prog["u_clip"].write(self._mat(clip))
-        self._draw_shapes(self.vaos[id(prog)], prog, images=True)
+        self._draw_shapes(self.vaos[id(prog)], prog, lst, reflected=reflected)
 
     def _planar_passes(self, vp) -> None:
         prog = self.prog_planar
@@ -471,7 +557,7 @@ class OpenGLRenderer(Renderer):
             self._set(prog, "u_plane", pl["plane"])
             self._set(prog, "u_plane_side", pl["side"])
             self._set(prog, "u_plane_eps", pl["eps"])
-            self._surface_pass(prog, pl["fbo"], vp @ pl["reflect"])
+            self._surface_pass(prog, pl["fbo"], vp @ pl["reflect"], pl["list"], reflected=True)
 
     def render(self) -> None:
         """Shadow faces, then per sample the planar passes and the main view (accumulated),
@@ -489,7 +575,7 @@ class OpenGLRenderer(Renderer):
         if self.spp == 1:
             if self.planar:
                 self._planar_passes(self.sample_mats[0])
-            self._surface_pass(self.prog_main, self.fbo, self.sample_mats[0])
+            self._surface_pass(self.prog_main, self.fbo, self.sample_mats[0], self.main_list)
             rgb_fbo, rgb_att = self.fbo, 0
         else:
             self.fbo_acc.use()
@@ -499,7 +585,7 @@ class OpenGLRenderer(Renderer):
                 ctx.enable(mgl.DEPTH_TEST)
                 if self.planar:
                     self._planar_passes(vp)
-                self._surface_pass(self.prog_main, self.fbo_sample, vp)
+                self._surface_pass(self.prog_main, self.fbo_sample, vp, self.main_list)
                 # add this sample, weighted 1/spp
                 self.fbo_acc.use()
                 ctx.disable(mgl.DEPTH_TEST)
@@ -510,7 +596,7 @@ class OpenGLRenderer(Renderer):
                 self._bind_textures()
             ctx.disable(mgl.BLEND)
             ctx.enable(mgl.DEPTH_TEST)
-            self._surface_pass(self.prog_aov, self.fbo, self.centre_mat)
+            self._surface_pass(self.prog_aov, self.fbo, self.centre_mat, self.main_list)
             rgb_fbo, rgb_att = self.fbo_acc, 0
         ctx.finish()
         rgb_fbo.read_into(self.h_rgb, components=3, attachment=rgb_att, dtype="f4")

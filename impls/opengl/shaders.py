@@ -7,7 +7,7 @@ pays only for the features it requires).
   normal, 3 prim_id + 1 (0 = miss: an integer target clears to 0 reliably).
 * ``aux``: a cube-map face seen from a curved mirror's centre (``AUX``: mirrors black, the
   mirror itself not drawn), one sample per texel at its centre.
-* ``shadow``: depth only; ``gl_FragDepth`` = distance / far (point lights: distance to the light,
+* ``shadow``: depth only, one face per viewport of its light's atlas (point lights: 3 x 2 faces); ``gl_FragDepth`` = distance / far (point lights: distance to the light,
   directional: depth along the light), the quantity ``warp_rasterizer`` stores, so the bias acts
   on the same number.
 * ``accumulate``: a full-screen triangle adding one sample pass, weighted 1/spp.
@@ -100,12 +100,9 @@ uniform vec3 u_sm_eye[NFACES];
 uniform vec3 u_sm_fwd[NFACES];
 uniform float u_sm_texel[NFACES];
 uniform float u_sm_far[NFACES];
+uniform ivec2 u_sm_off[NFACES];     // the face's corner in its light's atlas
 uniform float u_bias;
 SM_SAMPLERS
-float sm_fetch(int face, ivec2 t) {
-SM_FETCH
-    return 1.0;
-}
 #endif
 #if NCUBE > 0
 uniform mat4 u_cube_mat[6 * NCUBE];  // world -> clip per cube-map face
@@ -188,7 +185,7 @@ vec3 image_lookup(vec2 uv) {
 }
 
 #if NFACES > 0
-float shadow_visibility(int li, vec3 p0, vec3 n, float cos_theta) {
+float shadow_visibility(sampler2D sm, int li, vec3 p0, vec3 n, float cos_theta) {
     int face = u_face0[li];
     if (u_lkind[li] == 0) {
         vec3 d = p0 - u_lpos[li];
@@ -221,10 +218,45 @@ float shadow_visibility(int li, vec3 p0, vec3 n, float cos_theta) {
             int X = clamp(ix + dx, 0, SM_SIZE - 1);
             int Y = clamp(iy + dy, 0, SM_SIZE - 1);
             // GL texel rows count from the bottom
-            if (Db <= sm_fetch(face, ivec2(X, SM_SIZE - 1 - Y)) * far) lit += 1.0;
+            if (Db <= texelFetch(sm, u_sm_off[face] + ivec2(X, SM_SIZE - 1 - Y), 0).r * far) lit += 1.0;
         }
     }
     return lit / float(PCF * PCF);
+}
+#endif
+
+#if NLIGHTS > 0
+// one light's reflected radiance; its shadow map comes in as a sampler argument (calls are
+// unrolled per light, so no shader branch picks a sampler)
+#if NFACES > 0
+vec3 light_term(int li, sampler2D sm, int s, int mk, vec3 alb, vec3 p, vec3 n, vec3 wo) {
+#else
+vec3 light_term(int li, int s, int mk, vec3 alb, vec3 p, vec3 n, vec3 wo) {
+#endif
+    vec3 wi;
+    vec3 E;
+    if (u_lkind[li] == 0) {
+        vec3 dv = u_lpos[li] - p;
+        float r2 = dot(dv, dv);
+        wi = dv / sqrt(r2);
+        E = u_lval[li] / r2;
+    } else {
+        wi = -u_lpos[li];
+        E = u_lval[li];
+    }
+    float c = dot(n, wi);
+    if (c <= 0.0) return vec3(0.0);
+    float V = 1.0;
+#if NFACES > 0
+    if (u_face0[li] >= 0) V = shadow_visibility(sm, li, p, n, c);
+#endif
+    vec3 f = alb * INV_PI;
+    if (mk == 1) {
+        float e = u_sh_ks[s].w;
+        vec3 rr = 2.0 * c * n - wi;
+        f = f + u_sh_ks[s].xyz * ((e + 2.0) * 0.5 * INV_PI * pow(max(dot(rr, wo), 0.0), e));
+    }
+    return f * E * (c * V);
 }
 #endif
 
@@ -261,32 +293,7 @@ vec3 radiance(int s, vec3 p, vec3 n, vec2 uv, vec3 wo) {
     return alb;
 #else
     vec3 L = vec3(0.0);
-    for (int li = 0; li < NLIGHTS; ++li) {
-        vec3 wi;
-        vec3 E;
-        if (u_lkind[li] == 0) {
-            vec3 dv = u_lpos[li] - p;
-            float r2 = dot(dv, dv);
-            wi = dv / sqrt(r2);
-            E = u_lval[li] / r2;
-        } else {
-            wi = -u_lpos[li];
-            E = u_lval[li];
-        }
-        float c = dot(n, wi);
-        if (c <= 0.0) continue;
-        float V = 1.0;
-#if NFACES > 0
-        if (u_face0[li] >= 0) V = shadow_visibility(li, p, n, c);
-#endif
-        vec3 f = alb * INV_PI;
-        if (mk == 1) {
-            float e = u_sh_ks[s].w;
-            vec3 rr = 2.0 * c * n - wi;
-            f = f + u_sh_ks[s].xyz * ((e + 2.0) * 0.5 * INV_PI * pow(max(dot(rr, wo), 0.0), e));
-        }
-        L = L + f * E * (c * V);
-    }
+LIGHT_CALLS
     return L;
 #endif
 }
@@ -402,9 +409,11 @@ def surface_fs(*, features, nshapes: int, nlights: int, nfaces: int, nplanar: in
             f"#define AUX {int(aux)}", f"#define NCUBE {ncube}", f"#define CUBE_SIZE {cube_size}",
             f"#define FN_WIDTH {FN_WIDTH}"]
     src = SURFACE_FS
-    src = src.replace("SM_SAMPLERS", "\n".join(f"uniform sampler2D u_sm{i};" for i in range(nfaces)))
-    src = src.replace("SM_FETCH", "\n".join(
-        f"    if (face == {i}) return texelFetch(u_sm{i}, t, 0).r;" for i in range(nfaces)))
+    # one shadow atlas per light (a 1x1 stand-in for lights without a map)
+    src = src.replace("SM_SAMPLERS", "\n".join(f"uniform sampler2D u_sm{i};" for i in range(nlights)))
+    sm = (lambda i: f", u_sm{i}") if nfaces else (lambda i: "")
+    src = src.replace("LIGHT_CALLS", "\n".join(
+        f"    L += light_term({i}{sm(i)}, s, mk, alb, p, n, wo);" for i in range(nlights)))
     src = src.replace("PL_SAMPLERS", "\n".join(f"uniform sampler2D u_pl{i};" for i in range(nplanar)))
     src = src.replace("PL_FETCH", "\n".join(
         f"    if (slot == {i}) return texelFetch(u_pl{i}, t, 0).rgb;" for i in range(nplanar)))
