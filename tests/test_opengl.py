@@ -225,16 +225,18 @@ def test_mesh_without_uvs_uses_barycentric_uv_as_mitsuba():
 
 
 # ---------------------------------------------------------------- unsupported, unavailable
-def test_too_many_shadow_maps_are_unsupported_and_named():
+def test_what_gl_cannot_hold_is_unsupported_and_named():
     sc = make("box_room", width=16, height=16)
-    lights = tuple(PointLight(position=(0.3 * i, 1.5, 0.4)) for i in range(3))  # 18 faces
-    sc = sc.replace(lights=lights)
+    many = sc.replace(lights=tuple(PointLight(position=(0.05 * i, 1.5, 0.4)) for i in range(15)))
     r = OpenGLRenderer()
-    missing = r.supports(sc)
+    missing = r.supports(many)  # 2 + 15 shadow atlases > 16 texture units
     assert missing and "texture units" in missing[0], missing
     with pytest.raises(base.RenderError, match="texture units"):
-        r.setup(sc)
-    assert not OpenGLRenderer(OpenGLSettings(shadows="none")).supports(sc)
+        r.setup(many)
+    assert not OpenGLRenderer(OpenGLSettings(shadows="none")).supports(many)
+    big = OpenGLRenderer(OpenGLSettings(shadow_map_size=8192))  # a 3 x 2 atlas of 24576 x 16384
+    assert any("shadow_map_size" in m for m in big.supports(sc)), big.supports(sc)
+    assert not OpenGLRenderer(OpenGLSettings(shadow_map_size=4096)).supports(sc)
 
 
 def _mirror_ball_in_box():
