@@ -609,12 +609,13 @@ class OpenGLRenderer(Renderer):
         if not self._rendered:
             raise RenderError("frame() before render()")
         cam = self.scene.camera
-        prim = self.h_prim[::-1] - 1  # GL rows count from the bottom
+        prim = self.h_prim[::-1] - 1  # GL rows count from the bottom; 0 was a miss
         miss = prim < 0
-        depth = np.where(miss, np.float32(np.inf), self.h_depth[::-1]).astype(np.float32)
-        nrm = np.where(miss[..., None], np.float32(0.0), self.h_nrm[::-1]).astype(np.float32)
-        return Frame(rgb=np.ascontiguousarray(self.h_rgb[::-1]), depth=depth, normal=nrm,
-                     prim_id=np.ascontiguousarray(prim, dtype=np.int32)).check(cam.width, cam.height)
+        depth = self.h_depth[::-1].copy()
+        depth[miss] = np.inf
+        # rgb and normal are cleared to zero, so a miss already reads zero
+        return Frame(rgb=self.h_rgb[::-1].copy(), depth=depth, normal=self.h_nrm[::-1].copy(),
+                     prim_id=prim).check(cam.width, cam.height)
 
     def stats(self) -> dict:
         return {"triangles": getattr(self, "ntris", 0), "shadow_faces": len(getattr(self, "faces", [])),
