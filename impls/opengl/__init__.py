@@ -21,12 +21,25 @@ What it draws, and how it keeps the contracts (DESIGN.md):
   directional lights, checker / bilinear image / vertex-colour albedo, smooth normals, spheres'
   analytic normals and uvs, two-sided, albedo when unlit, barycentric uv on meshes without uvs.
 * shadow maps: warp_rasterizer's faces (``shadow_map.shadow_faces``: one orthographic map per
-  directional light, six 90-degree faces per point light), each a float depth texture holding
-  distance / far, looked up with its normal offset, slope-scaled bias and PCF. Every texel of
-  every face is drawn each frame (warp_rasterizer draws only the texels lookups read).
-* mirrors: planar mirrors by a reflected render of the same samples to a float texture, clipped at
-  the mirror plane (one level; a mirror in a reflection is black). Curved mirrors would need cube
-  maps: ``mirror_curved`` is ``unsupported`` (unless mirrors are off).
+  directional light, six 90-degree faces per point light), drawn into one 32-bit float depth
+  texture per light (a point light's faces side by side, 3 x 2, each in its own viewport and
+  scissor) holding distance / far (``gl_FragDepth``), looked up with warp_rasterizer's normal
+  offset, slope-scaled bias and PCF (clamped inside the face). The per-light lookups are unrolled
+  with the atlas as a sampler argument: llvmpipe runs a shader's branches masked, so a branch
+  per face would cost every fragment every face's fetch (measured: 2.6x on a cube-map pass).
+  Every texel of every face is drawn each frame (warp_rasterizer draws only the texels lookups
+  read).
+* culling, as warp_rasterizer: per pass, shapes whose bounding sphere is outside the view's
+  frustum are not drawn, and a tessellated sphere seen from outside has its back faces culled
+  (GL's face culling; reflected passes flip the winding).
+* mirrors (warp_rasterizer's choice per mirror, ``reflections``): planar mirrors by a reflected
+  render of the same samples to a float texture, fragments behind the mirror plane discarded;
+  curved mirrors by a cube map (six float textures of ``cube_map_size``) rendered from the
+  mirror's centre without the mirror and looked up bilinearly in the reflected direction (no
+  parallax, as warp_rasterizer's). One level: a mirror seen in a reflection is black.
+* limits, reported by ``supports()`` as ``unsupported`` with the reason: more than 256 shapes
+  (per-shape uniform arrays), more than 16 texture units (2 + a shadow atlas per light + one per
+  planar mirror + six per cube-mapped mirror), a point-light atlas wider than 16384 texels.
 * timing: ``render()`` draws, ``ctx.finish()``es and reads back the four targets into host arrays
   allocated in ``setup()``; the context, programs, buffers, textures and framebuffers are all made
   in ``setup()``, whose warm-up frame (llvmpipe compiles shader variants on first use) is

@@ -25,9 +25,10 @@ class OpenGLSettings(Settings):
     tessellation     int    5            icosphere subdivision level for spheres: 20 * 4^level
                                          triangles (5 -> 20480, 3 -> 1280, 0 -> 20)
     shadows          str    shadow_map   ``none`` (lights never occluded) or ``shadow_map``
-    shadow_map_size  int    1024         texels per side of every shadow map (point lights: 6
-                                         cube faces of this size, one depth texture each;
-                                         every texel rendered every frame)
+    shadow_map_size  int    1024         texels per side of every shadow-map face (one float
+                                         depth atlas per light; point lights: 6 faces in 3 x
+                                         2, so at most 5461 here: above, ``unsupported``);
+                                         every texel rendered every frame
     shadow_bias      float  1.0          in shadow-map texels, as ``warp_rasterizer``: b =
                                          bias * texel footprint * (pcf + 1) / 2 is a normal
                                          offset of the lookup and a constant + slope-scaled
