@@ -294,6 +294,10 @@ class OpenGLRenderer(Renderer):
         self.t_prim = ctx.texture((W, H), 1, dtype="i4")
         self.zbuf = ctx.depth_texture((W, H))
         self.fbo = ctx.framebuffer([self.t_rgb, self.t_depth, self.t_nrm, self.t_prim], self.zbuf)
+        # clearing float RGB(A) targets is llvmpipe's slow path (~3 ms each at 512^2, measured):
+        # the main view clears only prim_id (0 = miss) and the z-buffer, and frame() zeroes rgb
+        # and normal where prim_id says miss
+        self.fbo_clear = ctx.framebuffer([self.t_prim], self.zbuf)
         self.t_acc = self.fbo_acc = self.fbo_sample = None
         if spp > 1:
             self.t_sample = ctx.texture((W, H), 4, dtype="f4")
@@ -545,9 +549,17 @@ class OpenGLRenderer(Renderer):
                 self._draw_shapes(vao, prog, lst)
 
     def _surface_pass(self, prog, fbo, clip, lst, reflected: bool = False) -> None:
+        vp = (0, 0, self.scene.camera.width, self.scene.camera.height)
+        if fbo is self.fbo:
+            self.fbo_clear.use()
+            self.ctx.viewport = vp
+            self.fbo_clear.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        else:
+            fbo.use()
+            self.ctx.viewport = vp
+            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         fbo.use()
-        self.ctx.viewport = (0, 0, self.scene.camera.width, self.scene.camera.height)
-        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        self.ctx.viewport = vp
         prog["u_clip"].write(self._mat(clip))
         self._draw_shapes(self.vaos[id(prog)], prog, lst, reflected=reflected)
 
@@ -613,9 +625,12 @@ class OpenGLRenderer(Renderer):
         miss = prim < 0
         depth = self.h_depth[::-1].copy()
         depth[miss] = np.inf
-        # rgb and normal are cleared to zero, so a miss already reads zero
-        return Frame(rgb=self.h_rgb[::-1].copy(), depth=depth, normal=self.h_nrm[::-1].copy(),
-                     prim_id=prim).check(cam.width, cam.height)
+        normal = self.h_nrm[::-1].copy()
+        normal[miss] = 0.0  # the main view does not clear its float targets (see setup)
+        rgb = self.h_rgb[::-1].copy()
+        if self.spp == 1:
+            rgb[miss] = 0.0  # with spp > 1 rgb is the accumulation, which is cleared
+        return Frame(rgb=rgb, depth=depth, normal=normal, prim_id=prim).check(cam.width, cam.height)
 
     def stats(self) -> dict:
         return {"triangles": getattr(self, "ntris", 0), "shadow_faces": len(getattr(self, "faces", [])),
