@@ -166,7 +166,7 @@ class OpenGLRenderer(Renderer):
         self.faces = faces
         sz = s.shadow_map_size
         # one depth atlas per light: a directional light's one face, a point light's six in 3 x 2
-        self.sm_tex, self.sm_fbo, self.face_vp, self.sm_off = [], [], [], []
+        self.sm_tex, self.face_vp, self.sm_off = [], [], []
         for li, f0 in zip(scene.lights, face0):
             nf = 6 if isinstance(li, PointLight) else 1
             size = (ATLAS[0] * sz, ATLAS[1] * sz) if nf == 6 else (sz, sz)
