@@ -1,0 +1,29 @@
+"""Mitsuba 3 rendering as Mitsuba runs, registered as ``mitsuba_native`` (a peer renderer).
+
+Where ``mitsuba_reference`` builds the Whitted model from Mitsuba's primitives in a Python loop
+(one kernel launch and host sync per bounce, for exactness), this renderer times Mitsuba the way
+its users run it: ``mi.render`` with a registered integrator whose whole frame is one Dr.Jit
+kernel. Files:
+
+* ``whitted``: the shared Whitted model as the Mitsuba integrator ``rastray_whitted`` (a
+  ``mi.SamplingIntegrator``, bounce loop a symbolic ``dr.while_loop``), with the AOVs
+  (depth, normal, global prim id) of the first hit as film channels;
+* ``sensor``: a sensor whose samples sit on our shared positions (stratified sampler without
+  jitter, box filter, no border);
+* ``renderer``: the Renderer (setup: scene build through ``mitsuba_reference.build``, the
+  first, compiling render; render: the warm ``mi.render`` and its host copy);
+* ``settings``: the knobs (``integrator``: whitted | direct | path).
+
+The scene conversion and the Phong BSDF are the reference's (``rastray.impls.mitsuba_reference``),
+as is the variant (``RASTRAY_MITSUBA_VARIANT``). Under ``scalar_rgb`` Dr.Jit compiles nothing
+(the integrator would run as Python per sample): the renderer is then unavailable, with that
+reason, rather than timed at a speed that is not Mitsuba's.
+"""
+from rastray.impls.base import register
+
+from .renderer import MitsubaNative
+from .settings import NativeSettings
+
+register(MitsubaNative)
+
+__all__ = ["MitsubaNative", "NativeSettings"]
