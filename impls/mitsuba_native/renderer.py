@@ -24,6 +24,13 @@ class MitsubaNative(Renderer):
     name = "mitsuba_native"
     Settings = NativeSettings
 
+    def __init__(self, settings: NativeSettings | None = None):
+        super().__init__(settings)
+        self._built = self._integ = self._aov_integ = None
+        self._sensor = self._aov_sensor = None
+        self._img = self._aov = None
+        self._frame: Frame | None = None
+
     @classmethod
     def capabilities(cls) -> Capabilities:
         from rastray.scenes.features import ALL_FEATURES
@@ -66,7 +73,7 @@ class MitsubaNative(Renderer):
                               f"only below {MAX_PRIMS}")
         dr.set_thread_count(s.num_threads)  # process-wide in Dr.Jit: set it for every setup
         self._scene = scene
-        self._frame: Frame | None = None
+        self._frame = None
         t0 = time.perf_counter()
         self._built = built = build(scene)
         lit = bool(scene.lights)
@@ -117,7 +124,7 @@ class MitsubaNative(Renderer):
     def frame(self) -> Frame:
         if self._frame is not None:
             return self._frame
-        if getattr(self, "_img", None) is None:
+        if self._img is None:
             raise RenderError("render() has not run")
         img = self._img
         aov = img[..., 3:] if self._aov is None else self._aov[..., 3:]
