@@ -10,8 +10,6 @@ from rastray.impls.mitsuba_reference import _mi
 
 from .settings import NativeSettings
 
-MAX_PRIMS = 1 << 24  # prim ids travel through the film as float32: exact below 2^24
-
 
 def _load():
     mi, dr = _mi.load()
@@ -28,7 +26,6 @@ class MitsubaNative(Renderer):
         super().__init__(settings)
         self._built = self._integ = self._aov_integ = None
         self._sensor = self._aov_sensor = None
-        self._img = self._aov = None
         self._frame: Frame | None = None
 
     @classmethod
@@ -68,9 +65,6 @@ class MitsubaNative(Renderer):
 
         mi, dr = _load()
         s = self.settings
-        if scene.num_prims >= MAX_PRIMS:
-            raise RenderError(f"mitsuba_native: {scene.num_prims} primitives; prim ids are exact "
-                              f"only below {MAX_PRIMS}")
         dr.set_thread_count(s.num_threads)  # process-wide in Dr.Jit: set it for every setup
         self._scene = scene
         self._frame = None
@@ -103,37 +97,31 @@ class MitsubaNative(Renderer):
 
     # ------------------------------------------------------------ render
     def render(self) -> None:
+        from .whitted import aov_arrays
+
         mi, dr = _mi.load()
         s = self.settings
+        cam = self._scene.camera
         try:
             img = mi.render(self._built.mi_scene, sensor=self._sensor, integrator=self._integ,
                             spp=s.spp, seed=0)
-            aov = None
+            aov_integ = self._integ if self._aov_integ is None else self._aov_integ
             if self._aov_integ is not None:
-                aov = mi.render(self._built.mi_scene, sensor=self._aov_sensor,
-                                integrator=self._aov_integ, spp=1, seed=0)
-            # the host copy forces Dr.Jit's evaluation: it belongs to the timed frame
-            self._img = np.asarray(img, dtype=np.float32)
-            self._aov = None if aov is None else np.asarray(aov, dtype=np.float32)
+                mi.render(self._built.mi_scene, sensor=self._aov_sensor, integrator=aov_integ,
+                          spp=1, seed=0)
+            # the host copies force Dr.Jit's evaluation: they belong to the timed frame
+            rgb = np.asarray(img, dtype=np.float32)[..., :3]
+            depth, normal, prim = aov_arrays(aov_integ, cam.width, cam.height, dr)
         except RenderError:
             raise
         except Exception as exc:
             raise RenderError(f"mitsuba render failed: {type(exc).__name__}: {exc}") from exc
-        self._frame = None
+        self._frame = Frame(rgb=np.ascontiguousarray(rgb), depth=depth, normal=normal,
+                            prim_id=prim)
 
     def frame(self) -> Frame:
-        if self._frame is not None:
-            return self._frame
-        if self._img is None:
+        if self._frame is None:
             raise RenderError("render() has not run")
-        img = self._img
-        aov = img[..., 3:] if self._aov is None else self._aov[..., 3:]
-        prim = aov[..., 4]
-        hit = prim >= 0.0
-        depth = np.where(hit, aov[..., 0], np.inf).astype(np.float32)
-        normal = np.where(hit[..., None], aov[..., 1:4], 0.0).astype(np.float32)
-        self._frame = Frame(rgb=np.ascontiguousarray(img[..., :3]), depth=depth, normal=normal,
-                            prim_id=np.where(hit, np.rint(prim), -1).astype(np.int32))
         return self._frame
 
     def stats(self) -> dict:
@@ -143,5 +131,4 @@ class MitsubaNative(Renderer):
     def close(self) -> None:
         self._built = self._integ = self._aov_integ = None
         self._sensor = self._aov_sensor = None
-        self._img = self._aov = None
         self._frame = None

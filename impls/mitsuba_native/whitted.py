@@ -12,26 +12,30 @@ delta (mirror) BSDF its ``sample`` and one more bounce, up to ``max_depth`` (a p
 need more returns 0). An unlit scene shows ``eval_diffuse_reflectance``. No random number is
 drawn: with the ``stratified`` sampler without jitter the frame is deterministic.
 
-AOVs (film channels after the colour, first hit of the camera ray): ``depth`` (view-space z,
-0 on a miss: the host turns it into ``inf``), ``nx ny nz`` (``si.sh_frame.n``, not flipped),
-``prim`` (global primitive id as a float, -1 on a miss; exact below 2^24 primitives).
+AOVs, from the first hit of the camera ray, at 1 spp: ``dr.scatter``-ed by lane (= pixel) into
+two buffers the integrator holds, ``aov_float`` (depth as view-space z, 0 on a miss: the host
+turns it into ``inf``; ``si.sh_frame.n``, not flipped) and ``aov_prim`` (global primitive id,
+-1 on a miss). They leave the kernel as side effects of the same kernel, not as film
+channels: Mitsuba's film costs ~2.5x a primary ray for five more channels (measured: a
+constant-AOV integrator at 512^2 took longer than one that intersects every pixel).
 
 =============  =====  =======  ====================================================
 property       type   default  meaning
 =============  =====  =======  ====================================================
 max_depth      int    16       mirror bounces followed
 shade          bool   true     false: only the AOVs (the colour is 0), no shading
-aovs           bool   true     write the five AOV channels
+aovs           bool   true     write the AOV buffers (the render must be 1 spp)
 =============  =====  =======  ====================================================
 
 Python attributes set after construction (:func:`configure`): ``eye`` and ``forward`` (the
 sensor's position and axis in Mitsuba's world), ``offsets`` (``mi.UInt32`` table: a shape's
-registry id -> its first global primitive id), ``lit`` (the scene has lights).
+registry id -> its first global primitive id), ``lit`` (the scene has lights), the AOV buffers
+(``aov_float``: 4 floats a pixel, ``aov_prim``: one int a pixel).
 """
 from __future__ import annotations
 
 NAME = "rastray_whitted"
-AOV_NAMES = ("depth", "nx", "ny", "nz", "prim")
+AOV_FLOATS = 4  # depth, nx, ny, nz
 _REGISTERED: set = set()
 
 
@@ -51,26 +55,36 @@ def register(mi, dr) -> None:
             self.forward = mi.ScalarVector3f(0.0, 0.0, 1.0)
             self.offsets = mi.UInt32(0)
             self.lit = True
+            self.aov_float = mi.Float(0.0)
+            self.aov_prim = mi.Int32(0)
 
         def aov_names(self):
-            return list(AOV_NAMES) if self.with_aovs else []
+            return []  # the AOVs bypass the film (see the module docstring)
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             primary = mi.Ray3f(ray)
-            si0 = scene.ray_intersect(primary, active)
+            # camera rays are coherent (as in Mitsuba's own integrators): a hint to Embree
+            si0 = scene.ray_intersect(primary, mi.RayFlags.All, mi.Bool(True), active)
             L = self._trace(scene, primary, si0, active) if self.shade else mi.Spectrum(0.0)
-            aovs = []
             if self.with_aovs:
-                hit0 = si0.is_valid()
-                # Mitsuba starts camera rays on the near plane: measure t from the eye
-                t_eye = si0.t + dr.norm(primary.o - self.eye)
-                z = dr.select(hit0, t_eye * dr.dot(primary.d, self.forward), 0.0)
-                n = dr.select(hit0, si0.sh_frame.n, 0.0)
-                sid = dr.reinterpret_array(mi.UInt32, si0.shape)
-                first = dr.gather(mi.UInt32, self.offsets, sid, hit0)
-                prim = dr.select(hit0, mi.Float(first + si0.prim_index), -1.0)
-                aovs = [z, n.x, n.y, n.z, prim]
-            return L, mi.Bool(True), aovs
+                self._write_aovs(primary, si0)
+            return L, mi.Bool(True), []
+
+        def _write_aovs(self, primary, si0):
+            n = dr.width(si0.t)
+            if n != dr.width(self.aov_prim):
+                raise RuntimeError(f"rastray_whitted: {n} lanes for {dr.width(self.aov_prim)} "
+                                   "pixels (the AOV pass must be 1 spp)")
+            lane = dr.arange(mi.UInt32, n)  # mi.render's lane order: pixel-major, row by row
+            hit = si0.is_valid()
+            # Mitsuba starts camera rays on the near plane: measure t from the eye
+            t_eye = si0.t + dr.norm(primary.o - self.eye)
+            z = dr.select(hit, t_eye * dr.dot(primary.d, self.forward), 0.0)
+            nrm = dr.select(hit, si0.sh_frame.n, 0.0)
+            dr.scatter(self.aov_float, mi.Vector4f(z, nrm.x, nrm.y, nrm.z), lane)
+            sid = dr.reinterpret_array(mi.UInt32, si0.shape)
+            first = dr.gather(mi.UInt32, self.offsets, sid, hit)
+            dr.scatter(self.aov_prim, dr.select(hit, mi.Int32(first + si0.prim_index), -1), lane)
 
         def _direct(self, L, scene, si, bsdf, beta, diffuse, ctx, half):
             """``L`` plus the light reaching ``si`` from every delta emitter (unrolled: one
@@ -131,3 +145,23 @@ def configure(integrator, built, mi, dr, *, lit: bool) -> None:
     table[ids] = np.asarray(built.prim_offsets[:len(ids)], dtype=np.uint32)
     integrator.offsets = mi.UInt32(table)
     integrator.lit = bool(lit)
+    if integrator.with_aovs:
+        w, h = (int(v) for v in built.sensor.film().size())
+        integrator.aov_float = dr.zeros(mi.Float, AOV_FLOATS * w * h)
+        integrator.aov_prim = dr.zeros(mi.Int32, w * h)
+        # materialised now: a scatter into a still-literal buffer is evaluated as a kernel of its
+        # own (recomputing the hit), not as a side effect of the frame's kernel
+        dr.eval(integrator.aov_float, integrator.aov_prim)
+
+
+def aov_arrays(integrator, width: int, height: int, dr):
+    """(depth (H, W) with inf on a miss, normal (H, W, 3), prim_id (H, W)) from the buffers."""
+    import numpy as np
+
+    dr.eval(integrator.aov_float, integrator.aov_prim)
+    f = np.asarray(integrator.aov_float, dtype=np.float32).reshape(height, width, AOV_FLOATS)
+    prim = np.asarray(integrator.aov_prim, dtype=np.int32).reshape(height, width)
+    miss = prim < 0
+    depth = f[..., 0].copy()
+    depth[miss] = np.inf
+    return depth, np.ascontiguousarray(f[..., 1:4]), prim.copy()
