@@ -81,6 +81,16 @@ def test_whitted_matches_the_reference_to_float_rounding(smoke, spp):
         assert exact >= 3, "the bit-exact case must be exercised"
 
 
+def test_render_whitted_on_a_built_scene_is_the_renderer(smoke):
+    from rastray.impls.mitsuba_native import render_whitted
+    from rastray.impls.mitsuba_reference import build
+    sc = smoke[0]
+    f, _ = render(sc, spp=4, max_depth=3)
+    g = render_whitted(build(sc), sc, spp=4, max_depth=3)
+    for aov in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f, aov), getattr(g, aov), err_msg=aov)
+
+
 def test_aovs_match_the_visibility_reference(smoke):
     misses = 0
     for sc in smoke:

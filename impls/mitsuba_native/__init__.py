@@ -11,7 +11,11 @@ kernel. Files:
 * ``sensor``: a sensor whose samples sit on our shared positions (stratified sampler without
   jitter, box filter, no border);
 * ``renderer``: the Renderer (setup: scene build through ``mitsuba_reference.build``, the
-  first, compiling render; render: the warm ``mi.render`` and its host copy);
+  first, compiling render; render: the warm ``mi.render`` and its host copy), and
+  ``render_whitted(built, scene, spp, max_depth) -> Frame`` for an already built scene (the
+  compiled twin of the reference's ``whitted()``, to float rounding);
+* ``__main__``: ``python -m rastray.impls.mitsuba_native`` measures the Mitsuba columns of
+  issue 13's table in one process;
 * ``settings``: the knobs (``integrator``: whitted | direct | path).
 
 The scene conversion and the Phong BSDF are the reference's (``rastray.impls.mitsuba_reference``),
@@ -21,9 +25,9 @@ reason, rather than timed at a speed that is not Mitsuba's.
 """
 from rastray.impls.base import register
 
-from .renderer import MitsubaNative
+from .renderer import MitsubaNative, render_whitted
 from .settings import NativeSettings
 
 register(MitsubaNative)
 
-__all__ = ["MitsubaNative", "NativeSettings"]
+__all__ = ["MitsubaNative", "NativeSettings", "render_whitted"]

@@ -70,8 +70,9 @@ def main(argv=None) -> None:
             row.append(f"{ms:.1f} ms")
             if r is not None and settings.get("integrator") == "direct":
                 mi, _ = _mi.load()
-                direct_only = _median_ms(lambda: mi.render(r._built.mi_scene, sensor=r._sensor,
-                                                           integrator=r._integ, spp=1, seed=0).numpy(),
+                p = r._pipeline
+                direct_only = _median_ms(lambda: mi.render(p.built.mi_scene, sensor=p.sensor,
+                                                           integrator=p.integ, spp=1, seed=0).numpy(),
                                          args.repeats)
             if r is not None:
                 r.close()

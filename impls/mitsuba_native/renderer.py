@@ -1,4 +1,4 @@
-"""``mitsuba_native``: the Renderer around ``mi.render``."""
+"""``mitsuba_native``: the Renderer around ``mi.render``, and :func:`render_whitted`."""
 from __future__ import annotations
 
 import time
@@ -18,14 +18,73 @@ def _load():
     return mi, dr
 
 
+class Pipeline:
+    """The integrators and sensors of one built scene; :meth:`render` gives the Frame.
+
+    The colour pass is ``mi.render`` with the chosen integrator at ``spp``. The AOVs come from
+    the first hit of one pixel-centre ray: out of the colour pass itself for whitted at 1 spp,
+    else from a second ``mi.render`` of ``rastray_whitted`` with ``shade=False`` at 1 spp.
+    """
+
+    def __init__(self, built, scene, settings: NativeSettings):
+        from rastray.impls.mitsuba_reference.reference import path_integrator
+
+        from . import whitted
+        from .sensor import sensor_for
+
+        mi, dr = _load()
+        s = self.settings = settings
+        self.built, self.camera = built, scene.camera
+        lit = bool(scene.lights)
+
+        def ours(**props):
+            integ = mi.load_dict({"type": whitted.NAME, **props})
+            whitted.configure(integ, built, mi, dr, lit=lit)
+            return integ
+
+        if s.integrator == "whitted":
+            self.integ = ours(max_depth=s.max_depth, aovs=s.spp == 1)
+        elif s.integrator == "direct":
+            self.integ = mi.load_dict({"type": "direct"})
+        else:
+            self.integ = mi.load_dict(path_integrator(s.max_depth))
+        one_pass = s.integrator == "whitted" and s.spp == 1
+        self.aov_integ = None if one_pass else ours(shade=False)
+        self.sensor = sensor_for(built, mi, sampler="independent" if s.integrator == "path"
+                                 else "stratified")
+        self.aov_sensor = self.sensor if s.spp == 1 and s.integrator != "path" else \
+            sensor_for(built, mi, sampler="stratified")
+
+    def render(self) -> Frame:
+        from .whitted import aov_arrays
+
+        mi, dr = _mi.load()
+        scene = self.built.mi_scene
+        img = mi.render(scene, sensor=self.sensor, integrator=self.integ, spp=self.settings.spp,
+                        seed=0)
+        aov_integ = self.integ if self.aov_integ is None else self.aov_integ
+        if self.aov_integ is not None:
+            mi.render(scene, sensor=self.aov_sensor, integrator=aov_integ, spp=1, seed=0)
+        # the host copies force Dr.Jit's evaluation: they belong to the frame's time
+        rgb = np.asarray(img, dtype=np.float32)[..., :3]
+        depth, normal, prim = aov_arrays(aov_integ, self.camera.width, self.camera.height, dr)
+        return Frame(rgb=np.ascontiguousarray(rgb), depth=depth, normal=normal, prim_id=prim)
+
+
+def render_whitted(built, scene, spp: int = 1, max_depth: int = 16) -> Frame:
+    """The Whitted frame of ``scene`` already built by ``mitsuba_reference.build``: the
+    compiled equivalent of the reference's ``whitted()`` (to float rounding; bit for bit at
+    1 spp where the film positions coincide, see ``sensor``), e.g. for the whitted references."""
+    return Pipeline(built, scene, NativeSettings(spp=spp, max_depth=max_depth)).render()
+
+
 class MitsubaNative(Renderer):
     name = "mitsuba_native"
     Settings = NativeSettings
 
     def __init__(self, settings: NativeSettings | None = None):
         super().__init__(settings)
-        self._built = self._integ = self._aov_integ = None
-        self._sensor = self._aov_sensor = None
+        self._pipeline: Pipeline | None = None
         self._frame: Frame | None = None
 
     @classmethod
@@ -55,69 +114,29 @@ class MitsubaNative(Renderer):
                 missing.append("several_lights")  # direct picks one at random: not Whitted
         return sorted(set(missing))
 
-    # ------------------------------------------------------------ setup
     def setup(self, scene) -> dict[str, float]:
         from rastray.impls.mitsuba_reference import build
-        from rastray.impls.mitsuba_reference.reference import path_integrator
-
-        from . import whitted
-        from .sensor import sensor_for
 
         mi, dr = _load()
-        s = self.settings
-        dr.set_thread_count(s.num_threads)  # process-wide in Dr.Jit: set it for every setup
-        self._scene = scene
+        dr.set_thread_count(self.settings.num_threads)  # process-wide in Dr.Jit: every setup
         self._frame = None
         t0 = time.perf_counter()
-        self._built = built = build(scene)
-        lit = bool(scene.lights)
-
-        def ours(**props):
-            integ = mi.load_dict({"type": whitted.NAME, **props})
-            whitted.configure(integ, built, mi, dr, lit=lit)
-            return integ
-
-        if s.integrator == "whitted":
-            self._integ = ours(max_depth=s.max_depth, aovs=s.spp == 1)
-        elif s.integrator == "direct":
-            self._integ = mi.load_dict({"type": "direct"})
-        else:
-            self._integ = mi.load_dict(path_integrator(s.max_depth))
-        # the AOV pass: one pixel-centre sample, first hit only (whitted at 1 spp has them)
-        self._aov_integ = None if (s.integrator == "whitted" and s.spp == 1) else \
-            ours(shade=False)
-        self._sensor = sensor_for(built, mi, sampler="independent" if s.integrator == "path"
-                                  else "stratified")
-        self._aov_sensor = self._sensor if s.spp == 1 and s.integrator != "path" else \
-            sensor_for(built, mi, sampler="stratified")
+        try:
+            self._pipeline = Pipeline(build(scene), scene, self.settings)
+        except Exception as exc:
+            raise RenderError(f"mitsuba scene build failed: {type(exc).__name__}: {exc}") from exc
         build_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         self.render()  # trace + JIT-compile the kernel(s); later renders hit Dr.Jit's cache
         return {"build_s": build_s, "compile_s": time.perf_counter() - t1}
 
-    # ------------------------------------------------------------ render
     def render(self) -> None:
-        from .whitted import aov_arrays
-
-        mi, dr = _mi.load()
-        s = self.settings
-        cam = self._scene.camera
+        if self._pipeline is None:
+            raise RenderError("setup() has not run")
         try:
-            img = mi.render(self._built.mi_scene, sensor=self._sensor, integrator=self._integ,
-                            spp=s.spp, seed=0)
-            aov_integ = self._integ if self._aov_integ is None else self._aov_integ
-            if self._aov_integ is not None:
-                mi.render(self._built.mi_scene, sensor=self._aov_sensor, integrator=aov_integ,
-                          spp=1, seed=0)
-            # the host copies force Dr.Jit's evaluation: they belong to the timed frame
-            rgb = np.asarray(img, dtype=np.float32)[..., :3]
-            depth, normal, prim = aov_arrays(aov_integ, cam.width, cam.height, dr)
-        except RenderError:
-            raise
+            self._frame = self._pipeline.render()
         except Exception as exc:
             raise RenderError(f"mitsuba render failed: {type(exc).__name__}: {exc}") from exc
-        self._frame = Frame(rgb=np.ascontiguousarray(rgb), depth=depth, normal=normal,
-                            prim_id=prim)
 
     def frame(self) -> Frame:
         if self._frame is None:
@@ -129,6 +148,5 @@ class MitsubaNative(Renderer):
                 "integrator": self.settings.integrator}
 
     def close(self) -> None:
-        self._built = self._integ = self._aov_integ = None
-        self._sensor = self._aov_sensor = None
+        self._pipeline = None
         self._frame = None
