@@ -7,7 +7,7 @@ kernel. Files:
 
 * ``whitted``: the shared Whitted model as the Mitsuba integrator ``rastray_whitted`` (a
   ``mi.SamplingIntegrator``, bounce loop a symbolic ``dr.while_loop``), with the AOVs
-  (depth, normal, global prim id) of the first hit as film channels;
+  (depth, normal, global prim id) of the first hit scattered out of the same kernel;
 * ``sensor``: a sensor whose samples sit on our shared positions (stratified sampler without
   jitter, box filter, no border);
 * ``renderer``: the Renderer (setup: scene build through ``mitsuba_reference.build``, the
@@ -22,6 +22,13 @@ The scene conversion and the Phong BSDF are the reference's (``rastray.impls.mit
 as is the variant (``RASTRAY_MITSUBA_VARIANT``). Under ``scalar_rgb`` Dr.Jit compiles nothing
 (the integrator would run as Python per sample): the renderer is then unavailable, with that
 reason, rather than timed at a speed that is not Mitsuba's.
+
+What the tests pin (tests/test_mitsuba_native.py): on the smoke suite the Whitted frame equals
+``render_reference(scene, "whitted")`` bit for bit at 1 spp wherever the film positions coincide
+(width and height powers of two: 4 of 6 scenes) and to float rounding elsewhere (max abs diff
+2.5e-5, >= 141 dB; the 48-px scenes get some film positions one float32 ulp apart, see
+``sensor``); one JIT kernel per frame; Mitsuba's ``direct`` equals our Whitted model on
+one-light scenes without mirrors.
 """
 from rastray.impls.base import register
 

@@ -4,7 +4,8 @@ issue 13's table, measured in one process.
 Lit with shadows at 1 spp on the pyvista ant, box_room and a 1e5-triangle icosphere: this
 renderer's Whitted integrator and Mitsuba's ``direct``, beside ``warp_raytracer`` and
 ``mitsuba_reference`` (the reference's Python loop), each the median of ``repeats`` warm
-``render()`` calls after one warm-up (a render is the whole frame: rgb and the AOVs).
+``render()`` calls after one warm-up (a render is the whole frame: rgb and the AOVs), the
+renderers of a scene timed in interleaved rounds (fair on a shared machine).
 ``direct mi.render`` is Mitsuba's ``direct`` alone (no AOV pass). Then the scene build and the
 first (compiling) render for a 1e6-triangle icosphere. Prints a Markdown table.
 """
@@ -26,16 +27,18 @@ def _median_ms(fn, repeats: int) -> float:
     return statistics.median(ts) * 1e3
 
 
-def _time_renderer(name: str, settings: dict, scene, repeats: int) -> tuple[float, dict, object]:
-    from rastray.impls import base
-    cls = base.get(name)
-    ok, why = cls.available()
-    if not ok:
-        return float("nan"), {"unavailable": why}, None
-    r = cls(cls.Settings.from_dict(settings))
-    stages = r.setup(scene)
-    ms = _median_ms(r.render, repeats)
-    return ms, stages, r
+def _interleaved_ms(fns: dict, repeats: int) -> dict:
+    """Median ms of each callable, timed in interleaved rounds (one call of each per round), so
+    that load from other processes on a shared machine falls on all of them alike."""
+    for fn in fns.values():
+        fn()  # warm-up
+    ts: dict = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            ts[k].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) * 1e3 for k, v in ts.items()}
 
 
 def main(argv=None) -> None:
@@ -62,21 +65,27 @@ def main(argv=None) -> None:
           f"Mitsuba {_mi.version()} {info.variant}")
     print("| lit with shadows | " + " | ".join(c[0] for c in cols) + " | direct mi.render |")
     print("|---|" + "---:|" * (len(cols) + 1))
+    from rastray.impls import base
     for label, sc in scenes.items():
-        row = []
-        direct_only = float("nan")
-        for _, name, settings in cols:
-            ms, stages, r = _time_renderer(name, settings, sc, args.repeats)
-            row.append(f"{ms:.1f} ms")
-            if r is not None and settings.get("integrator") == "direct":
+        fns, opened = {}, []
+        for col, name, settings in cols:
+            cls = base.get(name)
+            if not cls.available()[0]:
+                continue
+            r = cls(cls.Settings.from_dict(settings))
+            r.setup(sc)
+            opened.append(r)
+            fns[col] = r.render
+            if settings.get("integrator") == "direct":
                 mi, _ = _mi.load()
                 p = r._pipeline
-                direct_only = _median_ms(lambda: mi.render(p.built.mi_scene, sensor=p.sensor,
-                                                           integrator=p.integ, spp=1, seed=0).numpy(),
-                                         args.repeats)
-            if r is not None:
-                r.close()
-        print(f"| {label} ({sc.num_prims} prims) | " + " | ".join(row) + f" | {direct_only:.1f} ms |")
+                fns["direct mi.render"] = (lambda p=p: mi.render(
+                    p.built.mi_scene, sensor=p.sensor, integrator=p.integ, spp=1, seed=0).numpy())
+        ms = _interleaved_ms(fns, args.repeats)
+        for r in opened:
+            r.close()
+        row = [f"{ms[c]:.1f} ms" if c in ms else "n/a" for c in [c[0] for c in cols] + ["direct mi.render"]]
+        print(f"| {label} ({sc.num_prims} prims) | " + " | ".join(row) + " |")
 
     big = make("procedural_mesh", width=n, height=n, n_triangles=args.build_triangles)
     from rastray.impls.mitsuba_native import MitsubaNative, NativeSettings
