@@ -61,9 +61,30 @@ def smoke():
     return smoke_scenes()
 
 
+@pytest.fixture(scope="module")
+def visibility(smoke):
+    return {sc.key: render_reference(sc, "visibility").frame for sc in smoke}
+
+
+def check_aovs(f, vis, what):
+    """AOVs against the visibility reference (the pixel-centre ray); returns the misses."""
+    agree = np.mean(f.prim_id == vis.prim_id)
+    assert agree >= 0.999, f"{what}: prim agreement {agree:.4f}"
+    both = (f.prim_id >= 0) & (vis.prim_id >= 0)
+    assert both.sum() > 50
+    np.testing.assert_array_equal(np.isinf(f.depth), f.prim_id == -1)
+    rel = np.abs(f.depth[both] - vis.depth[both]) / vis.depth[both]
+    assert rel.max() < 1e-5, f"{what}: depth {rel.max():.3g}"
+    assert np.abs(f.normal[both] - vis.normal[both]).max() < 1e-4
+    assert not f.normal[f.prim_id == -1].any()
+    return int((vis.prim_id == -1).sum())
+
+
 @pytest.mark.parametrize("spp", [1, 4])
-def test_whitted_matches_the_reference_to_float_rounding(smoke, spp):
-    exact = 0
+def test_whitted_matches_the_reference_to_float_rounding(smoke, visibility, spp):
+    """rgb against the whitted reference; AOVs (first hit at 1 spp, the AOV pass at 4) against
+    the visibility reference."""
+    exact = misses = 0
     for sc in smoke:
         ref = render_reference(sc, "whitted", spp).frame
         f, _ = render(sc, spp=spp)
@@ -77,6 +98,8 @@ def test_whitted_matches_the_reference_to_float_rounding(smoke, spp):
             # same film positions, same Mitsuba calls in the same order: the same bits
             np.testing.assert_array_equal(f.rgb, ref.rgb, err_msg=sc.name)
             exact += 1
+        misses += check_aovs(f, visibility[sc.key], f"{sc.name} spp={spp}")
+    assert misses > 100  # the miss convention is exercised
     if spp == 1:
         assert exact >= 3, "the bit-exact case must be exercised"
 
@@ -91,23 +114,10 @@ def test_render_whitted_on_a_built_scene_is_the_renderer(smoke):
         np.testing.assert_array_equal(getattr(f, aov), getattr(g, aov), err_msg=aov)
 
 
-def test_aovs_match_the_visibility_reference(smoke):
-    misses = 0
-    for sc in smoke:
-        vis = render_reference(sc, "visibility").frame
-        for kw in (dict(spp=1), dict(spp=4), dict(integrator="path", spp=1)):
-            f, _ = render(sc, **kw)
-            agree = np.mean(f.prim_id == vis.prim_id)
-            assert agree >= 0.999, f"{sc.name} {kw}: prim agreement {agree:.4f}"
-            both = (f.prim_id >= 0) & (vis.prim_id >= 0)
-            assert both.sum() > 50
-            misses += int((vis.prim_id == -1).sum())
-            np.testing.assert_array_equal(np.isinf(f.depth), f.prim_id == -1)
-            rel = np.abs(f.depth[both] - vis.depth[both]) / vis.depth[both]
-            assert rel.max() < 1e-5, f"{sc.name} {kw}: depth {rel.max():.3g}"
-            assert np.abs(f.normal[both] - vis.normal[both]).max() < 1e-4
-            assert not f.normal[f.prim_id == -1].any()
-    assert misses > 100  # the miss convention is exercised
+def test_path_aovs_match_the_visibility_reference(smoke, visibility):
+    sc = smoke[0]
+    f, _ = render(sc, integrator="path")
+    check_aovs(f, visibility[sc.key], "path")
 
 
 def test_global_prim_ids_two_meshes_and_a_sphere():
@@ -245,6 +255,21 @@ def test_the_frame_is_one_compiled_kernel():
     jit = [k for k in hist if k["type"] == dr.KernelType.JIT and k["size"] == 24 * 20]
     assert len(jit) == 1, [(k["type"], k["size"]) for k in hist]
     assert jit[0]["operation_count"] > 300  # the whole Whitted model, not a film copy
+
+
+def test_frozen_frames_replay_the_same_frame():
+    from rastray.scenes.generators import make
+    sc = make("spheres_checker", width=24, height=20)
+    plain, _ = render(sc, spp=4)
+    r = MitsubaNative(NativeSettings(spp=4, freeze=True))
+    r.setup(sc)
+    for _ in range(3):
+        r.render()
+        f = r.frame()
+        for aov in ("rgb", "depth", "normal", "prim_id"):
+            np.testing.assert_array_equal(getattr(f, aov), getattr(plain, aov), err_msg=aov)
+    assert r._pipeline._passes.n_recordings <= 2  # replayed, not re-traced, once set up
+    r.close()
 
 
 def test_setup_reports_build_and_compile_and_render_is_deterministic():

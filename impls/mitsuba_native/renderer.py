@@ -54,18 +54,28 @@ class Pipeline:
                                  else "stratified")
         self.aov_sensor = self.sensor if s.spp == 1 and s.integrator != "path" else \
             sensor_for(built, mi, sampler="stratified")
+        # dr.freeze records the passes' kernel launches on the first call and replays them
+        # after (what our Warp renderers do with recorded launches): no Python re-tracing of
+        # the integrator and its Python BSDFs per frame
+        self._passes = dr.freeze(self._trace_passes) if s.freeze else self._trace_passes
+
+    def _trace_passes(self, scene, sensor, integ, aov_sensor, aov_integ, aov_float, aov_prim):
+        mi, dr = _mi.load()
+        img = mi.render(scene, sensor=sensor, integrator=integ, spp=self.settings.spp, seed=0)
+        if aov_integ is not integ:
+            mi.render(scene, sensor=aov_sensor, integrator=aov_integ, spp=1, seed=0)
+        dr.eval(img, aov_float, aov_prim)
+        return img, aov_float, aov_prim
 
     def render(self) -> Frame:
         from .whitted import aov_arrays
 
         mi, dr = _mi.load()
-        scene = self.built.mi_scene
-        img = mi.render(scene, sensor=self.sensor, integrator=self.integ, spp=self.settings.spp,
-                        seed=0)
         aov_integ = self.integ if self.aov_integ is None else self.aov_integ
-        if self.aov_integ is not None:
-            mi.render(scene, sensor=self.aov_sensor, integrator=aov_integ, spp=1, seed=0)
-        # the host copies force Dr.Jit's evaluation: they belong to the frame's time
+        img, aov_integ.aov_float, aov_integ.aov_prim = self._passes(
+            self.built.mi_scene, self.sensor, self.integ, self.aov_sensor, aov_integ,
+            aov_integ.aov_float, aov_integ.aov_prim)
+        # the host copies wait for Dr.Jit's work: they belong to the frame's time
         rgb = np.asarray(img, dtype=np.float32)[..., :3]
         depth, normal, prim = aov_arrays(aov_integ, self.camera.width, self.camera.height, dr)
         return Frame(rgb=np.ascontiguousarray(rgb), depth=depth, normal=normal, prim_id=prim)
@@ -75,7 +85,8 @@ def render_whitted(built, scene, spp: int = 1, max_depth: int = 16) -> Frame:
     """The Whitted frame of ``scene`` already built by ``mitsuba_reference.build``: the
     compiled equivalent of the reference's ``whitted()`` (to float rounding; bit for bit at
     1 spp where the film positions coincide, see ``sensor``), e.g. for the whitted references."""
-    return Pipeline(built, scene, NativeSettings(spp=spp, max_depth=max_depth)).render()
+    return Pipeline(built, scene, NativeSettings(spp=spp, max_depth=max_depth,
+                                                 freeze=False)).render()
 
 
 class MitsubaNative(Renderer):
@@ -128,6 +139,8 @@ class MitsubaNative(Renderer):
         build_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         self.render()  # trace + JIT-compile the kernel(s); later renders hit Dr.Jit's cache
+        if self.settings.freeze:
+            self.render()  # the second call records again (its inputs are the first's outputs)
         return {"build_s": build_s, "compile_s": time.perf_counter() - t1}
 
     def render(self) -> None:

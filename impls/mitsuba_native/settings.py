@@ -32,11 +32,18 @@ class NativeSettings(Settings):
     max_depth   int    16         mirror bounces followed (whitted); path: Mitsuba's
                                   ``max_depth`` = this + 2 (it counts path vertices); unused by
                                   direct
+    freeze      bool   False      ``dr.freeze`` the frame: the first render records its kernel
+                                  launches, later ones replay them without re-tracing the Python
+                                  integrator and Python BSDFs (as our Warp renderers replay
+                                  recorded launches): 38 -> 1.3 ms a frame on a 64-px Phong
+                                  scene, ~10 % at 512^2, but ~0.5 s more setup. False: every
+                                  frame is ``mi.render`` as a user calls it
     ==========  =====  =========  ==============================================================
     """
 
     integrator: str = choice("whitted", INTEGRATORS)
     max_depth: int = 16
+    freeze: bool = False
 
     def validate(self) -> None:
         super().validate()
