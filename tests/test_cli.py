@@ -33,7 +33,7 @@ def test_smoke_run_has_a_row_per_planned_cell(smoke_run):
     from rastray.scenes.suite import load_suite
 
     out, r = smoke_run
-    plan = build_plan(load_suite("smoke"), ["warp_raytracer", "warp_rasterizer", "mitsuba_reference"])
+    plan = build_plan(load_suite("smoke"))  # every registered renderer, as the run
     df = pd.read_parquet(out / "results.parquet")
     assert sorted(df.cell_id) == sorted(c.cell_id for c in plan.cells)
     assert len(df) >= 15

@@ -2,7 +2,7 @@
 issue 13's table, measured in one process.
 
 Lit with shadows at 1 spp on the pyvista ant, box_room and a 1e5-triangle icosphere: this
-renderer's Whitted integrator and Mitsuba's ``direct``, beside ``warp_raytracer`` and
+renderer's Whitted integrator (also with ``freeze``) and Mitsuba's ``direct``, beside ``warp_raytracer`` and
 ``mitsuba_reference`` (the reference's Python loop), each the median of ``repeats`` warm
 ``render()`` calls after one warm-up (a render is the whole frame: rgb and the AOVs), the
 renderers of a scene timed in interleaved rounds (fair on a shared machine).
@@ -58,6 +58,7 @@ def main(argv=None) -> None:
               "box_room": make("box_room", width=n, height=n),
               "icosphere 1e5": make("procedural_mesh", width=n, height=n, n_triangles=100_000)}
     cols = [("mitsuba_native whitted", "mitsuba_native", {}),
+            ("whitted freeze", "mitsuba_native", {"freeze": True}),
             ("mitsuba_native direct", "mitsuba_native", {"integrator": "direct"}),
             ("warp_raytracer", "warp_raytracer", {}),
             ("mitsuba_reference", "mitsuba_reference", {})]
