@@ -29,6 +29,12 @@ What the tests pin (tests/test_mitsuba_native.py): on the smoke suite the Whitte
 2.5e-5, >= 141 dB; the 48-px scenes get some film positions one float32 ulp apart, see
 ``sensor``); one JIT kernel per frame; Mitsuba's ``direct`` equals our Whitted model on
 one-light scenes without mirrors.
+
+Measured with ``python -m rastray.impls.mitsuba_native`` (512^2, 1 spp, 2 shared cores, one
+process, interleaved rounds): lit with shadows on the pyvista ant, whitted 28-33 ms (25-28 with
+``freeze``), Mitsuba's ``direct`` alone 22 ms, ``warp_raytracer`` 104-110 ms, the reference's
+Python loop (``mitsuba_reference``) 224-230 ms. The scene build of a 1e6-triangle icosphere
+(Mitsuba's scene with its Embree BVH) takes 0.7-1.5 s.
 """
 from rastray.impls.base import register
 
