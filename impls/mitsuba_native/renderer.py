@@ -91,6 +91,8 @@ def render_whitted(built, scene, spp: int = 1, max_depth: int = 16) -> Frame:
 
 class MitsubaNative(Renderer):
     name = "mitsuba_native"
+    family = "raytracing"
+    origin = "peer"          # a field engine: Mitsuba as Mitsuba runs (one compiled kernel)
     Settings = NativeSettings
 
     def __init__(self, settings: NativeSettings | None = None):

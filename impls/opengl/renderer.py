@@ -97,6 +97,8 @@ class OpenGLRenderer(Renderer):
     """OpenGL 3.3 core rasterizer on Mesa llvmpipe via EGL (see the package docstring)."""
 
     name = "opengl"
+    family = "rasterization"
+    origin = "peer"          # a field engine: OpenGL 3.3 on Mesa llvmpipe
     Settings = OpenGLSettings
 
     @classmethod
