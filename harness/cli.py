@@ -61,36 +61,37 @@ def _file_suite(paths: list[str]):
 
 def cmd_run(args) -> int:
     from rastray.harness.plan import build_plan
-    from rastray.harness.run import RunError, run_plan
+    from rastray.harness.run import EXIT_USAGE, RunError, check_timeout, run_plan
     from rastray.scenes.errors import SceneError
 
     try:
+        check_timeout(args.timeout)
         if args.suite:
             from rastray.scenes.suite import load_suite
             suite = load_suite(args.suite)
         else:
             suite = _file_suite(args.scene)
         plan = build_plan(suite, args.impl or None, source=getattr(suite, "path", ""))
-    except (SceneError, ValueError, KeyError, FileNotFoundError) as exc:
-        print(f"rastray run: {exc}", file=sys.stderr)
-        return 2
-    for k in ("repeats", "warmup"):
-        if getattr(args, k) is not None:
-            plan.timing[k] = getattr(args, k)
-    print(f"rastray: suite {plan.suite_name}: {len(plan.scenes)} scenes, {len(plan.cells)} cells, "
-          f"{len({r.ref_id for r in plan.refs})} references -> {args.out}", file=sys.stderr)
-    try:
+        for k in ("repeats", "warmup"):
+            if getattr(args, k) is not None:
+                plan.timing[k] = getattr(args, k)
+        print(f"rastray: suite {plan.suite_name}: {len(plan.scenes)} scenes, {len(plan.cells)} cells, "
+              f"{len({r.ref_id for r in plan.refs})} references -> {args.out}", file=sys.stderr)
         s = run_plan(plan, args.out, resume=args.resume, retry_failed=args.retry_failed,
                      command=["rastray", *sys.argv[1:]], timeout_s=args.timeout,
                      progress=not args.no_progress, suite_path=getattr(suite, "path", ""))
-    except RunError as exc:
-        print(f"rastray run: {exc}", file=sys.stderr)
-        return 2
+    except (RunError, SceneError, ValueError, KeyError, FileNotFoundError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"rastray run: {msg}", file=sys.stderr)
+        return EXIT_USAGE
     print(f"rastray: {s.cells} rows in {s.run_dir}/results.parquet ({', '.join(f'{k}: {v}' for k, v in sorted(s.by_status.items()))}); "
-          f"references rendered {s.refs_rendered}, cached {s.refs_cached}; {s.elapsed_s:.1f} s")
-    for e in s.ref_errors:
-        print(f"rastray: reference {e['ref']} failed: {e['message']}", file=sys.stderr)
-    return 0
+          f"cells run {s.cells_run}; references rendered {s.refs_rendered}, cached {s.refs_cached}; {s.elapsed_s:.1f} s")
+    if s.ref_errors:
+        print(f"rastray run: {len(s.ref_errors)} reference(s) failed; their cells have no metrics "
+              f"(--resume renders them and reruns those cells)", file=sys.stderr)
+    if not s.by_status.get("ok"):
+        print("rastray run: no cell was measured (every cell failed or could not run)", file=sys.stderr)
+    return s.exit_status
 
 
 def cmd_scenes(args) -> int:
@@ -181,15 +182,22 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    r = sub.add_parser("run", help="run a suite: references, timings, metrics, one row per cell")
+    from rastray.harness.run import EXIT_HELP
+
+    r = sub.add_parser("run", help="run a suite: references, timings, metrics, one row per cell",
+                       epilog=EXIT_HELP)
     src = r.add_mutually_exclusive_group(required=True)
     src.add_argument("--suite", help="suite name (scenes/suites/NAME.toml) or path to a suite file")
     src.add_argument("--scene", action="append", metavar="FILE", help="a scene file (repeatable)")
     r.add_argument("--impl", action="append", metavar="NAME", help="renderer(s) to run (default: all)")
     r.add_argument("--out", required=True, metavar="DIR", help="run directory to write")
-    r.add_argument("--resume", action="store_true", help="continue a run: skip cells already stored")
+    r.add_argument("--resume", action="store_true",
+                   help="continue a run: skip cells already stored; render missing or failed "
+                        "references and rerun the cells that lacked them")
     r.add_argument("--retry-failed", action="store_true", help="with --resume: rerun error/timeout cells")
-    r.add_argument("--timeout", type=float, metavar="S", help="per-cell timeout in seconds (suite default)")
+    r.add_argument("--timeout", metavar="S",
+                   help="limit on a cell's own work in seconds, > 0 (worker start-up not counted; "
+                        "references get 4x; suite default)")
     r.add_argument("--repeats", type=int, help="timed renders per cell (suite default)")
     r.add_argument("--warmup", type=int, help="untimed renders before timing (suite default)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -341,7 +341,7 @@ def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_pe
                 out[f"{prefix}{name}{suffix}"] = float(mp[m].mean())
 
 
-def cell_metrics(refs: dict, frame, scene=None) -> dict:
+def cell_metrics(refs: dict, frame, scene=None, *, regions=None) -> dict:
     """Metric columns of one cell. ``refs`` maps a reference name ('visibility', 'whitted',
     'whitted_hi', 'path') to an ``rastray.impls.mitsuba_reference.Reference``; ``frame`` is the cell's
     ``rastray.impls.base.Frame``. Keys absent from ``refs`` produce no columns.
@@ -357,7 +357,8 @@ def cell_metrics(refs: dict, frame, scene=None) -> dict:
     reference's own aliasing floor ``ref_alias_rmse`` (whitted vs whitted_hi); against 'path'
     ``path_rmse path_psnr path_rel_mse`` beside the reference's noise floor ``path_noise_rmse``
     (RMS standard error of its mean) and the Z-test ``path_ztest_pass`` (share of pixels) and
-    ``path_ztest_ok`` (1 when >= 99.75 %), each also per region."""
+    ``path_ztest_ok`` (1 when >= 99.75 %), each also per region. ``regions``: the scene's
+    (masks, notes) as the run stored them (``RunDir.regions``); computed here when None."""
     from rastray.harness.regions import REGIONS, cached_region_masks
 
     out: dict = {}
@@ -366,7 +367,7 @@ def cell_metrics(refs: dict, frame, scene=None) -> dict:
     region_src = vis if vis is not None else img_ref
     masks: dict = {}
     if region_src is not None:
-        masks, notes = cached_region_masks(region_src.frame, scene)
+        masks, notes = regions if regions is not None else cached_region_masks(region_src.frame, scene)
         for r in REGIONS:
             if r in masks:
                 out[f"px@{r}"] = int(masks[r].sum())

@@ -10,6 +10,7 @@ import json
 import re
 from dataclasses import dataclass, field
 
+from rastray.harness.timing import TimingSettings
 from rastray.impls import base
 
 
@@ -50,8 +51,8 @@ class Plan:
     cells: list[Cell]
     refs: list[RefJob]
     scenes: dict = field(default_factory=dict)        # scene_key -> Scene
-    reference: dict = field(default_factory=dict)     # max_depth, hi_spp, path_spp
-    timing: dict = field(default_factory=dict)        # warmup, repeats, timeout_s
+    reference: dict = field(default_factory=dict)     # max_depth (None: the provider's), hi_spp, path_spp
+    timing: dict = field(default_factory=lambda: TimingSettings().as_dict())  # TimingSettings fields
 
     def refs_for(self, scene_key: str, spp: int) -> dict[str, RefJob]:
         out = {}
@@ -119,10 +120,11 @@ def build_plan(suite, impls: list[str] | None = None, *, source: str = "") -> Pl
                 seen.add(k)
                 uniq.append(s)
         sweeps[n] = uniq
-    reference = {"max_depth": 16, "hi_spp": 0, "path_spp": 0, "path_scenes": []}
+    # defaults live in one place each: the reference provider's max depth, TimingSettings
+    reference = {"max_depth": None, "hi_spp": 0, "path_spp": 0, "path_scenes": []}
     reference.update(getattr(suite, "reference", {}) or {})
-    timing = {"warmup": 1, "repeats": 5, "timeout_s": 300}
-    timing.update(getattr(suite, "timing", {}) or {})
+    timing = TimingSettings.from_dict(getattr(suite, "timing", {}) or {},
+                                      source=f"{source or suite.name} [timing]").as_dict()
 
     cells: list[Cell] = []
     refs: dict[str, RefJob] = {}

@@ -6,10 +6,82 @@ timer resolution; ``loops`` is calibrated from the warm-up so one round lasts at
 """
 from __future__ import annotations
 
+import dataclasses
 import gc
+import math
 import statistics
 import time
 from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True)
+class TimingSettings:
+    """How a run times its cells: the one place these defaults live (a suite's ``[timing]``
+    table and ``rastray run --timeout/--repeats/--warmup`` override them).
+
+    ================  =====  =======  ===========================================================
+    field             type   default  what it trades
+    ================  =====  =======  ===========================================================
+    warmup            int    1        untimed renders before timing (caches, first-touch pages)
+    repeats           int    5        timed rounds; the row reports their median and IQR
+    timeout_s         float  300      limit on a cell's own work (scene set-up, calibration,
+                                      ``setup()``, renders, metrics), counted from the moment
+                                      the worker starts the job: worker start-up and imports are
+                                      not counted. A reference render gets 4x this
+    min_round_s       float  0.025    a round repeats a short render until it lasts this long,
+                                      so timer resolution does not dominate
+    max_loops         int    1000     cap on the renders of one round
+    startup_s         float  120      limit on a worker's start-up (process spawn, imports,
+                                      plugin loading) before it takes a job
+    ================  =====  =======  ===========================================================
+    """
+
+    warmup: int = 1
+    repeats: int = 5
+    timeout_s: float = 300.0
+    min_round_s: float = 0.025
+    max_loops: int = 1000
+    startup_s: float = 120.0
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"timing.{f.name}: expected a number, got {v!r}")
+            if f.type in ("int", int) and not float(v).is_integer():
+                raise ValueError(f"timing.{f.name}: expected an integer, got {v!r}")
+        if self.repeats < 1:
+            raise ValueError(f"timing.repeats: must be at least 1, got {self.repeats}")
+        if self.warmup < 0:
+            raise ValueError(f"timing.warmup: must be >= 0, got {self.warmup}")
+        for name in ("timeout_s", "startup_s"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"timing.{name}: must be a finite number of seconds > 0, got {v!r}")
+        if not (math.isfinite(self.min_round_s) and self.min_round_s >= 0):
+            raise ValueError(f"timing.min_round_s: must be finite and >= 0, got {self.min_round_s!r}")
+        if self.max_loops < 1:
+            raise ValueError(f"timing.max_loops: must be at least 1, got {self.max_loops}")
+
+    @property
+    def reference_timeout_s(self) -> float:
+        return 4.0 * self.timeout_s
+
+    @classmethod
+    def from_dict(cls, values: dict | None, *, source: str = "timing") -> "TimingSettings":
+        """From a mapping (a suite's [timing] table); unknown keys are named."""
+        values = dict(values or {})
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f"{source}: unknown key(s) {unknown}; valid: {sorted(names)}")
+        return cls(**values)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+DEFAULTS = TimingSettings()
 
 
 @dataclass
@@ -40,8 +112,8 @@ def iqr(values) -> float:
     return float(q[2] - q[0])
 
 
-def measure(fn, *, warmup: int = 1, repeats: int = 5, min_round_s: float = 0.025,
-            max_loops: int = 1000) -> Timing:
+def measure(fn, *, warmup: int = DEFAULTS.warmup, repeats: int = DEFAULTS.repeats,
+            min_round_s: float = DEFAULTS.min_round_s, max_loops: int = DEFAULTS.max_loops) -> Timing:
     """Time ``fn()``: ``warmup`` untimed calls, then ``repeats`` rounds of ``loops`` calls each."""
     if repeats < 1 or warmup < 0:
         raise ValueError(f"repeats must be >= 1 and warmup >= 0, got {repeats}, {warmup}")

@@ -1,9 +1,14 @@
-"""The worker process: runs one job at a time (a reference render or a cell) for the parent.
+"""The work of one job, wherever an executor runs it: a reference render, a scene's region masks,
+or a cell. Pure functions of a small serialisable message (scene spec, renderer, settings); they
+return results and write nothing: the client (rastray.harness.run) alone writes the run directory.
 
-It is a separate process so that anything a renderer or Dr.Jit does — an exception, a segfault,
-``abort()``, a hang — costs one cell, never the run. The parent (rastray.harness.run) kills it on timeout
-and starts a fresh one. Scenes are rebuilt here from their spec (generator + params, or a file),
-so a job is a small, serialisable message.
+``worker_main`` is the local executor's process loop (rastray.harness.executors.local). It is a
+separate process so that anything a renderer or Dr.Jit does — an exception, a segfault,
+``abort()``, a hang — costs one job, never the run. Protocol on the pipe: the worker says
+``("ready",)`` once started (imports, plugins), then per job ``("begin",)`` when the job's own
+work starts (the timeout counts from there) and ``("ok", result)`` or ``("err", message, tb)``.
+
+Jobs read the references and region masks of the run they belong to (``run_dir``, read-only).
 """
 from __future__ import annotations
 
@@ -13,97 +18,110 @@ import time
 import traceback
 
 
-def _build_scene(spec: dict, cache: dict):
-    key = repr(sorted((k, repr(v)) for k, v in spec.items()))
-    if key not in cache:
-        if "file" in spec:
-            from rastray.scenes.io import load_scene
-            sc = load_scene(spec["file"])
-            over = spec.get("params") or {}
-            if over:
-                cam = sc.camera
-                sc = sc.replace(camera=cam.replace(width=over.get("width", cam.width),
-                                                   height=over.get("height", cam.height)))
-            cache[key] = sc
-        else:
-            from rastray.scenes.generators import make
-            cache[key] = make(spec["generator"], **spec.get("params", {}))
-        if len(cache) > 8:
-            cache.pop(next(iter(cache)))
-    return cache[key]
+def _noop():
+    pass
 
 
-def do_reference(job: dict, scenes: dict) -> dict:
-    from rastray.impls.mitsuba_reference import render_reference, save_reference
+class _Scenes:
+    """A few recently built scenes (a worker runs several cells of one scene in a row)."""
 
-    sc = _build_scene(job["scene_spec"], scenes)
-    if sc.key != job["scene_key"]:
-        raise RuntimeError(f"scene {sc.name} changed between plan and run ({job['scene_key']} -> {sc.key})")
+    def __init__(self, size: int = 8):
+        self.size = size
+        self.cache: dict = {}
+
+    def get(self, spec: dict, scene_key: str):
+        import json
+
+        from rastray.harness.store import build_scene
+
+        k = json.dumps(spec, sort_keys=True, default=str)
+        if k not in self.cache:
+            if len(self.cache) >= self.size:
+                self.cache.pop(next(iter(self.cache)))
+            self.cache[k] = build_scene(spec)
+        sc = self.cache[k]
+        if sc.key != scene_key:
+            raise RuntimeError(f"scene {sc.name} changed between plan and run ({scene_key} -> {sc.key})")
+        return sc
+
+
+def do_reference(job: dict, scenes: _Scenes, begin=_noop) -> dict:
+    from rastray.harness.refprovider import reference_provider
+
+    sc = scenes.get(job["scene_spec"], job["scene_key"])
+    provider = reference_provider()
+    begin()
     t0 = time.perf_counter()
-    ref = render_reference(sc, job["mode"], job["spp"], max_depth=job["max_depth"])
-    dt = time.perf_counter() - t0
-    save_reference(ref, job["path"])
-    return {"time_s": dt}
+    ref = provider.render(sc, job["mode"], job["spp"], max_depth=job["max_depth"])
+    return {"reference": ref, "time_s": time.perf_counter() - t0}
 
 
-def do_cell(job: dict, scenes: dict) -> dict:
+def do_regions(job: dict, scenes: _Scenes, begin=_noop) -> dict:
+    from rastray.harness.regions import region_masks
+    from rastray.harness.store import RunDir
+
+    sc = scenes.get(job["scene_spec"], job["scene_key"])
+    begin()
+    ref = RunDir(job["run_dir"]).reference(job["ref"])
+    masks, notes = region_masks(ref.frame, sc)
+    return {"masks": masks, "notes": notes}
+
+
+def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
+    """One cell: calibration, the renderer's lifecycle (setup, warm-up, timed renders, frame),
+    metrics against the run's references. Returns the row's columns and ``frame``."""
     import numpy as np
 
-    from rastray.harness import images, metrics, timing
-    from rastray.impls import base
+    from rastray.harness import lifecycle, metrics, timing
+    from rastray.harness.store import RunDir
 
+    tm = job["timing"]
+    sc = scenes.get(job["scene_spec"], job["scene_key"])
     row: dict = {}
-    sc = _build_scene(job["scene_spec"], scenes)
-    if sc.key != job["scene_key"]:
-        raise RuntimeError(f"scene {sc.name} changed between plan and run ({job['scene_key']} -> {sc.key})")
-    cls = base.get(job["impl"])
-    settings = cls.Settings.from_dict(job["settings"])
-    row["calib_s"] = timing.calibrate()
-    r = cls(settings)
-    try:
-        t0 = time.perf_counter()
-        stages = r.setup(sc) or {}
-        row["setup_s"] = time.perf_counter() - t0
-        for k, v in stages.items():
-            row[k if k.endswith("_s") else f"{k}_s"] = float(v)
-        t = timing.measure(r.render, warmup=job["warmup"], repeats=job["repeats"])
-        row.update(t.columns("render"))
-        frame = r.frame().check(sc.camera.width, sc.camera.height)
-        for k, v in (r.stats() or {}).items():
-            if isinstance(v, (int, float, str, bool)):
-                row[f"stat_{k}"] = v
-    finally:
-        r.close()
+    row["calib_s"] = timing.calibrate()  # the harness's yardstick, not the cell's work
+    begin()
+    out = lifecycle.render(job["impl"], job["settings"], sc, warmup=int(tm["warmup"]),
+                           repeats=int(tm["repeats"]), catch=False,
+                           timing_kw={"min_round_s": float(tm["min_round_s"]),
+                                      "max_loops": int(tm["max_loops"])})
+    if out.status != "ok":  # unsupported at run time (catch=False raises everything else)
+        raise lifecycle.LifecycleError(out.status, out.message)
+    row["setup_s"] = out.setup_s
+    row.update(out.stages)
+    row.update(out.timing.columns("render"))
+    for k, v in out.stats.items():
+        if isinstance(v, (int, float, str, bool)):
+            row[f"stat_{k}"] = v
+    frame = out.frame
     if frame.rgb is not None:
-        bad = ~np.isfinite(frame.rgb).all(axis=-1)
-        row["nonfinite_px"] = int(bad.sum())
-    paths = images.save_frame(os.path.join(job["frames_dir"], job["cell_id"]), frame)
-    row.update({k: f"frames/{v}" for k, v in paths.items()})
-    refs = {}
-    if job.get("refs"):
-        from rastray.impls.mitsuba_reference import load_reference
-
-        for role, rel in job["refs"].items():
-            p = os.path.join(job["run_dir"], rel)
-            if os.path.exists(p):
-                refs[role] = load_reference(p)
-    if "whitted" in job.get("refs", {}):
+        row["nonfinite_px"] = int((~np.isfinite(frame.rgb).all(axis=-1)).sum())
+    rd = RunDir(job["run_dir"])
+    refs = {role: rd.reference(rel) for role, rel in (job.get("refs") or {}).items()}
+    if "whitted" in refs:
         row["ref_path"] = job["refs"]["whitted"]
         row["ref_mode"] = f"whitted@{job['settings'].get('spp', 1)}spp"
     if refs:
+        regions = None
+        if job.get("regions"):
+            regions = rd.regions(job["scene_key"])
         t0 = time.perf_counter()
-        row.update(metrics.cell_metrics(refs, frame, sc))
+        row.update(metrics.cell_metrics(refs, frame, sc, regions=regions))
         row["metrics_s"] = time.perf_counter() - t0
+    row["frame"] = frame
     return row
 
 
-def worker_main(conn, log_path: str | None = None) -> None:
-    if log_path:
-        fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-        os.dup2(fd, 1)
-        os.dup2(fd, 2)
-        sys.stdout = os.fdopen(1, "w", buffering=1, closefd=False)
-        sys.stderr = os.fdopen(2, "w", buffering=1, closefd=False)
+JOBS = {"ref": do_reference, "regions": do_regions, "cell": do_cell}
+
+
+def run_job(kind: str, job: dict, scenes: _Scenes | None = None, begin=_noop):
+    """Run one job in this process (what any executor's worker calls)."""
+    return JOBS[kind](job, scenes if scenes is not None else _Scenes(), begin)
+
+
+def _start_up() -> None:
+    """Everything a job should not pay for: the environment, Warp's quiet mode, the registry
+    (entry points, RASTRAY_PLUGINS) and the renderers' modules."""
     from rastray.harness import env
 
     env.prepare(quiet=True)
@@ -114,7 +132,31 @@ def worker_main(conn, log_path: str | None = None) -> None:
         wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     except Exception:
         pass
-    scenes: dict = {}
+    for mod in ("rastray.harness.metrics", "rastray.harness.regions", "rastray.harness.images",
+                "skimage.metrics", "flip_evaluator", "OpenEXR", "PIL.Image"):
+        try:  # what every cell's metrics and frame files need: imported once, outside the timeout
+            __import__(mod)
+        except Exception:
+            pass
+    from rastray.impls import base
+
+    for n in base.names():
+        try:
+            base.get(n).available()
+        except Exception:
+            pass
+
+
+def worker_main(conn, log_path: str | None = None) -> None:
+    if log_path:
+        fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        sys.stdout = os.fdopen(1, "w", buffering=1, closefd=False)
+        sys.stderr = os.fdopen(2, "w", buffering=1, closefd=False)
+    _start_up()
+    conn.send(("ready",))
+    scenes = _Scenes()
     while True:
         try:
             msg = conn.recv()
@@ -123,10 +165,10 @@ def worker_main(conn, log_path: str | None = None) -> None:
         kind, job = msg
         if kind == "stop":
             return
-        print(f"--- {time.strftime('%H:%M:%S')} {kind} {job.get('cell_id') or job.get('ref_id')}", flush=True)
+        # the log line is what tests (and people) read to know what ran, in which process
+        print(f"--- {time.strftime('%H:%M:%S')} pid={os.getpid()} {kind} {job.get('job_id')}", flush=True)
         try:
-            fn = do_reference if kind == "ref" else do_cell
-            conn.send(("ok", fn(job, scenes)))
+            conn.send(("ok", run_job(kind, job, scenes, begin=lambda: conn.send(("begin",)))))
         except BaseException as exc:  # everything becomes a message; the process stays usable
             tb = traceback.format_exc(limit=6)
             print(tb, flush=True)

@@ -1,16 +1,18 @@
-"""Reading a run directory (docs/run-directory.md) into what the report needs.
+"""The report's view of a run directory: a thin layer over rastray.harness.store.RunDir, the run
+directory's one owner (rows, frames, references through the provider's codec, region masks).
 
 Tolerant on purpose: a report of a half-finished or older run is still worth reading, so a missing
 optional file (gates, stability, frames) becomes an empty table, never an exception.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from rastray.harness.store import RunDir, RunDirError
 
 #: statuses, worst last (a cell's gate status is the worst of its rules)
 GATE_ORDER = ("pass", "warn", "fail", "error")
@@ -27,6 +29,19 @@ class Run:
     @property
     def name(self) -> str:
         return self.path.name
+
+    @property
+    def rundir(self) -> RunDir:
+        if "_rundir" not in self.__dict__:
+            self.__dict__["_rundir"] = RunDir(self.path)
+        return self.__dict__["_rundir"]
+
+    def regions(self, scene_key) -> tuple[dict, dict]:
+        """The scene's region masks as the run stored them ({} and a note when it stored none)."""
+        try:
+            return self.rundir.regions(str(scene_key))
+        except (FileNotFoundError, RunDirError) as exc:
+            return {}, {"all": str(exc)}
 
     def resolve(self, rel, *folders: str) -> Path | None:
         """A path from a results column, relative to the run directory (or one of ``folders``)."""
@@ -56,40 +71,27 @@ def _read_table(path: Path) -> pd.DataFrame:
     return pd.DataFrame()
 
 
-def _from_cells(run_dir: Path) -> pd.DataFrame:
-    """Rebuild results from cells/*.json (the source of truth) when results.* are missing."""
-    rows = []
-    for f in sorted((run_dir / "cells").glob("*.json")):
-        try:
-            rows.append(json.loads(f.read_text()))
-        except (OSError, ValueError):
-            continue
-    return pd.DataFrame(rows)
-
-
 def _num(df: pd.DataFrame, col: str) -> None:
     if col in df.columns:
         df[col] = pd.to_numeric(df[col], errors="coerce")
 
 
 def load_run(run_dir) -> Run:
-    """Read ``manifest.json``, ``results.parquet`` (or .csv, or cells/), ``gates.parquet`` and
-    ``stability.parquet``. Raises ``FileNotFoundError`` when the directory holds no results."""
+    """Read ``manifest.json``, the results (RunDir.table: parquet, csv or cells/),
+    ``gates.parquet`` and ``stability.parquet``. Raises ``FileNotFoundError`` when the directory
+    holds no results (or they cannot be read: the report has nothing to show)."""
     run_dir = Path(run_dir).resolve()
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: not a directory")
+    rd = RunDir(run_dir)
     try:
-        manifest = json.loads((run_dir / "manifest.json").read_text())
-    except FileNotFoundError:
-        manifest = {}
-    except ValueError as exc:
-        manifest = {"manifest_error": f"manifest.json unreadable: {exc}"}
-    results = _read_table(run_dir / "results")
-    if results.empty:
-        results = _from_cells(run_dir)
-    if results.empty:
-        raise FileNotFoundError(f"{run_dir}: no results (results.parquet, results.csv or cells/)")
-    results = results.copy()
+        manifest = rd.read_manifest()
+    except RunDirError as exc:
+        manifest = {"manifest_error": str(exc)}
+    try:
+        results = rd.table().copy()
+    except RunDirError as exc:
+        raise FileNotFoundError(str(exc)) from None
     for col, default in (("cell_id", None), ("scene", "?"), ("impl", "?"), ("status", "ok"),
                          ("settings_label", "default"), ("error", "")):
         if col not in results.columns:
@@ -111,7 +113,9 @@ def load_run(run_dir) -> Run:
         _num(results, col)
     gates = _read_table(run_dir / "gates")
     stability = _read_table(run_dir / "stability")
-    return Run(run_dir, manifest, results.reset_index(drop=True), gates, stability)
+    run = Run(run_dir, manifest, results.reset_index(drop=True), gates, stability)
+    run.__dict__["_rundir"] = rd
+    return run
 
 
 def latest_gates(run: Run) -> pd.DataFrame:
@@ -171,14 +175,25 @@ def gate_details(run: Run) -> dict[str, list[str]]:
 
 
 def load_arrays(path: Path | None) -> dict[str, np.ndarray]:
-    """Arrays of a frame or reference npz ({} when absent or unreadable)."""
+    """Arrays of a frame (frames/CELL.npz) or a reference (refs/*.npz, read and verified through
+    the reference provider's codec: a corrupt reference shows as absent); {} when absent or
+    unreadable."""
     if path is None:
         return {}
+    path = Path(path)
+    if path.parent.name == "refs":
+        try:
+            ref = RunDir(path.parent.parent).reference(str(path.relative_to(path.parent.parent)))
+        except Exception:
+            return {}
+        out = dict(ref.frame.arrays())
+        for k in ("uv", "variance"):
+            if getattr(ref, k, None) is not None:
+                out[k] = getattr(ref, k)
+        return out
     try:
         with np.load(path, allow_pickle=False) as z:
-            # frames store AOVs by name; references (rastray.impls.mitsuba_reference) as frame_NAME
-            out = {k[6:] if k.startswith("frame_") else k: z[k] for k in z.files
-                   if k not in ("meta", "header")}
+            out = {k: z[k] for k in z.files}
     except Exception:
         return {}
     return {k: v for k, v in out.items() if isinstance(v, np.ndarray) and v.dtype != object}
@@ -188,4 +203,3 @@ def visibility_ref_path(run: Run, scene_key) -> Path | None:
     """The visibility reference of a scene (refs/KEY-visibility-Nspp.npz), if the run kept one."""
     hits = sorted((run.path / "refs").glob(f"{scene_key}-visibility-*.npz"))
     return hits[0] if hits else None
-

@@ -78,3 +78,13 @@ class NoMirrorRenderer(_Base):
     def capabilities(cls):
         return Capabilities(features=frozenset(ALL_FEATURES - {"mirror", "mirror_curved", "mirror_planar"}),
                             aovs=frozenset({"rgb"}))
+
+
+@register
+class UnavailableRenderer(_Base):
+    """Cannot run here: every cell of it must be an 'unavailable' row naming the reason."""
+    name = "test_unavailable"
+
+    @classmethod
+    def available(cls):
+        return False, "deliberately unavailable (test plugin)"
