@@ -190,10 +190,15 @@ def make_synthetic_run(path: Path, *, time_scale: float = 1.0, host: str = "host
     """A run directory in the documented format: three rendered scenes (one named like a script
     tag) with frames and references, a triangle-count and a pixel-count series of timed cells
     without frames, an unsupported and an error cell, gates.parquet and stability.parquet."""
+    from types import SimpleNamespace
+
+    from rastray.harness.refprovider import reference_provider
     from rastray.harness.regions import region_masks
+    from rastray.harness.store import RunDir
     from rastray.impls.base import Frame
     from rastray.scenes.generators import make
 
+    provider = reference_provider()
     path.mkdir(parents=True)
     rng = np.random.default_rng(7)
     rows = []
@@ -210,12 +215,14 @@ def make_synthetic_run(path: Path, *, time_scale: float = 1.0, host: str = "host
         normal[prim >= 0] = (0, 0, 1)
         ref_rgb = np.stack([0.2 + 0.6 * xx / w, 0.3 + 0.5 * yy / h, 0.4 * np.ones_like(xx, float)], -1)
         ref_rgb = np.where(prim[..., None] >= 0, ref_rgb, 0).astype(np.float32)
-        header = json.dumps({"mode": "whitted", "spp": 1, "meta": {}}).encode()
-        _write_npz(path / "refs" / f"{key}-whitted-1spp.npz", frame_rgb=ref_rgb, frame_depth=depth,
-                   frame_normal=normal, frame_prim_id=prim, header=np.frombuffer(header, np.uint8))
-        _write_npz(path / "refs" / f"{key}-visibility-1spp.npz", frame_depth=depth, frame_normal=normal,
-                   frame_prim_id=prim, header=np.frombuffer(header, np.uint8))
-        masks, _ = region_masks(Frame(depth=depth, normal=normal, prim_id=prim), None)
+        # references through the provider's codec, as a run stores them (verified on read)
+        for mode, frame in (("whitted", Frame(rgb=ref_rgb, depth=depth, normal=normal, prim_id=prim)),
+                            ("visibility", Frame(depth=depth, normal=normal, prim_id=prim))):
+            ref = SimpleNamespace(mode=mode, spp=1, frame=frame, uv=None, variance=None, meta={})
+            provider.save(ref, path / "refs" / f"{key}-{mode}-1spp.npz",
+                          key={"scene_key": key, "mode": mode, "spp": 1})
+        masks, notes = region_masks(Frame(depth=depth, normal=normal, prim_id=prim), None)
+        RunDir(path).write_regions(key, masks, notes)
         for impl, noise, t in ((IMPLS[0], 0.01, 0.004), (IMPLS[1], 0.05, 0.001)):
             for spp in ((1, 4) if impl == IMPLS[1] else (1,)):
                 nz = noise / spp
@@ -373,6 +380,38 @@ def test_compare_two_runs(tmp_path):
     assert "different hosts: timings are not compared" in page
 
 
+def test_report_against_from_the_command_line(tmp_path):
+    a = make_synthetic_run(tmp_path / "new", time_scale=0.5, stability=False, gates=False)
+    b = make_synthetic_run(tmp_path / "old", time_scale=1.0, stability=False, gates=False)
+    r = subprocess.run([sys.executable, "-m", "rastray.harness.cli", "report", str(a), "--against", str(b),
+                        "--no-preview", "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    sec = (tmp_path / "out" / "index.html").read_text().split('id="compare"', 1)[1]
+    assert "faster" in sec and "0.500" in sec and "slower" not in sec
+    bad = subprocess.run([sys.executable, "-m", "rastray.harness.cli", "report", str(a), "--against",
+                          str(tmp_path / "missing"), "--no-preview", "--out", str(tmp_path / "o2")],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert bad.returncode == 3 and "missing" in bad.stderr
+
+
+def test_report_reads_references_through_the_verified_codec(tmp_path):
+    """A corrupt reference is absent to the report, never shown as if it were the reference."""
+    from rastray.reports.rundir import load_arrays
+
+    run = make_synthetic_run(tmp_path / "run", stability=False, gates=False)
+    ref = sorted((run / "refs").glob("*-whitted-1spp.npz"))[0]
+    good = load_arrays(ref)
+    assert good["rgb"].max() > 0.5 and good["prim_id"].min() == -1
+    _arr = dict(np.load(ref))
+    _arr["frame_rgb"] = _arr["frame_rgb"] * 0.5  # changed after writing: the checksum no longer holds
+    np.savez_compressed(ref, **_arr)
+    assert load_arrays(ref) == {}
+    r = load_run(run)
+    masks, notes = r.regions(r.results.dropna(subset=["scene_key"]).iloc[0]["scene_key"])
+    assert "background" in masks and masks["background"].any()
+
+
 def test_report_cli(tmp_path):
     run = make_synthetic_run(tmp_path / "run", stability=False, gates=False)
     r = subprocess.run([sys.executable, "-m", "rastray.reports.cli", "report", str(run), "--no-preview",
@@ -446,11 +485,10 @@ def test_report_in_chromium_synthetic(synthetic_report):
 
 @pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="Debian chromium is not installed (make system)")
-def test_report_of_real_smoke_run_in_chromium(tmp_path):
+def test_report_of_real_smoke_run_in_chromium(tmp_path, smoke_run):
+    assert smoke_run.returncode == 0, smoke_run.stdout[-2000:] + smoke_run.stderr[-2000:]
     out = tmp_path / "smoke"
-    r = subprocess.run([sys.executable, "-m", "rastray.harness.cli", "run", "--suite", "smoke", "--out", str(out),
-                        "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=1500)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    shutil.copytree(smoke_run.path, out)  # the session's run is shared: write into a copy
     th = ROOT / "harness" / "thresholds" / "default.toml"
     if th.is_file():  # verdicts for the status column (exit status says pass/warn/fail: not ours)
         subprocess.run([sys.executable, "-m", "rastray.harness.cli", "gate", str(out), "--thresholds", str(th)],

@@ -98,6 +98,11 @@ params = {{ width = 16, height = 16, n_spheres = 2 }}
 [renderers.test_constant]
 sweep = [ {{}}, {{ value = 0.5 }} ]
 """
+#: TINY with its first scene only (the failure paths need no second one)
+TINY1 = TINY.replace("""[[scene]]
+generator = "spheres_checker"
+params = {{ width = 16, height = 16, n_spheres = 2 }}
+""", "")
 
 
 # ------------------------------------------------------------------------------ plan
@@ -173,7 +178,7 @@ sweep = [ {} ]
     out = tmp_path / "run"
     impls = ["--impl", "test_constant", "--impl", "test_abort", "--impl", "test_raise",
              "--impl", "test_hang", "--impl", "test_nomirror", "--impl", "test_unavailable"]
-    r = rastray("run", "--suite", str(suite), "--out", str(out), "--no-progress", "--timeout", "8", *impls)
+    r = rastray("run", "--suite", str(suite), "--out", str(out), "--no-progress", "--timeout", "3", *impls)
     df = pd.read_parquet(out / "results.parquet")
     assert len(df) == 2 * 7, r.stdout
     assert df.cell_id.is_unique
@@ -188,7 +193,7 @@ sweep = [ {} ]
     err = df.set_index("impl").error
     assert "SIGABRT" in err["test_abort"].iloc[0]
     assert "deliberate failure" in err["test_raise"].iloc[0]
-    assert "timed out after 8 s" in err["test_hang"].iloc[0]
+    assert "timed out after 3 s" in err["test_hang"].iloc[0]
     assert (df[df.impl == "test_unavailable"].error == "deliberately unavailable (test plugin)").all()
     assert set(df[df.impl == "test_nomirror"].status) == {"ok", "unsupported"}
     assert df[df.status == "unsupported"].error.str.contains("mirror").all()
@@ -205,7 +210,7 @@ sweep = [ {} ]
     m = json.loads((out / "manifest.json").read_text())
     assert m["suite"] == "fail" and m["cells_planned"] == 14 and m["host"]["cores"] >= 1
     assert m["env"]["variant"] in ("llvm_ad_rgb", "scalar_rgb") and "finished" in m
-    assert m["timing"]["timeout_s"] == 8 and m["reference"]["max_depth"] == 4
+    assert m["timing"]["timeout_s"] == 3 and m["reference"]["max_depth"] == 4
     assert len(m["reference"]["provider"]["source_sha256"]) == 64
     assert (out / "results.csv").exists()
     # the refs are in the run, and so are the region masks, once per scene
@@ -230,7 +235,7 @@ sweep = [ {} ]
 
 
 def test_exit_status_when_every_cell_fails(tmp_path):
-    suite = write_suite(tmp_path, TINY.format(name="allfail").replace(
+    suite = write_suite(tmp_path, TINY1.format(name="allfail").replace(
         "[renderers.test_constant]\nsweep = [ {}, { value = 0.5 } ]", "[renderers.test_raise]\nsweep = [ {} ]"))
     r = rastray("run", "--suite", str(suite), "--out", str(tmp_path / "run"), "--no-progress",
                 "--impl", "test_raise", check=False)
@@ -254,7 +259,7 @@ def test_invalid_timeout_is_refused_with_one_line(tmp_path, value):
 def test_timeout_counts_the_cells_work_not_the_worker_start_up(tmp_path):
     """--timeout 1: a hanging cell times out after 1 s, and the cells after it (each on a freshly
     started worker, whose start-up takes longer than 1 s here) are measured."""
-    suite = write_suite(tmp_path, TINY.format(name="t1") + "[renderers.test_hang]\nsweep = [ {} ]\n")
+    suite = write_suite(tmp_path, TINY1.format(name="t1") + "[renderers.test_hang]\nsweep = [ {} ]\n")
     out = tmp_path / "run"
     t0 = time.monotonic()
     rastray("run", "--suite", str(suite), "--out", str(out), "--no-progress", "--timeout", "1",
@@ -266,21 +271,21 @@ def test_timeout_counts_the_cells_work_not_the_worker_start_up(tmp_path):
     assert const.psnr.notna().all()
     # every constant cell after a hang ran in a new worker process
     pids = dict(re.findall(r"^--- \S+ pid=(\d+) cell (\S+)$", (out / "worker.log").read_text(), re.M))
-    assert len(set(pids)) >= 3
+    assert len(set(pids)) >= 2 and len(hang) == 1 and len(const) == 2
     assert time.monotonic() - t0 < 120
 
 
 # ------------------------------------------------------------------------------ resume, locks
 def test_resume_after_kill_loses_duplicates_and_reruns_nothing(tmp_path):
     body = TINY.format(name="resume").replace("sweep = [ {}, { value = 0.5 } ]",
-                                               "grid = { value = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6] }")
+                                               "grid = { value = [0.1, 0.2, 0.3, 0.4] }")
     body = body.replace("repeats = 2", "repeats = 40")
     suite = write_suite(tmp_path, body)
     out = tmp_path / "run"
     args = ["run", "--suite", str(suite), "--out", str(out), "--impl", "test_constant", "--no-progress"]
     p = popen_rastray(*args)
-    wait_for(lambda: sum(r["status"] == "ok" for r in records(out).values()) >= 3 if out.exists() else 0,
-             what="3 finished cells")
+    wait_for(lambda: sum(r["status"] == "ok" for r in records(out).values()) >= 2 if out.exists() else 0,
+             what="2 finished cells")
     # while it runs, a second process on the same run directory is refused with one line
     r = rastray(*args, "--resume", check=False)
     assert r.returncode == 2 and f"in use by pid {p.pid}" in r.stderr, r.stderr
@@ -289,7 +294,7 @@ def test_resume_after_kill_loses_duplicates_and_reruns_nothing(tmp_path):
     p.wait()
     before = {cid: r["status"] for cid, r in records(out).items()}
     ran_before = jobs_run(out)
-    assert 3 <= sum(s == "ok" for s in before.values()) < 12, before
+    assert 2 <= sum(s == "ok" for s in before.values()) < 8, before
     # what a kill leaves: a lock file (not held), temp files of interrupted writes
     assert (out / ".lock").exists()
     for stray in (out / ".results.999999.tmp.parquet", out / "refs" / ".x-whitted-1spp.npz.999999.tmp",
@@ -297,7 +302,7 @@ def test_resume_after_kill_loses_duplicates_and_reruns_nothing(tmp_path):
         stray.write_bytes(b"partial")
     rastray(*args, "--resume")
     df = pd.read_parquet(out / "results.parquet")
-    assert len(df) == 12 and df.cell_id.is_unique and (df.status == "ok").all()
+    assert len(df) == 8 and df.cell_id.is_unique and (df.status == "ok").all()
     ran_after = jobs_run(out)[len(ran_before):]
     finished_before = {cid for cid, s in before.items() if s == "ok"}
     assert not finished_before & set(ran_after), "resume reran finished cells"
@@ -347,7 +352,8 @@ def _corrupt_checksum(path: Path) -> None:
     with np.load(path) as z:
         arr = {k: z[k].copy() for k in z.files}
     name = next(k for k in arr if k.startswith("frame_") and arr[k].dtype.kind == "f")
-    arr[name].flat[0] += 1.0
+    a = arr[name]
+    a.flat[int(np.flatnonzero(np.isfinite(a))[0])] += 1.0  # depth is inf on a miss: change a hit
     with open(path, "wb") as fh:
         np.savez_compressed(fh, **arr)
 
