@@ -127,8 +127,10 @@ def spec_from_row(row: dict) -> dict:
     if isinstance(raw, str) and raw.strip():
         return json.loads(raw)
     gen = str(row.get("generator") or "")
-    params = row.get("scene_params") or "{}"
-    params = json.loads(params) if isinstance(params, str) else dict(params)
+    params = row.get("scene_params")
+    if isinstance(params, str):
+        params = json.loads(params) if params.strip() else {}
+    params = dict(params) if isinstance(params, dict) else {}
     if gen.startswith("file:"):
         return {"file": gen[5:], "params": params}
     if not gen:

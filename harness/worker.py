@@ -120,18 +120,12 @@ def run_job(kind: str, job: dict, scenes: _Scenes | None = None, begin=_noop):
 
 
 def _start_up() -> None:
-    """Everything a job should not pay for: the environment, Warp's quiet mode, the registry
+    """Everything a job should not pay for: the environment, the metric libraries, the registry
     (entry points, RASTRAY_PLUGINS) and the renderers' modules."""
     from rastray.harness import env
 
     env.prepare(quiet=True)
-    try:
-        import warp as wp
-
-        wp.config.quiet = True
-        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
-    except Exception:
-        pass
+    os.environ.setdefault("WARP_QUIET", "1")  # renderers initialise Warp themselves, quietly
     for mod in ("rastray.harness.metrics", "rastray.harness.regions", "rastray.harness.images",
                 "skimage.metrics", "flip_evaluator", "OpenEXR", "PIL.Image"):
         try:  # what every cell's metrics and frame files need: imported once, outside the timeout

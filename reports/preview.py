@@ -102,24 +102,11 @@ def preview_scene(scene, path, *, size=(640, 480)) -> Path:
 
 
 def scene_from_row(generator, scene_params):
-    """Rebuild a scene from the results columns ``generator`` and ``scene_params``."""
-    gen = "" if generator is None else str(generator)
-    params = scene_params
-    if isinstance(params, str):
-        params = json.loads(params) if params.strip() else {}
-    if gen.startswith("file:"):
-        from rastray.scenes.io import load_scene
+    """Rebuild a scene from the results columns ``generator`` and ``scene_params`` (through the
+    run directory's owner, rastray.harness.store, as every reader does)."""
+    from rastray.harness.store import build_scene, spec_from_row
 
-        sc = load_scene(gen[5:])
-        over = params or {}
-        if over.get("width") or over.get("height"):  # as the harness applies suite overrides
-            cam = sc.camera
-            sc = sc.replace(camera=cam.replace(width=int(over.get("width", cam.width)),
-                                               height=int(over.get("height", cam.height))))
-        return sc
-    from rastray.scenes.generators import make
-
-    return make(gen, **(params or {}))
+    return build_scene(spec_from_row({"generator": generator, "scene_params": scene_params}))
 
 
 def _run_jobs(jobs: list[dict]) -> list[dict]:
