@@ -31,7 +31,7 @@ from rastray.harness import env
 from rastray.harness.executors import Job, get_executor
 from rastray.harness.plan import Cell, Plan, RefJob
 from rastray.harness.refprovider import ReferenceCorrupt, key_json, reference_meta, reference_provider
-from rastray.harness.store import (FINAL, RunDir, RunDirLocked, git_revision, move_aside, now_utc,
+from rastray.harness.store import (FINAL, RunDir, RunDirError, RunDirLocked, git_revision, move_aside, now_utc,
                                    remove_stray_temp)
 from rastray.harness.timing import TimingSettings
 
@@ -134,6 +134,7 @@ class _References:
         self.meta: dict[str, dict] = {}       # ref_id -> the reference's meta (available refs)
         self.errors: list[dict] = []
         self.warnings: list[str] = []
+        self.changed: set[str] = set()        # scenes whose references were (re)placed in the run
         self.rendered = self.cached = 0
 
     def key(self, job: RefJob) -> dict:
@@ -164,6 +165,7 @@ class _References:
             else:
                 self.rd.place_reference(cached, job.ref_id)
                 self.meta[job.ref_id] = dict(ref.meta)
+                self.changed.add(job.scene_key)
                 self.cached += 1
                 return True
         return False
@@ -181,6 +183,7 @@ class _References:
             self.provider.save(ref, cached, key=key)
             self.rd.place_reference(cached, j.ref_id)
             self.meta[j.ref_id] = dict(ref.meta)
+            self.changed.add(j.scene_key)
             self.rendered += 1
         else:
             e = {"ref": j.ref_id, "scene": j.scene_name, "status": res.status, "message": str(res.value)}
@@ -208,6 +211,8 @@ def run_plan(plan: Plan, out, *, resume: bool = False, retry_failed: bool = Fals
     try:
         return _run_locked(plan, rd, timing, resume=resume, retry_failed=retry_failed, command=command,
                            progress=progress, suite_path=suite_path, executor=executor, warn=warn)
+    except RunDirError as exc:  # e.g. a damaged manifest.json on --resume
+        raise RunError(str(exc)) from None
     finally:
         rd.clean_temp()
         rd.unlock()
@@ -300,11 +305,12 @@ def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry
             # ---- region masks: once per scene, stored beside its references
             region_jobs = []
             for key in sorted({c.scene_key for c in todo}):
-                try:
-                    rd.regions(key)
-                    continue
-                except Exception:  # absent or unreadable: computed (again)
-                    pass
+                if key not in refs.changed:  # masks of the very references the run holds
+                    try:
+                        rd.regions(key)
+                        continue
+                    except Exception:  # absent or unreadable: computed (again)
+                        pass
                 src = next((j for j in uniq.values() if j.scene_key == key and j.mode == "visibility"
                             and j.ref_id in refs.meta), None) or next(
                     (j for j in uniq.values() if j.scene_key == key and j.ref_id in refs.meta), None)
