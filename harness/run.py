@@ -360,11 +360,12 @@ def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry
                 if res.status == "ok":
                     value = dict(res.value)
                     frame = value.pop("frame", None)
+                    status = value.pop("status", "ok")
+                    row["error"] = value.pop("error", None)
                     row.update(value)
                     if frame is not None:
                         row.update(rd.write_frame(res.job.job_id, frame))
-                    row["status"] = "ok"
-                    row["error"] = None
+                    row["status"] = status
                 else:
                     row["status"] = res.status
                     row["error"] = str(res.value)

@@ -85,7 +85,7 @@ def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
                            timing_kw={"min_round_s": float(tm["min_round_s"]),
                                       "max_loops": int(tm["max_loops"])})
     if out.status != "ok":  # unsupported at run time (catch=False raises everything else)
-        raise lifecycle.LifecycleError(out.status, out.message)
+        return {**row, "status": out.status, "error": out.message}
     row["setup_s"] = out.setup_s
     row.update(out.stages)
     row.update(out.timing.columns("render"))
