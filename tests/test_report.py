@@ -321,8 +321,11 @@ def test_report_contents(synthetic_report):
     m = re.search(r"warp_rasterizer loses ([0-9.]+) dB against warp_raytracer, (\d+)% of it in boundary pixels", page)
     assert m, "region sentence missing"
     assert float(m.group(1)) > 5 and int(m.group(2)) > 30
-    # cost growth: fitted slopes as constructed (0.3 and 1.0), and the crossover 100^(1/0.7)
-    assert "0.30" in page and "1.00" in page
+    # cost growth: fitted slopes as constructed (0.3 and 1.0) in the fit table (not anywhere in
+    # the page: the inlined plotly.js contains both strings), and the crossover 100^(1/0.7)
+    fits = re.findall(r'<tr><td>(warp_ra\w+)</td><td class="n">([0-9.]+)</td><td class="n">([0-9.]+)</td>', page)
+    slopes = {(impl, slope) for impl, slope, _ in fits}
+    assert ("warp_raytracer", "0.30") in slopes and ("warp_rasterizer", "1.00") in slopes, fits
     assert "warp_rasterizer and warp_raytracer cross at 720 triangles" in page
     # stability: breaking points of both renderers
     stab = page.split('id="stability"', 1)[1]
