@@ -148,7 +148,7 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def remove_stray_temp(folder: Path, *, only_dead: bool = False, recursive: bool = False) -> list[Path]:
+def remove_stray_temp(folder: Path, *, only_dead: bool = False) -> list[Path]:
     """Remove ``.NAME.PID.tmp*`` files (atomic writes a killed process left). With ``only_dead``
     (a folder other processes write too, e.g. the reference cache) only those whose PID is gone."""
     import re
@@ -157,7 +157,7 @@ def remove_stray_temp(folder: Path, *, only_dead: bool = False, recursive: bool 
     pat = re.compile(r"^\..+\.(\d+)\.tmp(\..*)?$")
     if not Path(folder).is_dir():
         return removed
-    for p in (Path(folder).rglob(".*") if recursive else Path(folder).glob(".*")):
+    for p in Path(folder).glob(".*"):
         m = pat.match(p.name)
         if not m or not p.is_file():
             continue
@@ -402,10 +402,6 @@ class RunDir:
         copy_file(src, dst)
         self._refs.pop(dst, None)
         return dst
-
-    def quarantine(self, path: Path) -> Path:
-        """Move a bad file aside (never deleted: evidence) as ``NAME.corrupt-UTC``."""
-        return move_aside(path)
 
     def visibility_ref(self, row):
         """The visibility reference of the row's scene (None when the run has none)."""
