@@ -64,10 +64,16 @@ class _Adapter:
     """The provider interface over today's ``rastray.impls.mitsuba_reference`` functions."""
 
     name = "mitsuba_reference"
-    default_max_depth = 16
 
     def __init__(self):
         self._identity = None
+
+    @property
+    def default_max_depth(self) -> int:
+        """The reference's own default (its signature: no second copy of the number here)."""
+        import inspect
+
+        return int(inspect.signature(self._package().render_reference).parameters["max_depth"].default)
 
     def _package(self):
         import rastray.impls.mitsuba_reference as pkg
