@@ -9,7 +9,7 @@ Readers (the gate, the report, tests) use the same :class:`RunDir`: ``rows()``, 
 (rebuilt from the row's scene spec), ``frame(row)``, ``reference(ref_id)`` (through the reference
 provider's codec, verified), ``visibility_ref(row)`` and ``regions(scene_key)`` (the region masks,
 computed once per scene during the run and stored as ``refs/SCENEKEY.regions.npz``). None of it
-imports Warp or Mitsuba: a finished run is judged from its files.
+loads Warp or the reference's renderer (tests check it): a finished run is judged from its files.
 
 Only the run (``rastray.harness.run``, the client of the executors) writes, and only while it
 holds the run directory's lock (:meth:`RunDir.lock`).

@@ -578,3 +578,52 @@ def test_smoke_exr_frames_open_in_openexr(smoke_run):
         frame = np.load(smoke_run.path / row.frame_path)["rgb"]
         assert np.array_equal(rgb, frame)
     assert max(float(np.asarray(OpenEXR.File(str(p)).channels()["RGB"].pixels).max()) for p in exrs) > 0.1
+
+
+# ------------------------------------------------------------------------------ the seams
+def test_local_executor_times_the_job_not_the_start_up(tmp_path):
+    """The executor interface the run is a client of: a fresh worker's start-up (seconds) is not
+    the job's time; a raising job is an error result and the worker stays usable."""
+    from rastray.harness.executors import Job, get_executor
+
+    ex = get_executor("local", log_path=tmp_path / "worker.log", startup_s=120)
+    spec = {"generator": "vertex_color_triangle", "params": {"width": 8, "height": 8}}
+    from rastray.harness.store import build_scene
+
+    key = build_scene(spec).key
+    env_before = os.environ.get("RASTRAY_PLUGINS")
+    os.environ["RASTRAY_PLUGINS"] = "rastray_testplugins"  # the spawned worker registers them
+    try:
+        timing = {"warmup": 0, "repeats": 1, "min_round_s": 0.0, "max_loops": 1}
+        jobs = [Job("cell", f"c{i}", {"cell_id": f"c{i}", "scene_spec": spec, "scene_key": key, "impl": impl,
+                                      "settings": {}, "refs": {}, "regions": False, "timing": timing,
+                                      "run_dir": str(tmp_path)}, 0.5)
+                for i, impl in enumerate(("test_constant", "test_raise", "test_constant"))]
+        started = []
+        t0 = time.monotonic()
+        res = list(ex.run(jobs, on_start=lambda j: started.append(j.job_id)))
+        total = time.monotonic() - t0
+    finally:
+        ex.close()
+        if env_before is None:
+            os.environ.pop("RASTRAY_PLUGINS", None)
+        else:
+            os.environ["RASTRAY_PLUGINS"] = env_before
+    assert started == ["c0", "c1", "c2"]
+    assert [r.status for r in res] == ["ok", "error", "ok"], [r.value for r in res]
+    assert "deliberate failure" in res[1].value
+    assert res[0].value["frame"].rgb.shape == (8, 8, 3) and res[0].wall_s < 0.5
+    assert total > res[0].wall_s + res[1].wall_s + res[2].wall_s  # start-up took the rest
+    assert len({r.worker for r in res}) == 1  # an exception does not cost the worker
+
+
+def test_run_modules_name_no_renderer():
+    """The run, its worker, store, plan, timing and executors ask for the reference by role and
+    renderers by the plan's names: none is named in their code."""
+    names = ("warp_raytracer", "warp_rasterizer", "mitsuba", "import warp")
+    files = [ROOT / "harness" / f for f in ("run.py", "worker.py", "store.py", "plan.py", "timing.py")]
+    files += sorted((ROOT / "harness" / "executors").glob("*.py"))
+    for f in files:
+        text = f.read_text().lower()
+        for n in names:
+            assert n not in text, f"{f.name} names {n}"
