@@ -62,7 +62,7 @@ def reference_key(identity: dict, job: RefJob, max_depth: int) -> dict:
             "max_depth": int(max_depth)}
 
 
-def cache_file(ref_id: str, key: dict):
+def cache_file(ref_id: str, key: str):
     return ref_cache_dir() / f"{ref_id}-{hashlib.sha256(key_json(key).encode()).hexdigest()[:16]}.npz"
 
 
@@ -137,8 +137,9 @@ class _References:
         self.changed: set[str] = set()        # scenes whose references were (re)placed in the run
         self.rendered = self.cached = 0
 
-    def key(self, job: RefJob) -> dict:
-        return reference_key(self.identity, job, self.max_depth)
+    def key(self, job: RefJob) -> str:
+        """The cache key as the codec stores it: canonical JSON of :func:`reference_key`."""
+        return key_json(reference_key(self.identity, job, self.max_depth))
 
     def _bad(self, exc, path) -> None:
         moved = move_aside(path)
