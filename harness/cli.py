@@ -85,6 +85,18 @@ def _file_suite(paths: list[str]):
                            scenes=tuple(items), renderers={}, reference={}, timing={})
 
 
+def _executor_options(args) -> dict:
+    if args.executor != "dask":
+        if args.scheduler or args.workers:
+            raise ValueError("--scheduler and --workers need --executor dask")
+        return {}
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be a positive integer, got {args.workers}")
+    if args.scheduler and args.workers:
+        raise ValueError("--workers starts a LocalCluster: give it or --scheduler, not both")
+    return {"scheduler": args.scheduler, "workers": args.workers}
+
+
 def cmd_run(args) -> int:
     from rastray.harness.plan import build_plan
     from rastray.harness.run import EXIT_USAGE, RunError, check_timeout, run_plan
@@ -105,7 +117,8 @@ def cmd_run(args) -> int:
               f"{len({r.ref_id for r in plan.refs})} references -> {args.out}", file=sys.stderr)
         s = run_plan(plan, args.out, resume=args.resume, retry_failed=args.retry_failed,
                      command=["rastray", *sys.argv[1:]], timeout_s=args.timeout,
-                     progress=not args.no_progress, suite_path=getattr(suite, "path", ""))
+                     progress=not args.no_progress, suite_path=getattr(suite, "path", ""),
+                     executor=args.executor, executor_options=_executor_options(args))
     except (RunError, SceneError, ValueError, KeyError, FileNotFoundError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"rastray run: {msg}", file=sys.stderr)
@@ -238,6 +251,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--repeats", type=int, help="timed renders per cell (suite default)")
     r.add_argument("--warmup", type=int, help="untimed renders before timing (suite default)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="where cells run: local worker processes (default) or Dask distributed")
+    r.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --executor dask: an existing scheduler (tcp://host:8786); without it "
+                        "rastray starts a LocalCluster")
+    r.add_argument("--workers", type=int, metavar="N",
+                   help="with --executor dask and no --scheduler: LocalCluster worker processes "
+                        "(one thread each; default: the number of cores)")
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("scenes", help="list suites and scenes with their features")

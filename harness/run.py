@@ -195,6 +195,7 @@ class _References:
 def run_plan(plan: Plan, out, *, resume: bool = False, retry_failed: bool = False,
              command: list[str] | None = None, timeout_s: float | None = None,
              progress: bool = True, suite_path: str = "", executor: str = "local",
+             executor_options: dict | None = None,
              warn=_warn) -> RunSummary:
     timeout_s = check_timeout(timeout_s)
     try:
@@ -211,7 +212,8 @@ def run_plan(plan: Plan, out, *, resume: bool = False, retry_failed: bool = Fals
         raise RunError(str(exc)) from None
     try:
         return _run_locked(plan, rd, timing, resume=resume, retry_failed=retry_failed, command=command,
-                           progress=progress, suite_path=suite_path, executor=executor, warn=warn)
+                           progress=progress, suite_path=suite_path, executor=executor, warn=warn,
+                           executor_options=executor_options or {})
     except RunDirError as exc:  # e.g. a damaged manifest.json on --resume
         raise RunError(str(exc)) from None
     finally:
@@ -220,7 +222,7 @@ def run_plan(plan: Plan, out, *, resume: bool = False, retry_failed: bool = Fals
 
 
 def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry_failed, command,
-                progress, suite_path, executor, warn) -> RunSummary:
+                progress, suite_path, executor, warn, executor_options) -> RunSummary:
     info = env.prepare(quiet=True)
     t_start = time.monotonic()
     if resume and rd.manifest_path.exists():
@@ -260,7 +262,14 @@ def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry
             done.add(c.cell_id)
     rd.write_results()
 
-    ex = get_executor(executor, log_path=rd.path / "worker.log", startup_s=timing.startup_s)
+    try:
+        ex = get_executor(executor, log_path=rd.path / "worker.log", startup_s=timing.startup_s,
+                          scenes=plan.scenes, **executor_options)
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise RunError(f"--executor {executor}: {exc}") from None
+    if executor != "local":
+        manifest["executor_address"] = getattr(ex, "address", "")
+        rd.write_manifest(manifest)
     refs = _References(rd, plan, provider, max_depth, warn)
     runnable = [c for c in plan.cells if c.planned_status == "ok"]
     scenes_with_cells = {c.scene_key for c in runnable}

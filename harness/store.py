@@ -106,6 +106,11 @@ def now_utc() -> str:
 def build_scene(spec: dict):
     """The scene of a spec: ``{"generator": NAME, "params": {...}}`` or ``{"file": PATH,
     "params": {width, height}}`` (a suite's resolution override of a scene file)."""
+    if spec.get("pickle"):  # a built scene shipped with a job to a remote worker (executors.dask)
+        import pickle
+
+        with open(spec["pickle"], "rb") as fh:
+            return pickle.load(fh)
     if spec.get("file"):
         from rastray.scenes.io import load_scene
 

@@ -67,6 +67,42 @@ def do_regions(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     return {"masks": masks, "notes": notes}
 
 
+def _host_columns() -> dict:
+    """Who timed the cell: the worker's host, CPU, cores and load (a Dask run spans hosts)."""
+    from rastray.harness import env
+
+    fp = env.host_fingerprint()
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    import json
+
+    return {"host": fp.get("hostname", ""), "host_cpu": str(fp.get("cpu", "")),
+            "host_cores": fp.get("cores", os.cpu_count()), "host_load": load,
+            "host_versions": json.dumps(env.versions(), sort_keys=True)}
+
+
+class _timing_lock:
+    """``RASTRAY_TIMING_LOCK`` (a file path, set by the Dask executor): held around calibration
+    and the timed renders, so cells timed on one machine never run against each other."""
+
+    def __enter__(self):
+        path = os.environ.get("RASTRAY_TIMING_LOCK")
+        self.lock = None
+        if path:
+            from filelock import FileLock
+
+            self.lock = FileLock(path)
+            self.lock.acquire()
+        return self
+
+    def __exit__(self, *exc):
+        if self.lock is not None:
+            self.lock.release()
+        return False
+
+
 def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     """One cell: calibration, the renderer's lifecycle (setup, warm-up, timed renders, frame),
     metrics against the run's references. Returns the row's columns and ``frame``."""
@@ -77,13 +113,14 @@ def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
 
     tm = job["timing"]
     sc = scenes.get(job["scene_spec"], job["scene_key"])
-    row: dict = {}
-    row["calib_s"] = timing.calibrate()  # the harness's yardstick, not the cell's work
-    begin()
-    out = lifecycle.render(job["impl"], job["settings"], sc, warmup=int(tm["warmup"]),
-                           repeats=int(tm["repeats"]), catch=False,
-                           timing_kw={"min_round_s": float(tm["min_round_s"]),
-                                      "max_loops": int(tm["max_loops"])})
+    row: dict = _host_columns()
+    with _timing_lock():  # one timed cell per host at a time (several workers share a machine)
+        row["calib_s"] = timing.calibrate()  # the harness's yardstick, not the cell's work
+        begin()
+        out = lifecycle.render(job["impl"], job["settings"], sc, warmup=int(tm["warmup"]),
+                               repeats=int(tm["repeats"]), catch=False,
+                               timing_kw={"min_round_s": float(tm["min_round_s"]),
+                                          "max_loops": int(tm["max_loops"])})
     if out.status != "ok":  # unsupported at run time (catch=False raises everything else)
         return {**row, "status": out.status, "error": out.message}
     row["setup_s"] = out.setup_s

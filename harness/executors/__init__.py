@@ -13,8 +13,8 @@ worker's start-up. ``on_start(job)`` is called when a job is handed to a worker 
 stores the cell's ``running`` record then). A job that crashes or hangs costs its own result
 (``error`` / ``timeout`` with the reason), never the executor.
 
-``local`` (one worker process, restarted after a crash or timeout) is the only executor now;
-a distributed one (Dask, issue 12) implements the same two methods.
+``local``: one worker process, restarted after a crash or timeout (the default). ``dask``: Dask
+distributed, a LocalCluster of single-threaded workers or any scheduler (``executors.dask``).
 """
 from __future__ import annotations
 
@@ -48,12 +48,17 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
-EXECUTORS = ("local",)
+EXECUTORS = ("local", "dask")
 
 
 def get_executor(name: str = "local", **kw) -> Executor:
     if name == "local":
         from .local import LocalExecutor
 
+        kw.pop("scheduler", None), kw.pop("workers", None), kw.pop("scenes", None)
         return LocalExecutor(**kw)
+    if name == "dask":
+        from .dask import DaskExecutor
+
+        return DaskExecutor(**kw)
     raise ValueError(f"unknown executor {name!r}; known: {list(EXECUTORS)}")

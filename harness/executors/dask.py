@@ -55,8 +55,9 @@ def _run_on_worker(job: Job, files: dict, scene_blob: bytes | None, startup_s: f
     from .local import Worker
 
     os.environ.setdefault("RASTRAY_TIMING_LOCK", _timing_lock_path())
-    if _WORKER is None:
-        _WORKER = Worker(None, startup_s)
+    if _WORKER is None:  # its log stays on the worker's machine; errors carry its last lines
+        log = Path(tempfile.gettempdir()) / f"rastray-dask-worker-{os.getpid()}.log"
+        _WORKER = Worker(log, startup_s)
     payload = dict(job.payload)
     tmp = None
     if files or scene_blob is not None:
@@ -124,7 +125,9 @@ class DaskExecutor:
         if job.kind == "regions" and job.payload.get("ref"):
             rels.append(f"refs/{job.payload['ref']}.npz")
         if job.kind == "cell" and job.payload.get("regions"):
-            rels += [str(p.relative_to(root)) for p in (root / "refs").glob(f"{job.payload['scene_key']}*regions*")]
+            from rastray.harness.store import REGIONS_SUFFIX
+
+            rels.append(f"refs/{job.payload['scene_key']}{REGIONS_SUFFIX}")
         out = {}
         for rel in dict.fromkeys(rels):
             p = root / rel

@@ -70,6 +70,16 @@ class HangRenderer(_Base):
 
 
 @register
+class SlowRenderer(_Base):
+    """Takes RASTRAY_TEST_SLOW_S seconds (default 4) to set up: long enough to kill its worker."""
+    name = "test_slow"
+
+    def setup(self, scene):
+        time.sleep(float(os.environ.get("RASTRAY_TEST_SLOW_S", "4")))
+        return super().setup(scene)
+
+
+@register
 class NoMirrorRenderer(_Base):
     """Declares no mirrors: scenes with mirrors must become 'unsupported' rows."""
     name = "test_nomirror"
