@@ -79,6 +79,17 @@ def check_timeout(value) -> float | None:
     return v
 
 
+def _impl_roles(impl: str) -> dict:
+    """The renderer's declared family and origin (class attributes, never its name)."""
+    from rastray.impls import base
+
+    try:
+        cls = base.get(impl)
+    except KeyError:
+        return {"impl_family": "", "impl_origin": ""}
+    return {"impl_family": getattr(cls, "family", ""), "impl_origin": getattr(cls, "origin", "ours")}
+
+
 def _base_row(cell: Cell, scene, suite_name: str) -> dict:
     spec = cell.scene_spec
     row = {
@@ -91,7 +102,8 @@ def _base_row(cell: Cell, scene, suite_name: str) -> dict:
         "pixels": scene.camera.width * scene.camera.height,
         "num_triangles": scene.num_triangles, "num_spheres": len(scene.spheres),
         "num_lights": len(scene.lights), "degenerate_triangles": scene.degenerate_triangles,
-        "impl": cell.impl, "settings": json.dumps(cell.settings, sort_keys=True),
+        "impl": cell.impl, **_impl_roles(cell.impl),
+        "settings": json.dumps(cell.settings, sort_keys=True),
         "settings_label": cell.settings_label, "status": cell.planned_status,
         "error": cell.reason or None, "host": env.host_fingerprint()["hostname"],
     }

@@ -220,7 +220,7 @@ def make_synthetic_run(path: Path, *, time_scale: float = 1.0, host: str = "host
                             ("visibility", Frame(depth=depth, normal=normal, prim_id=prim))):
             ref = SimpleNamespace(mode=mode, spp=1, frame=frame, uv=None, variance=None, meta={})
             provider.save(ref, path / "refs" / f"{key}-{mode}-1spp.npz",
-                          key={"scene_key": key, "mode": mode, "spp": 1})
+                          key=json.dumps({"scene_key": key, "mode": mode, "spp": 1}, sort_keys=True))
         masks, notes = region_masks(Frame(depth=depth, normal=normal, prim_id=prim), None)
         RunDir(path).write_regions(key, masks, notes)
         for impl, noise, t in ((IMPLS[0], 0.01, 0.004), (IMPLS[1], 0.05, 0.001)):
@@ -308,9 +308,12 @@ def test_report_contents(synthetic_report):
     assert index == run / "report" / "index.html"
     page = index.read_text()
     r = load_run(run)
-    # one overview row per cell
+    # one overview row per cell: defaults first, every sweep point in the folded table after them
     body = page.split('id="overview-table"', 1)[1].split("</table>", 1)[0]
-    assert body.count("<tr data-cell=") == len(r.results)
+    folded = page.split('id="overview-sweeps-table"', 1)[1].split("</table>", 1)[0] \
+        if 'id="overview-sweeps-table"' in page else ""
+    assert body.count("<tr data-cell=") + folded.count("<tr data-cell=") == len(r.results)
+    assert body.count("<tr data-cell=") == (r.results["settings_label"] == "default").sum()
     # the scene named like a script tag is text, nowhere markup
     assert XSS not in page
     assert html.escape(XSS) in page
@@ -395,7 +398,7 @@ def test_report_against_from_the_command_line(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "rastray.harness.cli", "report", str(a), "--against",
                           str(tmp_path / "missing"), "--no-preview", "--out", str(tmp_path / "o2")],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert bad.returncode == 3 and "missing" in bad.stderr
+    assert bad.returncode == 2 and "missing" in bad.stderr  # a path that is no run: input (2)
 
 
 def test_report_reads_references_through_the_verified_codec(tmp_path):
@@ -423,7 +426,7 @@ def test_report_cli(tmp_path):
     assert (tmp_path / "out" / "index.html").is_file() and "report:" in r.stdout
     bad = subprocess.run([sys.executable, "-m", "rastray.reports.cli", "report", str(tmp_path / "nope")],
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert bad.returncode == 3 and "nope" in bad.stderr
+    assert bad.returncode == 2 and "nope" in bad.stderr  # no such directory: input (2)
 
 
 # ------------------------------------------------------------------------ in a real browser
@@ -434,7 +437,7 @@ window.addEventListener("load", function () {
     var imgs = Array.prototype.slice.call(document.images);
     var broken = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); })
                      .map(function (i) { return i.getAttribute("src"); });
-    var rows = document.querySelectorAll("#overview-table tbody tr").length;
+    var rows = document.querySelectorAll("#overview-table tbody tr, #overview-sweeps-table tbody tr").length;
     var plots = document.querySelectorAll(".js-plotly-plot").length;
     var alerts = window.__alerts || 0;
     console.log("RASTRAY_CHECK " + JSON.stringify({images: imgs.length, broken: broken, rows: rows,

@@ -23,6 +23,8 @@ Thresholds file (``harness/thresholds/default.toml`` is the documented default):
     enabled = true
     [[overrides]]                     # in order, later ones win
     match = { suite = "*", scene = "mirror_*", impl = "warp_rasterizer", settings_label = "*" }
+                                      # also impl_family ("raytracing" | "rasterization") and
+                                      # impl_origin ("ours" | "peer" | "reference")
     [overrides.rules.NAME]            # keys merged into rule NAME (or a new rule)
 
 Rule kinds:

@@ -27,7 +27,7 @@ RULE_KEYS = {
     "perf_regression": {"fail_above", "warn_above", "normalise", "noise_k", "min_time_s", "metric"},
     "regression": {"metric", "region", "fail_below", "warn_below", "fail_above", "warn_above"},
 }
-MATCH_KEYS = ("suite", "scene", "impl", "settings_label")
+MATCH_KEYS = ("suite", "scene", "impl", "settings_label", "impl_family", "impl_origin")
 THRESHOLDS_DIR = Path(__file__).resolve().parent.parent / "thresholds"
 DEFAULT_THRESHOLDS = THRESHOLDS_DIR / "default.toml"
 PACKAGED_PREFIX = "rastray:"   # extends = "rastray:default" names a packaged thresholds file

@@ -18,6 +18,17 @@ from .rules import GateError
 READ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
 
 
+def _roles(impl: str) -> tuple[str, str]:
+    """A renderer's declared family and origin from the registry ('' when it is not installed)."""
+    try:
+        from rastray.impls import base
+
+        cls = base.get(impl)
+    except Exception:
+        return "", ""
+    return getattr(cls, "family", ""), getattr(cls, "origin", "ours")
+
+
 class CorruptInput(Exception):
     """A stored frame or reference of the run cannot be read (names the file)."""
 
@@ -73,6 +84,8 @@ class _RunData:
             if r.get("suite") is None:
                 r["suite"] = self.manifest.get("suite", "")
             r["settings_label"] = r.get("settings_label") or "default"
+            if not r.get("impl_family"):  # runs written before rows carried the renderer's roles
+                r["impl_family"], r["impl_origin"] = _roles(str(r.get("impl", "")))
             rows.append(r)
         return rows
 
