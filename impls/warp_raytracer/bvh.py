@@ -21,6 +21,7 @@ import numpy as np
 import warp as wp
 
 from ._types import Types, named
+from .bvh_build import build_sah
 from .intersect import triangle_test
 
 LEAF = 4
@@ -44,6 +45,15 @@ class HostBVH:
         return len(self.n)
 
 
+def sah_cost(h: HostBVH, c_node: float = 1.0, c_tri: float = 1.0) -> float:
+    """The tree's SAH cost relative to its root box: sum over inner nodes of
+    area/area(root) * c_node + over leaves area/area(root) * n * c_tri (lower is better; the
+    expected work of a ray that crosses the root box, MacDonald & Booth 1990)."""
+    area = _area(h.lo, h.hi) / max(float(_area(h.lo[0], h.hi[0])), 1e-300)
+    leaf = h.n > 0
+    return float(c_node * area[~leaf].sum() + c_tri * (area[leaf] * h.n[leaf]).sum())
+
+
 def _area(lo, hi):
     d = np.maximum(hi - lo, 0.0)
     return d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0]
@@ -62,8 +72,16 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF,
     v0, v1, v2 = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
     tlo = np.minimum(np.minimum(v0, v1), v2).astype(np.float64)
     thi = np.maximum(np.maximum(v0, v1), v2).astype(np.float64)
+    if method == "sah":
+        lo, hi, a, b, n, order, depth = build_sah(tlo, thi, leaf_size, SAH_LEVELS)
+        return HostBVH(lo=lo, hi=hi, a=a, b=b, n=n, order=order, depth=depth)
+    return _build_levels(tlo, thi, leaf_size, method)
+
+
+def _build_levels(tlo, thi, leaf_size, method):
+    """The level-by-level numpy build (the median build, and the SAH build before bvh_build)."""
     cent = 0.5 * (tlo + thi)
-    ntri = len(tri)
+    ntri = len(tlo)
     perm = np.arange(ntri, dtype=np.int64)
     pc = cent.astype(np.float32)  # cent[perm]; float32 is plenty to order centroids
     sah = method == "sah"
