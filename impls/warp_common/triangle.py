@@ -5,6 +5,9 @@
 a shared edge or vertex: an edge function that is exactly 0 is recomputed in double (float32),
 and a ray through a shared edge is accepted when all signs agree (or are zero).
 
+It comes in two halves as well, for traversals: ``watertight_ray`` once per ray (the axis
+permutation and shear, three divisions), ``watertight_pre`` once per triangle.
+
 No ``from __future__ import annotations`` here: Warp reads the annotations, and the factory's
 types are closure variables.
 """
@@ -16,14 +19,14 @@ from .types import Types, named
 
 
 @functools.lru_cache(maxsize=None)
-def watertight(T: Types):
+def watertight_ray(T: Types):
+    """The per-ray half of the watertight test: ``(d) -> (kx, ky, kz, sx, sy, sz)``, the axis
+    permutation that makes the ray +z and the shear. A traversal computes it once per ray and
+    passes it to :func:`watertight_pre` for every triangle (the same arithmetic as
+    :func:`watertight`, so the same bits: only the three divisions per triangle are saved)."""
     real, vec3 = T.real, T.vec3
-    F32 = T.name == "float32"
 
-    def fn(o: vec3, d: vec3, a: vec3, b: vec3, c: vec3, tmin: real, tmax: real):
-        # Woop, Benthin & Wald 2013: shear/scale so the ray is +z, then 2D edge functions.
-        # An edge function that is exactly 0 is recomputed in double (float32 only), and a ray
-        # through a shared edge/vertex is accepted when all signs agree (or are zero): no leaks.
+    def fn(d: vec3):
         ax = wp.abs(d[0])
         ay = wp.abs(d[1])
         az = wp.abs(d[2])
@@ -45,6 +48,19 @@ def watertight(T: Types):
         sx = d[kx] / d[kz]
         sy = d[ky] / d[kz]
         sz = real(1.0) / d[kz]
+        return kx, ky, kz, sx, sy, sz
+
+    return wp.func(named(fn, f"wc_watertight_ray_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def watertight_pre(T: Types):
+    """The per-triangle half: ``(o, kx, ky, kz, sx, sy, sz, a, b, c, tmin, tmax) -> (hit, t, u, v)``."""
+    real, vec3 = T.real, T.vec3
+    F32 = T.name == "float32"
+
+    def fn(o: vec3, kx: int, ky: int, kz: int, sx: real, sy: real, sz: real, a: vec3, b: vec3,
+           c: vec3, tmin: real, tmax: real):
         pa = a - o
         pb = b - o
         pc = c - o
@@ -78,5 +94,21 @@ def watertight(T: Types):
                     u = ev / det
                     v = ew / det
         return hit, t, u, v
+
+    return wp.func(named(fn, f"wc_watertight_pre_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def watertight(T: Types):
+    """The whole test for one ray and one triangle (both halves above)."""
+    vec3, real = T.vec3, T.real
+    setup, test = watertight_ray(T), watertight_pre(T)
+
+    def fn(o: vec3, d: vec3, a: vec3, b: vec3, c: vec3, tmin: real, tmax: real):
+        # Woop, Benthin & Wald 2013: shear/scale so the ray is +z, then 2D edge functions.
+        # An edge function that is exactly 0 is recomputed in double (float32 only), and a ray
+        # through a shared edge/vertex is accepted when all signs agree (or are zero): no leaks.
+        kx, ky, kz, sx, sy, sz = setup(d)
+        return test(o, kx, ky, kz, sx, sy, sz, a, b, c, tmin, tmax)
 
     return wp.func(named(fn, f"wc_watertight_{T.sfx}"))

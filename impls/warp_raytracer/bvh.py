@@ -22,7 +22,7 @@ import warp as wp
 
 from ._types import Types, named
 from .bvh_build import build_sah
-from .intersect import triangle_test
+from .intersect import triangle_test, triangle_test_split
 
 LEAF = 4
 STACK = 64
@@ -228,23 +228,26 @@ def safe_inverse(T: Types):
 
 @functools.lru_cache(maxsize=None)
 def traverse(T: Types, intersector: str, any_hit: bool):
-    """bvh_traverse(pos, tri, lo, hi, a, b, n, order, o, d, tmin, tmax) -> (hit, t, tri, u, v).
+    """bvh_traverse(v0, v1, v2, lo, hi, a, b, n, order, o, d, tmin, tmax) -> (hit, t, tri, u, v).
 
-    One traversal, two queries (``any_hit`` is static): closest hit (tmax shrinks to the best
-    hit; nearer child first) or any hit (shadow rays: returns at the first triangle found in
-    (tmin, tmax), left child first; t, tri, u, v are then that triangle's)."""
+    ``v0/v1/v2`` are the triangles' vertices in leaf-slot order (the same values as
+    ``pos[tri[order[k]]]``, without the two dependent loads). One traversal, two queries
+    (``any_hit`` is static): closest hit (tmax shrinks to the best hit; nearer child first) or
+    any hit (shadow rays: returns at the first triangle found in (tmin, tmax), left child first;
+    t, tri, u, v are then that triangle's). The triangle test's per-ray half runs once."""
     real, vec3 = T.real, T.vec3
-    tri_fn = triangle_test(T, intersector)
+    setup, tri_fn = triangle_test_split(T, intersector)
     box = box_test(T)
     sinv = safe_inverse(T)
     stack_t = wp.types.vector(length=STACK, dtype=wp.int32)
     ANY = any_hit
 
-    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), lo: wp.array(dtype=vec3),
-           hi: wp.array(dtype=vec3), na: wp.array(dtype=wp.int32), nb: wp.array(dtype=wp.int32),
-           nn: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32), o: vec3, d: vec3,
-           tmin: real, tmax: real):
+    def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
+           lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), na: wp.array(dtype=wp.int32),
+           nb: wp.array(dtype=wp.int32), nn: wp.array(dtype=wp.int32),
+           order: wp.array(dtype=wp.int32), o: vec3, d: vec3, tmin: real, tmax: real):
         inv = sinv(d)
+        kx, ky, kz, sx, sy, sz = setup(d)
         stack = stack_t()
         sp = int(0)
         node = int(0)
@@ -260,14 +263,12 @@ def traverse(T: Types, intersector: str, any_hit: bool):
             if cnt > 0:
                 first = na[node]
                 for k in range(first, first + cnt):
-                    ti = order[k]
-                    f = tri[ti]
-                    h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
+                    h, t, u, v = tri_fn(o, d, kx, ky, kz, sx, sy, sz, v0[k], v1[k], v2[k], tmin, best)
                     if h:
                         if wp.static(ANY):
-                            return True, t, ti, u, v
+                            return True, t, order[k], u, v
                         best = t
-                        found = ti
+                        found = k
                         bu = u
                         bv = v
                 if sp == 0:
@@ -300,6 +301,8 @@ def traverse(T: Types, intersector: str, any_hit: bool):
                         break
                     sp -= 1
                     node = stack[sp]
+        if found >= 0:
+            found = order[found]
         return found >= 0, best, found, bu, bv
 
     return wp.func(named(fn, f"rt_bvh_{'any' if any_hit else 'closest'}_{intersector}_{T.sfx}"))
@@ -310,7 +313,7 @@ def brute(T: Types, intersector: str, any_hit: bool):
     """brute(pos, tri, ntri, o, d, tmin, tmax) -> (hit, t, tri, u, v) over every triangle:
     closest hit, or (``any_hit``) the first triangle found."""
     real, vec3 = T.real, T.vec3
-    tri_fn = triangle_test(T, intersector)
+    setup, tri_fn = triangle_test_split(T, intersector)
     ANY = any_hit
 
     def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), ntri: int, o: vec3, d: vec3,
@@ -319,9 +322,10 @@ def brute(T: Types, intersector: str, any_hit: bool):
         found = int(-1)
         bu = real(0.0)
         bv = real(0.0)
+        kx, ky, kz, sx, sy, sz = setup(d)
         for ti in range(ntri):
             f = tri[ti]
-            h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
+            h, t, u, v = tri_fn(o, d, kx, ky, kz, sx, sy, sz, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
             if h:
                 if wp.static(ANY):
                     return True, t, ti, u, v

@@ -41,6 +41,9 @@ def geom_struct(T: Types):
         node_right: wp.array(dtype=wp.int32)
         node_count: wp.array(dtype=wp.int32) # triangles of a leaf, 0 for an inner node
         leaf_tri: wp.array(dtype=wp.int32)   # leaf slot -> triangle
+        leaf_v0: wp.array(dtype=vec3)        # leaf slot -> the triangle's vertices (BVH only)
+        leaf_v1: wp.array(dtype=vec3)
+        leaf_v2: wp.array(dtype=vec3)
         sphere_center: wp.array(dtype=vec3)
         sphere_radius: wp.array(dtype=real)
         sphere_prim: wp.array(dtype=wp.int32)
@@ -110,6 +113,11 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
     G.node_right = _arr(host.b, wp.int32)
     G.node_count = _arr(host.n, wp.int32)
     G.leaf_tri = _arr(host.order, wp.int32)
+    if ntri and mode == "bvh":
+        lv = pos[tri[host.order]]  # (T, 3, 3) in leaf-slot order, the kernel's dtype
+    else:
+        lv = np.zeros((1, 3, 3), dtype=T.np)
+    G.leaf_v0, G.leaf_v1, G.leaf_v2 = (_arr(np.ascontiguousarray(lv[:, i]), T.vec3) for i in range(3))
     if nsph:
         c = np.ascontiguousarray(centers, dtype=T.np).reshape(-1, 3)
         r = np.ascontiguousarray(radii, dtype=T.np).ravel()
@@ -198,7 +206,7 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
                     bu = q.v
                     bv = real(1.0) - q.u - q.v
             elif wp.static(BVH):
-                h, t, f, u, v = tri_closest(g.pos, g.tri, g.node_lo, g.node_hi, g.node_left, g.node_right, g.node_count, g.leaf_tri,
+                h, t, f, u, v = tri_closest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.node_lo, g.node_hi, g.node_left, g.node_right, g.node_count, g.leaf_tri,
                                             o, d, tmin, best)
                 if h:
                     best = t
@@ -233,7 +241,7 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
             if wp.static(MESH):
                 return wp.mesh_query_ray_anyhit(g.mesh, o + tmin * d, d, tmax - tmin)
             elif wp.static(BVH):
-                h, t, f, u, v = tri_any(g.pos, g.tri, g.node_lo, g.node_hi, g.node_left, g.node_right, g.node_count, g.leaf_tri, o, d, tmin, tmax)
+                h, t, f, u, v = tri_any(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.node_lo, g.node_hi, g.node_left, g.node_right, g.node_count, g.leaf_tri, o, d, tmin, tmax)
                 return h
             else:
                 h, t, f, u, v = tri_any(g.pos, g.tri, g.ntri, o, d, tmin, tmax)

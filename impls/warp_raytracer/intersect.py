@@ -12,7 +12,7 @@ import functools
 
 import warp as wp
 
-from rastray.impls.warp_common.triangle import watertight
+from rastray.impls.warp_common.triangle import watertight, watertight_pre, watertight_ray
 
 from ._types import Types, named
 
@@ -122,3 +122,22 @@ def triangle_test(T: Types, intersector: str):
     if intersector == "watertight":
         return watertight(T)
     raise ValueError(f"intersector must be 'watertight' or 'moller_trumbore', got {intersector!r}")
+
+
+def triangle_test_split(T: Types, intersector: str):
+    """(ray_setup, test) for traversals: ``ray_setup(d) -> (kx, ky, kz, sx, sy, sz)`` once per
+    ray, ``test(o, d, kx, ky, kz, sx, sy, sz, a, b, c, tmin, tmax) -> (hit, t, u, v)`` per
+    triangle; the same bits as :func:`triangle_test` (Moller-Trumbore ignores the setup)."""
+    real, vec3 = T.real, T.vec3
+    WT = intersector == "watertight"
+    full = triangle_test(T, intersector)
+    pre = watertight_pre(T)
+
+    def fn(o: vec3, d: vec3, kx: int, ky: int, kz: int, sx: real, sy: real, sz: real, a: vec3,
+           b: vec3, c: vec3, tmin: real, tmax: real):
+        if wp.static(WT):
+            return pre(o, kx, ky, kz, sx, sy, sz, a, b, c, tmin, tmax)
+        else:
+            return full(o, d, a, b, c, tmin, tmax)
+
+    return watertight_ray(T), wp.func(named(fn, f"rt_tri_split_{intersector}_{T.sfx}"))

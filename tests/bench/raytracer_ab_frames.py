@@ -1,0 +1,67 @@
+"""Frames of the current raytracer against an older copy (see raytracer_speed.py's ``--old``):
+every scene of a suite under a few settings, rendered by both, compared array by array.
+
+    .venv/bin/python tests/bench/raytracer_ab_frames.py --old DIR [--suite smoke] [--res 64]
+
+Prints, per scene and settings, how many pixels differ in rgb / depth / normal / prim_id and
+the largest rgb difference; exit status 1 if any differ.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+SETTINGS = [dict(), dict(intersector="moller_trumbore"), dict(precision="float64"),
+            dict(accel="none"), dict(spp=4), dict(ray_offset="epsilon")]
+
+
+def differing(x, y) -> int:
+    """Pixels where any channel differs (NaN == NaN, inf == inf)."""
+    eq = (x == y) | (np.isnan(x) & np.isnan(y)) if x.dtype.kind == "f" else (x == y)
+    return int(np.sum(~eq.reshape(x.shape[0], x.shape[1], -1).all(-1)))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--old", required=True)
+    ap.add_argument("--suite", default="smoke")
+    ap.add_argument("--res", type=int, default=64)
+    args = ap.parse_args(argv)
+    from rastray.harness import env
+
+    env.prepare(quiet=True)
+    sys.path.insert(0, os.path.abspath(args.old))
+    import warp_raytracer_old as old
+
+    import rastray.impls.warp_raytracer as new
+    from rastray.scenes.suite import load_suite
+
+    suite = load_suite(args.suite)
+    bad = 0
+    for entry in suite.scenes:
+        sc = entry.scene
+        sc = sc() if callable(sc) else sc
+        sc = sc.with_resolution(args.res)
+        for kw in SETTINGS:
+            frames = []
+            for m in (old, new):
+                r = m.WarpRaytracer(m.RaytracerSettings(**kw))
+                r.setup(sc)
+                r.render()
+                frames.append(r.frame())
+                r.close()
+            a, b = frames
+            diff = {k: differing(getattr(a, k), getattr(b, k)) for k in ("rgb", "depth", "normal", "prim_id")}
+            n = sum(diff.values())
+            bad += n > 0
+            drgb = float(np.nanmax(np.abs(a.rgb - b.rgb)))
+            print(f"{sc.name:<28} {str(kw):<36} differing pixels {diff}  max |drgb| {drgb:.3g}", flush=True)
+    print("identical" if not bad else f"{bad} (scene, settings) pairs differ")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,114 @@
+"""Where the raytracer's time goes per ray (issue 15), by difference of whole renders.
+
+    .venv/bin/python tests/bench/raytracer_profile.py [--reps 7] [--threads 1] [--scenes box_room,ico1e6]
+
+Warp's CPU kernels cannot be sampled from Python, so each stage is the difference between two
+renders of the same frame that differ in that stage only (medians, round-robin)::
+
+    camera + AOVs    the shapes moved behind the camera: every ray misses the root box (this
+                     includes the launches, the thread pool and the band barrier)
+    traversal+tests  visibility (lights removed) minus the above
+    shading+shadow   lit minus visibility (one shadow ray per light, BRDF, texture)
+    triangle test    (accel=none minus bvh) / (triangles - tests per ray with the BVH), box_room
+
+and the BVH build's stages (triangle boxes in numpy, the Warp kernel, the exact box reduction).
+One thread by default: ns per ray and core.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+RES = 512
+
+
+def med(fns: dict, reps: int) -> dict:
+    for f in fns.values():
+        f()
+    ts = {k: [] for k in fns}
+    for _ in range(reps):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            ts[k].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in ts.items()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--reps", type=int, default=7)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--scenes", default="box_room,ico1e6")
+    args = ap.parse_args(argv)
+    from rastray.harness import env
+
+    env.prepare(quiet=True)
+    from rastray.impls.warp_raytracer import RaytracerSettings, WarpRaytracer
+    from rastray.scenes import generators as g
+
+    def setup(sc, **kw):
+        r = WarpRaytracer(RaytracerSettings(threads=args.threads, **kw))
+        r.setup(sc)
+        return r
+
+    n = RES * RES
+    for name in args.scenes.split(","):
+        sc = (g.make("box_room", width=RES, height=RES) if name == "box_room" else
+              g.make("procedural_mesh", n_triangles=1_000_000, width=RES, height=RES))
+        fwd = sc.camera.basis()[0]
+        lo, hi = sc.bounds()
+        behind = sc.translated(-fwd * (2.0 * float(np.linalg.norm(hi - lo)) + 1e3)).replace(camera=sc.camera)
+        rs = {"lit": setup(sc), "vis": setup(sc.replace(lights=())),
+              "miss": setup(behind.replace(lights=()))}
+        if name == "box_room":
+            rs["none"] = setup(sc.replace(lights=()), accel="none")
+        m = med({k: r.render for k, r in rs.items()}, args.reps)
+        ns = {k: 1e9 * v / n for k, v in m.items()}
+        rays = rs["lit"].stats()["rays"] / n
+        print(f"## {name} ({sc.num_triangles} triangles), {args.threads} thread(s), ns per pixel:")
+        print(f"  camera ray + miss + AOV writes + launch: {ns['miss']:7.1f}")
+        print(f"  traversal + triangle tests (primary):    {ns['vis'] - ns['miss']:7.1f}")
+        print(f"  shading + shadow rays ({rays - 1:.2f}/pixel):     {ns['lit'] - ns['vis']:7.1f}")
+        print(f"  total lit:                               {ns['lit']:7.1f}")
+        if "none" in ns:
+            print(f"  brute force visibility ({sc.num_triangles} tests/ray): {ns['none'] - ns['miss']:7.1f}"
+                  f"  -> {(ns['none'] - ns['miss']) / sc.num_triangles:.1f} ns per triangle test")
+        for r in rs.values():
+            r.close()
+    # BVH build stages
+    from rastray.impls.warp_raytracer import bvh_build
+    from rastray.impls.warp_raytracer.geometry import scene_arrays
+
+    a = scene_arrays(g.make("procedural_mesh", n_triangles=1_000_000, width=64, height=64))
+    p, t = a["positions"].astype(np.float32), a["triangles"].astype(np.int64)
+    t0 = time.perf_counter()
+    v0, v1, v2 = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
+    tlo = np.minimum(np.minimum(v0, v1), v2).astype(np.float64)
+    thi = np.maximum(np.maximum(v0, v1), v2).astype(np.float64)
+    t1 = time.perf_counter()
+    import warp as wp
+
+    launch, spent = wp.launch, {}
+
+    def timed(*x, **k):
+        s = time.perf_counter()
+        r = launch(*x, **k)
+        wp.synchronize_device("cpu")
+        spent["kernel"] = time.perf_counter() - s
+        return r
+
+    bvh_build.build_sah(tlo, thi, 4, 40)  # compile / load
+    wp.launch = timed
+    t2 = time.perf_counter()
+    bvh_build.build_sah(tlo, thi, 4, 40)
+    t3 = time.perf_counter()
+    wp.launch = launch
+    print(f"## BVH build, {len(t)} triangles: triangle boxes {t1 - t0:.3f} s, Warp SAH kernel "
+          f"{spent['kernel']:.3f} s, uploads + exact node boxes {t3 - t2 - spent['kernel']:.3f} s")
+
+
+if __name__ == "__main__":
+    main()

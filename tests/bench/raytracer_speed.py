@@ -1,0 +1,165 @@
+"""The raytracer-speed table (issue 15), one process, A/B interleaved, medians.
+
+    .venv/bin/python tests/bench/raytracer_speed.py [--reps 7] [--old DIR] [--rows lit,vis,build,threads]
+
+Rows: lit (shadow rays) ant / icosphere 1e5 / box_room against Mitsuba's ``direct`` integrator
+(1 spp, one emitter sample, no BSDF sample, ``mi.render``); visibility (the scene's lights
+removed: primary rays only) ant / box_room / icosphere 1e6 against Embree 4 through embreex
+(its ``run`` traces the rays on one thread); the BVH build of an icosphere of 1e6 triangles
+against Mitsuba's scene build (``mi.load_dict``); 2 threads against 1 (lit box_room).
+
+``--old DIR``: DIR holds a copy of an older ``warp_raytracer`` package as ``warp_raytracer_old``
+(``cp -r impls/warp_raytracer DIR/warp_raytracer_old`` before a change, then drop the
+``register(...)`` line of its ``__init__``); it is timed in the same loop, round-robin with the
+current one and the peer, so load on the machine hits all of them alike. Not a test: speed is
+never asserted.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+RES = 512
+
+
+def scenes(which):
+    from rastray.scenes import generators as g
+
+    out = {}
+    if which in ("lit", "vis"):
+        out["ant"] = g.make("pyvista_mesh", name="ant", width=RES, height=RES)
+        out["box_room"] = g.make("box_room", width=RES, height=RES)
+    if which == "lit":
+        out["icosphere 1e5"] = g.make("procedural_mesh", n_triangles=100_000, width=RES, height=RES)
+    if which == "vis":
+        out["icosphere 1e6"] = g.make("procedural_mesh", n_triangles=1_000_000, width=RES, height=RES)
+    return out
+
+
+def median_ms(fns: dict, reps: int) -> dict:
+    """Round-robin: each rep times every fn once (after one warm-up each)."""
+    for f in fns.values():
+        f()
+    ts = {k: [] for k in fns}
+    for _ in range(reps):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            ts[k].append(time.perf_counter() - t0)
+    return {k: 1e3 * statistics.median(v) for k, v in ts.items()}
+
+
+def ours(mod, scene, **kw):
+    r = mod.WarpRaytracer(mod.RaytracerSettings(**kw))
+    r.setup(scene)
+    return r
+
+
+def mitsuba_direct(scene):
+    from rastray.impls.mitsuba_reference.convert import build
+
+    b = build(scene, integrator={"type": "direct", "emitter_samples": 1, "bsdf_samples": 0})
+    import drjit as dr
+    import mitsuba as mi
+
+    def run():  # the JIT variants are lazy: evaluate and wait, as a caller reading pixels would
+        img = mi.render(b.mi_scene, spp=1)
+        dr.eval(img)
+        dr.sync_thread()
+        return img
+
+    return run
+
+
+def embree(scene):
+    from embreex import rtcore_scene as rtcs
+    from embreex.mesh_construction import TriangleMesh
+
+    from rastray.impls.warp_raytracer.geometry import scene_arrays
+
+    a = scene_arrays(scene)
+    es = rtcs.EmbreeScene()
+    TriangleMesh(es, a["positions"][a["triangles"]].astype(np.float32))
+    o, d = scene.camera.rays(1)
+    o = np.ascontiguousarray(np.broadcast_to(o, d.shape).reshape(-1, 3), dtype=np.float32)
+    d = np.ascontiguousarray(d.reshape(-1, 3), dtype=np.float32)
+    return lambda: es.run(o, d, output=1)
+
+
+def row(name, impls: dict, peer_name, peer, reps):
+    fns = {k: r.render for k, r in impls.items()}
+    if peer is not None:
+        fns[peer_name] = peer
+    m = median_ms(fns, reps)
+    cells = "  ".join(f"{k} {v:7.1f} ms" for k, v in m.items())
+    ratio = f"  ratio {m[peer_name] / m['new']:.2f}x" if peer is not None else ""
+    old = f"  new/old {m['old'] / m['new']:.2f}x faster" if "old" in m else ""
+    print(f"| {name:<24} {cells}{ratio}{old}", flush=True)
+    for r in impls.values():
+        r.close()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=7)
+    ap.add_argument("--old", default=None)
+    ap.add_argument("--rows", default="lit,vis,build,threads")
+    args = ap.parse_args(argv)
+    from rastray.harness import env
+
+    env.prepare(quiet=True)
+    import rastray.impls.warp_raytracer as new
+
+    mods = {"new": new}
+    if args.old:
+        sys.path.insert(0, os.path.abspath(args.old))
+        import warp_raytracer_old as old  # noqa: E402
+
+        mods["old"] = old
+    rows = args.rows.split(",")
+    import mitsuba as mi
+    import warp as wp
+
+    print(f"# warp {wp.__version__}, mitsuba {mi.__version__} {mi.variant()}, {os.cpu_count()} cores")
+    print(f"# 512x512, medians of {args.reps}, round-robin; ratio = peer time / new time (>1: new is faster)")
+    if "lit" in rows:
+        for name, sc in scenes("lit").items():
+            row(f"lit, {name}", {k: ours(m, sc) for k, m in mods.items()}, "mitsuba direct",
+                mitsuba_direct(sc), args.reps)
+    if "vis" in rows:
+        for name, sc in scenes("vis").items():
+            vis = sc.replace(lights=())
+            row(f"visibility, {name}", {k: ours(m, vis) for k, m in mods.items()}, "embree(1 thr)",
+                embree(vis), args.reps)
+    if "build" in rows:
+        from rastray.impls.mitsuba_reference.convert import build as mi_build
+        from rastray.impls.warp_raytracer.geometry import scene_arrays
+        from rastray.scenes import generators as g
+
+        sc = g.make("procedural_mesh", n_triangles=1_000_000, width=64, height=64)
+        a = scene_arrays(sc)
+        p, t = a["positions"].astype(np.float32), a["triangles"].astype(np.int32)
+        fns = {k: (lambda m=m: m.bvh.build(p, t)) for k, m in mods.items()}
+        fns["mitsuba load_dict"] = lambda: mi_build(sc)
+        ms = median_ms(fns, max(1, args.reps // 2))
+        cells = "  ".join(f"{k} {v / 1e3:6.2f} s" for k, v in ms.items())
+        print(f"| BVH build, 1e6 triangles {cells}  new/mitsuba {ms['new'] / ms['mitsuba load_dict']:.2f}x"
+              + (f"  new/old {ms['old'] / ms['new']:.1f}x faster" if "old" in ms else ""), flush=True)
+    if "threads" in rows:
+        sc = scenes("lit")["box_room"]
+        for k, m in mods.items():
+            r1, r2 = ours(m, sc, threads=1), ours(m, sc, threads=2)
+            ms = median_ms({"1": r1.render, "2": r2.render}, args.reps)
+            print(f"| 2 threads vs 1 ({k}), lit box_room: 1 thr {ms['1']:.1f} ms, 2 thr {ms['2']:.1f} ms,"
+                  f" speed-up {ms['1'] / ms['2']:.2f}x", flush=True)
+            r1.close()
+            r2.close()
+
+
+if __name__ == "__main__":
+    main()
