@@ -6,10 +6,12 @@ level, keyed by node + normalised coordinate) and splits where a 16-bin surface 
 is lowest (object median where SAH cannot split, and below depth 40, so the depth stays under
 the 64-entry traversal stack); boxes are then reduced bottom-up.
 
-Flattened nodes: ``lo``/``hi`` boxes (in the kernel's precision, computed from the vertices as
-the kernel sees them, so boxes contain their triangles exactly), ``a`` = left child or first leaf
-slot, ``b`` = right child, ``n`` = number of triangles (0 for an inner node), ``order`` = leaf
-slots -> triangle index.
+Flattened nodes (HostBVH): ``lo``/``hi`` boxes (computed from the vertices as the kernel sees
+them, so boxes contain their triangles exactly), ``a`` = left child or first leaf slot, ``b`` =
+right child, ``n`` = number of triangles (0 for an inner node), ``order`` = leaf slots ->
+triangle index. For the kernel they are packed (:func:`pack`): one record per inner node with
+both children's boxes and references (a leaf child's slots and count inside the reference), so
+a visited node is one read.
 
 Traversal: nearer child first, the farther one on the stack; the slab test widens tmax by
 1 + 2 gamma(3) (Ize 2013) so rounding never culls a box the ray really enters.
@@ -189,6 +191,51 @@ def _build_levels(tlo, thi, leaf_size, method):
                    order=perm.astype(np.int32), depth=len(levels))
 
 
+LEAF_BITS = 4  # a leaf child reference packs its triangle count in the low bits
+
+
+@functools.lru_cache(maxsize=None)
+def node_struct(T: Types):
+    """A packed inner node: both children's boxes in one record (one read per visited node)
+    and their references: an inner child's index (>= 0) or a leaf as
+    ``-(1 + (first_slot << LEAF_BITS | count))``."""
+    vec3 = T.vec3
+
+    class Node:
+        lo_l: vec3
+        hi_l: vec3
+        lo_r: vec3
+        hi_r: vec3
+        left: wp.int32
+        right: wp.int32
+
+    named(Node, f"RtNode_{T.sfx}")
+    return wp.struct(Node)
+
+
+def pack(h: HostBVH, T: Types):
+    """(numpy record array of node_struct(T), root reference) of ``h``: inner nodes only,
+    renumbered in their order (the root is 0); children's boxes in the kernel's dtype."""
+    if int(h.n.max(initial=0)) >= 1 << LEAF_BITS:
+        raise ValueError(f"leaves of up to {(1 << LEAF_BITS) - 1} triangles, got {int(h.n.max())}")
+    if len(h.order) >= 1 << (31 - LEAF_BITS):
+        raise ValueError(f"at most {1 << (31 - LEAF_BITS)} triangles, got {len(h.order)}")
+    inner = np.flatnonzero(h.n == 0)
+    idx = np.full(len(h.n), -1, dtype=np.int64)
+    idx[inner] = np.arange(len(inner))
+
+    def ref(c):
+        return np.where(h.n[c] > 0, -(1 + ((h.a[c].astype(np.int64) << LEAF_BITS) | h.n[c])), idx[c])
+
+    rec = np.zeros(max(len(inner), 1), dtype=node_struct(T).numpy_dtype())
+    left, right = h.a[inner], h.b[inner]
+    for f, c, arr in (("lo_l", left, h.lo), ("hi_l", left, h.hi), ("lo_r", right, h.lo), ("hi_r", right, h.hi)):
+        rec[f][:len(inner)] = arr[c].astype(T.np)
+    rec["left"][:len(inner)] = ref(left)
+    rec["right"][:len(inner)] = ref(right)
+    return rec, int(ref(np.array([0]))[0])
+
+
 @functools.lru_cache(maxsize=None)
 def box_test(T: Types):
     real, vec3 = T.real, T.vec3
@@ -228,9 +275,11 @@ def safe_inverse(T: Types):
 
 @functools.lru_cache(maxsize=None)
 def traverse(T: Types, intersector: str, any_hit: bool):
-    """bvh_traverse(v0, v1, v2, lo, hi, a, b, n, order, o, d, tmin, tmax) -> (hit, t, tri, u, v).
+    """bvh_traverse(v0, v1, v2, nodes, root_lo, root_hi, root, order, o, d, tmin, tmax)
+    -> (hit, t, tri, u, v).
 
-    ``v0/v1/v2`` are the triangles' vertices in leaf-slot order (the same values as
+    ``nodes`` are :func:`pack`'s records, ``root`` its root reference, ``root_lo/hi`` the root
+    box; ``v0/v1/v2`` the triangles' vertices in leaf-slot order (the same values as
     ``pos[tri[order[k]]]``, without the two dependent loads). One traversal, two queries
     (``any_hit`` is static): closest hit (tmax shrinks to the best hit; nearer child first) or
     any hit (shadow rays: returns at the first triangle found in (tmin, tmax), left child first;
@@ -239,30 +288,32 @@ def traverse(T: Types, intersector: str, any_hit: bool):
     setup, tri_fn = triangle_test_split(T, intersector)
     box = box_test(T)
     sinv = safe_inverse(T)
+    Node = node_struct(T)
     stack_t = wp.types.vector(length=STACK, dtype=wp.int32)
     ANY = any_hit
+    BITS = LEAF_BITS
+    MASK = (1 << LEAF_BITS) - 1
 
     def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
-           lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), na: wp.array(dtype=wp.int32),
-           nb: wp.array(dtype=wp.int32), nn: wp.array(dtype=wp.int32),
+           nodes: wp.array(dtype=Node), root_lo: vec3, root_hi: vec3, root: int,
            order: wp.array(dtype=wp.int32), o: vec3, d: vec3, tmin: real, tmax: real):
         inv = sinv(d)
         kx, ky, kz, sx, sy, sz = setup(d)
         stack = stack_t()
         sp = int(0)
-        node = int(0)
+        ref = root
         best = tmax
         found = int(-1)
         bu = real(0.0)
         bv = real(0.0)
-        hroot, troot = box(lo[0], hi[0], o, inv, tmin, best)
+        hroot, troot = box(root_lo, root_hi, o, inv, tmin, best)
         if not hroot:
             return False, best, found, bu, bv
         while True:
-            cnt = nn[node]
-            if cnt > 0:
-                first = na[node]
-                for k in range(first, first + cnt):
+            if ref < 0:
+                code = -ref - 1
+                first = code >> wp.static(BITS)
+                for k in range(first, first + (code & wp.static(MASK))):
                     h, t, u, v = tri_fn(o, d, kx, ky, kz, sx, sy, sz, v0[k], v1[k], v2[k], tmin, best)
                     if h:
                         if wp.static(ANY):
@@ -274,33 +325,32 @@ def traverse(T: Types, intersector: str, any_hit: bool):
                 if sp == 0:
                     break
                 sp -= 1
-                node = stack[sp]
+                ref = stack[sp]
             else:
-                left = na[node]
-                right = nb[node]
-                hl, tl = box(lo[left], hi[left], o, inv, tmin, best)
-                hr, tr = box(lo[right], hi[right], o, inv, tmin, best)
+                nd = nodes[ref]
+                hl, tl = box(nd.lo_l, nd.hi_l, o, inv, tmin, best)
+                hr, tr = box(nd.lo_r, nd.hi_r, o, inv, tmin, best)
                 if hl and hr:
                     if wp.static(ANY):
-                        stack[sp] = right
-                        node = left
+                        stack[sp] = nd.right
+                        ref = nd.left
                     else:
                         if tl <= tr:
-                            stack[sp] = right
-                            node = left
+                            stack[sp] = nd.right
+                            ref = nd.left
                         else:
-                            stack[sp] = left
-                            node = right
+                            stack[sp] = nd.left
+                            ref = nd.right
                     sp += 1
                 elif hl:
-                    node = left
+                    ref = nd.left
                 elif hr:
-                    node = right
+                    ref = nd.right
                 else:
                     if sp == 0:
                         break
                     sp -= 1
-                    node = stack[sp]
+                    ref = stack[sp]
         if found >= 0:
             found = order[found]
         return found >= 0, best, found, bu, bv

@@ -28,6 +28,7 @@ def accel_mode(T: Types, intersector: str, accel: str) -> str:
 @functools.lru_cache(maxsize=None)
 def geom_struct(T: Types):
     vec3, real = T.vec3, T.real
+    Node = bvh_mod.node_struct(T)
 
     class Geom:
         pos: wp.array(dtype=vec3)
@@ -35,11 +36,10 @@ def geom_struct(T: Types):
         tri_prim: wp.array(dtype=wp.int32)
         ntri: int
         mesh: wp.uint64
-        node_lo: wp.array(dtype=vec3)        # BVH node boxes (bvh.py)
-        node_hi: wp.array(dtype=vec3)
-        node_left: wp.array(dtype=wp.int32)  # left child, or first leaf slot of a leaf
-        node_right: wp.array(dtype=wp.int32)
-        node_count: wp.array(dtype=wp.int32) # triangles of a leaf, 0 for an inner node
+        root_lo: vec3                        # the BVH's root box
+        root_hi: vec3
+        root: int                            # its root reference (bvh.pack)
+        nodes: wp.array(dtype=Node)          # packed inner nodes (bvh.pack)
         leaf_tri: wp.array(dtype=wp.int32)   # leaf slot -> triangle
         leaf_v0: wp.array(dtype=vec3)        # leaf slot -> the triangle's vertices (BVH only)
         leaf_v1: wp.array(dtype=vec3)
@@ -107,11 +107,11 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
         host = bvh_mod.HostBVH(lo=np.zeros((1, 3)), hi=np.zeros((1, 3)), a=np.zeros(1, np.int32),
                                b=np.zeros(1, np.int32), n=np.ones(1, np.int32),
                                order=np.zeros(1, np.int32), depth=0)
-    G.node_lo = _arr(host.lo.astype(T.np), T.vec3)
-    G.node_hi = _arr(host.hi.astype(T.np), T.vec3)
-    G.node_left = _arr(host.a, wp.int32)
-    G.node_right = _arr(host.b, wp.int32)
-    G.node_count = _arr(host.n, wp.int32)
+    rec, root = bvh_mod.pack(host, T)
+    G.nodes = wp.array(rec, dtype=bvh_mod.node_struct(T), device="cpu")
+    G.root = root
+    G.root_lo = T.vec3(*host.lo[0].astype(T.np))
+    G.root_hi = T.vec3(*host.hi[0].astype(T.np))
     G.leaf_tri = _arr(host.order, wp.int32)
     if ntri and mode == "bvh":
         lv = pos[tri[host.order]]  # (T, 3, 3) in leaf-slot order, the kernel's dtype
@@ -206,7 +206,7 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
                     bu = q.v
                     bv = real(1.0) - q.u - q.v
             elif wp.static(BVH):
-                h, t, f, u, v = tri_closest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.node_lo, g.node_hi, g.node_left, g.node_right, g.node_count, g.leaf_tri,
+                h, t, f, u, v = tri_closest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.nodes, g.root_lo, g.root_hi, g.root, g.leaf_tri,
                                             o, d, tmin, best)
                 if h:
                     best = t
@@ -241,7 +241,7 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
             if wp.static(MESH):
                 return wp.mesh_query_ray_anyhit(g.mesh, o + tmin * d, d, tmax - tmin)
             elif wp.static(BVH):
-                h, t, f, u, v = tri_any(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.node_lo, g.node_hi, g.node_left, g.node_right, g.node_count, g.leaf_tri, o, d, tmin, tmax)
+                h, t, f, u, v = tri_any(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.nodes, g.root_lo, g.root_hi, g.root, g.leaf_tri, o, d, tmin, tmax)
                 return h
             else:
                 h, t, f, u, v = tri_any(g.pos, g.tri, g.ntri, o, d, tmin, tmax)
