@@ -97,6 +97,66 @@ def test_bvh_build_is_a_valid_hierarchy(method):
         assert np.all(h.lo[c] >= h.lo[inner]) and np.all(h.hi[c] <= h.hi[inner])
 
 
+def test_sah_build_tree_is_no_worse_than_the_numpy_build():
+    # the Warp kernel (3 axes) against the numpy level build it replaced (longest axis), same
+    # 16 bins: its SAH cost must not be higher, and both beat the object median clearly
+    rng = np.random.default_rng(4)
+    pos, tri = random_soup(rng, 4000)
+    pos[:3000] *= [5.0, 0.3, 0.3]
+    p = pos.astype(np.float32)
+    v = p[tri]
+    tlo, thi = v.min(axis=1).astype(np.float64), v.max(axis=1).astype(np.float64)
+    new = bvh_mod.build(p, tri)
+    old = bvh_mod._build_levels(tlo, thi, bvh_mod.LEAF, "sah")
+    med = bvh_mod.build(p, tri, method="median")
+    c_new, c_old, c_med = (bvh_mod.sah_cost(h) for h in (new, old, med))
+    assert c_new <= c_old * 1.001, (c_new, c_old)
+    assert c_new < 0.8 * c_med, (c_new, c_med)
+
+
+def test_sah_build_coincident_centroids_and_one_leaf():
+    # 300 copies of one triangle (no SAH split exists: halved by index) among random ones,
+    # and a tree that is a single leaf: valid trees, traversal still equals brute force
+    rng = np.random.default_rng(5)
+    pos, tri = random_soup(rng, 200)
+    same = np.tile(np.array([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.5, 0.0]]), (300, 1))
+    pos = np.vstack([pos, same])
+    tri = np.arange(len(pos)).reshape(-1, 3)
+    h = bvh_mod.build(pos.astype(np.float32), tri)
+    leaves = h.n > 0
+    assert sorted(h.order.tolist()) == list(range(len(tri)))
+    assert np.all(h.n[leaves] <= bvh_mod.LEAF) and h.depth <= bvh_mod.SAH_LEVELS
+    o, d = rays_at_box(rng, 2000, spread=0.1)
+    for soup in ((pos, tri), (pos[:9], tri[:3])):
+        a = trace(*soup, o, d, accel="bvh")
+        b = trace(*soup, o, d, accel="none")
+        assert (b["prim"] >= 0).mean() > 0.002  # non-trivial: some rays hit
+        np.testing.assert_array_equal(a["t"], b["t"])
+
+
+def test_packed_nodes_encode_the_host_tree():
+    rng = np.random.default_rng(6)
+    pos, tri = random_soup(rng, 500)
+    h = bvh_mod.build(pos.astype(np.float32), tri)
+    from rastray.impls.warp_raytracer._types import F32
+    rec, root = bvh_mod.pack(h, F32)
+    inner = np.flatnonzero(h.n == 0)
+    assert root == 0 and len(rec) == len(inner)
+    for i, node in enumerate(inner):
+        for side, child in (("l", h.a[node]), ("r", h.b[node])):
+            ref = int(rec["left" if side == "l" else "right"][i])
+            np.testing.assert_array_equal(rec[f"lo_{side}"][i], h.lo[child].astype(np.float32))
+            np.testing.assert_array_equal(rec[f"hi_{side}"][i], h.hi[child].astype(np.float32))
+            if h.n[child] > 0:  # a leaf: its first slot and count in the reference
+                code = -ref - 1
+                assert (code >> bvh_mod.LEAF_BITS, code & ((1 << bvh_mod.LEAF_BITS) - 1)) == \
+                    (h.a[child], h.n[child])
+            else:
+                assert inner[ref] == child
+    with pytest.raises(ValueError, match="leaves of up to"):
+        bvh_mod.pack(bvh_mod.build(pos.astype(np.float32), tri, leaf_size=16), F32)
+
+
 @pytest.mark.parametrize("combo", [dict(intersector="moller_trumbore", precision="float32"),
                                    dict(intersector="moller_trumbore", precision="float64"),
                                    dict(intersector="watertight", precision="float64")])

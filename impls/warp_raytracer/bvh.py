@@ -1,10 +1,13 @@
 """Our own BVH (for Moller-Trumbore and float64, where wp.Mesh does not apply) and brute force.
 
-Build: on the host in numpy, level by level (no per-triangle Python loop): every node of a level
-sorts its triangles by centroid along its longest centroid axis (one ``argsort`` for the whole
-level, keyed by node + normalised coordinate) and splits where a 16-bin surface area heuristic
-is lowest (object median where SAH cannot split, and below depth 40, so the depth stays under
-the 64-entry traversal stack); boxes are then reduced bottom-up.
+Build (``method="sah"``, the default): a binned surface area heuristic over all three axes, top
+down in one compiled Warp kernel (``bvh_build.py``: 1e6 triangles in about 1.1 s, as fast as
+Mitsuba's scene build in the same process; the numpy level-by-level build it replaced took
+7-15 s). Leaves hold at most ``LEAF`` triangles; below depth ``SAH_LEVELS`` (or where every
+centroid is one point) a node's triangles are halved by index, so the depth stays under the
+64-entry traversal stack. ``method="median"`` keeps the numpy build: every node of a level sorts
+its triangles by centroid along its longest centroid axis (one ``argsort`` for the whole level)
+and splits at the object median (balanced, depth ceil(log2(T / leaf)) + 1).
 
 Flattened nodes (HostBVH): ``lo``/``hi`` boxes (computed from the vertices as the kernel sees
 them, so boxes contain their triangles exactly), ``a`` = left child or first leaf slot, ``b`` =
@@ -29,7 +32,7 @@ from .intersect import triangle_test, triangle_test_split
 LEAF = 4
 STACK = 64
 SAH_BINS = 16
-SAH_LEVELS = 40  # below this depth splits are object medians, so the depth stays < STACK
+SAH_LEVELS = 40  # below this depth nodes are halved by index, so the depth stays < STACK
 
 
 @dataclass
@@ -65,8 +68,8 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF,
           method: str = "sah") -> HostBVH:
     """BVH over triangles ``triangles`` (T, 3) of ``positions`` (V, 3) (already in the kernel's
     dtype: the boxes are computed from exactly those values). ``method``: "sah" (binned surface
-    area heuristic along the longest centroid axis, object median when it cannot split) or
-    "median" (object median: balanced, depth ceil(log2(T / leaf)) + 1)."""
+    area heuristic on three axes, the Warp kernel of bvh_build.py) or "median" (object median
+    in numpy: balanced, depth ceil(log2(T / leaf)) + 1)."""
     if method not in ("sah", "median"):
         raise ValueError(f"method must be 'sah' or 'median', got {method!r}")
     p = np.asarray(positions)
@@ -81,7 +84,8 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF,
 
 
 def _build_levels(tlo, thi, leaf_size, method):
-    """The level-by-level numpy build (the median build, and the SAH build before bvh_build)."""
+    """The level-by-level numpy build: the median build (and, with method="sah", the 16-bin
+    SAH along the longest centroid axis that bvh_build replaced, kept to compare trees)."""
     cent = 0.5 * (tlo + thi)
     ntri = len(tlo)
     perm = np.arange(ntri, dtype=np.int64)
