@@ -1,6 +1,7 @@
 """Where the raytracer's time goes per ray (issue 15), by difference of whole renders.
 
     .venv/bin/python tests/bench/raytracer_profile.py [--reps 7] [--threads 1] [--scenes box_room,ico1e6]
+                                                      [--old DIR]   (and an older copy, same loop)
 
 Warp's CPU kernels cannot be sampled from Python, so each stage is the difference between two
 renders of the same frame that differ in that stage only (medians, round-robin)::
@@ -42,15 +43,26 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=7)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--scenes", default="box_room,ico1e6")
+    ap.add_argument("--old", default=None, help="DIR with warp_raytracer_old (see raytracer_speed.py)")
     args = ap.parse_args(argv)
     from rastray.harness import env
 
     env.prepare(quiet=True)
-    from rastray.impls.warp_raytracer import RaytracerSettings, WarpRaytracer
+    import rastray.impls.warp_raytracer as new
+
+    pkgs = {"new": new}
+    if args.old:
+        import os
+        import sys
+
+        sys.path.insert(0, os.path.abspath(args.old))
+        import warp_raytracer_old as old
+
+        pkgs["old"] = old
     from rastray.scenes import generators as g
 
-    def setup(sc, **kw):
-        r = WarpRaytracer(RaytracerSettings(threads=args.threads, **kw))
+    def setup(pkg, sc, **kw):
+        r = pkg.WarpRaytracer(pkg.RaytracerSettings(threads=args.threads, **kw))
         r.setup(sc)
         return r
 
@@ -61,29 +73,37 @@ def main(argv=None):
         fwd = sc.camera.basis()[0]
         lo, hi = sc.bounds()
         behind = sc.translated(-fwd * (2.0 * float(np.linalg.norm(hi - lo)) + 1e3)).replace(camera=sc.camera)
-        rs = {"lit": setup(sc), "vis": setup(sc.replace(lights=())),
-              "miss": setup(behind.replace(lights=()))}
-        if name == "box_room":
-            rs["none"] = setup(sc.replace(lights=()), accel="none")
+        rs = {}
+        for v, pkg in pkgs.items():  # every stage of every version timed in one round-robin
+            rs.update({(v, "lit"): setup(pkg, sc), (v, "vis"): setup(pkg, sc.replace(lights=())),
+                       (v, "miss"): setup(pkg, behind.replace(lights=()))})
+            if name == "box_room":
+                rs[(v, "none")] = setup(pkg, sc.replace(lights=()), accel="none")
         m = med({k: r.render for k, r in rs.items()}, args.reps)
-        ns = {k: 1e9 * v / n for k, v in m.items()}
-        rays = rs["lit"].stats()["rays"] / n
-        print(f"## {name} ({sc.num_triangles} triangles), {args.threads} thread(s), ns per pixel:")
-        print(f"  camera ray + miss + AOV writes + launch: {ns['miss']:7.1f}")
-        print(f"  traversal + triangle tests (primary):    {ns['vis'] - ns['miss']:7.1f}")
-        print(f"  shading + shadow rays ({rays - 1:.2f}/pixel):     {ns['lit'] - ns['vis']:7.1f}")
-        print(f"  total lit:                               {ns['lit']:7.1f}")
-        if "none" in ns:
-            print(f"  brute force visibility ({sc.num_triangles} tests/ray): {ns['none'] - ns['miss']:7.1f}"
-                  f"  -> {(ns['none'] - ns['miss']) / sc.num_triangles:.1f} ns per triangle test")
+        for v in pkgs:
+            ns = {k: 1e9 * m[(v, k)] / n for k in ("lit", "vis", "miss", "none") if (v, k) in m}
+            rays = rs[(v, "lit")].stats()["rays"] / n
+            print(f"## {name} ({sc.num_triangles} triangles), {v}, {args.threads} thread(s), ns per pixel:")
+            print(f"  camera ray + miss + AOV writes + launch: {ns['miss']:7.1f}")
+            print(f"  traversal + triangle tests (primary):    {ns['vis'] - ns['miss']:7.1f}")
+            print(f"  shading + shadow rays ({rays - 1:.2f}/pixel):     {ns['lit'] - ns['vis']:7.1f}")
+            print(f"  total lit:                               {ns['lit']:7.1f}")
+            if "none" in ns:
+                print(f"  brute force visibility ({sc.num_triangles} tests/ray): {ns['none'] - ns['miss']:7.1f}"
+                      f"  -> {(ns['none'] - ns['miss']) / sc.num_triangles:.1f} ns per triangle test")
         for r in rs.values():
             r.close()
     # BVH build stages
-    from rastray.impls.warp_raytracer import bvh_build
     from rastray.impls.warp_raytracer.geometry import scene_arrays
 
     a = scene_arrays(g.make("procedural_mesh", n_triangles=1_000_000, width=64, height=64))
     p, t = a["positions"].astype(np.float32), a["triangles"].astype(np.int64)
+    if args.old:
+        t0 = time.perf_counter()
+        pkgs["old"].bvh.build(p, t)
+        print(f"## BVH build, {len(t)} triangles (old): {time.perf_counter() - t0:.3f} s")
+    from rastray.impls.warp_raytracer import bvh_build
+
     t0 = time.perf_counter()
     v0, v1, v2 = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
     tlo = np.minimum(np.minimum(v0, v1), v2).astype(np.float64)
