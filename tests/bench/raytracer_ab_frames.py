@@ -1,5 +1,6 @@
 """Frames of the current raytracer against an older copy (see raytracer_speed.py's ``--old``):
-every scene of a suite under a few settings, rendered by both, compared array by array.
+every scene of a suite (plus the ant, an icosphere of 2e4 triangles and box_room) under a few
+settings, rendered by both, compared array by array.
 
     .venv/bin/python tests/bench/raytracer_ab_frames.py --old DIR [--suite smoke] [--res 64]
 
@@ -39,11 +40,15 @@ def main(argv=None):
     import rastray.impls.warp_raytracer as new
     from rastray.scenes.suite import load_suite
 
+    from rastray.scenes import generators as g
+
     suite = load_suite(args.suite)
+    scenes = [e.scene() if callable(e.scene) else e.scene for e in suite.scenes]
+    # plus meshes with real BVHs (the suite's scenes are small)
+    scenes += [g.make("pyvista_mesh", name="ant"), g.make("procedural_mesh", n_triangles=20_000),
+               g.make("box_room")]
     bad = 0
-    for entry in suite.scenes:
-        sc = entry.scene
-        sc = sc() if callable(sc) else sc
+    for sc in scenes:
         sc = sc.with_resolution(args.res)
         for kw in SETTINGS:
             frames = []
