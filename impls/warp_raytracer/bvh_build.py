@@ -193,6 +193,18 @@ def _kernel():
     return wp.kernel(sah_build, module="unique", module_options=NO_ADJOINT)
 
 
+def prepare() -> None:
+    """Compile (or load from Warp's cache) the build kernel, so a timed build does not include it."""
+    global _PREPARED
+    if not _PREPARED:  # one tiny build: the launch path itself (Module.load alone loaded it twice)
+        box = np.zeros((2, 3))
+        build_sah(box, box + 1.0, 1, 1)
+        _PREPARED = True
+
+
+_PREPARED = False
+
+
 def build_sah(tlo: np.ndarray, thi: np.ndarray, leaf_size: int, sah_levels: int):
     """(lo, hi, a, b, n, order, depth) of a binned-SAH BVH over triangle boxes ``tlo``/``thi``
     (T, 3) float64 (exact boxes of the kernel's vertices).

@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from . import bvh as bvh_mod
+from . import bvh_build
 from ._types import Types, named
 from .intersect import sphere_test
 
@@ -61,6 +62,7 @@ class GeomData:
     struct: object
     keep: list = field(default_factory=list)
     build_s: float = 0.0
+    compile_s: float = 0.0   # the BVH build kernel's compile/load (first upload of a process)
     ntri: int = 0
     nsph: int = 0
     bvh_depth: int = 0
@@ -92,6 +94,10 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
     G.tri_prim = _arr(prim, wp.int32)
     G.ntri = ntri
     G.mesh = wp.uint64(0)
+    t0 = time.perf_counter()
+    if ntri and mode == "bvh":
+        bvh_build.prepare()  # the build kernel's compile counts as compile_s, not build_s
+    compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     depth = 0
     host = None
@@ -129,8 +135,8 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
     G.sphere_prim = _arr(sp, wp.int32)
     G.nspheres = nsph
     keep.append(G.pos)
-    return GeomData(T=T, mode=mode, struct=G, keep=keep, build_s=build_s, ntri=ntri, nsph=nsph,
-                    bvh_depth=depth)
+    return GeomData(T=T, mode=mode, struct=G, keep=keep, build_s=build_s, compile_s=compile_s,
+                    ntri=ntri, nsph=nsph, bvh_depth=depth)
 
 
 def scene_arrays(scene):

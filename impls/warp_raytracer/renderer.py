@@ -150,7 +150,7 @@ class WarpRaytracer(Renderer):
         t0 = time.perf_counter()
         wp.launch(self.kernel, dim=(1, 1), inputs=inputs(0), device=dev)  # compiles (or loads) it
         wp.synchronize_device(dev)
-        compile_s = time.perf_counter() - t0
+        compile_s = time.perf_counter() - t0 + self.geom.compile_s
         self._pool = TilePool(H, s.num_threads)
         self._cmds = {(y0, y1): wp.launch(self.kernel, dim=(y1 - y0, W), inputs=inputs(y0), device=dev,
                                           record_cmd=True)
