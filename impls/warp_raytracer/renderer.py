@@ -1,7 +1,8 @@
 """``WarpRaytracer``: the Renderer (rastray.impls.base protocol) around the stage kernels.
 
 setup() uploads the scene, builds the accel (build_s), creates the kernel for this scene's
-specialisation and forces its compile with one 1x1 launch (compile_s), allocates the frame
+specialisation and forces its compile with one 1x1 launch (compile_s, with the BVH build
+kernel's first compile of the process), allocates the frame
 buffers and records one launch per row band (rastray.impls.tiles.TilePool). render() only replays
 those launches on the pool (Warp releases the GIL, so bands run on every core).
 """
