@@ -125,7 +125,10 @@ def main(argv=None):
     import mitsuba as mi
     import warp as wp
 
-    print(f"# warp {wp.__version__}, mitsuba {mi.__version__} {mi.variant()}, {os.cpu_count()} cores")
+    from rastray.impls.mitsuba_reference import _mi
+
+    print(f"# warp {wp.__version__}, mitsuba {mi.__version__} {_mi.variant()}, {os.cpu_count()} cores,"
+          f" load average {os.getloadavg()[0]:.1f}")
     print(f"# 512x512, medians of {args.reps}, round-robin; ratio = peer time / new time (>1: new is faster)")
     if "lit" in rows:
         for name, sc in scenes("lit").items():
