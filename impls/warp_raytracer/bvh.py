@@ -1,15 +1,20 @@
 """Our own BVH (for Moller-Trumbore and float64, where wp.Mesh does not apply) and brute force.
 
-Build: on the host in numpy, level by level (no per-triangle Python loop): every node of a level
-sorts its triangles by centroid along its longest centroid axis (one ``argsort`` for the whole
-level, keyed by node + normalised coordinate) and splits where a 16-bin surface area heuristic
-is lowest (object median where SAH cannot split, and below depth 40, so the depth stays under
-the 64-entry traversal stack); boxes are then reduced bottom-up.
+Build (``method="sah"``, the default): a binned surface area heuristic over all three axes, top
+down in one compiled Warp kernel (``bvh_build.py``: 1e6 triangles in about 1.1 s, as fast as
+Mitsuba's scene build in the same process; the numpy level-by-level build it replaced took
+7-15 s). Leaves hold at most ``LEAF`` triangles; below depth ``SAH_LEVELS`` (or where every
+centroid is one point) a node's triangles are halved by index, so the depth stays under the
+64-entry traversal stack. ``method="median"`` keeps the numpy build: every node of a level sorts
+its triangles by centroid along its longest centroid axis (one ``argsort`` for the whole level)
+and splits at the object median (balanced, depth ceil(log2(T / leaf)) + 1).
 
-Flattened nodes: ``lo``/``hi`` boxes (in the kernel's precision, computed from the vertices as
-the kernel sees them, so boxes contain their triangles exactly), ``a`` = left child or first leaf
-slot, ``b`` = right child, ``n`` = number of triangles (0 for an inner node), ``order`` = leaf
-slots -> triangle index.
+Flattened nodes (HostBVH): ``lo``/``hi`` boxes (computed from the vertices as the kernel sees
+them, so boxes contain their triangles exactly), ``a`` = left child or first leaf slot, ``b`` =
+right child, ``n`` = number of triangles (0 for an inner node), ``order`` = leaf slots ->
+triangle index. For the kernel they are packed (:func:`pack`): one record per inner node with
+both children's boxes and references (a leaf child's slots and count inside the reference), so
+a visited node is one read.
 
 Traversal: nearer child first, the farther one on the stack; the slab test widens tmax by
 1 + 2 gamma(3) (Ize 2013) so rounding never culls a box the ray really enters.
@@ -21,12 +26,13 @@ import numpy as np
 import warp as wp
 
 from ._types import Types, named
-from .intersect import triangle_test
+from .bvh_build import build_sah
+from .intersect import triangle_test, triangle_test_split
 
 LEAF = 4
 STACK = 64
 SAH_BINS = 16
-SAH_LEVELS = 40  # below this depth splits are object medians, so the depth stays < STACK
+SAH_LEVELS = 40  # below this depth nodes are halved by index, so the depth stays < STACK
 
 
 @dataclass
@@ -44,6 +50,15 @@ class HostBVH:
         return len(self.n)
 
 
+def sah_cost(h: HostBVH, c_node: float = 1.0, c_tri: float = 1.0) -> float:
+    """The tree's SAH cost relative to its root box: sum over inner nodes of
+    area/area(root) * c_node + over leaves area/area(root) * n * c_tri (lower is better; the
+    expected work of a ray that crosses the root box, MacDonald & Booth 1990)."""
+    area = _area(h.lo, h.hi) / max(float(_area(h.lo[0], h.hi[0])), 1e-300)
+    leaf = h.n > 0
+    return float(c_node * area[~leaf].sum() + c_tri * (area[leaf] * h.n[leaf]).sum())
+
+
 def _area(lo, hi):
     d = np.maximum(hi - lo, 0.0)
     return d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0]
@@ -53,8 +68,8 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF,
           method: str = "sah") -> HostBVH:
     """BVH over triangles ``triangles`` (T, 3) of ``positions`` (V, 3) (already in the kernel's
     dtype: the boxes are computed from exactly those values). ``method``: "sah" (binned surface
-    area heuristic along the longest centroid axis, object median when it cannot split) or
-    "median" (object median: balanced, depth ceil(log2(T / leaf)) + 1)."""
+    area heuristic on three axes, the Warp kernel of bvh_build.py) or "median" (object median
+    in numpy: balanced, depth ceil(log2(T / leaf)) + 1)."""
     if method not in ("sah", "median"):
         raise ValueError(f"method must be 'sah' or 'median', got {method!r}")
     p = np.asarray(positions)
@@ -62,8 +77,17 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF,
     v0, v1, v2 = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
     tlo = np.minimum(np.minimum(v0, v1), v2).astype(np.float64)
     thi = np.maximum(np.maximum(v0, v1), v2).astype(np.float64)
+    if method == "sah":
+        lo, hi, a, b, n, order, depth = build_sah(tlo, thi, leaf_size, SAH_LEVELS)
+        return HostBVH(lo=lo, hi=hi, a=a, b=b, n=n, order=order, depth=depth)
+    return _build_levels(tlo, thi, leaf_size, method)
+
+
+def _build_levels(tlo, thi, leaf_size, method):
+    """The level-by-level numpy build: the median build (and, with method="sah", the 16-bin
+    SAH along the longest centroid axis that bvh_build replaced, kept to compare trees)."""
     cent = 0.5 * (tlo + thi)
-    ntri = len(tri)
+    ntri = len(tlo)
     perm = np.arange(ntri, dtype=np.int64)
     pc = cent.astype(np.float32)  # cent[perm]; float32 is plenty to order centroids
     sah = method == "sah"
@@ -171,6 +195,51 @@ def build(positions: np.ndarray, triangles: np.ndarray, leaf_size: int = LEAF,
                    order=perm.astype(np.int32), depth=len(levels))
 
 
+LEAF_BITS = 4  # a leaf child reference packs its triangle count in the low bits
+
+
+@functools.lru_cache(maxsize=None)
+def node_struct(T: Types):
+    """A packed inner node: both children's boxes in one record (one read per visited node)
+    and their references: an inner child's index (>= 0) or a leaf as
+    ``-(1 + (first_slot << LEAF_BITS | count))``."""
+    vec3 = T.vec3
+
+    class Node:
+        lo_l: vec3
+        hi_l: vec3
+        lo_r: vec3
+        hi_r: vec3
+        left: wp.int32
+        right: wp.int32
+
+    named(Node, f"RtNode_{T.sfx}")
+    return wp.struct(Node)
+
+
+def pack(h: HostBVH, T: Types):
+    """(numpy record array of node_struct(T), root reference) of ``h``: inner nodes only,
+    renumbered in their order (the root is 0); children's boxes in the kernel's dtype."""
+    if int(h.n.max(initial=0)) >= 1 << LEAF_BITS:
+        raise ValueError(f"leaves of up to {(1 << LEAF_BITS) - 1} triangles, got {int(h.n.max())}")
+    if len(h.order) >= 1 << (31 - LEAF_BITS):
+        raise ValueError(f"at most {1 << (31 - LEAF_BITS)} triangles, got {len(h.order)}")
+    inner = np.flatnonzero(h.n == 0)
+    idx = np.full(len(h.n), -1, dtype=np.int64)
+    idx[inner] = np.arange(len(inner))
+
+    def ref(c):
+        return np.where(h.n[c] > 0, -(1 + ((h.a[c].astype(np.int64) << LEAF_BITS) | h.n[c])), idx[c])
+
+    rec = np.zeros(max(len(inner), 1), dtype=node_struct(T).numpy_dtype())
+    left, right = h.a[inner], h.b[inner]
+    for f, c, arr in (("lo_l", left, h.lo), ("hi_l", left, h.hi), ("lo_r", right, h.lo), ("hi_r", right, h.hi)):
+        rec[f][:len(inner)] = arr[c].astype(T.np)
+    rec["left"][:len(inner)] = ref(left)
+    rec["right"][:len(inner)] = ref(right)
+    return rec, int(ref(np.array([0]))[0])
+
+
 @functools.lru_cache(maxsize=None)
 def box_test(T: Types):
     real, vec3 = T.real, T.vec3
@@ -210,78 +279,84 @@ def safe_inverse(T: Types):
 
 @functools.lru_cache(maxsize=None)
 def traverse(T: Types, intersector: str, any_hit: bool):
-    """bvh_traverse(pos, tri, lo, hi, a, b, n, order, o, d, tmin, tmax) -> (hit, t, tri, u, v).
+    """bvh_traverse(v0, v1, v2, nodes, root_lo, root_hi, root, order, o, d, tmin, tmax)
+    -> (hit, t, tri, u, v).
 
-    One traversal, two queries (``any_hit`` is static): closest hit (tmax shrinks to the best
-    hit; nearer child first) or any hit (shadow rays: returns at the first triangle found in
-    (tmin, tmax), left child first; t, tri, u, v are then that triangle's)."""
+    ``nodes`` are :func:`pack`'s records, ``root`` its root reference, ``root_lo/hi`` the root
+    box; ``v0/v1/v2`` the triangles' vertices in leaf-slot order (the same values as
+    ``pos[tri[order[k]]]``, without the two dependent loads). One traversal, two queries
+    (``any_hit`` is static): closest hit (tmax shrinks to the best hit; nearer child first) or
+    any hit (shadow rays: returns at the first triangle found in (tmin, tmax), left child first;
+    t, tri, u, v are then that triangle's). The triangle test's per-ray half runs once."""
     real, vec3 = T.real, T.vec3
-    tri_fn = triangle_test(T, intersector)
+    setup, tri_fn = triangle_test_split(T, intersector)
     box = box_test(T)
     sinv = safe_inverse(T)
+    Node = node_struct(T)
     stack_t = wp.types.vector(length=STACK, dtype=wp.int32)
     ANY = any_hit
+    BITS = LEAF_BITS
+    MASK = (1 << LEAF_BITS) - 1
 
-    def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), lo: wp.array(dtype=vec3),
-           hi: wp.array(dtype=vec3), na: wp.array(dtype=wp.int32), nb: wp.array(dtype=wp.int32),
-           nn: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32), o: vec3, d: vec3,
-           tmin: real, tmax: real):
+    def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
+           nodes: wp.array(dtype=Node), root_lo: vec3, root_hi: vec3, root: int,
+           order: wp.array(dtype=wp.int32), o: vec3, d: vec3, tmin: real, tmax: real):
         inv = sinv(d)
+        kx, ky, kz, sx, sy, sz = setup(d)
         stack = stack_t()
         sp = int(0)
-        node = int(0)
+        ref = root
         best = tmax
         found = int(-1)
         bu = real(0.0)
         bv = real(0.0)
-        hroot, troot = box(lo[0], hi[0], o, inv, tmin, best)
+        hroot, troot = box(root_lo, root_hi, o, inv, tmin, best)
         if not hroot:
             return False, best, found, bu, bv
         while True:
-            cnt = nn[node]
-            if cnt > 0:
-                first = na[node]
-                for k in range(first, first + cnt):
-                    ti = order[k]
-                    f = tri[ti]
-                    h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
+            if ref < 0:
+                code = -ref - 1
+                first = code >> wp.static(BITS)
+                for k in range(first, first + (code & wp.static(MASK))):
+                    h, t, u, v = tri_fn(o, d, kx, ky, kz, sx, sy, sz, v0[k], v1[k], v2[k], tmin, best)
                     if h:
                         if wp.static(ANY):
-                            return True, t, ti, u, v
+                            return True, t, order[k], u, v
                         best = t
-                        found = ti
+                        found = k
                         bu = u
                         bv = v
                 if sp == 0:
                     break
                 sp -= 1
-                node = stack[sp]
+                ref = stack[sp]
             else:
-                left = na[node]
-                right = nb[node]
-                hl, tl = box(lo[left], hi[left], o, inv, tmin, best)
-                hr, tr = box(lo[right], hi[right], o, inv, tmin, best)
+                nd = nodes[ref]
+                hl, tl = box(nd.lo_l, nd.hi_l, o, inv, tmin, best)
+                hr, tr = box(nd.lo_r, nd.hi_r, o, inv, tmin, best)
                 if hl and hr:
                     if wp.static(ANY):
-                        stack[sp] = right
-                        node = left
+                        stack[sp] = nd.right
+                        ref = nd.left
                     else:
                         if tl <= tr:
-                            stack[sp] = right
-                            node = left
+                            stack[sp] = nd.right
+                            ref = nd.left
                         else:
-                            stack[sp] = left
-                            node = right
+                            stack[sp] = nd.left
+                            ref = nd.right
                     sp += 1
                 elif hl:
-                    node = left
+                    ref = nd.left
                 elif hr:
-                    node = right
+                    ref = nd.right
                 else:
                     if sp == 0:
                         break
                     sp -= 1
-                    node = stack[sp]
+                    ref = stack[sp]
+        if found >= 0:
+            found = order[found]
         return found >= 0, best, found, bu, bv
 
     return wp.func(named(fn, f"rt_bvh_{'any' if any_hit else 'closest'}_{intersector}_{T.sfx}"))
@@ -292,7 +367,7 @@ def brute(T: Types, intersector: str, any_hit: bool):
     """brute(pos, tri, ntri, o, d, tmin, tmax) -> (hit, t, tri, u, v) over every triangle:
     closest hit, or (``any_hit``) the first triangle found."""
     real, vec3 = T.real, T.vec3
-    tri_fn = triangle_test(T, intersector)
+    setup, tri_fn = triangle_test_split(T, intersector)
     ANY = any_hit
 
     def fn(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), ntri: int, o: vec3, d: vec3,
@@ -301,9 +376,10 @@ def brute(T: Types, intersector: str, any_hit: bool):
         found = int(-1)
         bu = real(0.0)
         bv = real(0.0)
+        kx, ky, kz, sx, sy, sz = setup(d)
         for ti in range(ntri):
             f = tri[ti]
-            h, t, u, v = tri_fn(o, d, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
+            h, t, u, v = tri_fn(o, d, kx, ky, kz, sx, sy, sz, pos[f[0]], pos[f[1]], pos[f[2]], tmin, best)
             if h:
                 if wp.static(ANY):
                     return True, t, ti, u, v

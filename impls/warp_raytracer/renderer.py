@@ -1,7 +1,8 @@
 """``WarpRaytracer``: the Renderer (rastray.impls.base protocol) around the stage kernels.
 
 setup() uploads the scene, builds the accel (build_s), creates the kernel for this scene's
-specialisation and forces its compile with one 1x1 launch (compile_s), allocates the frame
+specialisation and forces its compile with one 1x1 launch (compile_s, with the BVH build
+kernel's first compile of the process), allocates the frame
 buffers and records one launch per row band (rastray.impls.tiles.TilePool). render() only replays
 those launches on the pool (Warp releases the GIL, so bands run on every core).
 """
@@ -150,7 +151,7 @@ class WarpRaytracer(Renderer):
         t0 = time.perf_counter()
         wp.launch(self.kernel, dim=(1, 1), inputs=inputs(0), device=dev)  # compiles (or loads) it
         wp.synchronize_device(dev)
-        compile_s = time.perf_counter() - t0
+        compile_s = time.perf_counter() - t0 + self.geom.compile_s
         self._pool = TilePool(H, s.num_threads)
         self._cmds = {(y0, y1): wp.launch(self.kernel, dim=(y1 - y0, W), inputs=inputs(y0), device=dev,
                                           record_cmd=True)
