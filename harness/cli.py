@@ -200,8 +200,34 @@ def cmd_preview(args) -> int:
     return 0
 
 
+def _dask_status(scheduler: str | None) -> dict:
+    """Dask's version and, with a scheduler address, its workers (host, threads)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict = {}
+    try:
+        out["version"] = version("distributed")
+    except PackageNotFoundError:
+        out["version"] = None
+        return out
+    if scheduler:
+        from rastray.scenes.errors import UnusableData
+
+        try:
+            from dask.distributed import Client
+
+            with Client(scheduler, timeout=15) as c:
+                info = c.scheduler_info().get("workers", {})
+                out["workers"] = {a: {"host": w.get("host"), "nthreads": w.get("nthreads")}
+                                  for a, w in info.items()}
+        except (OSError, TimeoutError) as exc:
+            raise UnusableData(f"--scheduler {scheduler}: cannot reach the Dask scheduler: {exc}") from None
+    return out
+
+
 def cmd_doctor(args) -> int:
     d = env.doctor()
+    d["dask"] = _dask_status(getattr(args, "scheduler", None))
     if args.json:
         print(json.dumps(d, indent=2, default=str))
         return 0
@@ -217,6 +243,12 @@ def cmd_doctor(args) -> int:
     print(f"pyvista/EGL   {'ok' if d['pyvista_offscreen'] else 'UNAVAILABLE'}: {d['pyvista_detail']}")
     h = d["host"]
     print(f"host          {h['hostname']}: {h['cpu']}, {h['cores']} cores, {h['os']}")
+    dk = d["dask"]
+    print(f"dask          {dk.get('version') or 'not installed (--executor dask unavailable)'}")
+    for a, w in (dk.get("workers") or {}).items():
+        print(f"  worker      {a}: host {w['host']}, {w['nthreads']} thread(s)")
+    if "workers" in dk and not dk["workers"]:
+        print("  worker      none connected to the scheduler")
     for n in base.names():
         ok, why = base.get(n).available()
         print(f"renderer      {n:<20} {'available' if ok else 'unavailable: ' + why}")
@@ -279,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("doctor", help="what runs here and why")
     d.add_argument("--json", action="store_true")
+    d.add_argument("--scheduler", metavar="ADDRESS", help="also list the workers of this Dask scheduler")
     d.set_defaults(func=cmd_doctor)
 
     for cmd, mod in (("gate", "rastray.harness.gates"), ("report", "rastray.reports.cli"),

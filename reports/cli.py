@@ -12,6 +12,9 @@ def add_cli(subparsers) -> None:
     p.add_argument("--target-psnr", type=float, default=None, metavar="DB",
                    help="quality the 'cheapest setting' table asks for (default 30 dB)")
     p.add_argument("--no-preview", action="store_true", help="skip the pyvista 3D previews")
+    p.add_argument("--field", action="store_true",
+                   help="print the field table (scene x renderer at default settings: median ms, "
+                        "IQR, ratio to the fastest peer of the family) and write no report")
     p.set_defaults(func=run)
 
 
@@ -50,6 +53,12 @@ def run(args) -> int:
         check_run_dir(path, flag, load=False)
     for path, flag in runs:
         check_run_dir(path, flag)
+    if args.field:
+        from .analysis import field_table, format_field_table
+        from .rundir import load_run
+
+        print(format_field_table(field_table(load_run(args.run_dir).results)))
+        return 0
     path = build_report(args.run_dir, out=args.out, against=args.against,
                         target_psnr=args.target_psnr if args.target_psnr is not None else DEFAULT_TARGET_PSNR,
                         previews=not args.no_preview)

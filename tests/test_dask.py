@@ -157,3 +157,17 @@ def test_killed_local_run_resumes_under_dask(suite, tmp_path):
     rows = _rows(run)
     assert len(rows) == 4 and rows.index.is_unique and set(rows["status"]) == {"ok"}
     assert f"cells run {4 - len(finished)}" in r.stdout, r.stdout
+
+
+def test_doctor_lists_the_workers_of_a_scheduler():
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=50) as cluster:
+        r = _run("doctor", "--scheduler", cluster.scheduler_address, timeout=120)
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip().startswith("worker")]
+    assert len(lines) == 1 and "1 thread" in lines[0], r.stdout
+    assert any(ln.startswith("dask ") and ln.split()[1][0].isdigit() for ln in r.stdout.splitlines())
+    bad = _run("doctor", "--scheduler", "tcp://127.0.0.1:9", timeout=120)
+    assert bad.returncode == 3 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
