@@ -216,7 +216,7 @@ def _dask_status(scheduler: str | None) -> dict:
         try:
             from dask.distributed import Client
 
-            with Client(scheduler, timeout=15) as c:
+            with Client(scheduler, timeout=5) as c:
                 info = c.scheduler_info().get("workers", {})
                 out["workers"] = {a: {"host": w.get("host"), "nthreads": w.get("nthreads")}
                                   for a, w in info.items()}
