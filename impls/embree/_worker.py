@@ -1,0 +1,52 @@
+"""Worker process of ``rastray.impls.embree.pool``: one Embree scene, bands written to the
+shared buffers on each "render" message. Protocol: pickles on stdin / stdout (see pool.py)."""
+from __future__ import annotations
+
+import os
+import pickle
+import sys
+import traceback
+
+
+def main() -> int:
+    # the protocol owns the real stdout; anything printed (Python or C) goes to stderr instead
+    chan = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    inp = sys.stdin.buffer
+
+    def reply(*msg):
+        pickle.dump(msg, chan, protocol=pickle.HIGHEST_PROTOCOL)
+        chan.flush()
+
+    try:
+        job = pickle.load(inp)
+        from .pool import open_buffers
+        from .trace import BandTracer
+
+        names = ["dirs", "rgb", "depth", "normal", "prim"] + (["centre"] if job["centre"] else [])
+        buf = open_buffers(job["folder"], job["shape"], "r+", names)
+        tracer = BandTracer(job["packed"], job["settings"], buf["dirs"], buf.get("centre"), buf)
+        bands = job["bands"]
+    except Exception:
+        reply("error", traceback.format_exc(limit=4))
+        return 1
+    reply("ready", tracer.build_s)
+    while True:
+        try:
+            msg = pickle.load(inp)
+        except EOFError:  # the parent is gone
+            return 0
+        if msg[0] == "close":
+            return 0
+        try:
+            # MAP_SHARED pages are coherent between processes: no msync needed per frame
+            rays = sum(tracer.render_rows(y0, y1) for y0, y1 in bands)
+        except Exception:
+            reply("error", traceback.format_exc(limit=4))
+            continue
+        reply("done", rays)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

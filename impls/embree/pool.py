@@ -1,0 +1,120 @@
+"""Worker processes that trace row bands into shared (memory-mapped) frame buffers.
+
+embreex's ``run`` is a Cython loop that holds the GIL, so threads cannot use a second core;
+processes can. They are started with ``subprocess`` (``python -m rastray.impls.embree._worker``),
+not ``multiprocessing``: the harness runs cells in daemonic processes, which may not have
+multiprocessing children. Each worker receives the packed scene once (pickled on its stdin),
+builds its own Embree BVH, maps the buffers (files under /dev/shm) and then answers one
+"render" message per frame by writing its bands; a frame costs one small message each way.
+A worker whose parent dies sees end-of-file on stdin and exits.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import shutil
+import subprocess
+import sys
+import tempfile
+import weakref
+
+import numpy as np
+
+from rastray.impls.base import RenderError
+
+BUFFERS = {  # name -> (dtype, trailing shape given (H, W, spp))
+    "dirs": (np.float32, lambda h, w, s: (h, w, s, 3)),
+    "centre": (np.float32, lambda h, w, s: (h, w, 3)),
+    "rgb": (np.float32, lambda h, w, s: (h, w, 3)),
+    "depth": (np.float32, lambda h, w, s: (h, w)),
+    "normal": (np.float32, lambda h, w, s: (h, w, 3)),
+    "prim": (np.int32, lambda h, w, s: (h, w)),
+}
+
+
+def split_bands(height: int, width: int, spp: int, parts: int, max_rays: int = 1 << 16):
+    """Row bands [y0, y1): at least ``parts`` (whole multiples of it, for balance) and none
+    holding more than ``max_rays`` camera rays (bounds the numpy temporaries)."""
+    rows = max(1, max_rays // max(1, width * spp))
+    n = max(parts, -(-height // rows))
+    n = min(height, -(-n // parts) * parts)
+    edges = [round(i * height / n) for i in range(n + 1)]
+    return [(edges[i], edges[i + 1]) for i in range(n) if edges[i + 1] > edges[i]]
+
+
+def open_buffers(folder: str, shape: tuple, mode: str, names=BUFFERS) -> dict:
+    h, w, s = shape
+    out = {}
+    for name in names:
+        dtype, shp = BUFFERS[name]
+        out[name] = np.memmap(os.path.join(folder, name), dtype=dtype, mode=mode, shape=shp(h, w, s))
+    return out
+
+
+def _send(stream, obj) -> None:
+    pickle.dump(obj, stream, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.flush()
+
+
+def _receive(proc):
+    try:
+        msg = pickle.load(proc.stdout)
+    except EOFError:
+        code = proc.wait(timeout=5)
+        raise RenderError(f"embree worker {proc.pid} exited (status {code})") from None
+    if msg[0] == "error":
+        raise RenderError(f"embree worker {proc.pid}: {msg[1]}")
+    return msg
+
+
+def _shutdown(procs, folder) -> None:
+    for p in procs:
+        try:
+            _send(p.stdin, ("close",))
+            p.stdin.close()
+        except (OSError, ValueError):
+            pass
+    for p in procs:
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+class WorkerPool:
+    """``workers`` processes, each owning every ``workers``-th band (interleaved for balance)."""
+
+    def __init__(self, packed, settings: dict, shape: tuple, dirs, centre, bands, workers: int):
+        base = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
+        self.folder = tempfile.mkdtemp(prefix="rastray-embree-", dir=base)
+        names = [n for n in BUFFERS if n != "centre" or centre is not None]
+        self.buffers = open_buffers(self.folder, shape, "w+", names)
+        self.buffers["dirs"][:] = dirs
+        if centre is not None:
+            self.buffers["centre"][:] = centre
+        for n in ("dirs", "centre"):
+            if n in self.buffers:
+                self.buffers[n].flush()
+        self.procs = []
+        self._finalizer = weakref.finalize(self, _shutdown, self.procs, self.folder)
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in [*sys.path, env.get("PYTHONPATH", "")] if p)
+        for k in range(workers):
+            self.procs.append(subprocess.Popen(
+                [sys.executable, "-m", "rastray.impls.embree._worker"], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, env=env))
+        for k, p in enumerate(self.procs):
+            _send(p.stdin, {"packed": packed, "settings": settings, "shape": shape,
+                            "folder": self.folder, "centre": centre is not None,
+                            "bands": bands[k::workers]})
+        self.build_s = max(_receive(p)[1] for p in self.procs)
+
+    def render(self) -> int:
+        for p in self.procs:
+            _send(p.stdin, ("render",))
+        return sum(_receive(p)[1] for p in self.procs)
+
+    def close(self) -> None:
+        self._finalizer()
