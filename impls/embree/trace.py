@@ -285,14 +285,13 @@ class BandTracer:
             c = np.zeros_like(alb)
             rays = 0
             for li in range(len(P.light_kind)):
-                if P.light_kind[li] == POINT:
+                point = P.light_kind[li] == POINT
+                if point:
                     dl = self.light_vec[li] - p
                     dist2 = _dot(dl, dl)
                     wi = dl / np.sqrt(dist2)[:, None]
-                    E = self.light_power[li][None, :] / dist2[:, None]
                 else:
                     wi = np.broadcast_to(-self.light_vec[li], p.shape)
-                    E = self.light_power[li][None, :]
                 cosl = _dot(ns, wi)
                 s = np.flatnonzero(cosl > 0)
                 if len(s) == 0:
@@ -300,16 +299,17 @@ class BandTracer:
                 if P.shadows:
                     wi_s = np.ascontiguousarray(wi[s])
                     so = self.spawn(p[s], ng[s], wi_s)
-                    if P.light_kind[li] == POINT:
+                    if point:
                         dl = self.light_vec[li] - so
                         tmax = np.sqrt(_dot(dl, dl))
                     else:
                         tmax = np.full(len(so), FAR, REAL)
                     rays += len(so)
                     s = s[~self.occluded(so, wi_s, tmax)]
-                w = np.zeros(len(cosl), REAL)
-                w[s] = cosl[s]
-                f = alb * REAL(INV_PI)
+                # E cos V / pi as one scalar per hit (E = I / r^2 for a point light)
+                g = np.zeros(len(cosl), REAL)
+                g[s] = cosl[s] * REAL(INV_PI) / dist2[s] if point else cosl[s] * REAL(INV_PI)
+                f = alb
                 if self.phong:
                     ph = np.flatnonzero(P.material[shape] == PHONG)
                     if len(ph):
@@ -317,8 +317,9 @@ class BandTracer:
                         r = 2 * _dot(wph, nph)[:, None] * nph - wph
                         ca = np.maximum(REAL(0), -_dot(r, rd[ph]))
                         e = self.exponent[shape[ph]]
-                        f[ph] += self.ks[shape[ph]] * ((e + 2) * REAL(INV_2PI) * ca ** e)[:, None]
-                c += f * E * w[:, None]
+                        f = alb.copy()  # kd + pi * (Phong lobe), times E cos V / pi below
+                        f[ph] += self.ks[shape[ph]] * ((e + 2) * REAL(0.5) * ca ** e)[:, None]
+                c += f * (self.light_power[li] * g[:, None])
         if thr is not None:
             c = c * thr
         if idx is None:
