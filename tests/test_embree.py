@@ -332,3 +332,34 @@ def test_runs_inside_a_daemonic_worker_like_the_harness():
     p.join(timeout=30)
     assert status == "ok", msg
     assert parallel == "processes" and total > 0
+
+
+def _alive(pid) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return "(zombie)" not in fh.read()
+    except FileNotFoundError:
+        return False
+
+
+def test_workers_exit_and_buffers_go_when_the_parent_is_killed():
+    """A cell killed on timeout runs no close(): its workers see end-of-file and clean up."""
+    import subprocess
+    import time
+
+    code = ("from rastray.scenes.generators import make\n"
+            "from rastray.impls.embree import EmbreeRenderer, EmbreeSettings\n"
+            "r = EmbreeRenderer(EmbreeSettings(threads=2))\n"
+            "r.setup(make('box_room', width=16, height=16))\n"
+            "r.render()\n"
+            "print(r._pool.folder, *[p.pid for p in r._pool.procs], flush=True)\n"
+            "import time; time.sleep(60)\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    folder, *pids = p.stdout.readline().split()
+    assert os.path.isdir(folder) and len(pids) == 2 and all(_alive(q) for q in pids)
+    p.kill()
+    p.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and (os.path.exists(folder) or any(_alive(q) for q in pids)):
+        time.sleep(0.05)
+    assert not os.path.exists(folder) and not any(_alive(q) for q in pids)

@@ -35,7 +35,9 @@ def main() -> int:
     while True:
         try:
             msg = pickle.load(inp)
-        except EOFError:  # the parent is gone
+        except EOFError:  # the parent is gone (killed: no close() ran): remove the buffers too
+            import shutil
+            shutil.rmtree(job["folder"], ignore_errors=True)
             return 0
         if msg[0] == "close":
             return 0
