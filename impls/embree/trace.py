@@ -158,11 +158,14 @@ class BandTracer:
         return p + n * np.where(a < ORIGIN, REAL(FLOAT_SCALE), REAL(INT_SCALE) * a)
 
     # ------------------------------------------------------------ surface
-    def surface(self, prim, u, v):
-        """(p, ng, ns, uv, shape, vcol) at hits: ns unit, not flipped; uv / vcol None if unused."""
+    def surface(self, prim, u, v, need_p=True):
+        """(p, ng, ns, uv, shape, vcol) at hits: ns unit, not flipped; p (None unless
+        ``need_p``: only lights and mirrors need it), uv, vcol None where unused."""
         U, V = u[:, None], v[:, None]
-        g = self.tri_geo[prim]
-        p = g[:, 0:3] + U * g[:, 3:6] + V * g[:, 6:9]
+        p = None
+        if need_p:
+            g = self.tri_geo[prim]
+            p = g[:, 0:3] + U * g[:, 3:6] + V * g[:, 6:9]
         ng = self.tri_ng[prim]
         shape = self.tri_shape[prim]
         ns = ng
@@ -235,13 +238,14 @@ class BandTracer:
                 thr = None if thr is None else thr[keep]
             if len(rd) == 0:
                 break
-            p, ng, ns, uv, shape, vcol = self.surface(prim, u, v)
+            p, ng, ns, uv, shape, vcol = self.surface(prim, u, v, self.lit or self.mirror)
             if bounce == 0:
                 if idx is None:
-                    n0[:] = ns
+                    n0 = ns
                 else:
                     n0[idx] = ns
-            ns = ns * np.where(_dot(ns, rd) > 0, REAL(-1), REAL(1))[:, None]
+            if self.lit or self.mirror:  # two-sided: face the incoming ray
+                ns = ns * np.where(_dot(ns, rd) > 0, REAL(-1), REAL(1))[:, None]
             nxt = None
             if self.mirror:
                 mt = P.material[shape]
@@ -334,7 +338,7 @@ class BandTracer:
         h, w, spp = dirs.shape[:3]
         L, t0, prim0, n0, rays = self.radiance(dirs.reshape(-1, 3))
         out = self.out
-        out["rgb"][y0:y1] = L.reshape(h, w, spp, 3).mean(axis=2)
+        out["rgb"][y0:y1] = L.reshape(h, w, 3) if spp == 1 else L.reshape(h, w, spp, 3).mean(axis=2)
         if self.centre is not None:
             # AOVs at the pixel centre, comparable to the 1-spp visibility reference
             dc = self.centre[y0:y1].reshape(-1, 3)
@@ -344,7 +348,7 @@ class BandTracer:
             rays += len(dc)
             n0 = np.zeros((len(dc), 3), REAL)
             hit = prim0 >= 0
-            n0[hit] = self.surface(prim0[hit], u[hit], v[hit])[2]
+            n0[hit] = self.surface(prim0[hit], u[hit], v[hit], need_p=False)[2]
             d0 = dc
         else:
             d0 = dirs.reshape(-1, 3)
