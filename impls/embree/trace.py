@@ -247,25 +247,21 @@ class BandTracer:
             if self.lit or self.mirror:  # two-sided: face the incoming ray
                 ns = ns * np.where(_dot(ns, rd) > 0, REAL(-1), REAL(1))[:, None]
             nxt = None
-            if self.mirror:
-                mt = P.material[shape]
-                m = mt == MIRROR
-                if m.any():
-                    shade = np.flatnonzero(~m)
-                    if bounce < self.max_depth:
-                        k = np.flatnonzero(m)
-                        dm, nm = rd[k], ns[k]
-                        nd = dm - 2 * _dot(dm, nm)[:, None] * nm
-                        nd /= np.sqrt(_dot(nd, nd))[:, None]
-                        tk = self.tint[shape[k]]
-                        nxt = (k if idx is None else idx[k], tk if thr is None else thr[k] * tk,
-                               self.spawn(p[k], ng[k], nd), nd)
-                    if len(shade):
-                        rays += self._shade_subset(shade, L, idx, thr, p, ng, ns, rd, shape, uv, vcol)
-                else:
-                    rays += self._shade(L, idx, thr, p, ng, ns, rd, shape, uv, vcol)
-            else:
+            is_mirror = P.material[shape] == MIRROR if self.mirror else None
+            if is_mirror is None or not is_mirror.any():
                 rays += self._shade(L, idx, thr, p, ng, ns, rd, shape, uv, vcol)
+            else:
+                rest = np.flatnonzero(~is_mirror)
+                if len(rest):
+                    rays += self._shade_subset(rest, L, idx, thr, p, ng, ns, rd, shape, uv, vcol)
+                if bounce < self.max_depth:  # else the mirror paths end black
+                    k = np.flatnonzero(is_mirror)
+                    dm, nm = rd[k], ns[k]
+                    nd = dm - 2 * _dot(dm, nm)[:, None] * nm
+                    nd /= np.sqrt(_dot(nd, nd))[:, None]
+                    tk = self.tint[shape[k]]
+                    nxt = (k if idx is None else idx[k], tk if thr is None else thr[k] * tk,
+                           self.spawn(p[k], ng[k], nd), nd)
             if nxt is None:
                 break
             idx, thr, ro, rd = nxt
