@@ -159,21 +159,76 @@ def test_unavailable_without_embreex(monkeypatch):
     assert out.status == "unavailable" and "embreex" in out.message
 
 
+# ------------------------------------------------------------------ Embree vs brute force
+def test_closest_hits_match_the_exact_brute_force():
+    from rastray.impls.embree import trace
+    from rastray.scenes.stability.exact import intersect
+
+    rng = np.random.default_rng(3)
+    c = rng.uniform(-1, 1, (1500, 1, 3))
+    pos, tri = (c + rng.normal(0, 0.15, (1500, 3, 3))).reshape(-1, 3), np.arange(4500).reshape(-1, 3)
+    o = rng.uniform(-3, 3, (3000, 3))
+    d = -o / np.linalg.norm(o, axis=1, keepdims=True) + 0.35 * rng.normal(size=(3000, 3))
+    a = trace(pos, tri, o, d)
+    b = intersect(pos, tri, o, d, method="watertight")          # float64, every triangle
+    hit = b["prim"] >= 0
+    assert 0.3 < hit.mean() < 0.95
+    assert (a["prim"] == b["prim"]).mean() >= 0.999
+    both = hit & (a["prim"] == b["prim"])
+    # float32 error is relative to the coordinates' size (|o| ~ 3), not to t
+    scale = np.linalg.norm(o[both], axis=1) + b["t"][both]
+    assert np.max(np.abs(a["t"][both] - b["t"][both]) / scale) < 1e-6
+    # Embree's barycentrics are ours and Mitsuba's: p = (1-u-v) A + u B + v C
+    assert np.max(np.abs(a["u"][both] - b["u"][both])) < 1e-4
+    assert np.max(np.abs(a["v"][both] - b["v"][both])) < 1e-4
+    assert np.all(np.isinf(a["t"][a["prim"] < 0]))
+
+
+@pytest.mark.parametrize("robust", [True, False])
+def test_robust_leaks_no_ray_through_shared_edges_and_vertices(robust):
+    """What the ``robust`` knob trades: without RTC_SCENE_FLAG_ROBUST rays aimed exactly at
+    shared vertices and edges slip through the closed mesh (800 of 10248 measured)."""
+    from rastray.impls.embree import trace
+
+    pos, tri = icosphere(3)
+    pos = pos * np.array([1.0, 0.7, 1.3]) + np.array([0.1, -0.2, 0.3])
+    edges = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1), axis=0)
+    targets = np.concatenate([pos, 0.5 * (pos[edges[:, 0]] + pos[edges[:, 1]])])
+    origins = np.array([[0.1, -0.2, 0.3], [0.3, 0.1, 0.2], [-0.25, -0.3, 0.5], [0.0, 0.0, 0.0]])
+    o = np.repeat(origins, len(targets), axis=0)
+    d = np.tile(targets, (len(origins), 1)) - o   # rays aimed exactly at vertices and edges
+    r = trace(pos, tri, o, d, robust=robust)
+    assert len(o) > 3000
+    leaks = int(np.count_nonzero(r["prim"] < 0))
+    print(f"embree robust={robust}: {leaks} leaks of {len(o)} rays")
+    if robust:
+        assert leaks == 0
+    else:
+        assert leaks > 0
+
+
 # ------------------------------------------------------------------ against Mitsuba
-def test_visibility_matches_mitsuba_ray_intersect():
-    from rastray.harness.regions import boundary_mask, shape_ids
+@pytest.fixture(scope="module")
+def visibility_case():
     from rastray.impls.mitsuba_reference import render_reference
 
     sc = _visibility_scene()
-    ref = render_reference(sc, "visibility").frame
-    f, _, _ = render(sc)
+    return sc, render_reference(sc, "visibility").frame
+
+
+@pytest.mark.parametrize("robust", [True, False])
+def test_visibility_matches_mitsuba_ray_intersect(visibility_case, robust):
+    from rastray.harness.regions import boundary_mask, shape_ids
+
+    sc, ref = visibility_case
+    f, _, _ = render(sc, robust=robust)
     shape = shape_ids(ref.prim_id, sc.prim_offsets)
     inner = ~boundary_mask(shape) & (shape >= 0)
     assert inner.sum() > 1200 and len(np.unique(ref.prim_id[inner])) > 50  # non-trivial
     same = f.prim_id == ref.prim_id
-    print(f"embree visibility: prim agreement {same[inner].mean():.5f} off boundaries")
+    print(f"embree visibility robust={robust}: prim agreement {same[inner].mean():.5f} off boundaries")
     assert same[inner].mean() >= 0.999
-    assert np.array_equal(f.prim_id < 0, ref.prim_id < 0) or (f.prim_id < 0)[inner].sum() == 0
+    assert (f.prim_id < 0)[inner].sum() == 0  # no ray leaks through the meshes' shared edges
     both = (f.prim_id >= 0) & (ref.prim_id >= 0)
     rel = np.abs(f.depth[both & inner] - ref.depth[both & inner]) / ref.depth[both & inner]
     assert rel.max() <= 1e-5

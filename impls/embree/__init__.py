@@ -12,6 +12,10 @@ Both cores, by processes: embreex's ``run`` is a single-threaded Cython loop tha
 CPU time), so ``threads`` counts worker *processes* (pool.py), each with its own BVH, started
 in setup() and fed one message per frame; ``threads=1`` renders in the calling process.
 
+Low-level API (the stability suite's ray-level entry point, like warp_raytracer's)::
+
+    trace(positions, indices, origins, directions, *, robust=True) -> dict(t, prim, u, v)
+
 Files: ``settings`` (the knobs), ``packed`` (scene -> arrays), ``trace`` (queries + shading of
 row bands), ``pool`` / ``_worker`` (the processes), ``renderer`` (the Renderer).
 """
@@ -19,7 +23,8 @@ from rastray.impls.base import register
 
 from .renderer import EmbreeRenderer
 from .settings import EmbreeSettings
+from .trace import trace
 
 register(EmbreeRenderer)
 
-__all__ = ["EmbreeRenderer", "EmbreeSettings"]
+__all__ = ["EmbreeRenderer", "EmbreeSettings", "trace"]

@@ -2,8 +2,12 @@
 
 setup() packs the scene (packed.py), computes the camera rays through the shared samples once
 (``Camera.rays``), and either builds the Embree BVH here (``threads=1``) or starts the worker
-processes that each build one (pool.py; build_s is the slowest worker's build). render() only
-traces and shades: it tells the workers to go and waits for them. frame() copies the buffers.
+processes that each build one (pool.py). render() only traces and shades: it tells the workers
+to go and waits for them. frame() copies the buffers.
+
+Stage times from setup(): ``build_s`` (Embree BVH build and commit; the slowest worker's, as they
+build at once), ``prepare_s`` (packing the scene, the camera rays), ``workers_s`` (starting the
+processes and sending them the scene, beyond their build).
 """
 from __future__ import annotations
 

@@ -22,9 +22,10 @@ class EmbreeSettings(Settings):
     max_depth    int    8             mirror bounces followed; a path needing more returns 0
                                       (deeper mirror-in-mirror for time)
     robust       bool   True          Embree's ``RTC_SCENE_FLAG_ROBUST``: traversal without the
-                                      fast paths that can let rays slip through shared edges
-                                      (watertight, like our default intersector); False is a
-                                      little faster
+                                      fast paths that let rays slip through shared edges and
+                                      vertices (watertight, like our default intersector);
+                                      False is a little faster but leaks (measured: 800 of
+                                      10248 rays aimed at an icosphere's vertices and edges)
     ray_offset   str    "scale_aware" how shadow/reflection rays leave a surface, as in
                                       ``warp_raytracer``: "epsilon" moves the origin
                                       ``ray_epsilon`` along the geometric normal; "scale_aware"

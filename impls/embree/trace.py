@@ -39,18 +39,38 @@ FLOAT_SCALE = 1.0 / 65536.0
 INT_SCALE = 256.0 * 2.0 ** -23
 
 
-def build_embree(packed: Packed, robust: bool):
-    """(EmbreeScene, the mesh object that must stay alive): one triangle geometry, committed."""
+def build_embree(positions, triangles, robust: bool):
+    """(EmbreeScene, mesh, device): one float32 triangle geometry, committed (the objects must
+    stay alive together)."""
     from embreex import mesh_construction, rtcore, rtcore_scene
 
     device = rtcore.EmbreeDevice()
     scene = rtcore_scene.EmbreeScene(device, robust=robust)
     mesh = mesh_construction.TriangleMesh(
-        scene, np.ascontiguousarray(packed.positions, dtype=np.float32),
-        np.ascontiguousarray(packed.triangles, dtype=np.int32))
+        scene, np.ascontiguousarray(positions, dtype=np.float32),
+        np.ascontiguousarray(triangles, dtype=np.int32))
     # commit now (embreex commits lazily on the first run): the BVH build belongs to setup
     scene.run(np.zeros((1, 3), np.float32), np.array([[0.0, 0.0, 1.0]], np.float32), query="OCCLUDED")
     return scene, mesh, device
+
+
+def trace(positions, indices, origins, directions, *, robust: bool = True) -> dict:
+    """Closest hits of rays against one triangle soup through Embree (numpy in, numpy out), as
+    ``rastray.impls.warp_raytracer.trace``: ``t`` (N,) float64 along the given directions, inf on
+    a miss; ``prim`` (N,) int32, -1 on a miss; ``u, v`` barycentrics, p = (1-u-v) A + u B + v C.
+    ``origins`` is (N, 3) or one (3,) origin for every ray. Builds the BVH on each call."""
+    scene, _mesh, _dev = build_embree(np.asarray(positions, np.float64).reshape(-1, 3),
+                                      np.asarray(indices).reshape(-1, 3), robust)
+    d = np.ascontiguousarray(np.asarray(directions, np.float64).reshape(-1, 3), np.float32)
+    o = np.ascontiguousarray(np.broadcast_to(np.asarray(origins, np.float64), d.shape)
+                             if np.ndim(origins) == 1 else np.asarray(origins).reshape(-1, 3), np.float32)
+    if len(o) != len(d):
+        raise ValueError(f"{len(o)} origins for {len(d)} directions")
+    r = scene.run(o, d, output=1)
+    prim = r["primID"].astype(np.int32)
+    hit = prim >= 0
+    return dict(t=np.where(hit, r["tfar"].astype(np.float64), np.inf), prim=prim,
+                u=np.where(hit, r["u"], 0).astype(np.float64), v=np.where(hit, r["v"], 0).astype(np.float64))
 
 
 def _dot(a, b):
@@ -107,7 +127,8 @@ class BandTracer:
         self.mirror = bool((packed.material == MIRROR).any())
         self.phong = bool((packed.material == PHONG).any())
         t0 = time.perf_counter()
-        self.scene, self._mesh, self._device = build_embree(packed, bool(settings["robust"]))
+        self.scene, self._mesh, self._device = build_embree(packed.positions, packed.triangles,
+                                                            bool(settings["robust"]))
         self.build_s = time.perf_counter() - t0
         # per-triangle tables (float32)
         corners = P.positions[P.triangles]                       # (T, 3, 3) float64
