@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from .packed import (DIRECTIONAL, MIRROR, PHONG, POINT, TEX_CHECKER, TEX_IMAGE, TEX_VERTEX_COLORS,
+from .packed import (MIRROR, PHONG, POINT, TEX_CHECKER, TEX_IMAGE, TEX_VERTEX_COLORS,
                      Packed)
 
 INV_PI = 1.0 / math.pi
