@@ -172,11 +172,15 @@ class BandTracer:
 
     def spawn(self, p, ng, d):
         """Origins leaving the surface at p toward d's side (warp_raytracer's ``spawn``)."""
-        n = ng * np.where(_dot(ng, d) < 0, REAL(-1), REAL(1))[:, None]
+        side = np.where(_dot(ng, d) < 0, REAL(-1), REAL(1))[:, None]
         if self.epsilon:
-            return p + self.ray_epsilon * n
-        a = np.abs(p)
-        return p + n * np.where(a < ORIGIN, REAL(FLOAT_SCALE), REAL(INT_SCALE) * a)
+            return p + (self.ray_epsilon * side) * ng
+        step = np.abs(p)
+        step = np.where(step < ORIGIN, REAL(FLOAT_SCALE), step * REAL(INT_SCALE))
+        step *= ng
+        step *= side
+        step += p
+        return step
 
     # ------------------------------------------------------------ surface
     def surface(self, prim, u, v, need_p=True):
@@ -308,9 +312,9 @@ class BandTracer:
             for li in range(len(P.light_kind)):
                 point = P.light_kind[li] == POINT
                 if point:
-                    dl = self.light_vec[li] - p
-                    dist2 = _dot(dl, dl)
-                    wi = dl / np.sqrt(dist2)[:, None]
+                    wi = self.light_vec[li] - p
+                    dist2 = _dot(wi, wi)
+                    wi *= (1 / np.sqrt(dist2))[:, None]
                 else:
                     wi = np.broadcast_to(-self.light_vec[li], p.shape)
                 cosl = _dot(ns, wi)
