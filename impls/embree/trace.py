@@ -29,6 +29,7 @@ import numpy as np
 from .packed import (MIRROR, PHONG, POINT, TEX_CHECKER, TEX_IMAGE, TEX_VERTEX_COLORS,
                      Packed)
 
+REAL = np.float32  # shading precision: Embree's rays and hits are float32 (as warp_raytracer's default)
 INV_PI = 1.0 / math.pi
 INV_2PI = 0.5 / math.pi
 FAR = 1e30                 # "infinite" tmax, as the Warp raytracer writes it
@@ -95,9 +96,6 @@ def bilinear_repeat(texels: np.ndarray, uv: np.ndarray) -> np.ndarray:
 def _per_triangle(packed: Packed, attr: np.ndarray, width: int) -> np.ndarray:
     """(T, 3 * width) float32: a vertex attribute gathered at each triangle's three corners."""
     return np.ascontiguousarray(attr[packed.triangles].reshape(-1, 3 * width), dtype=REAL)
-
-
-REAL = np.float32  # shading precision: Embree's rays and hits are float32 (as warp_raytracer's default)
 
 
 class BandTracer:
