@@ -128,10 +128,10 @@ def test_registered_meshes_only_and_available():
 
 def test_settings_defaults_and_validation():
     s = EmbreeSettings()
-    assert (s.spp, s.threads, s.max_depth, s.robust, s.ray_offset, s.ray_epsilon) == \
-        (1, 0, 8, True, "scale_aware", 1e-4)
+    assert (s.spp, s.threads, s.max_depth, s.robust, s.ray_offset, s.ray_epsilon, s.origin) == \
+        (1, 0, 8, True, "scale_aware", 1e-4, "world")
     for bad in (dict(ray_offset="none"), dict(max_depth=-1), dict(spp=3), dict(ray_epsilon=-1.0),
-                dict(robust=1), dict(threads=-1)):
+                dict(robust=1), dict(threads=-1), dict(origin="eye")):
         with pytest.raises(ValueError):
             EmbreeSettings(**bad)
 
@@ -240,6 +240,7 @@ def test_visibility_matches_mitsuba_ray_intersect(visibility_case, robust):
 @pytest.mark.parametrize("name,make,kw,spp,max_depth", [
     ("lit", _lit_scene, {}, 1, 8),
     ("lit_epsilon", _lit_scene, dict(ray_offset="epsilon"), 1, 8),
+    ("lit_camera_origin", _lit_scene, dict(origin="camera"), 1, 8),
     ("lit_aa", _lit_scene, {}, 4, 8),
     ("textures", _textured_scene, {}, 1, 8),
     ("checker_without_uvs", _checker_without_uvs, {}, 1, 8),
@@ -277,6 +278,23 @@ def test_agrees_with_warp_raytracer(make):
     assert (fe.prim_id == fw.prim_id).mean() >= 0.999
     # same model, same rays: the ray counts agree to the odd shadow ray at a grazing light
     assert abs(se["rays"] - sw["rays"]) <= 0.001 * sw["rays"]
+
+
+# ------------------------------------------------------------------ far from the origin
+def test_camera_relative_origin_keeps_far_scenes_exact():
+    """float32 Embree 1e5 from the origin: "world" degrades as warp_raytracer's float32 does;
+    "camera" (shifted by -eye in float64 first) renders what it renders at the origin."""
+    sc = _lit_scene()
+    near, _, _ = render(sc)
+    far = sc.translated((1e5, 1e5, 1e5))
+    world, _, _ = render(far)
+    camera, _, _ = render(far, origin="camera")
+    warp, _, _ = render(far, "warp_raytracer")
+    print(f"1e5 from the origin: world {psnr(near.rgb, world.rgb):.1f} dB, camera "
+          f"{psnr(near.rgb, camera.rgb):.1f} dB, warp_raytracer float32 {psnr(near.rgb, warp.rgb):.1f} dB")
+    assert psnr(near.rgb, camera.rgb) >= 100 and np.array_equal(camera.prim_id, near.prim_id)
+    assert psnr(near.rgb, world.rgb) < 40
+    np.testing.assert_allclose(camera.depth[near.prim_id >= 0], near.depth[near.prim_id >= 0], rtol=1e-5)
 
 
 # ------------------------------------------------------------------ closed forms

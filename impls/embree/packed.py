@@ -40,11 +40,14 @@ class Packed:
     light_power: np.ndarray = None   # (L, 3) intensity (point) or irradiance (directional)
     shadows: bool = False            # the scene requires shadow rays (scenes.features)
     smooth: bool = False
-    eye: np.ndarray = None           # (3,) float64
+    eye: np.ndarray = None           # (3,) float64, in the packed (possibly shifted) coordinates
     forward: np.ndarray = None       # (3,) float64
+    shift: np.ndarray = None         # (3,) what was subtracted from every position (0 or the eye)
 
 
-def pack(scene) -> Packed:
+def pack(scene, origin: str = "world") -> Packed:
+    """``origin="camera"``: every position (vertices, point lights, the eye) is shifted by -eye in
+    float64 here, before anything is rounded to float32."""
     from rastray.scenes import Checker, ImageTexture, Mesh, Mirror, Phong, PointLight, VertexColors
     from rastray.scenes.material import base_texture
 
@@ -87,7 +90,8 @@ def pack(scene) -> Packed:
             images[k] = np.asarray(t.pixels, dtype=np.float32)
         elif isinstance(t, VertexColors):
             tex[k] = TEX_VERTEX_COLORS
-    positions = np.concatenate(pos)
+    shift = np.asarray(scene.camera.eye, np.float64) if origin == "camera" else np.zeros(3)
+    positions = np.concatenate(pos) - shift
     triangles = np.concatenate(tri).astype(np.int64)
     a, b, c = (positions[triangles[:, i]] for i in range(3))
     fn = np.cross(b - a, c - a)
@@ -97,7 +101,7 @@ def pack(scene) -> Packed:
     lk = np.zeros(nl, np.int32); lv = np.zeros((nl, 3)); lp = np.zeros((nl, 3))
     for i, li in enumerate(scene.lights):
         if isinstance(li, PointLight):
-            lk[i], lv[i], lp[i] = POINT, li.position, li.intensity
+            lk[i], lv[i], lp[i] = POINT, np.asarray(li.position) - shift, li.intensity
         else:
             lk[i], lv[i], lp[i] = DIRECTIONAL, li.direction, li.irradiance
     fwd, _, _ = scene.camera.basis()
@@ -107,5 +111,5 @@ def pack(scene) -> Packed:
                   has_uvs=has_uv, material=mat, texture=tex, albedo=albedo, ks=ks, exponent=expo,
                   tint=tint, checker=checker, images=images, light_kind=lk, light_vec=lv,
                   light_power=lp, shadows="shadows" in scene.requires,
-                  smooth=bool(has_n.any()), eye=np.asarray(scene.camera.eye, dtype=np.float64),
-                  forward=fwd)
+                  smooth=bool(has_n.any()),
+                  eye=np.asarray(scene.camera.eye, dtype=np.float64) - shift, forward=fwd, shift=shift)

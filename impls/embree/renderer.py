@@ -67,7 +67,7 @@ class EmbreeRenderer(Renderer):
         H, W, spp = cam.height, cam.width, s.spp
         self.scene = scene
         t0 = time.perf_counter()
-        packed = pack(scene)
+        packed = pack(scene, s.origin)
         _, d = cam.rays(spp)
         dirs = d.astype(np.float32)
         centre = cam.rays(1)[1][:, :, 0].astype(np.float32) if spp > 1 else None

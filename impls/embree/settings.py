@@ -32,15 +32,22 @@ class EmbreeSettings(Settings):
                                       moves each coordinate by 256 float32 ulps of itself (1/65536
                                       near 0; Wachter & Binder, Ray Tracing Gems ch. 6)
     ray_epsilon  float  1e-4          the fixed offset of ``ray_offset="epsilon"`` (world units)
+    origin       str    "world"       where Embree's float32 coordinates are centred: "world"
+                                      (the scene as given, like warp_raytracer's float32: far
+                                      from the origin hits lose precision) or "camera" (the scene
+                                      is shifted by -eye in float64 before Embree sees it, as the
+                                      Mitsuba reference is: accurate wherever the scene sits)
     ===========  =====  ============  ==============================================================
 
-    Embree traces in float32 only: there is no precision knob.
+    Embree traces in float32 only: there is no precision knob (``origin="camera"`` is the remedy
+    for scenes far from the origin).
     """
 
     max_depth: int = 8
     robust: bool = True
     ray_offset: str = choice("scale_aware", {"epsilon", "scale_aware"})
     ray_epsilon: float = 1e-4
+    origin: str = choice("world", {"world", "camera"})
 
     def validate(self) -> None:
         super().validate()
