@@ -9,6 +9,11 @@ import traceback
 
 
 def main() -> int:
+    import signal
+
+    # Ctrl-C goes to the whole process group: the parent handles it, and its exit (end of file
+    # on stdin) ends this worker
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # the protocol owns the real stdout; anything printed (Python or C) goes to stderr instead
     chan = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
