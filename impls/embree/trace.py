@@ -78,6 +78,11 @@ def _dot(a, b):
     return np.einsum("ij,ij->i", a, b)
 
 
+def _rows(a, index):
+    """``a[index]`` for row gathers: np.take is 3-4x faster than fancy indexing (measured)."""
+    return np.take(a, index, axis=0)
+
+
 def bilinear_repeat(texels: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """scenes/texture.py's lookup: bilinear on texel centres, repeat wrapping. (N, 3)."""
     h, w = texels.shape[:2]
@@ -187,15 +192,15 @@ class BandTracer:
         U, V = u[:, None], v[:, None]
         p = None
         if need_p:
-            g = self.tri_geo[prim]
+            g = _rows(self.tri_geo, prim)
             p = g[:, 0:3] + U * g[:, 3:6] + V * g[:, 6:9]
-        ng = self.tri_ng[prim]
+        ng = _rows(self.tri_ng, prim)
         shape = self.tri_shape[prim]
         ns = ng
         W = None
         if self.tri_normals is not None:
             W = 1 - U - V
-            c = self.tri_normals[prim]
+            c = _rows(self.tri_normals, prim)
             sn = W * c[:, 0:3] + U * c[:, 3:6] + V * c[:, 6:9]
             ln = np.sqrt(_dot(sn, sn))
             ok = self.tri_smooth[prim] & (ln > 0)
@@ -203,21 +208,21 @@ class BandTracer:
         uv = vcol = None
         if self.textured:
             W = 1 - U - V if W is None else W
-            c = self.tri_uv[prim]
+            c = _rows(self.tri_uv, prim)
             uv = W * c[:, 0:2] + U * c[:, 2:4] + V * c[:, 4:6]
         if self.vcol:
             W = 1 - U - V if W is None else W
-            c = self.tri_col[prim]
+            c = _rows(self.tri_col, prim)
             vcol = W * c[:, 0:3] + U * c[:, 3:6] + V * c[:, 6:9]
         return p, ng, ns, uv, shape, vcol
 
     def albedo(self, shape, uv, vcol):
         P = self.p
-        alb = self.albedo_table[shape]
+        alb = _rows(self.albedo_table, shape)
         tk = P.texture[shape]
         m = tk == TEX_CHECKER
         if m.any():
-            c = self.checker_table[shape[m]]
+            c = _rows(self.checker_table, shape[m])
             fu = uv[m, 0] * c[:, 6]
             fv = uv[m, 1] * c[:, 6]
             fu, fv = fu - np.floor(fu), fv - np.floor(fv)
@@ -257,8 +262,8 @@ class BandTracer:
             if not hit.all():
                 keep = np.flatnonzero(hit)
                 idx = keep if idx is None else idx[keep]
-                rd, prim, u, v = rd[keep], prim[keep], u[keep], v[keep]
-                thr = None if thr is None else thr[keep]
+                rd, prim, u, v = _rows(rd, keep), prim[keep], u[keep], v[keep]
+                thr = None if thr is None else _rows(thr, keep)
             if len(rd) == 0:
                 break
             p, ng, ns, uv, shape, vcol = self.surface(prim, u, v, self.lit or self.mirror)
@@ -279,12 +284,12 @@ class BandTracer:
                     rays += self._shade_subset(rest, L, idx, thr, p, ng, ns, rd, shape, uv, vcol)
                 if bounce < self.max_depth:  # else the mirror paths end black
                     k = np.flatnonzero(is_mirror)
-                    dm, nm = rd[k], ns[k]
+                    dm, nm = _rows(rd, k), _rows(ns, k)
                     nd = dm - 2 * _dot(dm, nm)[:, None] * nm
                     nd /= np.sqrt(_dot(nd, nd))[:, None]
-                    tk = self.tint[shape[k]]
-                    nxt = (k if idx is None else idx[k], tk if thr is None else thr[k] * tk,
-                           self.spawn(p[k], ng[k], nd), nd)
+                    tk = _rows(self.tint, shape[k])
+                    nxt = (k if idx is None else idx[k], tk if thr is None else _rows(thr, k) * tk,
+                           self.spawn(_rows(p, k), _rows(ng, k), nd), nd)
             if nxt is None:
                 break
             idx, thr, ro, rd = nxt
@@ -294,9 +299,9 @@ class BandTracer:
 
     def _shade_subset(self, k, L, idx, thr, p, ng, ns, rd, shape, uv, vcol) -> int:
         """``_shade`` of the hits ``k`` (the non-mirror ones)."""
-        return self._shade(L, k if idx is None else idx[k], None if thr is None else thr[k],
-                           p[k], ng[k], ns[k], rd[k], shape[k],
-                           None if uv is None else uv[k], None if vcol is None else vcol[k])
+        return self._shade(L, k if idx is None else idx[k], None if thr is None else _rows(thr, k),
+                           _rows(p, k), _rows(ng, k), _rows(ns, k), _rows(rd, k), shape[k],
+                           None if uv is None else _rows(uv, k), None if vcol is None else _rows(vcol, k))
 
     def _shade(self, L, idx, thr, p, ng, ns, rd, shape, uv, vcol) -> int:
         """Add the direct light of hits (or their albedo when unlit) to L[idx]."""
@@ -320,8 +325,8 @@ class BandTracer:
                 if len(s) == 0:
                     continue
                 if P.shadows:
-                    wi_s = np.ascontiguousarray(wi[s])
-                    so = self.spawn(p[s], ng[s], wi_s)
+                    wi_s = _rows(wi, s)
+                    so = self.spawn(_rows(p, s), _rows(ng, s), wi_s)
                     if point:
                         dl = self.light_vec[li] - so
                         tmax = np.sqrt(_dot(dl, dl))
@@ -336,9 +341,9 @@ class BandTracer:
                 if self.phong:
                     ph = np.flatnonzero(P.material[shape] == PHONG)
                     if len(ph):
-                        nph, wph = ns[ph], wi[ph]
+                        nph, wph = _rows(ns, ph), _rows(wi, ph)
                         r = 2 * _dot(wph, nph)[:, None] * nph - wph
-                        ca = np.maximum(REAL(0), -_dot(r, rd[ph]))
+                        ca = np.maximum(REAL(0), -_dot(r, _rows(rd, ph)))
                         e = self.exponent[shape[ph]]
                         f = alb.copy()  # kd + pi * (Phong lobe), times E cos V / pi below
                         f[ph] += self.ks[shape[ph]] * ((e + 2) * REAL(0.5) * ca ** e)[:, None]
