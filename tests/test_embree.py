@@ -436,3 +436,17 @@ def test_workers_exit_and_buffers_go_when_the_parent_is_killed():
     while time.time() < deadline and (os.path.exists(folder) or any(_alive(q) for q in pids)):
         time.sleep(0.05)
     assert not os.path.exists(folder) and not any(_alive(q) for q in pids)
+
+
+def test_a_worker_error_is_a_render_error_and_the_pool_stays_in_step():
+    r = EmbreeRenderer(EmbreeSettings(threads=2))
+    r.setup(_mirror_box())
+    r.render()
+    good = r.frame()
+    victim = r._pool.procs[1]
+    victim.kill()
+    victim.wait()
+    with pytest.raises(base.RenderError, match="exited"):
+        r.render()
+    r.close()
+    assert good.rgb.max() > 0

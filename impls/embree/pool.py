@@ -67,6 +67,19 @@ def _receive(proc):
     return msg
 
 
+def _receive_all(procs) -> list:
+    """Every worker's reply (read them all, so the pipes stay in step), then the first error."""
+    out, first = [], None
+    for p in procs:
+        try:
+            out.append(_receive(p))
+        except RenderError as exc:
+            first = first or exc
+    if first is not None:
+        raise first
+    return out
+
+
 def _shutdown(procs, folder) -> None:
     for p in procs:
         try:
@@ -109,12 +122,20 @@ class WorkerPool:
             _send(p.stdin, {"packed": packed, "settings": settings, "shape": shape,
                             "folder": self.folder, "centre": centre is not None,
                             "bands": bands[k::workers]})
-        self.build_s = max(_receive(p)[1] for p in self.procs)
+        self.build_s = max(msg[1] for msg in _receive_all(self.procs))
 
     def render(self) -> int:
+        sent, lost = [], None
         for p in self.procs:
-            _send(p.stdin, ("render",))
-        return sum(_receive(p)[1] for p in self.procs)
+            try:
+                _send(p.stdin, ("render",))
+                sent.append(p)
+            except OSError:  # the worker is gone (killed, crashed)
+                lost = lost or RenderError(f"embree worker {p.pid} exited (status {p.poll()})")
+        rays = sum(msg[1] for msg in _receive_all(sent))
+        if lost is not None:
+            raise lost
+        return rays
 
     def close(self) -> None:
         self._finalizer()
