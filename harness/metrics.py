@@ -298,7 +298,26 @@ def _z_critical(alpha: float) -> float:
     return 0.5 * (lo + hi)
 
 
-ZTEST_PASS_SHARE = 0.9975  # Mitsuba's render tests: 99.75 % of the pixels must pass
+ZTEST_PASS_SHARE = 0.9975
+
+# The metric columns ``cell_metrics`` writes (each also as ``NAME@REGION``), with the reference
+# each compares against, and the ones a gate computes from stored frames on demand. A gate rule
+# naming a metric outside these (or the run's other numeric columns) is a thresholds error.
+METRIC_REFERENCE = {
+    **{m: "whitted" for m in ("rmse", "psnr", "rel_mse", "ssim", "flip", "max_abs_err")},
+    **{m: "whitted_hi" for m in ("rmse_hi", "psnr_hi", "ref_alias_rmse")},
+    **{m: "path" for m in ("path_rmse", "path_psnr", "path_rel_mse", "path_noise_rmse",
+                           "path_ztest_pass", "path_ztest_ok", "path_ztest_alpha")},
+    **{m: "visibility" for m in ("prim_id_agreement", "depth_rel_err", "depth_rel_err_max",
+                                 "depth_abs_err", "depth_abs_err_max", "normal_angle_err",
+                                 "normal_angle_err_max")},
+}
+FRAME_ONLY_METRICS = {"flip_hdr": "whitted"}   # computed by the gate from the frames (too slow per cell)
+# The frame AOV a visibility metric needs: without it the renderer cannot be judged on it.
+METRIC_AOV = {"prim_id_agreement": "prim_id", "depth_rel_err": "depth", "depth_rel_err_max": "depth",
+              "depth_abs_err": "depth", "depth_abs_err_max": "depth", "normal_angle_err": "normal",
+              "normal_angle_err_max": "normal"}
+  # Mitsuba's render tests: 99.75 % of the pixels must pass
 
 
 # ------------------------------------------------------------------------------ cell metrics
@@ -341,7 +360,7 @@ def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_pe
                 out[f"{prefix}{name}{suffix}"] = float(mp[m].mean())
 
 
-def cell_metrics(refs: dict, frame, scene=None) -> dict:
+def cell_metrics(refs: dict, frame, scene=None, *, regions=None) -> dict:
     """Metric columns of one cell. ``refs`` maps a reference name ('visibility', 'whitted',
     'whitted_hi', 'path') to an ``rastray.impls.mitsuba_reference.Reference``; ``frame`` is the cell's
     ``rastray.impls.base.Frame``. Keys absent from ``refs`` produce no columns.
@@ -357,7 +376,8 @@ def cell_metrics(refs: dict, frame, scene=None) -> dict:
     reference's own aliasing floor ``ref_alias_rmse`` (whitted vs whitted_hi); against 'path'
     ``path_rmse path_psnr path_rel_mse`` beside the reference's noise floor ``path_noise_rmse``
     (RMS standard error of its mean) and the Z-test ``path_ztest_pass`` (share of pixels) and
-    ``path_ztest_ok`` (1 when >= 99.75 %), each also per region."""
+    ``path_ztest_ok`` (1 when >= 99.75 %), each also per region. ``regions``: the scene's
+    (masks, notes) as the run stored them (``RunDir.regions``); computed here when None."""
     from rastray.harness.regions import REGIONS, cached_region_masks
 
     out: dict = {}
@@ -366,7 +386,7 @@ def cell_metrics(refs: dict, frame, scene=None) -> dict:
     region_src = vis if vis is not None else img_ref
     masks: dict = {}
     if region_src is not None:
-        masks, notes = cached_region_masks(region_src.frame, scene)
+        masks, notes = regions if regions is not None else cached_region_masks(region_src.frame, scene)
         for r in REGIONS:
             if r in masks:
                 out[f"px@{r}"] = int(masks[r].sum())

@@ -151,11 +151,70 @@ def choice(default, choices, **kw):
 
 
 @dataclass(frozen=True)
+class EntryPoint:
+    """A low-level function a renderer offers the stability suite, named ``"module:function"``
+    and imported only when called (so ``capabilities()`` stays cheap and a broken import becomes
+    an 'unavailable' row, not a crash).
+
+    ``settings`` names the renderer settings the function honours, each with the values the
+    stability suite measures: ``(("intersector", ("watertight", "moller_trumbore")),
+    ("precision", ("float32", "float64")))`` (a dict is accepted). The suite sweeps every
+    combination, labelled ``intersector=watertight,precision=float32`` in that order. A declared
+    ``precision`` ("float32" | "float64") is how the suite knows which float type the function
+    computes in (rounding the exact answers it compares with); undeclared means float32.
+
+    Two kinds, each with a fixed signature (the suite calls nothing else):
+
+    ``Capabilities.trace`` (ray level)::
+
+        fn(positions, indices, origins, directions, *, tmin=0.0, count_all=False, **settings)
+            positions (N, 3) float64, indices (T, 3) int, origins (R, 3) or one (3,), directions
+            (R, 3) float64 (not necessarily unit); settings as keyword arguments.
+            -> dict(t (R,) float64 distance along the given direction, inf on a miss;
+                    prim (R,) int triangle index, -1 on a miss;
+                    hits (R,) int triangles crossed beyond tmin with count_all, else -1)
+
+    ``Capabilities.rasterize`` (raster level)::
+
+        fn(positions_clip, indices, width, height, settings, *, count_writes=True)
+            positions_clip (N, 4) OpenGL clip space (x_ndc = x / w, y up), indices (T, 3);
+            settings is the renderer's Settings built from one combination (None: defaults).
+            -> an object or dict whose ``count`` is (H, W) or (H, W, S) int: the fragments
+               generated per pixel sample (1 where a closed surface is drawn once)
+    """
+
+    target: str
+    settings: tuple = ()
+
+    def __post_init__(self):
+        if ":" not in self.target:
+            raise ValueError(f"EntryPoint.target: expected 'module:function', got {self.target!r}")
+        items = self.settings.items() if isinstance(self.settings, dict) else self.settings
+        object.__setattr__(self, "settings", tuple((str(k), tuple(v)) for k, v in items))
+
+    def load(self):
+        """The function itself (ImportError / AttributeError when it cannot be imported)."""
+        module, _, attr = self.target.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def combinations(self) -> list[dict]:
+        """Every combination of the declared settings values ([{}] when none are declared)."""
+        import itertools
+
+        keys = [k for k, _ in self.settings]
+        return [dict(zip(keys, vals)) for vals in itertools.product(*(v for _, v in self.settings))]
+
+
+@dataclass(frozen=True)
 class Capabilities:
-    """What a renderer can model: scene features (``rastray.scenes.features``) and AOVs it fills."""
+    """What a renderer can model: scene features (``rastray.scenes.features``) and AOVs it fills,
+    and the low-level entry points it offers the stability suite (:class:`EntryPoint`: ``trace``
+    at ray level, ``rasterize`` at raster level; None when it offers none)."""
 
     features: frozenset
     aovs: frozenset = frozenset(AOVS)
+    trace: EntryPoint | None = None
+    rasterize: EntryPoint | None = None
 
     def missing(self, required) -> list[str]:
         return sorted(set(required) - set(self.features))
@@ -164,6 +223,11 @@ class Capabilities:
 class Renderer(ABC):
     name: ClassVar[str] = ""
     Settings: ClassVar[type] = Settings
+    # What the report compares: the visibility algorithm ('raytracing' | 'rasterization') and
+    # who wrote the renderer: 'ours' (this project's), 'peer' (a field engine: Embree, Mitsuba as
+    # Mitsuba runs, OpenGL) or 'reference' (timed for the record, never a speed contender).
+    family: ClassVar[str] = ""
+    origin: ClassVar[str] = "ours"
 
     def __init__(self, settings: Settings | None = None):
         self.settings = settings if settings is not None else self.Settings()
@@ -259,3 +323,37 @@ def broken() -> dict[str, str]:
     """Plugins that failed to load, with the reason."""
     _load()
     return dict(_BROKEN)
+
+
+# ---------------------------------------------------------------- reference providers
+class ReferenceCorrupt(Exception):
+    """A stored reference failed verification: empty, truncated or garbage file, checksum
+    mismatch, or an entry stored under another key. The message starts with the file's path.
+    Callers move the entry aside and render it again; it is never used."""
+
+
+_PROVIDERS: dict[str, object] = {}
+
+
+def register_reference(role: str, provider) -> None:
+    """Register a reference provider under ``role`` (entry points do this for installed ones)."""
+    _PROVIDERS[role] = provider
+
+
+def reference_provider(role: str = "reference"):
+    """The reference provider registered under ``role`` in the ``rastray.references`` entry-point
+    group (or by :func:`register_reference`). It offers ``name``, ``default_max_depth``,
+    ``identity()``, ``render(scene, mode, spp=1, *, max_depth=None, seed=0)``,
+    ``save(ref, path, *, key)`` and ``load(path, *, key=None)`` (``ReferenceCorrupt`` on a bad
+    file). Loading it imports no renderer backend (Mitsuba loads on the first render)."""
+    if role not in _PROVIDERS:
+        _load()  # RASTRAY_PLUGINS may register test providers
+        from importlib.metadata import entry_points
+
+        eps = {ep.name: ep for ep in entry_points(group="rastray.references")}
+        if role not in _PROVIDERS:
+            if role not in eps:
+                raise KeyError(f"no reference provider {role!r}; registered: "
+                               f"{sorted(set(eps) | set(_PROVIDERS))}")
+            _PROVIDERS[role] = eps[role].load()
+    return _PROVIDERS[role]

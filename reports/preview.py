@@ -102,24 +102,11 @@ def preview_scene(scene, path, *, size=(640, 480)) -> Path:
 
 
 def scene_from_row(generator, scene_params):
-    """Rebuild a scene from the results columns ``generator`` and ``scene_params``."""
-    gen = "" if generator is None else str(generator)
-    params = scene_params
-    if isinstance(params, str):
-        params = json.loads(params) if params.strip() else {}
-    if gen.startswith("file:"):
-        from rastray.scenes.io import load_scene
+    """Rebuild a scene from the results columns ``generator`` and ``scene_params`` (through the
+    run directory's owner, rastray.harness.store, as every reader does)."""
+    from rastray.harness.store import build_scene, spec_from_row
 
-        sc = load_scene(gen[5:])
-        over = params or {}
-        if over.get("width") or over.get("height"):  # as the harness applies suite overrides
-            cam = sc.camera
-            sc = sc.replace(camera=cam.replace(width=int(over.get("width", cam.width)),
-                                               height=int(over.get("height", cam.height))))
-        return sc
-    from rastray.scenes.generators import make
-
-    return make(gen, **(params or {}))
+    return build_scene(spec_from_row({"generator": generator, "scene_params": scene_params}))
 
 
 def _run_jobs(jobs: list[dict]) -> list[dict]:
@@ -150,10 +137,11 @@ def render_previews(jobs: list[dict], *, timeout: float | None = None) -> list[d
         jf, rf = Path(td) / "jobs.json", Path(td) / "results.json"
         jf.write_text(json.dumps(jobs))
         env = dict(os.environ)
-        root = str(Path(__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        # -P: the current folder is not put first on sys.path, so a user's project with its own
+        # scenes/ or reports/ (or rastray/) folder cannot shadow the installed package
+        safe = ["-P"] if sys.version_info >= (3, 11) else []
         try:
-            r = subprocess.run([sys.executable, "-m", "rastray.reports.preview", "--jobs", str(jf),
+            r = subprocess.run([sys.executable, *safe, "-m", "rastray.reports.preview", "--jobs", str(jf),
                                 "--results", str(rf)], capture_output=True, text=True,
                                timeout=timeout, env=env)
             why = "" if r.returncode == 0 else (
