@@ -119,6 +119,7 @@ def _unlit_scene():
 # ------------------------------------------------------------------ registry, settings, rows
 def test_registered_meshes_only_and_available():
     assert base.get("embree") is EmbreeRenderer
+    assert (EmbreeRenderer.family, EmbreeRenderer.origin) == ("raytracing", "peer")
     feats = EmbreeRenderer.capabilities().features
     assert "spheres" not in feats
     assert {"meshes", "shadows", "phong", "mirror_curved", "image_texture", "vertex_colors",

@@ -31,6 +31,8 @@ class EmbreeRenderer(Renderer):
 
     name = "embree"
     Settings = EmbreeSettings
+    family = "raytracing"
+    origin = "peer"          # a field engine: Embree 4 (embreex), shading in numpy
 
     def __init__(self, settings=None):
         super().__init__(settings)
