@@ -18,7 +18,8 @@ def _scenes():
     from rastray.scenes.generators import make
 
     return [make("spheres_checker", width=24, height=20, n_spheres=2),
-            make("vertex_color_triangle", width=20, height=20)]
+            make("vertex_color_triangle", width=20, height=20),
+            make("pyvista_mesh", width=24, height=20)]  # meshes only: every renderer models it
 
 
 @pytest.fixture(scope="module")
@@ -52,9 +53,14 @@ def test_frame_contract_and_determinism(name, scenes):
     ok, why = cls.available()
     if not ok:  # e.g. mitsuba_native where only scalar_rgb is usable: said, not silently passed
         pytest.skip(f"{name} is unavailable here: {why}")
+    ran = 0
     for sc in scenes:
         r = cls(cls.Settings())
-        assert not r.supports(sc), r.supports(sc)
+        missing = r.supports(sc)
+        if missing:  # declared (e.g. a meshes-only renderer and analytic spheres): its row says so
+            assert set(missing) <= set(sc.requires) and set(missing) - set(cls.capabilities().features)
+            continue
+        ran += 1
         r.setup(sc)
         r.render()
         f1 = r.frame().check(sc.camera.width, sc.camera.height)
@@ -78,13 +84,14 @@ def test_frame_contract_and_determinism(name, scenes):
         if f1.rgb is not None:
             assert np.isfinite(f1.rgb).all() and (f1.rgb >= 0).all()
             assert f1.rgb.max() > 0
+    assert ran >= 2, f"{name} supports fewer than two of the invariant scenes"
 
 
 @pytest.mark.parametrize("name", REAL)
 def test_aovs_do_not_depend_on_spp(name, scenes):
     """With spp > 1 the AOVs are those of the pixel centre: comparable to the 1-spp reference."""
     cls = base.get(name)
-    sc = scenes[0]
+    sc = next(s for s in scenes if not cls(cls.Settings()).supports(s) and s.num_triangles > 1)
     frames = []
     for spp in (1, 4):
         r = cls(cls.Settings.from_dict({"spp": spp}))

@@ -124,8 +124,14 @@ def _series(df, sweep, impl, label, variant=""):
 
 
 def test_no_renderer_unavailable(df):
-    bad = df[df.status.isin(["unavailable", "unsupported"])]
+    bad = df[df.status == "unavailable"]
     assert bad.empty, bad[["sweep", "impl", "settings_label", "message"]].drop_duplicates().to_string()
+    # unsupported only where the renderer declares the missing feature (embree: analytic spheres)
+    from rastray.impls import base
+
+    for _, r in df[df.status == "unsupported"].drop_duplicates(["impl", "message"]).iterrows():
+        missing = {f.strip() for f in str(r.message).split(":", 1)[-1].split(",") if f.strip()}
+        assert missing and not (missing & set(base.get(r.impl).capabilities().features)), r.message
     # found through capabilities: the ray-level and raster-level entry points of both renderers
     assert {"warp_raytracer", "numpy_emulation"} <= set(df[df.sweep == "grazing"].impl)
     assert "warp_rasterizer" in set(df[df.sweep == "fill_rule"].impl)
