@@ -347,10 +347,11 @@ def reference_provider(role: str = "reference"):
     ``save(ref, path, *, key)`` and ``load(path, *, key=None)`` (``ReferenceCorrupt`` on a bad
     file). Loading it imports no renderer backend (Mitsuba loads on the first render)."""
     if role not in _PROVIDERS:
-        _load()  # RASTRAY_PLUGINS may register test providers
         from importlib.metadata import entry_points
 
         eps = {ep.name: ep for ep in entry_points(group="rastray.references")}
+        if role not in eps:
+            _load()  # RASTRAY_PLUGINS may register test providers (this imports the renderers)
         if role not in _PROVIDERS:
             if role not in eps:
                 raise KeyError(f"no reference provider {role!r}; registered: "

@@ -37,8 +37,14 @@ def test_smoke_run_has_a_row_per_planned_cell(smoke_run):
     df = pd.read_parquet(out / "results.parquet")
     assert sorted(df.cell_id) == sorted(c.cell_id for c in plan.cells)
     assert len(df) >= 15
+    # every cell ran, except where a renderer declares a feature it cannot model (embree: spheres)
+    from rastray.impls import base
+
     bad = df[df.status != "ok"]
-    assert bad.empty, bad[["scene", "impl", "status", "error"]].to_string()
+    for _, r in bad.iterrows():
+        missing = {f.strip() for f in str(r.error).split(":", 1)[-1].split(",")}
+        assert r.status == "unsupported" and not missing & base.get(r.impl).capabilities().features, \
+            bad[["scene", "impl", "status", "error"]].to_string()
     # the documented columns are all there
     for col in ("scene", "scene_key", "features", "impl", "settings", "status", "error", "compile_s",
                 "setup_s", "render_s", "render_iqr_s", "repeats", "ref_mode", "rmse", "psnr",
@@ -71,8 +77,10 @@ def test_smoke_run_passes_the_default_gate(smoke_run):
     r = rastray("gate", str(out), "--no-append", "--quiet", "--junit", str(out.parent / "j.xml"),
                 "--markdown", str(out.parent / "g.md"), timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    n = len(pd.read_parquet(out / "results.parquet"))
-    assert "PASS" in r.stdout and f"{n} pass" in r.stdout, r.stdout
+    df = pd.read_parquet(out / "results.parquet")
+    n, skipped = len(df), int((df.status == "unsupported").sum())
+    assert "PASS" in r.stdout and f"{n - skipped} pass" in r.stdout, r.stdout
+    assert f"{skipped} skipped" in r.stdout or not skipped, r.stdout
 
 
 def test_scenes_render_and_doctor_commands(tmp_path):

@@ -46,7 +46,7 @@ def test_plugin_renderer_in_run_gate_report_and_stability(tmp_path):
     assert rep.returncode == 0, rep.stdout + rep.stderr
     page = (run / "report" / "index.html").read_text()
     assert NAME in page.split('id="overview"', 1)[1]
-    st = _rastray("stability", "--out", str(run), "--size", "small", "--sweep", "leak", "--impl", NAME,
+    st = _rastray("stability", "--out", str(run), "--size", "small", "--sweep", "leak_translate", "--impl", NAME,
                   cwd=tmp_path, env=env)
     assert st.returncode == 0, st.stdout + st.stderr
     sdf = pd.read_parquet(run / "stability.parquet")

@@ -402,7 +402,7 @@ def test_reference_cache_is_verified_copied_and_never_trusted(tmp_path):
     assert m3["refs_rendered"] == 4 and m3["refs_cached"] == 0
     warn = [ln for ln in r3.stderr.splitlines() if "warning" in ln]
     assert len(warn) == 4, r3.stderr
-    for e, why in ((s1a, "unreadable"), (s1b, "unreadable"), (s2b, "empty file"), (s2a, "another reference")):
+    for e, why in ((s1a, "unreadable"), (s1b, "unreadable"), (s2b, "empty file"), (s2a, "stored under key")):
         line = next(ln for ln in warn if str(e) in ln)
         assert why in line and "moved aside" in line
         assert list(e.parent.glob(e.name + ".corrupt-*")), "moved aside, not deleted"
@@ -435,18 +435,20 @@ def test_cache_key_holds_the_reference_source_and_every_entry_its_key(tmp_path):
 
     p = reference_provider()
     ident = p.identity()
-    assert {"source_sha256", "name"} <= set(ident) and len(ident["source_sha256"]) == 64
+    assert "source_sha256" in ident and len(ident["source_sha256"]) == 64 and p.name
     job = RefJob("abc", "s", {}, "whitted", 1, "whitted")
     k = reference_key(ident, job, 4)
     assert k["provider"]["source_sha256"] == ident["source_sha256"] and k["max_depth"] == 4
     assert reference_key({**ident, "source_sha256": "0" * 64}, job, 4) != k
     rgb = np.random.default_rng(1).random((4, 5, 3)).astype(np.float32)
     ref = SimpleNamespace(mode="whitted", spp=1, frame=Frame(rgb=rgb), uv=None, variance=None, meta={"x": 1})
-    f = p.save(ref, tmp_path / "r.npz", key=k)
-    back = p.load(f, key=k)
+    from rastray.harness.refprovider import key_json
+
+    f = p.save(ref, tmp_path / "r.npz", key=key_json(k))   # the run stores canonical JSON keys
+    back = p.load(f, key=key_json(k))
     assert np.array_equal(back.frame.rgb, rgb) and back.meta["x"] == 1
-    with pytest.raises(ReferenceCorrupt, match=r"r\.npz: holds another reference \(max_depth 4, expected 5"):
-        p.load(f, key={**k, "max_depth": 5})
+    with pytest.raises(ReferenceCorrupt, match=r"r\.npz: stored under key .*max_depth.: 4.*expected .*max_depth.: 5"):
+        p.load(f, key=key_json({**k, "max_depth": 5}))
     with pytest.raises(FileNotFoundError):
         p.load(tmp_path / "absent.npz")
 
