@@ -278,23 +278,33 @@ def test_shadow_maps_converge_to_raytraced_shadows():
 
 
 def test_shadow_maps_drawn_only_where_read_equal_full_maps():
-    """Shadow faces are rasterised only inside the texels shading can read: the frame is the
-    same as with whole faces (a margin that covers every face)."""
+    """Shadow faces are rasterised only where shading reads them: texel marks (few lookups per
+    texel: a small image, a large map) or a rectangle per face (dense lookups, a small map).
+    Either way the frame is the same as with whole faces (a margin that covers every face), over
+    two frames (the marks are stamped per frame, never cleared), and texel marks rasterise far
+    fewer texels."""
     for name in ("box_room", "phong_spheres"):
         sc = make(name, width=48, height=48)
-        frames = []
-        for margin in (None, 1 << 20):
-            r = WarpRasterizer(RS(shadow_map_size=256, pcf=3, threads=2))
-            r.setup(sc)
-            if margin is not None:
-                r.sm_margin = margin
-            r.render()
-            frames.append(r.frame())
-            rects = r.face_rects
-            r.close()
-        assert any(rc is not None for rc in rects)
-        for aov in ("rgb", "depth", "prim_id"):
-            np.testing.assert_array_equal(getattr(frames[0], aov), getattr(frames[1], aov), err_msg=(name, aov))
+        for size, texel_level in ((256, 1), (16, 0)):
+            frames, frags = [], []
+            for margin in (None, 1 << 20):
+                r = WarpRasterizer(RS(shadow_map_size=size, pcf=3, threads=2))
+                r.setup(sc)
+                assert r.maps.texel_level == texel_level
+                if margin is not None:
+                    r.sm_margin = margin
+                r.render()
+                r.render()
+                frames.append(r.frame())
+                frags.append(r.stats()["fragments"])
+                rects = r.face_rects
+                r.close()
+            assert any(rc is not None for rc in rects)
+            for aov in ("rgb", "depth", "prim_id"):
+                np.testing.assert_array_equal(getattr(frames[0], aov), getattr(frames[1], aov),
+                                              err_msg=(name, size, aov))
+            if texel_level:
+                assert frags[0] * 3 < frags[1], (name, frags)
 
 
 def test_pcf_and_no_shadow_pass_without_lights():

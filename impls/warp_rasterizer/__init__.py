@@ -16,8 +16,8 @@ writes its own rows, and one CPU launch runs serially, so the z-buffer has no wr
 
 Per frame (renderer.py): the views (cube-map faces, planar passes, main) are rasterised first;
 then the main view marks the cube-map texels its mirrors read and every view's shaded samples
-give each shadow-map face the texel rectangle their lookups can read; shadow faces are rasterised
-only there (a face no lookup reads is skipped); then cube-map texels (only the marked ones),
+mark the shadow-map texels their lookups read (with few lookups per texel; else a rectangle per
+face); shadow faces are rasterised only there (a face no lookup reads is skipped); then cube-map texels (only the marked ones),
 planar passes and the main view are shaded. What is never read is never computed, so the image
 is the same as with full maps. Shadow maps store float32 depth (their format: distance to the
 light); back faces of spheres seen from outside are culled in the bin; shapes whose bounding

@@ -35,6 +35,7 @@ from rastray.impls.warp_common import init, named
 
 from .clip import GUARD_PX, clip_funcs
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
+from .shadow_map import TILE
 
 FAR = 1.0e300  # the cleared z-buffer value
 
@@ -437,7 +438,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
     (1/w and z_ndc, from M^-1 of interpolate.py) instead of perspective weights. Stored depth
     (float32): distance to the light (point lights: w sqrt(1 + x_ndc^2 + y_ndc^2) on a 90-degree
     face), or depth along the light (directional). Writes only texels of columns [x0, x1]
-    and rows [y0, y1) (the scissor of the texels shading will read)."""
+    and rows [y0, y1) (the scissor of the texels shading will read) and, unless ``full``,
+    only texels stamped this frame: rows of tiles, tiles and texels without the stamp are
+    skipped (texel marks, shadow_map.py), so the cost follows the texels read."""
     CT = wp.float64 if subpixel_bits > 0 else wp.float32
     SCALE = float(2 ** subpixel_bits)
     INV_SCALE = 1.0 / SCALE
@@ -455,7 +458,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
     def shadow_tri(c0: wp.vec4, c1: wp.vec4, c2: wp.vec4, W: float, H: float, width: int,
                    x0: int, x1: int, y0: int, y1: int, near: wp.float64, far: wp.float64,
                    ortho: int, zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32),
-                   band: int, noclip: int):
+                   band: int, noclip: int, texel_mark: wp.array(dtype=wp.int32),
+                   tile_mark: wp.array(dtype=wp.int32), row_mark: wp.array(dtype=wp.int32),
+                   stamp: int, full: int, tiles: int):
         ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
         if ok == 0:
             return
@@ -515,6 +520,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
             d2 = edge_fn(a0, b0, a1, b1, qx0 + step, CT(0.0)) - edge_fn(a0, b0, a1, b1, qx0, CT(0.0))
             nspan = ix1 - ix0
             for py in range(iy0, iy1 + 1):
+                if full == 0:
+                    if row_mark[py / TILE] != stamp:
+                        continue  # no texel of this row of tiles is read this frame
                 qy = snap(float(py) + 0.5)
                 f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
                 f1 = edge_fn(a2, b2, a0, b0, qx0, qy)
@@ -554,33 +562,43 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                 ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
                 ny2 = wp.float64(1.0) + ny * ny
                 row = py * width + ix0
-                for mm in range(lo, hi + 1):
-                    px = ix0 + mm
-                    if wp.static(not SNAP):
-                        qx = CT(float(px) + 0.5)
-                        e0 = edge_fn(a1, b1, a2, b2, qx, qy)
-                        e1 = edge_fn(a2, b2, a0, b0, qx, qy)
-                        e2 = edge_fn(a0, b0, a1, b1, qx, qy)
-                        if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
+                # the row's tiles: only those holding a texel read this frame
+                for tc in range((ix0 + lo) / TILE, (ix0 + hi) / TILE + 1):
+                    if full == 0:
+                        if tile_mark[(py / TILE) * tiles + tc] != stamp:
                             continue
-                    nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
-                    zn = zX * nx + zY * ny + zC
-                    if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
-                        continue
-                    D = wp.float64(0.0)
-                    if ortho == 1:
-                        zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
-                        D = near + zw * (far - near)
-                    else:
-                        s = sX * nx + sY * ny + sC  # 1/w
-                        if s <= wp.float64(0.0):
+                    m0 = wp.max(lo, tc * TILE - ix0)
+                    m1 = wp.min(hi, tc * TILE + TILE - 1 - ix0)
+                    for mm in range(m0, m1 + 1):
+                        if full == 0:
+                            if texel_mark[row + mm] != stamp:
+                                continue
+                        px = ix0 + mm
+                        if wp.static(not SNAP):
+                            qx = CT(float(px) + 0.5)
+                            e0 = edge_fn(a1, b1, a2, b2, qx, qy)
+                            e1 = edge_fn(a2, b2, a0, b0, qx, qy)
+                            e2 = edge_fn(a0, b0, a1, b1, qx, qy)
+                            if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
+                                continue
+                        nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
+                        zn = zX * nx + zY * ny + zC
+                        if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
                             continue
-                        D = wp.sqrt(ny2 + nx * nx) / s
-                    frags += 1
-                    q = wp.float32(D)
-                    i = row + mm
-                    if q < zbuf[i]:
-                        zbuf[i] = q
+                        D = wp.float64(0.0)
+                        if ortho == 1:
+                            zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+                            D = near + zw * (far - near)
+                        else:
+                            s = sX * nx + sY * ny + sC  # 1/w
+                            if s <= wp.float64(0.0):
+                                continue
+                            D = wp.sqrt(ny2 + nx * nx) / s
+                        frags += 1
+                        q = wp.float32(D)
+                        i = row + mm
+                        if q < zbuf[i]:
+                            zbuf[i] = q
         if frags > 0:
             stats[band * 4 + 2] += frags
 
@@ -589,14 +607,17 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                       rows: wp.array(dtype=wp.vec3i), width: int, height: int, x0: int, x1: int,
                       y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
                       zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int,
-                      start: int):
+                      start: int, texel_mark: wp.array(dtype=wp.int32),
+                      tile_mark: wp.array(dtype=wp.int32), row_mark: wp.array(dtype=wp.int32),
+                      stamp: wp.array(dtype=wp.int32), full: int, tiles: int):
         t = start + wp.tid()
         r = rows[t]
         if r[1] < y0 or r[0] >= y1:
             return
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
-                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2])
+                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark,
+                   tile_mark, row_mark, stamp[0], full, tiles)
 
     return shadow_raster
 

@@ -31,8 +31,9 @@ from .interpolate import DEPTH_CODES
 from .raster import RasterTarget, bin_kernel, raster_kernel, replay, shadow_kernel
 from .reflections import MIRROR_BLACK, MIRROR_CUBE, MIRROR_PLANAR, Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
-from .shade import FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel
-from .shadow_map import ShadowMaps, shadow_faces, shadow_requests
+from .shade import (FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel,
+                    shadow_request_kernel)
+from .shadow_map import TILE, ShadowMaps, shadow_faces
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
@@ -152,8 +153,16 @@ class WarpRasterizer(Renderer):
                       ortho=f["ortho"], zbuf=sm_depth[i * sz * sz:(i + 1) * sz * sz], nverts=nv)
             p.fwd = f["fwd"]
             p.raster_k = ks
+            p.face = i
             self.passes.append(p)
         self._build_lights(scene, faces, face0, sm_depth)
+        n2, t = sz * sz, self.maps.tiles
+        for p in self.passes:
+            if p.kind == "shadow":  # this face's slices of the marks
+                i = p.face
+                p.texel_mark = self.maps.texel_mark[i * n2:(i + 1) * n2]
+                p.tile_mark = self.maps.tile_mark[i * t * t:(i + 1) * t * t]
+                p.row_mark = self.maps.row_mark[i * t:(i + 1) * t]
         feats = set(req)
         if faces:
             feats.add("shadow_map")
@@ -240,6 +249,21 @@ class WarpRasterizer(Renderer):
         self.prim = wp.empty(W * H, dtype=wp.int32)
         self.passes.append(main)
         self.main = main
+        # shadow marks per texel (cost per texel marked) while the lookups touch a small part of
+        # the maps, else per tile (cost per tile; each marked tile then rasterised whole)
+        looks = sum(p.width * p.height * (self.spp if p.kind != "aux" else 1) for p in self.passes
+                    if p.kind != "shadow") * (s.pcf + 2) ** 2
+        self.maps.texel_level = int(4 * looks <= len(faces) * sz * sz)
+        if self.maps.texel_level:
+            # texels marked around each lookup's own footprint (requests run the lookup's code;
+            # one texel against rounding)
+            self.sm_margin = 1
+        else:
+            # around a point's own texel: the normal offset (bias * (pcf + 1) / 2 texel
+            # footprints; x4 for the foreshortening at a face's edge and rounding) + PCF
+            self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
+        # (a margin >= shadow_map_size marks whole faces: the tests' full maps)
+        self.request_k = shadow_request_kernel(frozenset(feats), bool(self.maps.texel_level))
         self.features = frozenset(feats)
 
         threads = s.num_threads
@@ -259,9 +283,6 @@ class WarpRasterizer(Renderer):
         self.shadow_band0 = nb
         self.rects = wp.empty(max(1, nb * nf), dtype=wp.vec4i)  # per view band and face
         self.face_rects = [None] * nf
-        # what a lookup reads around its point's texel: the normal offset (bias * (pcf + 1) / 2
-        # texel footprints; x4 for the foreshortening at a face's edge and rounding) + PCF
-        self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
         self.stats_arr = wp.zeros(4 * (nb + nf * self.shadow_parts), dtype=wp.int32)
         for p in self.passes:
             p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
@@ -434,7 +455,16 @@ class WarpRasterizer(Renderer):
         sm.sm_depth = sm_depth
         sm.bias = float(s.shadow_bias)
         sm.pcf = int(s.pcf)
+        nf = max(1, len(faces))
+        sm.tiles = tiles = -(-s.shadow_map_size // TILE)
+        sm.stamp = wp.zeros(1, dtype=wp.int32)
+        sm.texel_mark = wp.zeros(sm_depth.shape[0], dtype=wp.int32)
+        sm.tile_mark = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
+        sm.row_mark = wp.zeros(nf * tiles, dtype=wp.int32)
+        sm.face_full = wp.zeros(nf, dtype=wp.int32)
         self.maps = sm
+        self.stamp_np = sm.stamp.numpy()  # a view on the CPU: the host counts frames here
+        self.face_full_np = sm.face_full.numpy()
 
     # ------------------------------------------------------------------ render
     def _bin(self, p: _Pass, t0: int, t1: int, rect=None) -> None:
@@ -461,8 +491,8 @@ class WarpRasterizer(Renderer):
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
-        replay(self.cmds, ("req", id(p), band), shadow_requests, (y1 - y0) * p.width, lambda: [
-            self.lights, self.maps, self.geo.tri, self.geo.pos, tgt.tbuf, tgt.bbuf, tgt.S,
+        replay(self.cmds, ("req", id(p), band, self.sm_margin), self.request_k, (y1 - y0) * p.width, lambda: [
+            self.geo, self.mats, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
             self.rects, self.mirrors.cube_mask, p.mask0])
 
@@ -473,13 +503,16 @@ class WarpRasterizer(Renderer):
             self.geo, self.mats, self.mirrors, tgt.tbuf, tgt.bbuf, tgt.S, self.spp, p.width, y0,
             p.eye])
 
-    def _shadow(self, p: _Pass, band: int, rect, y0: int, y1: int) -> None:
+    def _shadow(self, p: _Pass, band: int, rect, y0: int, y1: int, full: int) -> None:
         w = p.width
-        p.zbuf[y0 * w:y1 * w].fill_(float("inf"))
+        m = self.maps
+        if full:  # every texel may be read; otherwise the requests cleared those read
+            p.zbuf[y0 * w:y1 * w].fill_(float("inf"))
         for t0, t1 in p.ranges:
-            replay(self.cmds, ("shadow", id(p), band, rect, y0, y1, t0), p.raster_k, t1 - t0, lambda: [
+            replay(self.cmds, ("shadow", id(p), band, rect, y0, y1, t0, full), p.raster_k, t1 - t0, lambda: [
                 p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
-                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0)])
+                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0), p.texel_mark,
+                p.tile_mark, p.row_mark, m.stamp, int(full), m.tiles])
 
     def _shade(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
@@ -534,6 +567,7 @@ class WarpRasterizer(Renderer):
         shadows = [p for p in self.passes if p.kind == "shadow"]
         if shadows:
             self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))
+            self.stamp_np[0] += 1  # this frame's marks (stamps: nothing to clear)
             self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
             r = self.rects.numpy().reshape(-1, len(shadows), 4)
             lo, hi = r[..., :2].min(0), r[..., 2:].max(0)
@@ -543,14 +577,17 @@ class WarpRasterizer(Renderer):
             self._run(self._bin, [(p, *c, rc) for p, rc in live for c in p.chunks], serial)
             jobs = []
             total = sum(rc[3] + 1 - rc[1] for _, rc in live)
+            stamp = int(self.stamp_np[0])
             for fi, (p, rc) in enumerate(zip(shadows, self.face_rects)):
                 if rc is None:
                     continue
+                # dense reads: whole faces inside the rectangle (no marks)
+                full = int(self.face_full_np[fi] == stamp or not self.maps.texel_level)
                 # about threads * per jobs over all faces, by rows (each re-walks the triangles)
                 parts = min(self.shadow_parts, max(1, round(self.shadow_parts * (rc[3] + 1 - rc[1]) / total)))
                 for i, (a, b) in enumerate(split_rows(rc[3] + 1 - rc[1], parts)):
                     jobs.append((p, self.shadow_band0 + fi * self.shadow_parts + i, rc,
-                                 rc[1] + a, rc[1] + b))
+                                 rc[1] + a, rc[1] + b, full))
             self._run(self._shadow, jobs, serial)
         aux = [p for p in views if p.kind != "main"]
         self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)

@@ -20,7 +20,7 @@ from rastray.impls.warp_common.materials import MIRROR, lights_struct, materials
 
 from .interpolate import decode_depth
 from .reflections import MIRROR_CUBE, MIRROR_PLANAR, Mirrors, cube_lookup, cube_request
-from .shadow_map import ShadowMaps, shadow_visibility
+from .shadow_map import ShadowMaps, shadow_request, shadow_request_rect, shadow_visibility
 
 # the shared tables (rastray.impls.warp_common), in the rasterizer's precision (float32)
 Materials = materials_struct(F32)
@@ -220,3 +220,57 @@ def mirror_request_kernel(features: frozenset):
             cube_request(mirrors, mirrors.slot[mi], reflect(-wo, n))
 
     return mirror_requests
+
+
+@lru_cache(maxsize=None)
+def shadow_request_kernel(features: frozenset, texel_level: bool):
+    """Per sample of a row band that will be shaded, mark the shadow-map texels its lookups read
+    (``shadow_map.shadow_request``): the surface point and normal are ``radiance``'s, and the
+    normal a lookup uses is the one facing the light (``radiance`` flips n toward the viewer and
+    looks up only when that n faces the light), so the viewer is not needed. Mirrors do no
+    lookup; cube-map texels count only where ``mask`` is set (``mask0`` >= 0). Without
+    ``texel_level`` only a rectangle per face grows (``shadow_map.shadow_request_rect``: no
+    normal needed, a margin covers it)."""
+    surface = surface_func(False, "smooth_normals" in features, "spheres" in features)
+    incidence = shading.incidence(F32, True)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def shadow_requests(geo: Geometry, mats: Materials, lights: Lights, maps: ShadowMaps,
+                        tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
+                        spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
+                        rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int):
+        tid = wp.tid()
+        pix = y0 * width + tid
+        if mask0 >= 0:
+            if mask[mask0 + pix] == 0:
+                return  # a cube-map texel that is not shaded this frame
+        for k in range(spp):
+            idx = pix * S + k
+            t = tbuf[idx]
+            if t < 0:
+                continue
+            if wp.static(not texel_level):
+                iv = geo.tri[t]
+                b = bbuf[idx]
+                p = (1.0 - b[0] - b[1]) * geo.pos[iv[0]] + b[0] * geo.pos[iv[1]] + b[1] * geo.pos[iv[2]]
+                for li in range(lights.count):
+                    if maps.face0[li] >= 0:
+                        shadow_request_rect(lights, maps, li, p, margin, slot, nfaces, rects)
+                continue
+            p, n, uv, s = surface(geo, t, bbuf[idx])
+            if mats.kind[geo.shape_mat[s]] == MIRROR:
+                continue
+            for li in range(lights.count):
+                if maps.face0[li] < 0:
+                    continue
+                wi, E = incidence(lights, li, p)
+                c = wp.dot(n, wi)
+                nl = n
+                if c < 0.0:
+                    nl = -n
+                    c = wp.dot(nl, wi)
+                if c <= 0.0:
+                    continue
+                shadow_request(lights, maps, li, p, nl, c, margin, slot, nfaces, rects)
+
+    return shadow_requests

@@ -14,10 +14,15 @@ with the texel, so the shadows converge as the map resolution grows. PCF average
 over ``pcf x pcf`` texels around p's texel (clamped at the map's edges).
 
 Storage: float32 (the format of the stored distance; nothing is lost against the float64 it
-was kept in before). Per frame only the texels a lookup can read are rasterised:
-``shadow_requests`` grows each shaded point's texel by a margin that covers the normal offset and
-the PCF footprint, the renderer merges those into one rectangle per face, and ``raster.
-shadow_kernel`` draws inside it (a face nobody reads is skipped), so the result equals a full map.
+was kept in before). Per frame only the texels a lookup reads are rasterised, so a map costs in
+proportion to the texels read, whatever its resolution: the request kernel
+(``shade.shadow_request_kernel``) runs :func:`shadow_lookup` -- the lookup's own arithmetic --
+for every sample that will be shaded and marks its ``pcf x pcf`` texels (plus one texel of
+margin against rounding) with the frame's stamp, clearing their depth; ``raster.shadow_kernel``
+then skips rows of tiles, tiles and texels without this frame's stamp. Stamps instead of flags:
+nothing has to be cleared per frame. The renderer also keeps one rectangle per face around the
+marked texels for binning and row bands (a face nobody reads is skipped), and a point whose
+texel is undefined marks its whole face. The result equals a full map.
 """
 from __future__ import annotations
 
@@ -30,6 +35,7 @@ from rastray.impls.warp_common.materials import POINT, lights_struct
 from .vertex import CUBE_FACES, cube_face_matrices, look_at, orthographic
 
 Lights = lights_struct(F32)  # the shared light table (rastray.impls.warp_common.materials)
+TILE = wp.constant(8)  # texels per side of a shadow-map tile (the raster skips tiles nobody reads)
 
 
 @wp.struct
@@ -44,6 +50,14 @@ class ShadowMaps:
     sm_depth: wp.array(dtype=wp.float32)  # all faces, size * size each (inf: empty)
     bias: float
     pcf: int
+    # what this frame reads (issue 14): marks hold the frame's stamp, so nothing is cleared
+    stamp: wp.array(dtype=wp.int32)       # [0]: this frame's stamp (the host counts frames)
+    texel_mark: wp.array(dtype=wp.int32)  # per texel: read this frame (its depth then cleared)
+    tile_mark: wp.array(dtype=wp.int32)   # per TILE x TILE tile of a face: holds a marked texel
+    row_mark: wp.array(dtype=wp.int32)    # per row of tiles of a face: holds a marked texel
+    face_full: wp.array(dtype=wp.int32)   # per face: every texel may be read (the host clears it)
+    tiles: int                            # tiles per face side: ceil(sm_size / TILE)
+    texel_level: int                      # 1: texel marks; 0: a rectangle per face (dense reads)
 
 
 def shadow_faces(scene, light, size: int) -> list[dict]:
@@ -86,8 +100,11 @@ def shadow_face(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3) -> int:
 
 
 @wp.func
-def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
-                      cos_theta: float) -> float:
+def shadow_lookup(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
+                  cos_theta: float):
+    """Where the lookup of p0 (normal n, facing the light) reads: (face, offset point p, its
+    clip position, texel coordinates tx, ty, depth bias). Shared by the lookup and the request
+    that marks what it reads, so both agree on the texel."""
     face = shadow_face(lights, maps, li, p0)
     # world size of a texel at p (perspective faces: grows with depth)
     texel = maps.sm_texel[face]
@@ -101,10 +118,18 @@ def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n:
     p = p0 + n * scale
     bias = scale * (1.0 + tan_t)
     c = wp.mul(maps.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
-    size = maps.sm_size
-    fs = float(size)
+    fs = float(maps.sm_size)
     tx = (c[0] / c[3] * 0.5 + 0.5) * fs
     ty = (0.5 - 0.5 * c[1] / c[3]) * fs
+    return face, p, c, tx, ty, bias
+
+
+@wp.func
+def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
+                      cos_theta: float) -> float:
+    face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
+    size = maps.sm_size
+    pcf = maps.pcf
     D = wp.dot(p - maps.sm_eye[face], maps.sm_fwd[face])
     if lights.kind[li] == POINT:
         D = wp.length(p - lights.position[li])
@@ -122,45 +147,73 @@ def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n:
     return lit / float(pcf * pcf)
 
 
-@wp.kernel(enable_backward=False)
-def shadow_requests(lights: Lights, maps: ShadowMaps, tri: wp.array(dtype=wp.vec3i), pos: wp.array(dtype=wp.vec3),
-                    tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
-                    spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
-                    rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int):
-    """Per shaded sample of a row band, the texel rectangle of each light's map face that its
-    lookup can read: the texel of the point itself grown by ``margin`` (which covers the normal
-    offset and the PCF footprint); cube-map texels only where ``mask`` is set (``mask0`` >= 0).
-    One slot per band (launches on different threads never share
-    one); the renderer merges the slots and rasterises each face only inside its rectangle."""
-    tid = wp.tid()
-    pix = y0 * width + tid
-    if mask0 >= 0:
-        if mask[mask0 + pix] == 0:
-            return  # a cube-map texel that is not shaded this frame
+@wp.func
+def mark_rect(maps: ShadowMaps, face: int, r: wp.vec4i, slot: int, nfaces: int,
+              rects: wp.array(dtype=wp.vec4i)):
+    """Grow this band's rectangle of the face by r, written only when it grows: threads of
+    other bands share its cache line (as they share the marks': every mark is read first)."""
+    j = slot * nfaces + face
+    o = rects[j]
+    if r[0] < o[0] or r[1] < o[1] or r[2] > o[2] or r[3] > o[3]:
+        rects[j] = wp.vec4i(wp.min(o[0], r[0]), wp.min(o[1], r[1]), wp.max(o[2], r[2]), wp.max(o[3], r[3]))
+
+
+@wp.func
+def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
+                   cos_theta: float, margin: int, slot: int, nfaces: int,
+                   rects: wp.array(dtype=wp.vec4i)):
+    """Texel marks (``texel_level``): mark the texels the lookup of (p0, n) reads (its pcf x
+    pcf footprint grown by ``margin``, clamped as the lookup clamps) with this frame's stamp,
+    clear their depth, mark their tile and row of tiles, grow the band's rectangle. A point
+    whose texel is undefined (behind the face, non-finite) or a margin as large as the map
+    marks the whole face (``face_full``)."""
+    face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
+    size = maps.sm_size
+    stamp = maps.stamp[0]
+    r = wp.vec4i(0, 0, size - 1, size - 1)
+    if c[3] > 0.0 and wp.abs(tx) < 1.0e8 and wp.abs(ty) < 1.0e8 and margin < size:
+        pcf = maps.pcf
+        ix = int(wp.floor(tx)) - pcf / 2
+        iy = int(wp.floor(ty)) - pcf / 2
+        xa = wp.clamp(ix - margin, 0, size - 1)
+        xb = wp.clamp(ix + pcf - 1 + margin, 0, size - 1)
+        ya = wp.clamp(iy - margin, 0, size - 1)
+        yb = wp.clamp(iy + pcf - 1 + margin, 0, size - 1)
+        tiles = maps.tiles
+        base = face * size * size
+        for Y in range(ya, yb + 1):
+            for X in range(xa, xb + 1):
+                i = base + Y * size + X
+                if maps.texel_mark[i] != stamp:
+                    # benign race: bands on other threads write the same values
+                    maps.texel_mark[i] = stamp
+                    maps.sm_depth[i] = wp.inf
+                    maps.tile_mark[(face * tiles + Y / TILE) * tiles + X / TILE] = stamp
+                    maps.row_mark[face * tiles + Y / TILE] = stamp
+        r = wp.vec4i(xa, ya, xb, yb)
+    else:
+        maps.face_full[face] = stamp
+    mark_rect(maps, face, r, slot, nfaces, rects)
+
+
+@wp.func
+def shadow_request_rect(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, margin: int,
+                        slot: int, nfaces: int, rects: wp.array(dtype=wp.vec4i)):
+    """Dense reads (``texel_level`` 0): only the band's rectangle grows, by p0's own texel and
+    a ``margin`` that covers the normal offset and the PCF footprint (no normal needed); the
+    face is then rasterised whole inside the rectangle. Per sample this is a third of the cost
+    of texel marks, which at one sample per few texels no longer pay (measured: the marking
+    loop doubled this stage on the ant and box_room at 512^2)."""
+    face = shadow_face(lights, maps, li, p0)
     size = maps.sm_size
     fs = float(size)
-    for k in range(spp):
-        idx = pix * S + k
-        t = tbuf[idx]
-        if t < 0:
-            continue
-        b = bbuf[idx]
-        iv = tri[t]
-        p = (1.0 - b[0] - b[1]) * pos[iv[0]] + b[0] * pos[iv[1]] + b[1] * pos[iv[2]]
-        for li in range(lights.count):
-            if maps.face0[li] < 0:
-                continue
-            face = shadow_face(lights, maps, li, p)
-            c = wp.mul(maps.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
-            tx = (c[0] / c[3] * 0.5 + 0.5) * fs
-            ty = (0.5 - 0.5 * c[1] / c[3]) * fs
-            r = wp.vec4i(0, 0, size - 1, size - 1)  # unsure where: the whole face
-            if c[3] > 0.0 and wp.abs(tx) < 1.0e8 and wp.abs(ty) < 1.0e8:
-                ix = int(wp.floor(tx))
-                iy = int(wp.floor(ty))
-                r = wp.vec4i(wp.max(ix - margin, 0), wp.max(iy - margin, 0),
-                             wp.min(ix + margin, size - 1), wp.min(iy + margin, size - 1))
-            j = slot * nfaces + face
-            o = rects[j]
-            rects[j] = wp.vec4i(wp.min(o[0], r[0]), wp.min(o[1], r[1]), wp.max(o[2], r[2]),
-                                wp.max(o[3], r[3]))
+    c = wp.mul(maps.sm_mat[face], wp.vec4(p0[0], p0[1], p0[2], 1.0))
+    tx = (c[0] / c[3] * 0.5 + 0.5) * fs
+    ty = (0.5 - 0.5 * c[1] / c[3]) * fs
+    r = wp.vec4i(0, 0, size - 1, size - 1)  # unsure where: the whole face
+    if c[3] > 0.0 and wp.abs(tx) < 1.0e8 and wp.abs(ty) < 1.0e8:
+        ix = int(wp.floor(tx))
+        iy = int(wp.floor(ty))
+        r = wp.vec4i(wp.max(ix - margin, 0), wp.max(iy - margin, 0),
+                     wp.min(ix + margin, size - 1), wp.min(iy + margin, size - 1))
+    mark_rect(maps, face, r, slot, nfaces, rects)
