@@ -427,6 +427,35 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
 
 
+@wp.func
+def depth_planes(m: wp.mat33d, Zs: wp.vec3d):
+    """The shadow raster's two screen-linear planes of a triangle: u = M^-1 (nx, ny, 1) sums to
+    1/w and dots with the clip z's to z_ndc. Returns (det, sX, sY, sC, zX, zY, zC)."""
+    minv, det = inverse33(m)
+    one = wp.vec3d(wp.float64(1.0), wp.float64(1.0), wp.float64(1.0))
+    cx = wp.vec3d(minv[0, 0], minv[1, 0], minv[2, 0])
+    cy = wp.vec3d(minv[0, 1], minv[1, 1], minv[2, 1])
+    cc = wp.vec3d(minv[0, 2], minv[1, 2], minv[2, 2])
+    return det, wp.dot(cx, one), wp.dot(cy, one), wp.dot(cc, one), wp.dot(cx, Zs), wp.dot(cy, Zs), wp.dot(cc, Zs)
+
+
+@wp.func
+def plane_depth(nx: wp.float64, ny: wp.float64, ny2: wp.float64, sX: wp.float64, sY: wp.float64,
+                sC: wp.float64, zX: wp.float64, zY: wp.float64, zC: wp.float64, ortho: int,
+                near: wp.float64, far: wp.float64):
+    """(hit, stored distance) of a shadow texel from the depth planes: 0 outside the depth range."""
+    zn = zX * nx + zY * ny + zC
+    if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
+        return 0, wp.float64(0.0)
+    if ortho == 1:
+        zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+        return 1, near + zw * (far - near)
+    s = sX * nx + sY * ny + sC  # 1/w
+    if s <= wp.float64(0.0):
+        return 0, wp.float64(0.0)
+    return 1, wp.sqrt(ny2 + nx * nx) / s
+
+
 @lru_cache(maxsize=None)
 def shadow_kernel(subpixel_bits: int, clip_near: bool):
     """The depth-only raster kernel of shadow-map faces (one sample per texel, at its centre).
@@ -459,7 +488,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                    x0: int, x1: int, y0: int, y1: int, near: wp.float64, far: wp.float64,
                    ortho: int, zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32),
                    band: int, noclip: int, texel_mark: wp.array(dtype=wp.int32),
-                   tile_mark: wp.array(dtype=wp.int32), row_mark: wp.array(dtype=wp.int32),
+                   tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32),
                    stamp: int, full: int, tiles: int):
         ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
         if ok == 0:
@@ -519,10 +548,54 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
             d1 = edge_fn(a2, b2, a0, b0, qx0 + step, CT(0.0)) - edge_fn(a2, b2, a0, b0, qx0, CT(0.0))
             d2 = edge_fn(a0, b0, a1, b1, qx0 + step, CT(0.0)) - edge_fn(a0, b0, a1, b1, qx0, CT(0.0))
             nspan = ix1 - ix0
+            if full == 0:
+                # texel marks: the marked tiles of each row of tiles (the face's list, in column
+                # order) that meet the bounding box, and in them the marked texels, each tested
+                # exactly (the same integer edge values as the row walk below)
+                for ty in range(iy0 / TILE, iy1 / TILE + 1):
+                    for k in range(tile_count[ty]):
+                        tc = tile_list[ty * tiles + k]
+                        if tc < ix0 / TILE:
+                            continue
+                        if tc > ix1 / TILE:
+                            break
+                        ma = wp.max(0, tc * TILE - ix0)
+                        mb = wp.min(nspan, tc * TILE + TILE - 1 - ix0)
+                        for py in range(wp.max(iy0, ty * TILE), wp.min(iy1, ty * TILE + TILE - 1) + 1):
+                            qy = snap(float(py) + 0.5)
+                            f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
+                            f1 = edge_fn(a2, b2, a0, b0, qx0, qy)
+                            f2 = edge_fn(a0, b0, a1, b1, qx0, qy)
+                            ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
+                            ny2 = wp.float64(1.0) + ny * ny
+                            row = py * width + ix0
+                            for mm in range(ma, mb + 1):
+                                if texel_mark[row + mm] != stamp:
+                                    continue
+                                px = ix0 + mm
+                                if wp.static(SNAP):
+                                    if inside(f0 + CT(mm) * d0, tl0) + inside(f1 + CT(mm) * d1, tl1) + inside(f2 + CT(mm) * d2, tl2) != 3:
+                                        continue
+                                else:
+                                    qx = CT(float(px) + 0.5)
+                                    if inside(edge_fn(a1, b1, a2, b2, qx, qy), tl0) + inside(edge_fn(a2, b2, a0, b0, qx, qy), tl1) + inside(edge_fn(a0, b0, a1, b1, qx, qy), tl2) != 3:
+                                        continue
+                                if ready == 0:
+                                    det, sX, sY, sC, zX, zY, zC = depth_planes(m, Zs)
+                                    if det == wp.float64(0.0):
+                                        return
+                                    ready = 1
+                                nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
+                                hit, D = plane_depth(nx, ny, ny2, sX, sY, sC, zX, zY, zC, ortho, near, far)
+                                if hit == 0:
+                                    continue
+                                frags += 1
+                                q = wp.float32(D)
+                                i = row + mm
+                                if q < zbuf[i]:
+                                    zbuf[i] = q
+                continue
             for py in range(iy0, iy1 + 1):
-                if full == 0:
-                    if row_mark[py / TILE] != stamp:
-                        continue  # no texel of this row of tiles is read this frame
                 qy = snap(float(py) + 0.5)
                 f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
                 f1 = edge_fn(a2, b2, a0, b0, qx0, qy)
@@ -544,61 +617,31 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                 if lo > hi:
                     continue
                 if ready == 0:
-                    minv, det = inverse33(m)
+                    det, sX, sY, sC, zX, zY, zC = depth_planes(m, Zs)
                     if det == wp.float64(0.0):
                         return
-                    # u = M^-1 (nx, ny, 1): its sum is 1/w, its dot with the clip z's is z_ndc (both linear)
-                    one = wp.vec3d(wp.float64(1.0), wp.float64(1.0), wp.float64(1.0))
-                    cx = wp.vec3d(minv[0, 0], minv[1, 0], minv[2, 0])
-                    cy = wp.vec3d(minv[0, 1], minv[1, 1], minv[2, 1])
-                    cc = wp.vec3d(minv[0, 2], minv[1, 2], minv[2, 2])
-                    sX = wp.dot(cx, one)
-                    sY = wp.dot(cy, one)
-                    sC = wp.dot(cc, one)
-                    zX = wp.dot(cx, Zs)
-                    zY = wp.dot(cy, Zs)
-                    zC = wp.dot(cc, Zs)
                     ready = 1
                 ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
                 ny2 = wp.float64(1.0) + ny * ny
                 row = py * width + ix0
-                # the row's tiles: only those holding a texel read this frame
-                for tc in range((ix0 + lo) / TILE, (ix0 + hi) / TILE + 1):
-                    if full == 0:
-                        if tile_mark[(py / TILE) * tiles + tc] != stamp:
+                for mm in range(lo, hi + 1):
+                    px = ix0 + mm
+                    if wp.static(not SNAP):
+                        qx = CT(float(px) + 0.5)
+                        e0 = edge_fn(a1, b1, a2, b2, qx, qy)
+                        e1 = edge_fn(a2, b2, a0, b0, qx, qy)
+                        e2 = edge_fn(a0, b0, a1, b1, qx, qy)
+                        if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
                             continue
-                    m0 = wp.max(lo, tc * TILE - ix0)
-                    m1 = wp.min(hi, tc * TILE + TILE - 1 - ix0)
-                    for mm in range(m0, m1 + 1):
-                        if full == 0:
-                            if texel_mark[row + mm] != stamp:
-                                continue
-                        px = ix0 + mm
-                        if wp.static(not SNAP):
-                            qx = CT(float(px) + 0.5)
-                            e0 = edge_fn(a1, b1, a2, b2, qx, qy)
-                            e1 = edge_fn(a2, b2, a0, b0, qx, qy)
-                            e2 = edge_fn(a0, b0, a1, b1, qx, qy)
-                            if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
-                                continue
-                        nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
-                        zn = zX * nx + zY * ny + zC
-                        if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
-                            continue
-                        D = wp.float64(0.0)
-                        if ortho == 1:
-                            zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
-                            D = near + zw * (far - near)
-                        else:
-                            s = sX * nx + sY * ny + sC  # 1/w
-                            if s <= wp.float64(0.0):
-                                continue
-                            D = wp.sqrt(ny2 + nx * nx) / s
-                        frags += 1
-                        q = wp.float32(D)
-                        i = row + mm
-                        if q < zbuf[i]:
-                            zbuf[i] = q
+                    nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
+                    hit, D = plane_depth(nx, ny, ny2, sX, sY, sC, zX, zY, zC, ortho, near, far)
+                    if hit == 0:
+                        continue
+                    frags += 1
+                    q = wp.float32(D)
+                    i = row + mm
+                    if q < zbuf[i]:
+                        zbuf[i] = q
         if frags > 0:
             stats[band * 4 + 2] += frags
 
@@ -608,7 +651,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                       y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
                       zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int,
                       start: int, texel_mark: wp.array(dtype=wp.int32),
-                      tile_mark: wp.array(dtype=wp.int32), row_mark: wp.array(dtype=wp.int32),
+                      tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32),
                       stamp: wp.array(dtype=wp.int32), full: int, tiles: int):
         t = start + wp.tid()
         r = rows[t]
@@ -617,7 +660,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
                    x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark,
-                   tile_mark, row_mark, stamp[0], full, tiles)
+                   tile_list, tile_count, stamp[0], full, tiles)
 
     return shadow_raster
 

@@ -33,7 +33,7 @@ from .reflections import MIRROR_BLACK, MIRROR_CUBE, MIRROR_PLANAR, Mirrors, mirr
 from .settings import RasterizerSettings
 from .shade import (FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel,
                     shadow_request_kernel)
-from .shadow_map import TILE, ShadowMaps, shadow_faces
+from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
@@ -162,7 +162,8 @@ class WarpRasterizer(Renderer):
                 i = p.face
                 p.texel_mark = self.maps.texel_mark[i * n2:(i + 1) * n2]
                 p.tile_mark = self.maps.tile_mark[i * t * t:(i + 1) * t * t]
-                p.row_mark = self.maps.row_mark[i * t:(i + 1) * t]
+                p.tile_list = self.tile_list[i * t * t:(i + 1) * t * t]
+                p.tile_count = self.tile_count[i * t:(i + 1) * t]
         feats = set(req)
         if faces:
             feats.add("shadow_map")
@@ -460,7 +461,8 @@ class WarpRasterizer(Renderer):
         sm.stamp = wp.zeros(1, dtype=wp.int32)
         sm.texel_mark = wp.zeros(sm_depth.shape[0], dtype=wp.int32)
         sm.tile_mark = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
-        sm.row_mark = wp.zeros(nf * tiles, dtype=wp.int32)
+        self.tile_list = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
+        self.tile_count = wp.zeros(nf * tiles, dtype=wp.int32)
         sm.face_full = wp.zeros(nf, dtype=wp.int32)
         self.maps = sm
         self.stamp_np = sm.stamp.numpy()  # a view on the CPU: the host counts frames here
@@ -512,7 +514,7 @@ class WarpRasterizer(Renderer):
             replay(self.cmds, ("shadow", id(p), band, rect, y0, y1, t0, full), p.raster_k, t1 - t0, lambda: [
                 p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
                 p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0), p.texel_mark,
-                p.tile_mark, p.row_mark, m.stamp, int(full), m.tiles])
+                p.tile_list, p.tile_count, m.stamp, int(full), m.tiles])
 
     def _shade(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
@@ -530,6 +532,15 @@ class WarpRasterizer(Renderer):
             p.srgb if p.kind == "planar" else self.dummy_v,
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
             self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0])
+
+    def _tile_lists(self, p: _Pass) -> None:
+        m = self.maps
+        replay(self.cmds, ("tiles", id(p)), tile_lists, m.tiles, lambda: [
+            p.tile_mark, m.stamp, m.tiles, p.tile_list, p.tile_count])
+
+    @staticmethod
+    def _call(fn, *args) -> None:
+        fn(*args)
 
     def _transform(self, p: _Pass) -> None:
         replay(self.cmds, ("tf", id(p)), transform_vertices, self.nverts,
@@ -574,7 +585,11 @@ class WarpRasterizer(Renderer):
             self.face_rects = [(int(lo[f, 0]), int(lo[f, 1]), int(hi[f, 0]), int(hi[f, 1]))
                                if hi[f, 0] >= 0 else None for f in range(len(shadows))]
             live = [(p, rc) for p, rc in zip(shadows, self.face_rects) if rc is not None]
-            self._run(self._bin, [(p, *c, rc) for p, rc in live for c in p.chunks], serial)
+            # one stage: the faces' bins and (texel marks) their lists of marked tiles
+            jobs = [(self._bin, p, *c, rc) for p, rc in live for c in p.chunks]
+            if self.maps.texel_level:
+                jobs += [(self._tile_lists, p) for p, _ in live]
+            self._run(self._call, jobs, serial)
             jobs = []
             total = sum(rc[3] + 1 - rc[1] for _, rc in live)
             stamp = int(self.stamp_np[0])

@@ -54,7 +54,6 @@ class ShadowMaps:
     stamp: wp.array(dtype=wp.int32)       # [0]: this frame's stamp (the host counts frames)
     texel_mark: wp.array(dtype=wp.int32)  # per texel: read this frame (its depth then cleared)
     tile_mark: wp.array(dtype=wp.int32)   # per TILE x TILE tile of a face: holds a marked texel
-    row_mark: wp.array(dtype=wp.int32)    # per row of tiles of a face: holds a marked texel
     face_full: wp.array(dtype=wp.int32)   # per face: every texel may be read (the host clears it)
     tiles: int                            # tiles per face side: ceil(sm_size / TILE)
     texel_level: int                      # 1: texel marks; 0: a rectangle per face (dense reads)
@@ -164,7 +163,7 @@ def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp
                    rects: wp.array(dtype=wp.vec4i)):
     """Texel marks (``texel_level``): mark the texels the lookup of (p0, n) reads (its pcf x
     pcf footprint grown by ``margin``, clamped as the lookup clamps) with this frame's stamp,
-    clear their depth, mark their tile and row of tiles, grow the band's rectangle. A point
+    clear their depth, mark their tile, grow the band's rectangle. A point
     whose texel is undefined (behind the face, non-finite) or a margin as large as the map
     marks the whole face (``face_full``)."""
     face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
@@ -189,7 +188,6 @@ def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp
                     maps.texel_mark[i] = stamp
                     maps.sm_depth[i] = wp.inf
                     maps.tile_mark[(face * tiles + Y / TILE) * tiles + X / TILE] = stamp
-                    maps.row_mark[face * tiles + Y / TILE] = stamp
         r = wp.vec4i(xa, ya, xb, yb)
     else:
         maps.face_full[face] = stamp
@@ -217,3 +215,18 @@ def shadow_request_rect(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, 
         r = wp.vec4i(wp.max(ix - margin, 0), wp.max(iy - margin, 0),
                      wp.min(ix + margin, size - 1), wp.min(iy + margin, size - 1))
     mark_rect(maps, face, r, slot, nfaces, rects)
+
+
+@wp.kernel(enable_backward=False)
+def tile_lists(tile_mark: wp.array(dtype=wp.int32), stamp: wp.array(dtype=wp.int32), tiles: int,
+               tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32)):
+    """Per row of tiles of one face, the columns of its tiles marked this frame, in order (the
+    shadow raster walks these instead of every tile of a triangle's row)."""
+    ty = wp.tid()
+    st = stamp[0]
+    n = int(0)
+    for tx in range(tiles):
+        if tile_mark[ty * tiles + tx] == st:
+            tile_list[ty * tiles + n] = tx
+            n += 1
+    tile_count[ty] = n

@@ -40,6 +40,9 @@ def scenes(names=None):
 
 def _label(fn, jobs) -> str:
     name = getattr(fn, "__name__", str(fn)).lstrip("_")
+    if name == "call":  # jobs of several kinds in one stage: (fn, pass, ...)
+        name = "+".join(sorted({j[0].__name__.lstrip("_") for j in jobs}))
+        jobs = [j[1:] for j in jobs]
     kinds = sorted({j[0].kind for j in jobs if j and hasattr(j[0], "kind")})
     return f"{name}[{','.join(kinds)}]" if kinds else name
 
