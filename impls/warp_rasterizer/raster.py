@@ -414,7 +414,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=V4), tri: wp.array(dtype=wp.vec3i),
-               rows: wp.array(dtype=wp.vec3i), world: wp.array(dtype=wp.vec3), view: View,
+               rows: wp.array(dtype=wp.vec4i), world: wp.array(dtype=wp.vec3), view: View,
                y0: int, y1: int, stats: wp.array(dtype=wp.int32), band: int, start: int):
         t = start + wp.tid()
         r = rows[t]  # from bin_kernel: the rows this triangle may touch
@@ -647,7 +647,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
 
     @wp.kernel(enable_backward=False, module="unique")
     def shadow_raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
-                      rows: wp.array(dtype=wp.vec3i), width: int, height: int, x0: int, x1: int,
+                      rows: wp.array(dtype=wp.vec4i), width: int, height: int, x0: int, x1: int,
                       y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
                       zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int,
                       start: int, texel_mark: wp.array(dtype=wp.int32),
@@ -657,6 +657,23 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
         r = rows[t]
         if r[1] < y0 or r[0] >= y1:
             return
+        if full == 0:
+            # coarse rejection: no marked tile in the triangle's box (bin_kernel's rows and columns)
+            ca = (r[3] & 0xFFFF) / TILE
+            cb = (r[3] >> 16) / TILE
+            hit = int(0)
+            for ty in range(wp.max(r[0], y0) / TILE, wp.min(r[1], y1 - 1) / TILE + 1):
+                for k in range(tile_count[ty]):
+                    tc = tile_list[ty * tiles + k]
+                    if tc > cb:
+                        break
+                    if tc >= ca:
+                        hit = 1
+                        break
+                if hit == 1:
+                    break
+            if hit == 0:
+                return
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
                    x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark,
@@ -680,9 +697,9 @@ def bin_kernel(clip_near: bool, f64: bool = False):
                  tri_shape: wp.array(dtype=wp.int32), exclude_shape: int, width: int, height: int,
                  x0: int, y0: int, x1: int, y1: int, world: wp.array(dtype=wp.vec3),
                  cull: wp.array(dtype=wp.int32), eye: wp.vec3, ortho: int, fwd: wp.vec3,
-                 centred: int, start: int, rows: wp.array(dtype=wp.vec3i)):
+                 centred: int, start: int, rows: wp.array(dtype=wp.vec4i)):
         t = start + wp.tid()
-        empty = wp.vec3i(1, -1, 0)  # r[1] < every y0: skipped by every band
+        empty = wp.vec4i(1, -1, 0, 0)  # r[1] < every y0: skipped by every band
         sh = tri_shape[t]
         if sh == exclude_shape:
             rows[t] = empty
@@ -715,7 +732,7 @@ def bin_kernel(clip_near: bool, f64: bool = False):
             if dv > 0.0 and dv * dv > 1.0e-6 * wp.dot(nrm, nrm) * wp.dot(v, v):
                 rows[t] = empty
                 return
-        rows[t] = wp.vec3i(y0, y1, 0)  # conservative: needs clipping (or w <= 0)
+        rows[t] = wp.vec4i(y0, y1, 0, x0 | (x1 << 16))  # conservative: needs clipping (or w <= 0)
         if c0[3] > 0.0 and c1[3] > 0.0 and c2[3] > 0.0:
             H = float(height)
             W = float(width)
@@ -751,7 +768,12 @@ def bin_kernel(clip_near: bool, f64: bool = False):
                                 k, g1[0], g1[1], g1[2], g1[3], gx, gy) < F(0.0) or plane_dist_(
                                 k, g2[0], g2[1], g2[2], g2[3], gx, gy) < F(0.0):
                             inside = 0
-                rows[t] = wp.vec3i(wp.max(int(wp.floor(lo)) - 1, y0), wp.min(int(wp.floor(hi)) + 1, y1), inside)
+                # r[3]: the columns it may touch, packed (x_lo | x_hi << 16; widths < 2^15)
+                # (clamped as floats first: no int overflow); used by the shadow raster
+                cxa = wp.clamp(int(wp.floor(wp.clamp(xl, float(x0) - 2.0, float(x1) + 2.0))) - 1, x0, x1)
+                cxb = wp.clamp(int(wp.floor(wp.clamp(xh, float(x0) - 2.0, float(x1) + 2.0))) + 1, x0, x1)
+                rows[t] = wp.vec4i(wp.max(int(wp.floor(lo)) - 1, y0), wp.min(int(wp.floor(hi)) + 1, y1), inside,
+                                   cxa | (cxb << 16))
 
     return bin_rows
 
@@ -871,7 +893,7 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     bands = tiles.split_rows(height, nthreads * (4 if nthreads > 1 else 1))
     stats = wp.zeros(4 * len(bands), dtype=wp.int32)
 
-    rows = wp.empty(max(1, len(idx)), dtype=wp.vec3i)
+    rows = wp.empty(max(1, len(idx)), dtype=wp.vec4i)
 
     def job(i):
         y0, y1 = bands[i]

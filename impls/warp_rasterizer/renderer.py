@@ -290,7 +290,7 @@ class WarpRasterizer(Renderer):
         self._cull_flags(scene)
         T = self.ntris
         for p in self.passes:
-            p.rows = wp.empty(T, dtype=wp.vec3i)
+            p.rows = wp.empty(T, dtype=wp.vec4i)
             p.ranges = self._visible_ranges(scene, p, s.clipping == "near")
             # bin chunks: the visible ranges cut into about threads * per pieces
             n = sum(b - a for a, b in p.ranges)
