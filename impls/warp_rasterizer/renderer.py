@@ -252,8 +252,9 @@ class WarpRasterizer(Renderer):
         self.main = main
         # shadow marks per texel (cost per texel marked) while the lookups touch a small part of
         # the maps, else per tile (cost per tile; each marked tile then rasterised whole)
-        looks = sum(p.width * p.height * (self.spp if p.kind != "aux" else 1) for p in self.passes
-                    if p.kind != "shadow") * (s.pcf + 2) ** 2
+        # (a cube map shades only the texels its mirrors read: at most 16 per main sample)
+        views = W * H * spp * (1 + len(planar_list))
+        looks = (views + len(cube_list) * min(6 * cs * cs, 16 * W * H * spp)) * (s.pcf + 2) ** 2
         self.maps.texel_level = int(4 * looks <= len(faces) * sz * sz)
         if self.maps.texel_level:
             # texels marked around each lookup's own footprint (requests run the lookup's code;
