@@ -16,10 +16,13 @@ writes its own rows, and one CPU launch runs serially, so the z-buffer has no wr
 
 Per frame (renderer.py): the views (cube-map faces, planar passes, main) are rasterised first;
 then the main view marks the cube-map texels its mirrors read and every view's shaded samples
-mark the shadow-map texels their lookups read (with few lookups per texel; else a rectangle per
-face); shadow faces are rasterised only there (a face no lookup reads is skipped); then cube-map texels (only the marked ones),
-planar passes and the main view are shaded. What is never read is never computed, so the image
-is the same as with full maps. Shadow maps store float32 depth (their format: distance to the
+mark the shadow-map texels their lookups read (texel marks, stamped per frame so nothing is
+cleared, when the lookups touch a small part of the maps; else a rectangle per face); shadow
+faces are rasterised only there (tiles and triangles that meet no marked texel are skipped, a
+face no lookup reads is not drawn), so a map costs what is read, not its resolution; then
+cube-map texels (only the marked ones), planar passes and the main view are shaded. What is
+never read is never computed, so the image is the same as with full maps. Where the frame's
+time goes: ``python tests/bench/raster_profile.py`` (per stage). Shadow maps store float32 depth (their format: distance to the
 light); back faces of spheres seen from outside are culled in the bin; shapes whose bounding
 sphere is outside a view's planes are not binned. ``depth_format='float64'`` rasterises float64
 clip positions (clipping, divide, setup) and renders camera-relative: the scene is shifted by

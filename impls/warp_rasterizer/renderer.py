@@ -4,8 +4,9 @@ Per frame, ``render()`` only launches (each pass = vertex stage; binning, i.e. e
 range, in triangle chunks on the thread pool; then row bands on the pool; bands never share a
 pixel, so there are no write races), in this order: raster of the views (cube maps of curved
 mirrors, planar-reflection passes, the main view); requests (the cube-map texels the main view's
-mirrors read; per shadow-map face, the texel rectangle the shaded samples can read); shadow maps
-(depth only, inside those rectangles); shading of the cube maps (marked texels only), the planar
+mirrors read; the shadow-map texels the shaded samples read (stamped marks, tiles, lists of
+marked tiles per row of tiles) or, with dense lookups, a texel rectangle per face); shadow maps
+(depth only, only there); shading of the cube maps (marked texels only), the planar
 passes, the main view. Passes exist only when the scene requires them (no shadow pass without
 lights and occluders, no reflection pass without mirrors), and the kernels are specialised on
 ``scene.requires``. The per-frame work is decided on the device except the face rectangles,
@@ -37,6 +38,20 @@ from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
+CLUSTER = 256  # triangles per cluster culled on the host per pass (shapes of >= 8 clusters)
+
+
+def coherent_order(n: int) -> np.ndarray:
+    """A permutation of ``vertex.icosphere``'s faces that keeps each base face's descendants
+    together, recursively (its faces are ordered child-major: index = child * F + parent), so
+    runs of consecutive triangles are compact patches of the sphere (clusters)."""
+    i = np.arange(n)
+    digits = [i % 20]
+    q = i // 20
+    while (20 * 4 ** (len(digits) - 1)) < n:
+        digits.append(q % 4)
+        q //= 4
+    return np.lexsort(digits[::-1])
 
 def _arr(a, dtype, empty_shape=1):
     a = np.asarray(a)
@@ -311,17 +326,18 @@ class WarpRasterizer(Renderer):
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
 
     def _visible_ranges(self, scene, p: _Pass, clip_near: bool) -> list[tuple[int, int]]:
-        """Triangle ranges (per shape, merged) of the shapes that may show in pass p: a shape
-        whose bounding sphere is outside one of the view's x, y or near planes has every vertex
-        outside it, so the bin would drop each of its triangles anyway (its outcode test)."""
+        """Triangle ranges (per cluster, merged) of the clusters that may show in pass p: a
+        cluster (a whole shape, or CLUSTER consecutive triangles of a large one) whose bounding
+        sphere is outside one of the view's x, y or near planes has every vertex outside it, so
+        the bin would drop each of its triangles anyway (its outcode test). Per pass on the
+        host, once: a 90-degree cube-map or shadow-map face bins about a sixth of a sphere."""
         M = p.matrix_np
         planes = [M[3] + M[0], M[3] - M[0], M[3] + M[1], M[3] - M[1], M[3] + M[2]]
         out = []
-        for si, (t0, t1) in enumerate(self.shape_tris):
+        for si, t0, t1, c, r in self.clusters:
             if t1 <= t0 or si == p.exclude_shape:
                 continue
-            c, r = self.shape_bounds[si]
-            hidden = False
+            hidden = bool(p.cull_np[si]) and self._back_facing(p, t0, t1)
             if clip_near:
                 for pl in planes:
                     nrm = float(np.linalg.norm(pl[:3]))
@@ -335,6 +351,19 @@ class WarpRasterizer(Renderer):
             else:
                 out.append((t0, t1))
         return out
+
+    def _back_facing(self, p: _Pass, t0: int, t1: int) -> bool:
+        """Every triangle of [t0, t1) is a back face bin_kernel culls (its test, evaluated here
+        in float64 from the same float32 positions with a 100x stricter edge-on tolerance, so a
+        triangle culled here is culled there)."""
+        q = self.pos_np[self.tri_np[t0:t1]]
+        nrm = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+        if p.ortho:
+            v = np.broadcast_to(np.array([p.cull_fwd[0], p.cull_fwd[1], p.cull_fwd[2]], np.float64), nrm.shape)
+        else:
+            v = (q[:, 0] + q[:, 1] + q[:, 2]) / 3.0 - np.array([p.cull_eye[0], p.cull_eye[1], p.cull_eye[2]], np.float64)
+        dv = (nrm * v).sum(1)
+        return bool(np.all((dv > 0) & (dv * dv > 1e-4 * (nrm * nrm).sum(1) * (v * v).sum(1))))
 
     def _cull_flags(self, scene) -> None:
         """Per pass, the spheres whose back faces may be culled: the (tessellated, convex,
@@ -368,6 +397,7 @@ class WarpRasterizer(Renderer):
                     ok = ok and abs(float(n @ c) - d) > shp.radius * (1 + 1e-6)
                 flags[si] = int(ok)
             p.cull = wp.array(flags, dtype=wp.int32)
+            p.cull_np = flags
             p.cull_eye = wp.vec3(*[float(v) for v in eye])
             p.cull_fwd = wp.vec3(*[float(v) for v in fwd])
 
@@ -376,6 +406,7 @@ class WarpRasterizer(Renderer):
         pos, nrm, uv, col, tri, tshape, tprim, tfn = [], [], [], [], [], [], [], []
         kind, has_uv, mat, centre, mirror_of = [], [], [], [], []
         bounds, ntri = [], []  # per shape: bounding sphere, triangle count
+        clusters = []  # (shape, t0, t1, centre, radius) in triangle order
         base = 0
         mirror_i = 0
         self._materials = []
@@ -395,6 +426,7 @@ class WarpRasterizer(Renderer):
                 centre.append((0.0, 0.0, 0.0))
             else:
                 v, f = icosphere(s.tessellation)
+                f = f[coherent_order(len(f))]
                 nv = len(v)
                 pos.append(np.asarray(shp.center) + shp.radius * v)
                 nrm.append(v)
@@ -411,6 +443,16 @@ class WarpRasterizer(Renderer):
             lo_, hi_ = pp.min(0), pp.max(0)
             cen = 0.5 * (lo_ + hi_)
             bounds.append((cen, float(np.sqrt(((pp - cen) ** 2).sum(1)).max()) if len(pp) else 0.0))
+            # clusters of CLUSTER consecutive triangles, each with its bounding sphere
+            t_at = sum(ntri)
+            if len(f) >= 8 * CLUSTER:
+                for a in range(0, len(f), CLUSTER):
+                    q = pp[np.unique(f[a:a + CLUSTER])]
+                    qc = 0.5 * (q.min(0) + q.max(0))
+                    clusters.append((si, t_at + a, t_at + min(a + CLUSTER, len(f)), qc,
+                                     float(np.sqrt(((q - qc) ** 2).sum(1)).max())))
+            else:
+                clusters.append((si, t_at, t_at + len(f), cen, bounds[-1][1]))
             ntri.append(len(f))
             base += nv
             mat.append(si)  # one material slot per shape
@@ -436,6 +478,9 @@ class WarpRasterizer(Renderer):
         g.shape_mirror = _arr(np.array(mirror_of, np.int32), wp.int32)
         self.geo = g
         self.shape_bounds = bounds
+        self.clusters = clusters
+        self.pos_np = np.concatenate(pos).astype(np.float32).astype(np.float64)  # as the device has them
+        self.tri_np = np.concatenate(tri).astype(np.int64)
         ends = np.cumsum([0] + ntri)
         self.shape_tris = [(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
         self.nverts = base
