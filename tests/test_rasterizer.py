@@ -307,6 +307,36 @@ def test_shadow_maps_drawn_only_where_read_equal_full_maps():
                 assert frags[0] * 3 < frags[1], (name, frags)
 
 
+def test_cluster_culling_and_sphere_order_keep_the_frame(monkeypatch):
+    """Per-pass culling of triangle clusters on the host (outside a view plane, or all back
+    faces) against binning every shape whole: the same frame, with far fewer triangles binned.
+    And the icosphere's coherent order is a permutation whose runs are compact patches."""
+    from rastray.impls.warp_rasterizer import renderer as R
+    from rastray.impls.warp_rasterizer.vertex import icosphere
+
+    v, f = icosphere(3)
+    order = R.coherent_order(len(f))
+    assert sorted(order.tolist()) == list(range(len(f)))
+    c = v[f[order]].mean(1)
+    runs = np.linalg.norm(np.diff(c, axis=0), axis=1).mean()
+    assert runs < 0.5 * np.linalg.norm(np.diff(v[f].mean(1), axis=0), axis=1).mean()
+
+    sc = make("spheres_checker", width=32, height=32, n_spheres=2)
+    out = []
+    for cluster in (R.CLUSTER, 1 << 30):
+        monkeypatch.setattr(R, "CLUSTER", cluster)
+        r = WarpRasterizer(RS(tessellation=4, shadow_map_size=128, cube_map_size=32, threads=2))
+        r.setup(sc)
+        r.render()
+        binned = sum(b - a for p in r.passes for a, b in p.ranges)
+        out.append((r.frame(), binned))
+        r.close()
+    (f1, n1), (f0, n0) = out
+    assert n1 < 0.8 * n0, (n1, n0)
+    for aov in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f1, aov), getattr(f0, aov), err_msg=aov)
+
+
 def test_pcf_and_no_shadow_pass_without_lights():
     sc = make("vertex_color_triangle", width=16, height=16)
     _, st = _render(sc)
