@@ -171,14 +171,6 @@ class WarpRasterizer(Renderer):
             p.face = i
             self.passes.append(p)
         self._build_lights(scene, faces, face0, sm_depth)
-        n2, t = sz * sz, self.maps.tiles
-        for p in self.passes:
-            if p.kind == "shadow":  # this face's slices of the marks
-                i = p.face
-                p.texel_mark = self.maps.texel_mark[i * n2:(i + 1) * n2]
-                p.tile_mark = self.maps.tile_mark[i * t * t:(i + 1) * t * t]
-                p.tile_list = self.tile_list[i * t * t:(i + 1) * t * t]
-                p.tile_count = self.tile_count[i * t:(i + 1) * t]
         feats = set(req)
         if faces:
             feats.add("shadow_map")
@@ -281,6 +273,16 @@ class WarpRasterizer(Renderer):
             self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
         # (a margin >= shadow_map_size marks whole faces: the tests' full maps)
         self.request_k = shadow_request_kernel(frozenset(feats), bool(self.maps.texel_level))
+        n2, t = sz * sz, self.maps.tiles
+        if self.maps.texel_level:  # the marks exist only where they are used (as large as the maps)
+            self.maps.texel_mark = wp.zeros(self.maps.sm_depth.shape[0], dtype=wp.int32)
+        for p in self.passes:
+            if p.kind == "shadow":  # this face's slices of the marks
+                i = p.face
+                p.texel_mark = self.maps.texel_mark[i * n2:(i + 1) * n2] if self.maps.texel_level else self.maps.texel_mark
+                p.tile_mark = self.maps.tile_mark[i * t * t:(i + 1) * t * t]
+                p.tile_list = self.tile_list[i * t * t:(i + 1) * t * t]
+                p.tile_count = self.tile_count[i * t:(i + 1) * t]
         self.features = frozenset(feats)
 
         threads = s.num_threads
@@ -505,7 +507,7 @@ class WarpRasterizer(Renderer):
         nf = max(1, len(faces))
         sm.tiles = tiles = -(-s.shadow_map_size // TILE)
         sm.stamp = wp.zeros(1, dtype=wp.int32)
-        sm.texel_mark = wp.zeros(sm_depth.shape[0], dtype=wp.int32)
+        sm.texel_mark = wp.zeros(1, dtype=wp.int32)  # allocated once texel marks are chosen
         sm.tile_mark = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
         self.tile_list = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
         self.tile_count = wp.zeros(nf * tiles, dtype=wp.int32)
