@@ -798,13 +798,13 @@ class RasterTarget:
     (and a write counter when ``count``). Allocated once; ``band`` clears and rasterises rows."""
 
     def __init__(self, width: int, height: int, offsets: np.ndarray, *, count: bool = False,
-                 depth_only: bool = False, zbuf=None):
+                 depth_only: bool = False, zbuf=None, tbuf=None):
         self.width, self.height = int(width), int(height)
         self.S = len(offsets)
         n = self.width * self.height * self.S
         self.offsets = wp.array(np.asarray(offsets, np.float32), dtype=wp.vec2)
         self.zbuf = zbuf if zbuf is not None else wp.empty(n, dtype=wp.float64)
-        self.tbuf = wp.empty(1 if depth_only else n, dtype=wp.int32)
+        self.tbuf = tbuf if tbuf is not None else wp.empty(1 if depth_only else n, dtype=wp.int32)
         self.bbuf = wp.empty(1 if depth_only else n, dtype=wp.vec2)
         self.cnt = wp.zeros(n if count else 1, dtype=wp.int32)
         self.depth_only = depth_only

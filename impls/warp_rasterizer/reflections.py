@@ -32,6 +32,8 @@ class Mirrors:
     cube_center: wp.array(dtype=wp.vec3)
     cube_size: int
     cube_mask: wp.array(dtype=wp.int32)   # per texel: 1 when a lookup of this frame reads it
+    cube_zbuf: wp.array(dtype=wp.float64) # the faces' visibility buffers (cleared where marked)
+    cube_tbuf: wp.array(dtype=wp.int32)
 
 
 def mirror_plane(mesh) -> tuple[np.ndarray, float]:
@@ -97,4 +99,9 @@ def cube_request(m: Mirrors, slot: int, r: wp.vec3):
         for dx in range(-1, 3):
             X = wp.clamp(x0 + dx, 0, size - 1)
             Y = wp.clamp(y0 + dy, 0, size - 1)
-            m.cube_mask[base + Y * size + X] = 1
+            i = base + Y * size + X
+            if m.cube_mask[i] == 0:
+                # first mark this frame: clear the texel (benign race: same values written)
+                m.cube_mask[i] = 1
+                m.cube_zbuf[i] = wp.float64(1.0e300)  # raster.FAR
+                m.cube_tbuf[i] = -1

@@ -64,7 +64,7 @@ class _Pass:
     """One view: a world -> clip matrix, its clip-space vertices and its visibility buffer."""
 
     def __init__(self, kind, matrix, width, height, offsets, near, far, *, eye, shade=None,
-                 ortho=0, exclude_shape=-2, plane=None, zbuf=None, nverts=1, f64=False):
+                 ortho=0, exclude_shape=-2, plane=None, zbuf=None, nverts=1, f64=False, vis=None):
         self.kind = kind  # 'shadow', 'aux', 'planar', 'main'
         self.matrix = wp.mat44(*np.asarray(matrix, np.float64).astype(np.float32).reshape(-1))
         self.matrix_np = np.asarray(matrix, np.float64)
@@ -84,7 +84,9 @@ class _Pass:
         self.rows = None  # per-triangle row range, allocated by the renderer
         # shadow faces: a float32 depth map (a slice of the lights' maps), no visibility buffer
         self.zbuf = zbuf
-        self.target = None if kind == "shadow" else RasterTarget(width, height, offsets)
+        # vis: (zbuf, tbuf) slices the target uses (cube-map faces: the mirror requests clear them)
+        kw = {} if vis is None else {"zbuf": vis[0], "tbuf": vis[1]}
+        self.target = None if kind == "shadow" else RasterTarget(width, height, offsets, **kw)
         if self.target is not None:
             self.target.cmds = {}  # the renderer replays recorded launches
         self.shade = shade
@@ -204,6 +206,10 @@ class WarpRasterizer(Renderer):
         shade_aux = shade_kernel(aux_feats, "aux", False, self.code, False)
         cs = s.cube_map_size
         cube_rgb = wp.zeros(max(1, len(cube_list)) * 6 * cs * cs, dtype=wp.vec3)
+        # the faces' visibility buffers in one piece: the mirror requests clear the texels they
+        # mark, so a cube map costs the texels read, not its resolution (no per-frame clear)
+        cube_zbuf = wp.empty(cube_rgb.shape[0], dtype=wp.float64)
+        cube_tbuf = wp.empty(cube_rgb.shape[0], dtype=wp.int32)
         cube_mats, cube_centres = [], []
         for ci, si in enumerate(cube_list):
             c, r = mirror_centre(scene.shapes[si])
@@ -211,9 +217,10 @@ class WarpRasterizer(Renderer):
             near = max((0.5 if hasattr(scene.shapes[si], "radius") else 0.02) * r, 1e-4 * extent)
             far = float(np.linalg.norm(np.maximum(np.abs(hi - c), np.abs(lo - c)))) * 2.0 + near
             for fi, m in enumerate(cube_face_matrices(c, near, far)):
-                p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv, f64=f64)
-                p.raster_k, p.shade_k = kr, shade_aux
                 o = (ci * 6 + fi) * cs * cs
+                p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv, f64=f64,
+                          vis=(cube_zbuf[o:o + cs * cs], cube_tbuf[o:o + cs * cs]))
+                p.raster_k, p.shade_k = kr, shade_aux
                 p.rgb = cube_rgb[o:o + cs * cs]
                 p.mask0 = o
                 cube_mats.append(m)
@@ -243,6 +250,8 @@ class WarpRasterizer(Renderer):
         m.cube_center = _arr(np.array(cube_centres, np.float32).reshape(-1, 3), wp.vec3)
         m.cube_size = cs
         m.cube_mask = wp.zeros(cube_rgb.shape[0], dtype=wp.int32)
+        m.cube_zbuf = cube_zbuf
+        m.cube_tbuf = cube_tbuf
         self.cube_list = cube_list
         self.mirrors = m
 
@@ -528,7 +537,8 @@ class WarpRasterizer(Renderer):
     def _raster(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
         tgt = p.target
-        tgt.clear(y0, y1)
+        if p.kind != "aux":  # cube-map texels: cleared by the mirror requests that mark them
+            tgt.clear(y0, y1)
         if p.plane is not None:
             n, d, side = p.plane
             tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
