@@ -278,23 +278,63 @@ def test_shadow_maps_converge_to_raytraced_shadows():
 
 
 def test_shadow_maps_drawn_only_where_read_equal_full_maps():
-    """Shadow faces are rasterised only inside the texels shading can read: the frame is the
-    same as with whole faces (a margin that covers every face)."""
+    """Shadow faces are rasterised only where shading reads them: texel marks (few lookups per
+    texel: a small image, a large map) or a rectangle per face (dense lookups, a small map).
+    Either way the frame is the same as with whole faces (a margin that covers every face), over
+    two frames (the marks are stamped per frame, never cleared), and texel marks rasterise far
+    fewer texels."""
     for name in ("box_room", "phong_spheres"):
         sc = make(name, width=48, height=48)
-        frames = []
-        for margin in (None, 1 << 20):
-            r = WarpRasterizer(RS(shadow_map_size=256, pcf=3, threads=2))
-            r.setup(sc)
-            if margin is not None:
-                r.sm_margin = margin
-            r.render()
-            frames.append(r.frame())
-            rects = r.face_rects
-            r.close()
-        assert any(rc is not None for rc in rects)
-        for aov in ("rgb", "depth", "prim_id"):
-            np.testing.assert_array_equal(getattr(frames[0], aov), getattr(frames[1], aov), err_msg=(name, aov))
+        for size, texel_level in ((256, 1), (16, 0)):
+            frames, frags = [], []
+            for margin in (None, 1 << 20):
+                r = WarpRasterizer(RS(shadow_map_size=size, pcf=3, threads=2))
+                r.setup(sc)
+                assert r.maps.texel_level == texel_level
+                if margin is not None:
+                    r.sm_margin = margin
+                r.render()
+                r.render()
+                frames.append(r.frame())
+                frags.append(r.stats()["fragments"])
+                rects = r.face_rects
+                r.close()
+            assert any(rc is not None for rc in rects)
+            for aov in ("rgb", "depth", "prim_id"):
+                np.testing.assert_array_equal(getattr(frames[0], aov), getattr(frames[1], aov),
+                                              err_msg=(name, size, aov))
+            if texel_level:
+                assert frags[0] * 3 < frags[1], (name, frags)
+
+
+def test_cluster_culling_and_sphere_order_keep_the_frame(monkeypatch):
+    """Per-pass culling of triangle clusters on the host (outside a view plane, or all back
+    faces) against binning every shape whole: the same frame, with far fewer triangles binned.
+    And the icosphere's coherent order is a permutation whose runs are compact patches."""
+    from rastray.impls.warp_rasterizer import renderer as R
+    from rastray.impls.warp_rasterizer.vertex import icosphere
+
+    v, f = icosphere(3)
+    order = R.coherent_order(len(f))
+    assert sorted(order.tolist()) == list(range(len(f)))
+    c = v[f[order]].mean(1)
+    runs = np.linalg.norm(np.diff(c, axis=0), axis=1).mean()
+    assert runs < 0.5 * np.linalg.norm(np.diff(v[f].mean(1), axis=0), axis=1).mean()
+
+    sc = make("spheres_checker", width=32, height=32, n_spheres=2)
+    out = []
+    for cluster in (R.CLUSTER, 1 << 30):
+        monkeypatch.setattr(R, "CLUSTER", cluster)
+        r = WarpRasterizer(RS(tessellation=4, shadow_map_size=128, cube_map_size=32, threads=2))
+        r.setup(sc)
+        r.render()
+        binned = sum(b - a for p in r.passes for a, b in p.ranges)
+        out.append((r.frame(), binned))
+        r.close()
+    (f1, n1), (f0, n0) = out
+    assert n1 < 0.8 * n0, (n1, n0)
+    for aov in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f1, aov), getattr(f0, aov), err_msg=aov)
 
 
 def test_pcf_and_no_shadow_pass_without_lights():

@@ -35,6 +35,7 @@ from rastray.impls.warp_common import init, named
 
 from .clip import GUARD_PX, clip_funcs
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
+from .shadow_map import TILE
 
 FAR = 1.0e300  # the cleared z-buffer value
 
@@ -413,7 +414,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=V4), tri: wp.array(dtype=wp.vec3i),
-               rows: wp.array(dtype=wp.vec3i), world: wp.array(dtype=wp.vec3), view: View,
+               rows: wp.array(dtype=wp.vec4i), world: wp.array(dtype=wp.vec3), view: View,
                y0: int, y1: int, stats: wp.array(dtype=wp.int32), band: int, start: int):
         t = start + wp.tid()
         r = rows[t]  # from bin_kernel: the rows this triangle may touch
@@ -424,6 +425,35 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
     return raster
 
+
+
+@wp.func
+def depth_planes(m: wp.mat33d, Zs: wp.vec3d):
+    """The shadow raster's two screen-linear planes of a triangle: u = M^-1 (nx, ny, 1) sums to
+    1/w and dots with the clip z's to z_ndc. Returns (det, sX, sY, sC, zX, zY, zC)."""
+    minv, det = inverse33(m)
+    one = wp.vec3d(wp.float64(1.0), wp.float64(1.0), wp.float64(1.0))
+    cx = wp.vec3d(minv[0, 0], minv[1, 0], minv[2, 0])
+    cy = wp.vec3d(minv[0, 1], minv[1, 1], minv[2, 1])
+    cc = wp.vec3d(minv[0, 2], minv[1, 2], minv[2, 2])
+    return det, wp.dot(cx, one), wp.dot(cy, one), wp.dot(cc, one), wp.dot(cx, Zs), wp.dot(cy, Zs), wp.dot(cc, Zs)
+
+
+@wp.func
+def plane_depth(nx: wp.float64, ny: wp.float64, ny2: wp.float64, sX: wp.float64, sY: wp.float64,
+                sC: wp.float64, zX: wp.float64, zY: wp.float64, zC: wp.float64, ortho: int,
+                near: wp.float64, far: wp.float64):
+    """(hit, stored distance) of a shadow texel from the depth planes: 0 outside the depth range."""
+    zn = zX * nx + zY * ny + zC
+    if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
+        return 0, wp.float64(0.0)
+    if ortho == 1:
+        zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+        return 1, near + zw * (far - near)
+    s = sX * nx + sY * ny + sC  # 1/w
+    if s <= wp.float64(0.0):
+        return 0, wp.float64(0.0)
+    return 1, wp.sqrt(ny2 + nx * nx) / s
 
 
 @lru_cache(maxsize=None)
@@ -437,7 +467,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
     (1/w and z_ndc, from M^-1 of interpolate.py) instead of perspective weights. Stored depth
     (float32): distance to the light (point lights: w sqrt(1 + x_ndc^2 + y_ndc^2) on a 90-degree
     face), or depth along the light (directional). Writes only texels of columns [x0, x1]
-    and rows [y0, y1) (the scissor of the texels shading will read)."""
+    and rows [y0, y1) (the scissor of the texels shading will read) and, unless ``full``,
+    only texels stamped this frame: rows of tiles, tiles and texels without the stamp are
+    skipped (texel marks, shadow_map.py), so the cost follows the texels read."""
     CT = wp.float64 if subpixel_bits > 0 else wp.float32
     SCALE = float(2 ** subpixel_bits)
     INV_SCALE = 1.0 / SCALE
@@ -455,7 +487,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
     def shadow_tri(c0: wp.vec4, c1: wp.vec4, c2: wp.vec4, W: float, H: float, width: int,
                    x0: int, x1: int, y0: int, y1: int, near: wp.float64, far: wp.float64,
                    ortho: int, zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32),
-                   band: int, noclip: int):
+                   band: int, noclip: int, texel_mark: wp.array(dtype=wp.int32),
+                   tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32),
+                   stamp: int, full: int, tiles: int):
         ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
         if ok == 0:
             return
@@ -514,6 +548,53 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
             d1 = edge_fn(a2, b2, a0, b0, qx0 + step, CT(0.0)) - edge_fn(a2, b2, a0, b0, qx0, CT(0.0))
             d2 = edge_fn(a0, b0, a1, b1, qx0 + step, CT(0.0)) - edge_fn(a0, b0, a1, b1, qx0, CT(0.0))
             nspan = ix1 - ix0
+            if full == 0:
+                # texel marks: the marked tiles of each row of tiles (the face's list, in column
+                # order) that meet the bounding box, and in them the marked texels, each tested
+                # exactly (the same integer edge values as the row walk below)
+                for ty in range(iy0 / TILE, iy1 / TILE + 1):
+                    for k in range(tile_count[ty]):
+                        tc = tile_list[ty * tiles + k]
+                        if tc < ix0 / TILE:
+                            continue
+                        if tc > ix1 / TILE:
+                            break
+                        ma = wp.max(0, tc * TILE - ix0)
+                        mb = wp.min(nspan, tc * TILE + TILE - 1 - ix0)
+                        for py in range(wp.max(iy0, ty * TILE), wp.min(iy1, ty * TILE + TILE - 1) + 1):
+                            qy = snap(float(py) + 0.5)
+                            f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
+                            f1 = edge_fn(a2, b2, a0, b0, qx0, qy)
+                            f2 = edge_fn(a0, b0, a1, b1, qx0, qy)
+                            ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
+                            ny2 = wp.float64(1.0) + ny * ny
+                            row = py * width + ix0
+                            for mm in range(ma, mb + 1):
+                                if texel_mark[row + mm] != stamp:
+                                    continue
+                                px = ix0 + mm
+                                if wp.static(SNAP):
+                                    if inside(f0 + CT(mm) * d0, tl0) + inside(f1 + CT(mm) * d1, tl1) + inside(f2 + CT(mm) * d2, tl2) != 3:
+                                        continue
+                                else:
+                                    qx = CT(float(px) + 0.5)
+                                    if inside(edge_fn(a1, b1, a2, b2, qx, qy), tl0) + inside(edge_fn(a2, b2, a0, b0, qx, qy), tl1) + inside(edge_fn(a0, b0, a1, b1, qx, qy), tl2) != 3:
+                                        continue
+                                if ready == 0:
+                                    det, sX, sY, sC, zX, zY, zC = depth_planes(m, Zs)
+                                    if det == wp.float64(0.0):
+                                        return
+                                    ready = 1
+                                nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
+                                hit, D = plane_depth(nx, ny, ny2, sX, sY, sC, zX, zY, zC, ortho, near, far)
+                                if hit == 0:
+                                    continue
+                                frags += 1
+                                q = wp.float32(D)
+                                i = row + mm
+                                if q < zbuf[i]:
+                                    zbuf[i] = q
+                continue
             for py in range(iy0, iy1 + 1):
                 qy = snap(float(py) + 0.5)
                 f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
@@ -536,20 +617,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                 if lo > hi:
                     continue
                 if ready == 0:
-                    minv, det = inverse33(m)
+                    det, sX, sY, sC, zX, zY, zC = depth_planes(m, Zs)
                     if det == wp.float64(0.0):
                         return
-                    # u = M^-1 (nx, ny, 1): its sum is 1/w, its dot with the clip z's is z_ndc (both linear)
-                    one = wp.vec3d(wp.float64(1.0), wp.float64(1.0), wp.float64(1.0))
-                    cx = wp.vec3d(minv[0, 0], minv[1, 0], minv[2, 0])
-                    cy = wp.vec3d(minv[0, 1], minv[1, 1], minv[2, 1])
-                    cc = wp.vec3d(minv[0, 2], minv[1, 2], minv[2, 2])
-                    sX = wp.dot(cx, one)
-                    sY = wp.dot(cy, one)
-                    sC = wp.dot(cc, one)
-                    zX = wp.dot(cx, Zs)
-                    zY = wp.dot(cy, Zs)
-                    zC = wp.dot(cc, Zs)
                     ready = 1
                 ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
                 ny2 = wp.float64(1.0) + ny * ny
@@ -564,18 +634,9 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                         if inside(e0, tl0) + inside(e1, tl1) + inside(e2, tl2) != 3:
                             continue
                     nx = dnx * (wp.float64(px) + wp.float64(0.5)) - wp.float64(1.0)
-                    zn = zX * nx + zY * ny + zC
-                    if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
+                    hit, D = plane_depth(nx, ny, ny2, sX, sY, sC, zX, zY, zC, ortho, near, far)
+                    if hit == 0:
                         continue
-                    D = wp.float64(0.0)
-                    if ortho == 1:
-                        zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
-                        D = near + zw * (far - near)
-                    else:
-                        s = sX * nx + sY * ny + sC  # 1/w
-                        if s <= wp.float64(0.0):
-                            continue
-                        D = wp.sqrt(ny2 + nx * nx) / s
                     frags += 1
                     q = wp.float32(D)
                     i = row + mm
@@ -586,17 +647,37 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
 
     @wp.kernel(enable_backward=False, module="unique")
     def shadow_raster(clip: wp.array(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i),
-                      rows: wp.array(dtype=wp.vec3i), width: int, height: int, x0: int, x1: int,
+                      rows: wp.array(dtype=wp.vec4i), width: int, height: int, x0: int, x1: int,
                       y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
                       zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int,
-                      start: int):
+                      start: int, texel_mark: wp.array(dtype=wp.int32),
+                      tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32),
+                      stamp: wp.array(dtype=wp.int32), full: int, tiles: int):
         t = start + wp.tid()
         r = rows[t]
         if r[1] < y0 or r[0] >= y1:
             return
+        if full == 0:
+            # coarse rejection: no marked tile in the triangle's box (bin_kernel's rows and columns)
+            ca = (r[3] & 0xFFFF) / TILE
+            cb = (r[3] >> 16) / TILE
+            hit = int(0)
+            for ty in range(wp.max(r[0], y0) / TILE, wp.min(r[1], y1 - 1) / TILE + 1):
+                for k in range(tile_count[ty]):
+                    tc = tile_list[ty * tiles + k]
+                    if tc > cb:
+                        break
+                    if tc >= ca:
+                        hit = 1
+                        break
+                if hit == 1:
+                    break
+            if hit == 0:
+                return
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
-                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2])
+                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark,
+                   tile_list, tile_count, stamp[0], full, tiles)
 
     return shadow_raster
 
@@ -616,9 +697,9 @@ def bin_kernel(clip_near: bool, f64: bool = False):
                  tri_shape: wp.array(dtype=wp.int32), exclude_shape: int, width: int, height: int,
                  x0: int, y0: int, x1: int, y1: int, world: wp.array(dtype=wp.vec3),
                  cull: wp.array(dtype=wp.int32), eye: wp.vec3, ortho: int, fwd: wp.vec3,
-                 centred: int, start: int, rows: wp.array(dtype=wp.vec3i)):
+                 centred: int, start: int, rows: wp.array(dtype=wp.vec4i)):
         t = start + wp.tid()
-        empty = wp.vec3i(1, -1, 0)  # r[1] < every y0: skipped by every band
+        empty = wp.vec4i(1, -1, 0, 0)  # r[1] < every y0: skipped by every band
         sh = tri_shape[t]
         if sh == exclude_shape:
             rows[t] = empty
@@ -651,7 +732,7 @@ def bin_kernel(clip_near: bool, f64: bool = False):
             if dv > 0.0 and dv * dv > 1.0e-6 * wp.dot(nrm, nrm) * wp.dot(v, v):
                 rows[t] = empty
                 return
-        rows[t] = wp.vec3i(y0, y1, 0)  # conservative: needs clipping (or w <= 0)
+        rows[t] = wp.vec4i(y0, y1, 0, x0 | (x1 << 16))  # conservative: needs clipping (or w <= 0)
         if c0[3] > 0.0 and c1[3] > 0.0 and c2[3] > 0.0:
             H = float(height)
             W = float(width)
@@ -687,7 +768,12 @@ def bin_kernel(clip_near: bool, f64: bool = False):
                                 k, g1[0], g1[1], g1[2], g1[3], gx, gy) < F(0.0) or plane_dist_(
                                 k, g2[0], g2[1], g2[2], g2[3], gx, gy) < F(0.0):
                             inside = 0
-                rows[t] = wp.vec3i(wp.max(int(wp.floor(lo)) - 1, y0), wp.min(int(wp.floor(hi)) + 1, y1), inside)
+                # r[3]: the columns it may touch, packed (x_lo | x_hi << 16; widths < 2^15)
+                # (clamped as floats first: no int overflow); used by the shadow raster
+                cxa = wp.clamp(int(wp.floor(wp.clamp(xl, float(x0) - 2.0, float(x1) + 2.0))) - 1, x0, x1)
+                cxb = wp.clamp(int(wp.floor(wp.clamp(xh, float(x0) - 2.0, float(x1) + 2.0))) + 1, x0, x1)
+                rows[t] = wp.vec4i(wp.max(int(wp.floor(lo)) - 1, y0), wp.min(int(wp.floor(hi)) + 1, y1), inside,
+                                   cxa | (cxb << 16))
 
     return bin_rows
 
@@ -712,13 +798,13 @@ class RasterTarget:
     (and a write counter when ``count``). Allocated once; ``band`` clears and rasterises rows."""
 
     def __init__(self, width: int, height: int, offsets: np.ndarray, *, count: bool = False,
-                 depth_only: bool = False, zbuf=None):
+                 depth_only: bool = False, zbuf=None, tbuf=None):
         self.width, self.height = int(width), int(height)
         self.S = len(offsets)
         n = self.width * self.height * self.S
         self.offsets = wp.array(np.asarray(offsets, np.float32), dtype=wp.vec2)
         self.zbuf = zbuf if zbuf is not None else wp.empty(n, dtype=wp.float64)
-        self.tbuf = wp.empty(1 if depth_only else n, dtype=wp.int32)
+        self.tbuf = tbuf if tbuf is not None else wp.empty(1 if depth_only else n, dtype=wp.int32)
         self.bbuf = wp.empty(1 if depth_only else n, dtype=wp.vec2)
         self.cnt = wp.zeros(n if count else 1, dtype=wp.int32)
         self.depth_only = depth_only
@@ -807,7 +893,7 @@ def rasterize(positions_clip, indices, width: int, height: int, settings=None, *
     bands = tiles.split_rows(height, nthreads * (4 if nthreads > 1 else 1))
     stats = wp.zeros(4 * len(bands), dtype=wp.int32)
 
-    rows = wp.empty(max(1, len(idx)), dtype=wp.vec3i)
+    rows = wp.empty(max(1, len(idx)), dtype=wp.vec4i)
 
     def job(i):
         y0, y1 = bands[i]

@@ -4,8 +4,9 @@ Per frame, ``render()`` only launches (each pass = vertex stage; binning, i.e. e
 range, in triangle chunks on the thread pool; then row bands on the pool; bands never share a
 pixel, so there are no write races), in this order: raster of the views (cube maps of curved
 mirrors, planar-reflection passes, the main view); requests (the cube-map texels the main view's
-mirrors read; per shadow-map face, the texel rectangle the shaded samples can read); shadow maps
-(depth only, inside those rectangles); shading of the cube maps (marked texels only), the planar
+mirrors read; the shadow-map texels the shaded samples read (stamped marks, tiles, lists of
+marked tiles per row of tiles) or, with dense lookups, a texel rectangle per face); shadow maps
+(depth only, only there); shading of the cube maps (marked texels only), the planar
 passes, the main view. Passes exist only when the scene requires them (no shadow pass without
 lights and occluders, no reflection pass without mirrors), and the kernels are specialised on
 ``scene.requires``. The per-frame work is decided on the device except the face rectangles,
@@ -31,11 +32,26 @@ from .interpolate import DEPTH_CODES
 from .raster import RasterTarget, bin_kernel, raster_kernel, replay, shadow_kernel
 from .reflections import MIRROR_BLACK, MIRROR_CUBE, MIRROR_PLANAR, Mirrors, mirror_centre, mirror_plane
 from .settings import RasterizerSettings
-from .shade import FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel
-from .shadow_map import ShadowMaps, shadow_faces, shadow_requests
+from .shade import (FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel,
+                    shadow_request_kernel)
+from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
+CLUSTER = 256  # triangles per cluster culled on the host per pass (shapes of >= 8 clusters)
+
+
+def coherent_order(n: int) -> np.ndarray:
+    """A permutation of ``vertex.icosphere``'s faces that keeps each base face's descendants
+    together, recursively (its faces are ordered child-major: index = child * F + parent), so
+    runs of consecutive triangles are compact patches of the sphere (clusters)."""
+    i = np.arange(n)
+    digits = [i % 20]
+    q = i // 20
+    while (20 * 4 ** (len(digits) - 1)) < n:
+        digits.append(q % 4)
+        q //= 4
+    return np.lexsort(digits[::-1])
 
 def _arr(a, dtype, empty_shape=1):
     a = np.asarray(a)
@@ -48,7 +64,7 @@ class _Pass:
     """One view: a world -> clip matrix, its clip-space vertices and its visibility buffer."""
 
     def __init__(self, kind, matrix, width, height, offsets, near, far, *, eye, shade=None,
-                 ortho=0, exclude_shape=-2, plane=None, zbuf=None, nverts=1, f64=False):
+                 ortho=0, exclude_shape=-2, plane=None, zbuf=None, nverts=1, f64=False, vis=None):
         self.kind = kind  # 'shadow', 'aux', 'planar', 'main'
         self.matrix = wp.mat44(*np.asarray(matrix, np.float64).astype(np.float32).reshape(-1))
         self.matrix_np = np.asarray(matrix, np.float64)
@@ -68,7 +84,9 @@ class _Pass:
         self.rows = None  # per-triangle row range, allocated by the renderer
         # shadow faces: a float32 depth map (a slice of the lights' maps), no visibility buffer
         self.zbuf = zbuf
-        self.target = None if kind == "shadow" else RasterTarget(width, height, offsets)
+        # vis: (zbuf, tbuf) slices the target uses (cube-map faces: the mirror requests clear them)
+        kw = {} if vis is None else {"zbuf": vis[0], "tbuf": vis[1]}
+        self.target = None if kind == "shadow" else RasterTarget(width, height, offsets, **kw)
         if self.target is not None:
             self.target.cmds = {}  # the renderer replays recorded launches
         self.shade = shade
@@ -152,6 +170,7 @@ class WarpRasterizer(Renderer):
                       ortho=f["ortho"], zbuf=sm_depth[i * sz * sz:(i + 1) * sz * sz], nverts=nv)
             p.fwd = f["fwd"]
             p.raster_k = ks
+            p.face = i
             self.passes.append(p)
         self._build_lights(scene, faces, face0, sm_depth)
         feats = set(req)
@@ -187,6 +206,10 @@ class WarpRasterizer(Renderer):
         shade_aux = shade_kernel(aux_feats, "aux", False, self.code, False)
         cs = s.cube_map_size
         cube_rgb = wp.zeros(max(1, len(cube_list)) * 6 * cs * cs, dtype=wp.vec3)
+        # the faces' visibility buffers in one piece: the mirror requests clear the texels they
+        # mark, so a cube map costs the texels read, not its resolution (no per-frame clear)
+        cube_zbuf = wp.empty(cube_rgb.shape[0], dtype=wp.float64)
+        cube_tbuf = wp.empty(cube_rgb.shape[0], dtype=wp.int32)
         cube_mats, cube_centres = [], []
         for ci, si in enumerate(cube_list):
             c, r = mirror_centre(scene.shapes[si])
@@ -194,9 +217,10 @@ class WarpRasterizer(Renderer):
             near = max((0.5 if hasattr(scene.shapes[si], "radius") else 0.02) * r, 1e-4 * extent)
             far = float(np.linalg.norm(np.maximum(np.abs(hi - c), np.abs(lo - c)))) * 2.0 + near
             for fi, m in enumerate(cube_face_matrices(c, near, far)):
-                p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv, f64=f64)
-                p.raster_k, p.shade_k = kr, shade_aux
                 o = (ci * 6 + fi) * cs * cs
+                p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv, f64=f64,
+                          vis=(cube_zbuf[o:o + cs * cs], cube_tbuf[o:o + cs * cs]))
+                p.raster_k, p.shade_k = kr, shade_aux
                 p.rgb = cube_rgb[o:o + cs * cs]
                 p.mask0 = o
                 cube_mats.append(m)
@@ -226,6 +250,8 @@ class WarpRasterizer(Renderer):
         m.cube_center = _arr(np.array(cube_centres, np.float32).reshape(-1, 3), wp.vec3)
         m.cube_size = cs
         m.cube_mask = wp.zeros(cube_rgb.shape[0], dtype=wp.int32)
+        m.cube_zbuf = cube_zbuf
+        m.cube_tbuf = cube_tbuf
         self.cube_list = cube_list
         self.mirrors = m
 
@@ -240,6 +266,32 @@ class WarpRasterizer(Renderer):
         self.prim = wp.empty(W * H, dtype=wp.int32)
         self.passes.append(main)
         self.main = main
+        # shadow marks per texel (cost per texel marked) while the lookups touch a small part of
+        # the maps, else per tile (cost per tile; each marked tile then rasterised whole)
+        # (a cube map shades only the texels its mirrors read: at most 16 per main sample)
+        views = W * H * spp * (1 + len(planar_list))
+        looks = (views + len(cube_list) * min(6 * cs * cs, 16 * W * H * spp)) * (s.pcf + 2) ** 2
+        self.maps.texel_level = int(4 * looks <= len(faces) * sz * sz)
+        if self.maps.texel_level:
+            # texels marked around each lookup's own footprint (requests run the lookup's code;
+            # one texel against rounding)
+            self.sm_margin = 1
+        else:
+            # around a point's own texel: the normal offset (bias * (pcf + 1) / 2 texel
+            # footprints; x4 for the foreshortening at a face's edge and rounding) + PCF
+            self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
+        # (a margin >= shadow_map_size marks whole faces: the tests' full maps)
+        self.request_k = shadow_request_kernel(frozenset(feats), bool(self.maps.texel_level))
+        n2, t = sz * sz, self.maps.tiles
+        if self.maps.texel_level:  # the marks exist only where they are used (as large as the maps)
+            self.maps.texel_mark = wp.zeros(self.maps.sm_depth.shape[0], dtype=wp.int32)
+        for p in self.passes:
+            if p.kind == "shadow":  # this face's slices of the marks
+                i = p.face
+                p.texel_mark = self.maps.texel_mark[i * n2:(i + 1) * n2] if self.maps.texel_level else self.maps.texel_mark
+                p.tile_mark = self.maps.tile_mark[i * t * t:(i + 1) * t * t]
+                p.tile_list = self.tile_list[i * t * t:(i + 1) * t * t]
+                p.tile_count = self.tile_count[i * t:(i + 1) * t]
         self.features = frozenset(feats)
 
         threads = s.num_threads
@@ -259,16 +311,13 @@ class WarpRasterizer(Renderer):
         self.shadow_band0 = nb
         self.rects = wp.empty(max(1, nb * nf), dtype=wp.vec4i)  # per view band and face
         self.face_rects = [None] * nf
-        # what a lookup reads around its point's texel: the normal offset (bias * (pcf + 1) / 2
-        # texel footprints; x4 for the foreshortening at a face's edge and rounding) + PCF
-        self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
         self.stats_arr = wp.zeros(4 * (nb + nf * self.shadow_parts), dtype=wp.int32)
         for p in self.passes:
             p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
         self._cull_flags(scene)
         T = self.ntris
         for p in self.passes:
-            p.rows = wp.empty(T, dtype=wp.vec3i)
+            p.rows = wp.empty(T, dtype=wp.vec4i)
             p.ranges = self._visible_ranges(scene, p, s.clipping == "near")
             # bin chunks: the visible ranges cut into about threads * per pieces
             n = sum(b - a for a, b in p.ranges)
@@ -288,17 +337,18 @@ class WarpRasterizer(Renderer):
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
 
     def _visible_ranges(self, scene, p: _Pass, clip_near: bool) -> list[tuple[int, int]]:
-        """Triangle ranges (per shape, merged) of the shapes that may show in pass p: a shape
-        whose bounding sphere is outside one of the view's x, y or near planes has every vertex
-        outside it, so the bin would drop each of its triangles anyway (its outcode test)."""
+        """Triangle ranges (per cluster, merged) of the clusters that may show in pass p: a
+        cluster (a whole shape, or CLUSTER consecutive triangles of a large one) whose bounding
+        sphere is outside one of the view's x, y or near planes has every vertex outside it, so
+        the bin would drop each of its triangles anyway (its outcode test). Per pass on the
+        host, once: a 90-degree cube-map or shadow-map face bins about a sixth of a sphere."""
         M = p.matrix_np
         planes = [M[3] + M[0], M[3] - M[0], M[3] + M[1], M[3] - M[1], M[3] + M[2]]
         out = []
-        for si, (t0, t1) in enumerate(self.shape_tris):
+        for si, t0, t1, c, r in self.clusters:
             if t1 <= t0 or si == p.exclude_shape:
                 continue
-            c, r = self.shape_bounds[si]
-            hidden = False
+            hidden = bool(p.cull_np[si]) and self._back_facing(p, t0, t1)
             if clip_near:
                 for pl in planes:
                     nrm = float(np.linalg.norm(pl[:3]))
@@ -312,6 +362,19 @@ class WarpRasterizer(Renderer):
             else:
                 out.append((t0, t1))
         return out
+
+    def _back_facing(self, p: _Pass, t0: int, t1: int) -> bool:
+        """Every triangle of [t0, t1) is a back face bin_kernel culls (its test, evaluated here
+        in float64 from the same float32 positions with a 100x stricter edge-on tolerance, so a
+        triangle culled here is culled there)."""
+        q = self.pos_np[self.tri_np[t0:t1]]
+        nrm = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+        if p.ortho:
+            v = np.broadcast_to(np.array([p.cull_fwd[0], p.cull_fwd[1], p.cull_fwd[2]], np.float64), nrm.shape)
+        else:
+            v = (q[:, 0] + q[:, 1] + q[:, 2]) / 3.0 - np.array([p.cull_eye[0], p.cull_eye[1], p.cull_eye[2]], np.float64)
+        dv = (nrm * v).sum(1)
+        return bool(np.all((dv > 0) & (dv * dv > 1e-4 * (nrm * nrm).sum(1) * (v * v).sum(1))))
 
     def _cull_flags(self, scene) -> None:
         """Per pass, the spheres whose back faces may be culled: the (tessellated, convex,
@@ -345,6 +408,7 @@ class WarpRasterizer(Renderer):
                     ok = ok and abs(float(n @ c) - d) > shp.radius * (1 + 1e-6)
                 flags[si] = int(ok)
             p.cull = wp.array(flags, dtype=wp.int32)
+            p.cull_np = flags
             p.cull_eye = wp.vec3(*[float(v) for v in eye])
             p.cull_fwd = wp.vec3(*[float(v) for v in fwd])
 
@@ -353,6 +417,7 @@ class WarpRasterizer(Renderer):
         pos, nrm, uv, col, tri, tshape, tprim, tfn = [], [], [], [], [], [], [], []
         kind, has_uv, mat, centre, mirror_of = [], [], [], [], []
         bounds, ntri = [], []  # per shape: bounding sphere, triangle count
+        clusters = []  # (shape, t0, t1, centre, radius) in triangle order
         base = 0
         mirror_i = 0
         self._materials = []
@@ -372,6 +437,7 @@ class WarpRasterizer(Renderer):
                 centre.append((0.0, 0.0, 0.0))
             else:
                 v, f = icosphere(s.tessellation)
+                f = f[coherent_order(len(f))]
                 nv = len(v)
                 pos.append(np.asarray(shp.center) + shp.radius * v)
                 nrm.append(v)
@@ -388,6 +454,16 @@ class WarpRasterizer(Renderer):
             lo_, hi_ = pp.min(0), pp.max(0)
             cen = 0.5 * (lo_ + hi_)
             bounds.append((cen, float(np.sqrt(((pp - cen) ** 2).sum(1)).max()) if len(pp) else 0.0))
+            # clusters of CLUSTER consecutive triangles, each with its bounding sphere
+            t_at = sum(ntri)
+            if len(f) >= 8 * CLUSTER:
+                for a in range(0, len(f), CLUSTER):
+                    q = pp[np.unique(f[a:a + CLUSTER])]
+                    qc = 0.5 * (q.min(0) + q.max(0))
+                    clusters.append((si, t_at + a, t_at + min(a + CLUSTER, len(f)), qc,
+                                     float(np.sqrt(((q - qc) ** 2).sum(1)).max())))
+            else:
+                clusters.append((si, t_at, t_at + len(f), cen, bounds[-1][1]))
             ntri.append(len(f))
             base += nv
             mat.append(si)  # one material slot per shape
@@ -413,6 +489,9 @@ class WarpRasterizer(Renderer):
         g.shape_mirror = _arr(np.array(mirror_of, np.int32), wp.int32)
         self.geo = g
         self.shape_bounds = bounds
+        self.clusters = clusters
+        self.pos_np = np.concatenate(pos).astype(np.float32).astype(np.float64)  # as the device has them
+        self.tri_np = np.concatenate(tri).astype(np.int64)
         ends = np.cumsum([0] + ntri)
         self.shape_tris = [(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
         self.nverts = base
@@ -434,7 +513,17 @@ class WarpRasterizer(Renderer):
         sm.sm_depth = sm_depth
         sm.bias = float(s.shadow_bias)
         sm.pcf = int(s.pcf)
+        nf = max(1, len(faces))
+        sm.tiles = tiles = -(-s.shadow_map_size // TILE)
+        sm.stamp = wp.zeros(1, dtype=wp.int32)
+        sm.texel_mark = wp.zeros(1, dtype=wp.int32)  # allocated once texel marks are chosen
+        sm.tile_mark = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
+        self.tile_list = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
+        self.tile_count = wp.zeros(nf * tiles, dtype=wp.int32)
+        sm.face_full = wp.zeros(nf, dtype=wp.int32)
         self.maps = sm
+        self.stamp_np = sm.stamp.numpy()  # a view on the CPU: the host counts frames here
+        self.face_full_np = sm.face_full.numpy()
 
     # ------------------------------------------------------------------ render
     def _bin(self, p: _Pass, t0: int, t1: int, rect=None) -> None:
@@ -448,7 +537,8 @@ class WarpRasterizer(Renderer):
     def _raster(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
         tgt = p.target
-        tgt.clear(y0, y1)
+        if p.kind != "aux":  # cube-map texels: cleared by the mirror requests that mark them
+            tgt.clear(y0, y1)
         if p.plane is not None:
             n, d, side = p.plane
             tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
@@ -461,8 +551,8 @@ class WarpRasterizer(Renderer):
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
-        replay(self.cmds, ("req", id(p), band), shadow_requests, (y1 - y0) * p.width, lambda: [
-            self.lights, self.maps, self.geo.tri, self.geo.pos, tgt.tbuf, tgt.bbuf, tgt.S,
+        replay(self.cmds, ("req", id(p), band, self.sm_margin), self.request_k, (y1 - y0) * p.width, lambda: [
+            self.geo, self.mats, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
             self.rects, self.mirrors.cube_mask, p.mask0])
 
@@ -473,13 +563,16 @@ class WarpRasterizer(Renderer):
             self.geo, self.mats, self.mirrors, tgt.tbuf, tgt.bbuf, tgt.S, self.spp, p.width, y0,
             p.eye])
 
-    def _shadow(self, p: _Pass, band: int, rect, y0: int, y1: int) -> None:
+    def _shadow(self, p: _Pass, band: int, rect, y0: int, y1: int, full: int) -> None:
         w = p.width
-        p.zbuf[y0 * w:y1 * w].fill_(float("inf"))
+        m = self.maps
+        if full:  # every texel may be read; otherwise the requests cleared those read
+            p.zbuf[y0 * w:y1 * w].fill_(float("inf"))
         for t0, t1 in p.ranges:
-            replay(self.cmds, ("shadow", id(p), band, rect, y0, y1, t0), p.raster_k, t1 - t0, lambda: [
+            replay(self.cmds, ("shadow", id(p), band, rect, y0, y1, t0, full), p.raster_k, t1 - t0, lambda: [
                 p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
-                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0)])
+                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0), p.texel_mark,
+                p.tile_list, p.tile_count, m.stamp, int(full), m.tiles])
 
     def _shade(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
@@ -497,6 +590,15 @@ class WarpRasterizer(Renderer):
             p.srgb if p.kind == "planar" else self.dummy_v,
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
             self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0])
+
+    def _tile_lists(self, p: _Pass) -> None:
+        m = self.maps
+        replay(self.cmds, ("tiles", id(p)), tile_lists, m.tiles, lambda: [
+            p.tile_mark, m.stamp, m.tiles, p.tile_list, p.tile_count])
+
+    @staticmethod
+    def _call(fn, *args) -> None:
+        fn(*args)
 
     def _transform(self, p: _Pass) -> None:
         replay(self.cmds, ("tf", id(p)), transform_vertices, self.nverts,
@@ -534,23 +636,31 @@ class WarpRasterizer(Renderer):
         shadows = [p for p in self.passes if p.kind == "shadow"]
         if shadows:
             self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))
+            self.stamp_np[0] += 1  # this frame's marks (stamps: nothing to clear)
             self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
             r = self.rects.numpy().reshape(-1, len(shadows), 4)
             lo, hi = r[..., :2].min(0), r[..., 2:].max(0)
             self.face_rects = [(int(lo[f, 0]), int(lo[f, 1]), int(hi[f, 0]), int(hi[f, 1]))
                                if hi[f, 0] >= 0 else None for f in range(len(shadows))]
             live = [(p, rc) for p, rc in zip(shadows, self.face_rects) if rc is not None]
-            self._run(self._bin, [(p, *c, rc) for p, rc in live for c in p.chunks], serial)
+            # one stage: the faces' bins and (texel marks) their lists of marked tiles
+            jobs = [(self._bin, p, *c, rc) for p, rc in live for c in p.chunks]
+            if self.maps.texel_level:
+                jobs += [(self._tile_lists, p) for p, _ in live]
+            self._run(self._call, jobs, serial)
             jobs = []
             total = sum(rc[3] + 1 - rc[1] for _, rc in live)
+            stamp = int(self.stamp_np[0])
             for fi, (p, rc) in enumerate(zip(shadows, self.face_rects)):
                 if rc is None:
                     continue
+                # dense reads: whole faces inside the rectangle (no marks)
+                full = int(self.face_full_np[fi] == stamp or not self.maps.texel_level)
                 # about threads * per jobs over all faces, by rows (each re-walks the triangles)
                 parts = min(self.shadow_parts, max(1, round(self.shadow_parts * (rc[3] + 1 - rc[1]) / total)))
                 for i, (a, b) in enumerate(split_rows(rc[3] + 1 - rc[1], parts)):
                     jobs.append((p, self.shadow_band0 + fi * self.shadow_parts + i, rc,
-                                 rc[1] + a, rc[1] + b))
+                                 rc[1] + a, rc[1] + b, full))
             self._run(self._shadow, jobs, serial)
         aux = [p for p in views if p.kind != "main"]
         self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)
