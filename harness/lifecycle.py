@@ -4,7 +4,7 @@ Every caller that renders (``rastray render``, the run's worker, the stability s
 through :func:`render`, so a renderer is set up, timed, checked and closed the same way wherever
 it runs, and an unavailable or unsupported renderer is reported the same way.
 
-    outcome = render("warp_raytracer", {"spp": 4}, scene, warmup=1, repeats=5)
+    outcome = render("my_renderer", {"spp": 4}, scene, warmup=1, repeats=5)
     outcome.status    # 'ok' | 'unsupported' | 'unavailable' | 'error'
     outcome.frame     # rastray.impls.base.Frame (checked against the camera) or None
     outcome.timing    # rastray.harness.timing.Timing of the warm renders (None with repeats=0)

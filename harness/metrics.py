@@ -362,7 +362,7 @@ def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_pe
 
 def cell_metrics(refs: dict, frame, scene=None, *, regions=None) -> dict:
     """Metric columns of one cell. ``refs`` maps a reference name ('visibility', 'whitted',
-    'whitted_hi', 'path') to an ``rastray.impls.mitsuba_reference.Reference``; ``frame`` is the cell's
+    'whitted_hi', 'path') to a ``Reference`` of the reference provider; ``frame`` is the cell's
     ``rastray.impls.base.Frame``. Keys absent from ``refs`` produce no columns.
 
     Cost at 256x256 (measured): LDR-FLIP 0.06 s, SSIM 0.03 s, regions 0.03 s (once per scene),

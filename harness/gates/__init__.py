@@ -22,7 +22,7 @@ Thresholds file (``harness/thresholds/default.toml`` is the documented default):
     fail_below = 28.0                 # and/or warn_below, fail_above, warn_above
     enabled = true
     [[overrides]]                     # in order, later ones win
-    match = { suite = "*", scene = "mirror_*", impl = "warp_rasterizer", settings_label = "*" }
+    match = { suite = "*", scene = "mirror_*", impl = "my_rasterizer", settings_label = "*" }
                                       # also impl_family ("raytracing" | "rasterization") and
                                       # impl_origin ("ours" | "peer" | "reference")
     [overrides.rules.NAME]            # keys merged into rule NAME (or a new rule)

@@ -14,7 +14,7 @@ kernel. Files:
   first, compiling render; render: the warm ``mi.render`` and its host copy), and
   ``render_whitted(built, scene, spp, max_depth) -> Frame`` for an already built scene (the
   compiled twin of the reference's ``whitted()``, to float rounding);
-* ``__main__``: ``python -m rastray.impls.mitsuba_native`` measures the Mitsuba columns of
+* ``tests/bench/mitsuba_native_speed.py`` (above the layers: it picks libLLVM through the harness) measures the Mitsuba columns of
   issue 13's table in one process;
 * ``settings``: the knobs (``integrator``: whitted | direct | path).
 
@@ -30,7 +30,7 @@ What the tests pin (tests/test_mitsuba_native.py): on the smoke suite the Whitte
 ``sensor``); one JIT kernel per frame; Mitsuba's ``direct`` equals our Whitted model on
 one-light scenes without mirrors.
 
-Measured with ``python -m rastray.impls.mitsuba_native`` (512^2, 1 spp, 2 shared cores, one
+Measured with ``python tests/bench/mitsuba_native_speed.py`` (512^2, 1 spp, 2 shared cores, one
 process, interleaved rounds): lit with shadows on the pyvista ant, whitted 28-33 ms (25-28 with
 ``freeze``), Mitsuba's ``direct`` alone 22 ms, ``warp_raytracer`` 104-110 ms, the reference's
 Python loop (``mitsuba_reference``) 224-230 ms. The scene build of a 1e6-triangle icosphere

@@ -42,7 +42,7 @@ def _interleaved_ms(fns: dict, repeats: int) -> dict:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m rastray.impls.mitsuba_native")
+    ap = argparse.ArgumentParser(prog="python tests/bench/mitsuba_native_speed.py")
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--build-triangles", type=int, default=1_000_000)
