@@ -60,29 +60,16 @@ def colorbar_png(vmax: float, label: str = "|error|") -> bytes:
 
 
 def flip_map(ref_rgb: np.ndarray, test_rgb: np.ndarray) -> tuple[np.ndarray, float]:
-    """(uint8 magma FLIP map, mean FLIP) of the tone-mapped images. Raises ValueError on input
-    flip-evaluator could choke on."""
-    a = tonemap(ref_rgb).astype(np.float32) / 255.0
-    b = tonemap(test_rgb).astype(np.float32) / 255.0
-    if a.shape != b.shape or a.ndim != 3 or a.shape[2] != 3 or min(a.shape[:2]) < 1:
-        raise ValueError(f"FLIP needs two equal (H, W, 3) images, got {a.shape} and {b.shape}")
-    import flip_evaluator as flip
+    """(uint8 magma FLIP map, mean FLIP): the same LDR-FLIP as the results' ``flip`` column
+    (``rastray.harness.metrics.flip`` on float sRGB), so the page and the table show one number.
+    Raises ValueError on input flip-evaluator could choke on."""
+    from matplotlib import colormaps
 
-    m, mean, _ = flip.evaluate(np.ascontiguousarray(a), np.ascontiguousarray(b), "LDR")
-    m = np.asarray(m)
-    if m.ndim == 3 and m.shape[2] == 1:
-        m = np.repeat(m, 3, axis=2)
-    return (np.clip(m, 0, 1) * 255 + 0.5).astype(np.uint8), float(mean)
+    from rastray.harness.metrics import flip
 
-
-def ssim(ref_rgb: np.ndarray, test_rgb: np.ndarray) -> float:
-    """SSIM (scikit-image) of the tone-mapped images, channel axis last."""
-    from skimage.metrics import structural_similarity
-
-    a, b = tonemap(ref_rgb), tonemap(test_rgb)
-    if min(a.shape[:2]) < 7:
-        return float("nan")
-    return float(structural_similarity(a, b, channel_axis=2, data_range=255))
+    mean, emap = flip(ref_rgb, test_rgb, mode="ldr", full=True)
+    rgb = colormaps["magma"](np.clip(np.nan_to_num(emap, nan=1.0), 0, 1))[..., :3]
+    return (rgb * 255 + 0.5).astype(np.uint8), float(mean)
 
 
 def save_png(path: Path, img: np.ndarray) -> None:
