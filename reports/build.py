@@ -277,6 +277,24 @@ def _region_section(rows: pd.DataFrame, pixels: int) -> dict:
     return {"regions": present, "tables": tables, "sentences": sentences}
 
 
+def _reference_notes(rows: pd.DataFrame) -> list[str]:
+    """What the reference's self-check says about the scene (issue 10.1): beyond float32 in
+    absolute coordinates, or not to be trusted at all."""
+    notes = []
+    agr = pd.to_numeric(rows.get("ref_abs_agreement", pd.Series(dtype=float)), errors="coerce").dropna()
+    if len(agr) and agr.min() < 0.999:
+        notes.append(f"beyond float32 in absolute coordinates: the reference's absolute-frame render "
+                     f"agrees on only {agr.min():.1%} of pixels with its camera-relative one, so a "
+                     f"renderer working in absolute float32 fails here, as Mitsuba did")
+    trusted = rows.get("ref_trusted", pd.Series(dtype=object))
+    bad = [str(r) for t, r in zip(trusted, rows.get("ref_untrusted_reason", pd.Series([""] * len(trusted))))
+           if str(t).lower() in ("false", "0", "0.0")]
+    if bad:
+        notes.append(f"the reference cannot be trusted ({bad[0]}): the gate treats these cells as "
+                     f"unusable input")
+    return notes
+
+
 def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, target: float,
                     colours: dict, previews: dict) -> list[dict]:
     r = run.results.assign(_status=status.values)
@@ -291,7 +309,7 @@ def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, 
                "size": f"{fmt(first.get('width'), '.0f')}×{fmt(first.get('height'), '.0f')} px, "
                        f"{fmt(first.get('num_triangles'), '.0f')} triangles, "
                        f"{fmt(first.get('num_spheres'), '.0f')} spheres, {fmt(first.get('num_lights'), '.0f')} lights",
-               "preview": previews.get(scene, {}), "cells": []}
+               "preview": previews.get(scene, {}), "cells": [], "reference_notes": _reference_notes(rows)}
         for _, row in rows.iterrows():
             sec["cells"].append({"impl": row["impl"], "settings": row["settings_label"],
                                  "status": row["_status"], "error": row.get("error") or "",
