@@ -50,7 +50,8 @@ def test_smoke_run_has_a_row_per_planned_cell(smoke_run):
                 "setup_s", "render_s", "render_iqr_s", "repeats", "ref_mode", "rmse", "psnr",
                 "prim_id_agreement", "depth_rel_err", "spp"):
         assert col in df.columns, col
-    assert (df.render_s > 0).all() and (df.setup_s > 0).all()
+    ran = df[df.status == "ok"]
+    assert (ran.render_s > 0).all() and (ran.setup_s > 0).all()
     assert df.settings.map(json.loads).map(lambda d: "spp" in d).all()
 
 

@@ -441,7 +441,7 @@ def test_cache_key_holds_the_reference_source_and_every_entry_its_key(tmp_path):
     assert k["provider"]["source_sha256"] == ident["source_sha256"] and k["max_depth"] == 4
     assert reference_key({**ident, "source_sha256": "0" * 64}, job, 4) != k
     rgb = np.random.default_rng(1).random((4, 5, 3)).astype(np.float32)
-    ref = SimpleNamespace(mode="whitted", spp=1, frame=Frame(rgb=rgb), uv=None, variance=None, meta={"x": 1})
+    ref = SimpleNamespace(mode="whitted", spp=1, frame=Frame(rgb=rgb, depth=np.ones((4, 5), np.float32)), uv=None, variance=None, meta={"x": 1})
     from rastray.harness.refprovider import key_json
 
     f = p.save(ref, tmp_path / "r.npz", key=key_json(k))   # the run stores canonical JSON keys

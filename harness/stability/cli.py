@@ -30,6 +30,13 @@ def _cli(args) -> int:
     from rastray.harness import env
     from rastray.impls import base
 
+    from pathlib import Path
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():  # before minutes of sweeps, not after
+        from rastray.scenes.errors import InputError
+
+        raise InputError(f"--out {out}: not a directory")
     env.prepare(quiet=True)
     import warnings
     warnings.filterwarnings("ignore", category=RuntimeWarning)
