@@ -330,7 +330,11 @@ def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, 
         if sc is not None and shape is not None and (sc.camera.height, sc.camera.width) != tuple(shape):
             sc, why = None, (f"rebuilt at {sc.camera.width}x{sc.camera.height}, the reference is "
                              f"{shape[1]}x{shape[0]}: scene-based regions left out")
-        masks, notes = _region_masks(vis, sc) if vis.get("prim_id") is not None else ({}, {})
+        # the masks the run stored (computed once per scene, the same the metrics used); a run
+        # that stored none (older runs) gets them computed here
+        masks, notes = run.regions(first.get("scene_key", ""))
+        if not masks and vis.get("prim_id") is not None:
+            masks, notes = _region_masks(vis, sc)
         pic = _mask_picture(masks)
         sec["mask_img"] = w.png(pic, "regions") if pic is not None else None
         sec["mask_legend"] = [(k, "#%02x%02x%02x" % REGION_COLOURS[k], int(masks[k].sum()))

@@ -605,7 +605,7 @@ def test_vacuous_and_unusable_inputs_never_pass(runs, tmp_path, capsys):
     d = _copy(run1, tmp_path / "g")
     ref = d / _cell(d, "spheres")["ref_path"]
     ref.write_bytes(ref.read_bytes()[:100])
-    case("truncated reference", 3, d, expect="unreadable reference")
+    case("truncated reference", 3, d, expect="unreadable")
     d = _copy(run1, tmp_path / "h")
     (d / _cell(d, "phong")["frame_path"]).write_bytes(b"garbage")
     case("garbage frame", 3, d, expect="unreadable frame")

@@ -5,7 +5,6 @@ the gate reports them as unusable input (exit 3), never as a rendering failure.
 """
 from __future__ import annotations
 
-import json
 import math
 import zipfile
 from pathlib import Path
@@ -49,32 +48,30 @@ def _cell_value(v):
 
 
 class _RunData:
-    """A run directory's results, frames and references, loaded lazily and cached."""
+    """The gate's view of a run: ``rastray.harness.store.RunDir`` (the one owner of the run
+    directory) plus what the gate needs on top (a row's frame AOVs, completeness, the
+    manifest's failed references). Read errors become :class:`CorruptInput` (exit 3)."""
 
     def __init__(self, run_dir):
-        import pandas as pd
+        from rastray.harness.store import RunDir, RunDirError
 
         self.path = Path(run_dir)
-        p = self.path / "results.parquet"
         if not self.path.is_dir():
             raise GateError(f"run directory not found: {self.path}")
+        self.rd = RunDir(self.path)
         try:
-            self.df = pd.read_parquet(p)
-        except FileNotFoundError as exc:
-            raise GateError(f"{self.path}: no results.parquet (not a finished run?)") from exc
-        except Exception as exc:  # pyarrow raises several types for a damaged file
-            raise GateError(f"{p}: unreadable: {exc}") from exc
+            self.df = self.rd.table()
+        except RunDirError as exc:
+            raise GateError(str(exc)) from None
         need = {"cell_id", "scene", "impl", "status"}
         if not need <= set(self.df.columns):
-            raise GateError(f"{p}: missing column(s) {sorted(need - set(self.df.columns))}")
+            raise GateError(f"{self.path / 'results.parquet'}: missing column(s) "
+                            f"{sorted(need - set(self.df.columns))}")
         try:
-            self.manifest = json.loads((self.path / "manifest.json").read_text())
-        except (FileNotFoundError, ValueError):
+            self.manifest = self.rd.read_manifest()
+        except Exception:
             self.manifest = {}
         self._frames: dict = {}
-        self._refs: dict = {}
-        self._masks: dict = {}
-        self._scenes: dict = {}
 
     def rows(self) -> list[dict]:
         rows = []
@@ -89,74 +86,41 @@ class _RunData:
             rows.append(r)
         return rows
 
-    def frame(self, row):
+    def _guard(self, what: str, fn):
+        from rastray.harness.store import RunDirError
+        from rastray.impls.base import ReferenceCorrupt
+
+        try:
+            return fn()
+        except (RunDirError, ReferenceCorrupt) as exc:
+            raise CorruptInput(str(exc)) from None
+        except READ_ERRORS as exc:
+            raise CorruptInput(f"{what}: unreadable ({type(exc).__name__}: {exc})") from None
+
+    def frame(self, row) -> dict:
+        """The cell's AOVs as a dict (rgb, depth, normal, prim_id: the ones it has)."""
         rel = row.get("frame_path")
         if not rel:
             raise FileNotFoundError("no frame_path in the results row")
         if rel not in self._frames:
-            try:
-                with np.load(self.path / rel, allow_pickle=False) as z:
-                    self._frames[rel] = {k: z[k] for k in z.files}
-            except READ_ERRORS as exc:
-                raise CorruptInput(f"{self.path / rel}: unreadable frame ({type(exc).__name__}: {exc})") from exc
+            f = self._guard(str(self.path / rel), lambda: self.rd.frame(row))
+            self._frames[rel] = {k: getattr(f, k) for k in ("rgb", "depth", "normal", "prim_id")
+                                 if getattr(f, k) is not None}
         return self._frames[rel]
 
     def ref(self, rel):
-        if rel not in self._refs:
-            from types import SimpleNamespace
-
-            try:
-                with np.load(self.path / rel, allow_pickle=False) as z:
-                    arr = {k[6:] if k.startswith("frame_") else k: z[k] for k in z.files if k != "header"}
-            except READ_ERRORS as exc:
-                raise CorruptInput(f"{self.path / rel}: unreadable reference ({type(exc).__name__}: {exc})") from exc
-            self._refs[rel] = SimpleNamespace(frame=SimpleNamespace(
-                rgb=arr.get("rgb"), depth=arr.get("depth"), normal=arr.get("normal"),
-                prim_id=arr.get("prim_id")), variance=arr.get("variance"))
-        return self._refs[rel]
+        """A reference, read and verified through the provider's codec."""
+        return self._guard(str(self.path / rel), lambda: self.rd.reference(rel))
 
     def visibility_ref(self, row):
-        key = row.get("scene_key")
-        cands = sorted((self.path / "refs").glob(f"{key}-visibility-*.npz")) if key else []
-        return self.ref(str(cands[0].relative_to(self.path))) if cands else None
+        return self._guard(f"visibility reference of {row.get('scene')}", lambda: self.rd.visibility_ref(row))
 
     def scene(self, row):
-        """Rebuild the cell's scene from its generator and parameters (None if impossible)."""
-        key = row.get("scene_key")
-        if key in self._scenes:
-            return self._scenes[key]
-        sc = None
-        gen = row.get("generator") or ""
-        try:
-            params = json.loads(row.get("scene_params") or "{}")
-            if gen and not gen.startswith("file:"):
-                from rastray.scenes import generators
-                sc = generators.make(gen, **params)
-            elif gen.startswith("file:"):
-                from rastray.scenes import io as scene_io
-                sc = scene_io.load(gen[5:])
-            if sc is not None and "width" in row and row.get("width") and (
-                    sc.camera.width, sc.camera.height) != (row["width"], row["height"]):
-                sc = sc.with_resolution(int(row["width"]), int(row["height"]))
-            if sc is not None and key and sc.key != key:
-                sc = None  # the generator changed since the run: its regions would be wrong
-        except Exception:
-            sc = None
-        self._scenes[key] = sc
-        return sc
+        return self.rd.scene(row)
 
     def masks(self, row, shape) -> dict:
-        key = row.get("scene_key")
-        if key not in self._masks:
-            from rastray.harness.regions import region_masks
-
-            vis = self.visibility_ref(row)
-            src = vis if vis is not None else (self.ref(row["ref_path"]) if row.get("ref_path") else None)
-            m = region_masks(src.frame, self.scene(row))[0] if src is not None else {}
-            self._masks[key] = {k: v for k, v in m.items() if v.shape == tuple(shape)}
-        return self._masks[key]
-
-
+        """The scene's region masks as the run stored them (computed once per scene)."""
+        return self._guard(f"region masks of {row.get('scene')}", lambda: self.rd.masks(row, shape))
 
     # ---------------------------------------------------------------- completeness
     def completeness(self) -> str:
