@@ -11,7 +11,8 @@ A suite is a TOML file, ``scenes/suites/NAME.toml`` (``load_suite("NAME")``) or 
     timeout_s = 300                      # per cell
 
     [reference]                          # optional; defaults below
-    max_depth = 16                       # mirror bounces of the Whitted reference
+    max_depth = 16                       # mirror bounces of the Whitted reference (default: the
+                                         # reference provider's own)
     hi_spp = 0                           # 0: none; N (a square): also a Whitted reference at N spp
     path_spp = 0                         # 0: none; N: Mitsuba path-traced reference at N spp ...
     path_scenes = []                     # ... for these scene names only (empty: every scene)
@@ -59,8 +60,11 @@ SUITES_DIR = Path(__file__).resolve().parent / "suites"
 SUITE_KEYS = ("name", "description", "timing", "reference", "scene", "renderers")
 SCENE_KEYS = ("generator", "file", "name", "params", "grid", "sweep")
 RENDERER_KEYS = ("sweep", "grid")
-TIMING_DEFAULTS = {"warmup": 1, "repeats": 5, "timeout_s": 300}
-REFERENCE_DEFAULTS = {"max_depth": 16, "hi_spp": 0, "path_spp": 0, "path_scenes": []}
+# The keys a suite may set. Their defaults live with their owners, not here: the timing in
+# rastray.harness.timing.TimingSettings, the reference's max depth in the reference provider
+# (hi_spp and path_spp default to 0: no such reference). A suite holds only what its file says.
+TIMING_KEYS = ("warmup", "repeats", "timeout_s")
+REFERENCE_KEYS = ("max_depth", "hi_spp", "path_spp", "path_scenes")
 
 
 @dataclass(frozen=True)
@@ -138,10 +142,10 @@ def load_suite(name_or_path) -> Suite:
     r.keys(data, SUITE_KEYS, "")
     name = r.text(data.get("name", path.stem), "name")
     description = r.text(data.get("description", ""), "description")
-    timing = r.ints(data.get("timing", {}), TIMING_DEFAULTS, "timing")
-    if timing["repeats"] < 1:
+    timing = r.ints(data.get("timing", {}), TIMING_KEYS, "timing")
+    if timing.get("repeats", 1) < 1:
         raise r.err("timing.repeats", "must be at least 1")
-    if timing["timeout_s"] < 1:
+    if timing.get("timeout_s", 1) < 1:
         raise r.err("timing.timeout_s", "must be at least 1")
     reference = r.reference(data.get("reference", {}))
     entries = data.get("scene", [])
@@ -192,9 +196,9 @@ class _Reader:
             raise self.err(field, f"expected a string, got {type(v).__name__} {v!r}")
         return v
 
-    def ints(self, d, defaults: dict, field: str) -> dict:
-        self.keys(d, tuple(defaults), field)
-        out = dict(defaults)
+    def ints(self, d, keys: tuple, field: str) -> dict:
+        self.keys(d, tuple(keys), field)
+        out = {}
         for k, v in d.items():
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise self.err(f"{field}.{k}", f"expected a non-negative integer, got {v!r}")
@@ -202,12 +206,11 @@ class _Reader:
         return out
 
     def reference(self, d) -> dict:
-        self.keys(d, tuple(REFERENCE_DEFAULTS), "reference")
+        self.keys(d, REFERENCE_KEYS, "reference")
         ints = {k: v for k, v in d.items() if k != "path_scenes"}
-        out = self.ints(ints, {k: v for k, v in REFERENCE_DEFAULTS.items() if k != "path_scenes"},
-                        "reference")
+        out = self.ints(ints, tuple(k for k in REFERENCE_KEYS if k != "path_scenes"), "reference")
         for k in ("hi_spp", "path_spp"):
-            n = out[k]
+            n = out.get(k, 0)
             if k == "hi_spp" and n and int(n ** 0.5) ** 2 != n:
                 raise self.err(f"reference.{k}", f"must be 0 or a square (4, 9, 16 ...), got {n}")
         ps = d.get("path_scenes", [])

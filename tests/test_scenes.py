@@ -690,8 +690,14 @@ def test_suite_grids_and_sweeps(tmp_path):
     assert rt == ({}, {"spp": 4}, {"spp": 1, "precision": "float32"}, {"spp": 1, "precision": "float64"},
                   {"spp": 4, "precision": "float32"}, {"spp": 4, "precision": "float64"})
     assert s.renderers["other"] == ({"threads": 1}, {"threads": 2})
-    assert s.timing == {"warmup": 1, "repeats": 5, "timeout_s": 300}  # defaults
-    assert s.reference == {"max_depth": 16, "hi_spp": 0, "path_spp": 0, "path_scenes": []}
+    # a suite holds what its file says; the defaults live with their owners (TimingSettings,
+    # the reference provider) and the plan fills them in
+    assert s.timing == {} and s.reference == {"path_scenes": []}
+    from rastray.harness.plan import build_plan
+    from rastray.harness.timing import TimingSettings
+
+    plan = build_plan(s, ["warp_raytracer"])
+    assert plan.timing == TimingSettings().as_dict() and plan.reference["max_depth"] is None
 
 
 BAD_SUITES = {
