@@ -21,11 +21,10 @@ def rastray(*args, timeout=900):
 
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("smoke") / "run"
-    r = rastray("run", "--suite", "smoke", "--out", str(out), "--no-progress")
-    assert r.returncode == 0, r.stdout + r.stderr
-    return out, r
+def smoke_run(smoke_run):
+    """The session's one smoke run (tests/conftest.py), as (run directory, the CLI's result)."""
+    assert smoke_run.returncode == 0, smoke_run.stdout + smoke_run.stderr
+    return smoke_run.path, smoke_run
 
 
 def test_smoke_run_has_a_row_per_planned_cell(smoke_run):
