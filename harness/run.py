@@ -28,6 +28,7 @@ import time
 from dataclasses import dataclass, field
 
 from rastray.harness import env
+from rastray.harness import hostlock
 from rastray.harness.executors import Job, get_executor
 from rastray.harness.plan import Cell, Plan, RefJob
 from rastray.harness.refprovider import ReferenceCorrupt, key_json, reference_meta, reference_provider
@@ -386,7 +387,8 @@ def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry
                     row["error"] = value.pop("error", None)
                     row.update(value)
                     if frame is not None:
-                        row.update(rd.write_frame(res.job.job_id, frame))
+                        with hostlock.untimed():  # never beside a timed render on this host
+                            row.update(rd.write_frame(res.job.job_id, frame))
                     row["status"] = status
                 else:
                     row["status"] = res.status

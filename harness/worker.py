@@ -48,11 +48,14 @@ class _Scenes:
 def do_reference(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     from rastray.harness.refprovider import reference_provider
 
-    sc = scenes.get(job["scene_spec"], job["scene_key"])
-    provider = reference_provider()
-    begin()
-    t0 = time.perf_counter()
-    ref = provider.render(sc, job["mode"], job["spp"], max_depth=job["max_depth"])
+    from rastray.harness import hostlock
+
+    with hostlock.untimed():
+        sc = scenes.get(job["scene_spec"], job["scene_key"])
+        provider = reference_provider()
+        begin()
+        t0 = time.perf_counter()
+        ref = provider.render(sc, job["mode"], job["spp"], max_depth=job["max_depth"])
     return {"reference": ref, "time_s": time.perf_counter() - t0}
 
 
@@ -60,10 +63,13 @@ def do_regions(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     from rastray.harness.regions import region_masks
     from rastray.harness.store import RunDir
 
-    sc = scenes.get(job["scene_spec"], job["scene_key"])
-    begin()
-    ref = RunDir(job["run_dir"]).reference(job["ref"])
-    masks, notes = region_masks(ref.frame, sc)
+    from rastray.harness import hostlock
+
+    with hostlock.untimed():
+        sc = scenes.get(job["scene_spec"], job["scene_key"])
+        begin()
+        ref = RunDir(job["run_dir"]).reference(job["ref"])
+        masks, notes = region_masks(ref.frame, sc)
     return {"masks": masks, "notes": notes}
 
 
@@ -83,38 +89,20 @@ def _host_columns() -> dict:
             "host_versions": json.dumps(env.versions(), sort_keys=True)}
 
 
-class _timing_lock:
-    """``RASTRAY_TIMING_LOCK`` (a file path, set by the Dask executor): held around calibration
-    and the timed renders, so cells timed on one machine never run against each other."""
-
-    def __enter__(self):
-        path = os.environ.get("RASTRAY_TIMING_LOCK")
-        self.lock = None
-        if path:
-            from filelock import FileLock
-
-            self.lock = FileLock(path)
-            self.lock.acquire()
-        return self
-
-    def __exit__(self, *exc):
-        if self.lock is not None:
-            self.lock.release()
-        return False
-
-
 def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     """One cell: calibration, the renderer's lifecycle (setup, warm-up, timed renders, frame),
     metrics against the run's references. Returns the row's columns and ``frame``."""
     import numpy as np
 
     from rastray.harness import lifecycle, metrics, timing
+    from rastray.harness import hostlock
     from rastray.harness.store import RunDir
 
     tm = job["timing"]
-    sc = scenes.get(job["scene_spec"], job["scene_key"])
-    row: dict = _host_columns()
-    with _timing_lock():  # one timed cell per host at a time (several workers share a machine)
+    with hostlock.untimed():
+        sc = scenes.get(job["scene_spec"], job["scene_key"])
+        row: dict = _host_columns()
+    with hostlock.timed():  # alone on this host while timed (several workers may share it)
         row["calib_s"] = timing.calibrate()  # the harness's yardstick, not the cell's work
         begin()
         out = lifecycle.render(job["impl"], job["settings"], sc, warmup=int(tm["warmup"]),
@@ -132,18 +120,19 @@ def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     frame = out.frame
     if frame.rgb is not None:
         row["nonfinite_px"] = int((~np.isfinite(frame.rgb).all(axis=-1)).sum())
-    rd = RunDir(job["run_dir"])
-    refs = {role: rd.reference(rel) for role, rel in (job.get("refs") or {}).items()}
-    if "whitted" in refs:
-        row["ref_path"] = job["refs"]["whitted"]
-        row["ref_mode"] = f"whitted@{job['settings'].get('spp', 1)}spp"
-    if refs:
-        regions = None
-        if job.get("regions"):
-            regions = rd.regions(job["scene_key"])
-        t0 = time.perf_counter()
-        row.update(metrics.cell_metrics(refs, frame, sc, regions=regions))
-        row["metrics_s"] = time.perf_counter() - t0
+    with hostlock.untimed():
+        rd = RunDir(job["run_dir"])
+        refs = {role: rd.reference(rel) for role, rel in (job.get("refs") or {}).items()}
+        if "whitted" in refs:
+            row["ref_path"] = job["refs"]["whitted"]
+            row["ref_mode"] = f"whitted@{job['settings'].get('spp', 1)}spp"
+        if refs:
+            regions = None
+            if job.get("regions"):
+                regions = rd.regions(job["scene_key"])
+            t0 = time.perf_counter()
+            row.update(metrics.cell_metrics(refs, frame, sc, regions=regions))
+            row["metrics_s"] = time.perf_counter() - t0
     row["frame"] = frame
     return row
 

@@ -22,9 +22,10 @@ retried once on another worker by the scheduler; if that one dies too the job's 
 ``error`` naming it.
 
 Timing: every worker process renders one job at a time (one thread per Dask worker), and the
-timed part of a cell (calibration and the warm renders) holds a lock per host
-(``RASTRAY_TIMING_LOCK``), so two cells on one machine never time against each other's load;
-setup, reference rendering, metrics and frame encoding overlap freely. Each cell's row records
+timed part of a cell (calibration, setup and the warm renders) holds the host's lock exclusively
+while all other work of the run on that host (references, region masks, metrics, the client's
+frame encoding) holds it shared (``rastray.harness.hostlock``): untimed work overlaps, a timed
+render runs alone. Each cell's row records
 the host that timed it (``host``, ``host_cpu``, ``host_cores``) and that host's calibration.
 """
 from __future__ import annotations
@@ -54,7 +55,7 @@ def _run_on_worker(job: Job, files: dict, scene_blob: bytes | None, startup_s: f
 
     from .local import Worker
 
-    os.environ.setdefault("RASTRAY_TIMING_LOCK", _timing_lock_path())
+    os.environ.setdefault("RASTRAY_TIMING_LOCK", _timing_lock_path())  # harness.hostlock
     if _WORKER is None:  # its log stays on the worker's machine; errors carry its last lines
         log = Path(tempfile.gettempdir()) / f"rastray-dask-worker-{os.getpid()}.log"
         _WORKER = Worker(log, startup_s)
@@ -104,6 +105,9 @@ class DaskExecutor:
                 raise RuntimeError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
         else:
             n = int(workers or os.cpu_count() or 1)
+            # the client shares this machine with the workers: its frame writing is untimed
+            # work too (harness.hostlock), never beside a timed render
+            os.environ.setdefault("RASTRAY_TIMING_LOCK", _timing_lock_path())
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                         dashboard_address=None, silence_logs=50)
             self.client = Client(self.cluster)
