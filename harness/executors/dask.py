@@ -98,6 +98,10 @@ class DaskExecutor:
         self.cluster = None
         # rastray's worker subprocess needs a non-daemonic Dask worker process
         dask.config.set({"distributed.worker.daemon": False})
+        import warnings
+
+        # a cell carries its references' bytes on purpose (no shared filesystem needed)
+        warnings.filterwarnings("ignore", message=".*Sending large graph.*")
         if scheduler:
             try:
                 self.client = Client(scheduler, timeout=30)
