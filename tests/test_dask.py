@@ -18,7 +18,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-pytest.importorskip("dask.distributed")
 
 SUITE = textwrap.dedent("""
     name = "dask_tiny"
