@@ -1,7 +1,6 @@
 """embree (Embree 4 through embreex, numpy shading): the Mitsuba visibility and whitted references,
 closed forms, agreement with warp_raytracer, worker processes, unsupported and unavailable rows.
 Scenes are tiny (<= 64 x 48), meshes only, built from the scene model."""
-import math
 import multiprocessing as mp
 import os
 import sys
@@ -29,8 +28,10 @@ def render(scene, name="embree", **kw):
 
 
 def psnr(ref, test):
-    mse = float(np.mean((np.asarray(test, np.float64) - ref) ** 2))
-    return math.inf if mse == 0 else 10 * math.log10(max(float(ref.max()), 1e-12) ** 2 / mse)
+    """PSNR in dB: the project's one definition (linear radiance, peak 1.0)."""
+    from rastray.harness.metrics import psnr as _metrics_psnr
+
+    return _metrics_psnr(np.asarray(ref, np.float64), np.asarray(test, np.float64))
 
 
 def icosphere(subdiv=2, radius=1.0, center=(0, 0, 0)):

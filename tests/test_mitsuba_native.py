@@ -39,9 +39,10 @@ def render(scene, **kw):
 
 
 def psnr(ref, test):
-    ref = np.asarray(ref, np.float64)
-    mse = float(np.mean((np.asarray(test, np.float64) - ref) ** 2))
-    return math.inf if mse == 0 else 10 * math.log10(max(float(ref.max()), 1e-12) ** 2 / mse)
+    """PSNR in dB: the project's one definition (linear radiance, peak 1.0)."""
+    from rastray.harness.metrics import psnr as _metrics_psnr
+
+    return _metrics_psnr(np.asarray(ref, np.float64), np.asarray(test, np.float64))
 
 
 def quad(z=0.0, half=2.0, material=None):
@@ -94,7 +95,10 @@ def test_whitted_matches_the_reference_to_float_rounding(smoke, visibility, spp)
         assert peak > 0.05, f"{sc.name}: reference is black (trivial test data)"
         err = np.abs(f.rgb.astype(np.float64) - ref.rgb)
         assert err.max() <= 1e-4 * peak, f"{sc.name} spp={spp}: max abs diff {err.max():.3g}"
-        assert psnr(ref.rgb, f.rgb) >= 120, f"{sc.name} spp={spp}: {psnr(ref.rgb, f.rgb):.1f} dB"
+        # rounding relative to the image's own peak (not the report's peak-1.0 dB)
+        from rastray.harness.metrics import psnr as psnr_peak
+        rel_db = psnr_peak(ref.rgb, f.rgb, peak=peak)
+        assert rel_db >= 120, f"{sc.name} spp={spp}: {rel_db:.1f} dB relative to the peak"
         # the reference builds its primary rays in float64 (camera.rays), Mitsuba's sensor in
         # float32: the same Mitsuba calls after that, so float rounding and nothing more
         exact += int(np.array_equal(f.rgb, ref.rgb))

@@ -4,7 +4,6 @@ the shared sample positions, uvs of meshes without uvs, unsupported and unavaila
 Scenes are tiny."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
@@ -45,10 +44,11 @@ def _interior(prim):
     return same & (prim >= 0)
 
 
-def _psnr(ref, img):
-    peak = max(float(ref.max()), 1e-6)
-    mse = float(np.mean((img.astype(np.float64) - ref) ** 2))
-    return math.inf if mse == 0 else 10 * math.log10(peak * peak / mse)
+def _psnr(ref, test):
+    """PSNR in dB: the project's one definition (linear radiance, peak 1.0)."""
+    from rastray.harness.metrics import psnr as _metrics_psnr
+
+    return _metrics_psnr(np.asarray(ref, np.float64), np.asarray(test, np.float64))
 
 
 def test_registered_with_an_honest_context():

@@ -27,8 +27,10 @@ def render(scene, **kw):
 
 
 def psnr(ref, test):
-    mse = float(np.mean((np.asarray(test, np.float64) - ref) ** 2))
-    return math.inf if mse == 0 else 10 * math.log10(max(float(ref.max()), 1e-12) ** 2 / mse)
+    """PSNR in dB: the project's one definition (linear radiance, peak 1.0)."""
+    from rastray.harness.metrics import psnr as _metrics_psnr
+
+    return _metrics_psnr(np.asarray(ref, np.float64), np.asarray(test, np.float64))
 
 
 def icosphere(subdiv=2, radius=1.0, center=(0, 0, 0)):
