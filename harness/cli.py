@@ -118,7 +118,7 @@ def cmd_run(args) -> int:
         s = run_plan(plan, args.out, resume=args.resume, retry_failed=args.retry_failed,
                      command=["rastray", *sys.argv[1:]], timeout_s=args.timeout,
                      progress=not args.no_progress, suite_path=getattr(suite, "path", ""),
-                     executor=args.executor, executor_options=_executor_options(args))
+                     executor=args.executor, executor_options=_executor_options(args), exr=args.exr)
     except (RunError, SceneError, ValueError, KeyError, FileNotFoundError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"rastray run: {msg}", file=sys.stderr)
@@ -283,6 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--repeats", type=int, help="timed renders per cell (suite default)")
     r.add_argument("--warmup", type=int, help="untimed renders before timing (suite default)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--exr", action="store_true",
+                   help="also write each frame as frames/CELL.exr (linear rgb + Z for image viewers; "
+                        "the run itself needs only the npz and png)")
     r.add_argument("--executor", choices=("local", "dask"), default="local",
                    help="where cells run: local worker processes (default) or Dask distributed")
     r.add_argument("--scheduler", metavar="ADDRESS",

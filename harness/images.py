@@ -26,18 +26,20 @@ def _atomic_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
 
 
-def write_png(path, img: np.ndarray) -> None:
-    """Write uint8 (H, W[, 3]) as PNG, atomically, metadata-free (bit-identical reruns)."""
+def write_png(path, img: np.ndarray, *, compress_level: int = 6) -> None:
+    """Write uint8 (H, W[, 3]) as PNG, atomically, metadata-free (bit-identical reruns); zlib
+    ``compress_level`` 1 for files on a run's critical path, 6 (PIL's default) for reports."""
     from PIL import Image
 
     path = Path(path)
     tmp = _atomic_path(path)
-    Image.fromarray(np.ascontiguousarray(img)).save(tmp, format="PNG", optimize=False)
+    Image.fromarray(np.ascontiguousarray(img)).save(tmp, format="PNG", optimize=False,
+                                                    compress_level=int(compress_level))
     os.replace(tmp, path)
 
 
-def write_preview(path, rgb: np.ndarray) -> None:
-    write_png(path, tonemap(rgb))
+def write_preview(path, rgb: np.ndarray, *, compress_level: int = 1) -> None:
+    write_png(path, tonemap(rgb), compress_level=compress_level)
 
 
 def depth_preview(depth: np.ndarray) -> np.ndarray:
@@ -73,28 +75,55 @@ def read_exr(path) -> dict[str, np.ndarray]:
         return {k: np.array(v.pixels) for k, v in f.channels().items()}
 
 
-def write_npz(path, **arrays) -> None:
+#: zlib level of frame files: 1 writes 512 px frames ~1.5x faster than numpy's default (6) for
+#: 3 % more bytes (float radiance compresses little at any level)
+NPZ_LEVEL = 1
+
+
+def write_npz(path, *, level: int = NPZ_LEVEL, **arrays) -> None:
+    """``np.savez_compressed``'s format (np.load reads it) at zlib ``level``, atomically."""
+    import zipfile
+
     path = Path(path)
     tmp = _atomic_path(path)
-    with open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **{k: v for k, v in arrays.items() if v is not None})
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for k, v in arrays.items():
+            if v is None:
+                continue
+            with zf.open(f"{k}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(v), allow_pickle=False)
     os.replace(tmp, path)
 
 
-def save_frame(stem, frame) -> dict[str, str]:
-    """frames/STEM.npz (all AOVs), .exr (rgb + depth) and .png (tone-mapped, or depth if no rgb)."""
+#: per-pixel metric maps stored in a frame's npz beside its AOVs (``map_flip``, ``map_ssim``)
+MAP_PREFIX = "map_"
+
+
+def save_frame(stem, frame, *, maps: dict | None = None, exr: bool = False) -> dict[str, str]:
+    """frames/STEM.npz (all AOVs, plus the cell's metric ``maps`` as ``map_NAME``), .png
+    (tone-mapped, or depth if no rgb) and, with ``exr``, .exr (linear rgb + depth for image
+    viewers; ``rastray run --exr``)."""
     stem = Path(stem)
     arrays = frame.arrays()
+    for k, v in (maps or {}).items():
+        arrays[f"{MAP_PREFIX}{k}"] = np.asarray(v, dtype=np.float32)
     write_npz(stem.with_suffix(".npz"), **arrays)
     out = {"frame_path": stem.with_suffix(".npz").name}
     if frame.rgb is not None:
-        write_exr(stem.with_suffix(".exr"), frame.rgb, frame.depth)
+        if exr:
+            write_exr(stem.with_suffix(".exr"), frame.rgb, frame.depth)
         write_preview(stem.with_suffix(".png"), frame.rgb)
         out["png_path"] = stem.with_suffix(".png").name
     elif frame.depth is not None:
-        write_png(stem.with_suffix(".png"), depth_preview(frame.depth))
+        write_png(stem.with_suffix(".png"), depth_preview(frame.depth), compress_level=1)
         out["png_path"] = stem.with_suffix(".png").name
     return out
+
+
+def load_maps(path) -> dict[str, np.ndarray]:
+    """The metric maps stored in a frame's npz ({} for frames written without them)."""
+    with np.load(path, allow_pickle=False) as z:
+        return {k[len(MAP_PREFIX):]: z[k] for k in z.files if k.startswith(MAP_PREFIX)}
 
 
 def load_frame(path):

@@ -180,7 +180,6 @@ def flip(image_true: np.ndarray, image_test: np.ndarray, *, mode: str = "ldr", p
     defaults to FLIP's own (67.02: a 0.7 m viewing distance on a 4K 0.7 m wide monitor). With
     ``full`` returns
     (mean, error map (H, W))."""
-    import flip_evaluator
 
     a, b = _check_pair(image_true, image_test, "flip")
     mode = str(mode).lower()
@@ -188,8 +187,7 @@ def flip(image_true: np.ndarray, image_test: np.ndarray, *, mode: str = "ldr", p
     if ppd is not None and not (isinstance(ppd, (int, float)) and ppd > 0 and math.isfinite(ppd)):
         raise ValueError(f"flip: ppd must be a positive number, got {ppd!r}")
     if mode == "ldr":
-        ra = np.ascontiguousarray(_srgb(a), dtype=np.float32)
-        tb = np.ascontiguousarray(_srgb(b), dtype=np.float32)
+        return _flip_ldr_srgb(_srgb(a), _srgb(b), ppd=ppd, full=full)
     else:
         ra = np.ascontiguousarray(np.clip(np.nan_to_num(a, nan=0.0, posinf=NONFINITE), 0, None),
                                   dtype=np.float32)
@@ -198,10 +196,23 @@ def flip(image_true: np.ndarray, image_test: np.ndarray, *, mode: str = "ldr", p
         if not float(ra.max()) > 1e-12:  # flip's automatic exposure needs a non-black reference
             nan = float("nan")
             return (nan, np.full(a.shape[:2], nan, np.float32)) if full else nan
+    return _flip_eval(ra, tb, mode, ppd, full)
+
+
+def _flip_ldr_srgb(sa: np.ndarray, sb: np.ndarray, *, ppd=None, full: bool = False):
+    """LDR-FLIP of two float sRGB images in [0, 1] (what :func:`flip` 'ldr' runs after tone
+    mapping; the cell metrics tone-map once for FLIP and SSIM)."""
+    return _flip_eval(np.ascontiguousarray(sa, dtype=np.float32), np.ascontiguousarray(sb, dtype=np.float32),
+                      "ldr", ppd, full)
+
+
+def _flip_eval(ra, tb, mode, ppd, full):
+    import flip_evaluator
+
     emap, mean, _ = flip_evaluator.evaluate(ra, tb, mode.upper(), inputsRGB=(mode == "ldr"),
                                             applyMagma=False, computeMeanError=True,
                                             parameters={} if ppd is None else {"ppd": float(ppd)})
-    emap = np.asarray(emap, dtype=np.float32).reshape(a.shape[:2])
+    emap = np.asarray(emap, dtype=np.float32).reshape(ra.shape[:2])
     return (float(mean), emap) if full else float(mean)
 
 
@@ -222,42 +233,65 @@ def _both_hit(depth_true, depth_test, mask):
     return a, b, both
 
 
+def _depth_maps(depth_true, depth_test):
+    """(both hit (H, W) bool, |test - ref| float64, |test - ref| / ref): computed once per frame,
+    then read per region."""
+    a, b, both = _both_hit(depth_true, depth_test, None)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        absd = np.abs(b.astype(np.float64) - a)
+        rel = absd / a
+    return both, absd, rel
+
+
+def _median_max(values: np.ndarray, both: np.ndarray, mask) -> tuple[float, float]:
+    sel = both if mask is None else both & mask
+    if not sel.any():
+        return float("nan"), float("nan")
+    r = values[sel]
+    return float(np.median(r)), float(r.max())
+
+
 def depth_rel_err(depth_true: np.ndarray, depth_test: np.ndarray, mask: np.ndarray | None = None
                   ) -> tuple[float, float]:
     """(median, max) relative depth error over pixels that both hit (finite depth)."""
-    a, b, both = _both_hit(depth_true, depth_test, mask)
-    if not both.any():
-        return float("nan"), float("nan")
-    r = np.abs(b[both].astype(np.float64) - a[both]) / a[both]
-    return float(np.median(r)), float(r.max())
+    both, _, rel = _depth_maps(depth_true, depth_test)
+    return _median_max(rel, both, mask)
 
 
 def depth_abs_err(depth_true: np.ndarray, depth_test: np.ndarray, mask: np.ndarray | None = None
                   ) -> tuple[float, float]:
     """(median, max) absolute depth error (scene units) over pixels that both hit."""
-    a, b, both = _both_hit(depth_true, depth_test, mask)
-    if not both.any():
+    both, absd, _ = _depth_maps(depth_true, depth_test)
+    return _median_max(absd, both, mask)
+
+
+def _normal_angles(normal_true, normal_test) -> tuple[np.ndarray, np.ndarray]:
+    """(pixels where both normals are non-zero, angle map in degrees (NaN elsewhere))."""
+    a, b = _check_pair(normal_true, normal_test, "normal_angle_err")
+    a = a.astype(np.float64)
+    b = np.nan_to_num(b.astype(np.float64))
+    la, lb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
+    both = (la > 0.5) & (lb > 0)
+    ang = np.full(la.shape, np.nan)
+    c = np.einsum("ij,ij->i", a[both], b[both]) / (la[both] * lb[both])
+    ang[both] = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    return both, ang
+
+
+def _mean_max(values: np.ndarray, both: np.ndarray, mask) -> tuple[float, float]:
+    sel = both if mask is None else both & mask
+    if not sel.any():
         return float("nan"), float("nan")
-    r = np.abs(b[both].astype(np.float64) - a[both])
-    return float(np.median(r)), float(r.max())
+    v = values[sel]
+    return float(v.mean()), float(v.max())
 
 
 def normal_angle_err(normal_true: np.ndarray, normal_test: np.ndarray, mask: np.ndarray | None = None
                      ) -> tuple[float, float]:
     """(mean, max) angle in degrees between the normals over pixels where both are non-zero.
     Orientation counts: the Frame's normal is the geometry's, not flipped toward the viewer."""
-    a, b = _check_pair(normal_true, normal_test, "normal_angle_err")
-    a = a.astype(np.float64)
-    b = np.nan_to_num(b.astype(np.float64))
-    la, lb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
-    both = (la > 0.5) & (lb > 0)
-    if mask is not None:
-        both &= mask
-    if not both.any():
-        return float("nan"), float("nan")
-    c = np.einsum("ij,ij->i", a[both], b[both]) / (la[both] * lb[both])
-    ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
-    return float(ang.mean()), float(ang.max())
+    both, ang = _normal_angles(normal_true, normal_test)
+    return _mean_max(ang, both, mask)
 
 
 def z_test(ref_mean: np.ndarray, ref_var: np.ndarray, image_test: np.ndarray, *,
@@ -327,7 +361,20 @@ def _region_items(masks: dict):
         yield f"@{name}", m
 
 
-def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_perceptual: bool) -> None:
+_POOL = None
+
+
+def _pool():
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rastray-metrics")
+    return _POOL
+
+
+def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_perceptual: bool,
+                   maps_out: dict | None = None) -> None:
     """rmse/psnr/rel_mse/max error (+ ssim, flip) whole and per region, keys prefixed."""
     a = np.asarray(ref_rgb, dtype=np.float64)
     b = _sanitize(np.asarray(rgb))
@@ -336,9 +383,19 @@ def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_pe
     absd = np.abs(a - b).max(axis=-1)
     maps = {}
     if with_perceptual:
-        if min(a.shape[:2]) >= 7:
-            out[f"{prefix}ssim"], maps["ssim"] = ssim(ref_rgb, rgb, full=True)
-        out[f"{prefix}flip"], maps["flip"] = flip(ref_rgb, rgb, mode="ldr", full=True)
+        # FLIP and SSIM release the GIL in their native code: FLIP runs on a second thread while
+        # SSIM and the per-region columns run here (1.8x on 2 cores, measured at 512 px)
+        _check_pair(ref_rgb, rgb, "flip")
+        _flip_validate(a, b, "ldr")
+        sa, sb = _srgb(ref_rgb), _srgb(rgb)  # one tone mapping for both (what each would do)
+        fut = _pool().submit(_flip_ldr_srgb, sa, sb, full=True)
+        try:
+            if min(a.shape[:2]) >= 7:
+                out[f"{prefix}ssim"], maps["ssim"] = ssim(sa, sb, tonemapped=False, data_range=1.0, full=True)
+        finally:
+            out[f"{prefix}flip"], maps["flip"] = fut.result()
+        if maps_out is not None:
+            maps_out.update(maps)
     for suffix, m in _region_items(masks):
         if m is not None and not m.any():
             continue  # empty region: no columns (px@region says 0)
@@ -360,7 +417,7 @@ def _image_columns(out: dict, prefix: str, ref_rgb, rgb, masks: dict, *, with_pe
                 out[f"{prefix}{name}{suffix}"] = float(mp[m].mean())
 
 
-def cell_metrics(refs: dict, frame, scene=None, *, regions=None) -> dict:
+def cell_metrics(refs: dict, frame, scene=None, *, regions=None, maps_out: dict | None = None) -> dict:
     """Metric columns of one cell. ``refs`` maps a reference name ('visibility', 'whitted',
     'whitted_hi', 'path') to a ``Reference`` of the reference provider; ``frame`` is the cell's
     ``rastray.impls.base.Frame``. Keys absent from ``refs`` produce no columns.
@@ -377,7 +434,10 @@ def cell_metrics(refs: dict, frame, scene=None, *, regions=None) -> dict:
     ``path_rmse path_psnr path_rel_mse`` beside the reference's noise floor ``path_noise_rmse``
     (RMS standard error of its mean) and the Z-test ``path_ztest_pass`` (share of pixels) and
     ``path_ztest_ok`` (1 when >= 99.75 %), each also per region. ``regions``: the scene's
-    (masks, notes) as the run stored them (``RunDir.regions``); computed here when None."""
+    (masks, notes) as the run stored them (``RunDir.regions``); computed here when None.
+    ``maps_out``: a dict that receives the per-pixel maps against 'whitted' (``flip``, ``ssim``:
+    float (H, W)), which the run stores with the frame so that gates and reports take any region's
+    mean without computing FLIP or SSIM again (metrics once per frame)."""
     from rastray.harness.regions import REGIONS, cached_region_masks
 
     out: dict = {}
@@ -394,7 +454,7 @@ def cell_metrics(refs: dict, frame, scene=None, *, regions=None) -> dict:
             out["region_notes"] = "; ".join(f"{k}: {v}" for k, v in sorted(notes.items()))
     rgb = frame.rgb
     if img_ref is not None and rgb is not None and img_ref.frame.rgb is not None:
-        _image_columns(out, "", img_ref.frame.rgb, rgb, masks, with_perceptual=True)
+        _image_columns(out, "", img_ref.frame.rgb, rgb, masks, with_perceptual=True, maps_out=maps_out)
         out["noise_floor_rmse"] = 0.0  # the Whitted reference is deterministic
     hi = refs.get("whitted_hi")
     if hi is not None and rgb is not None and hi.frame.rgb is not None:
@@ -424,17 +484,26 @@ def cell_metrics(refs: dict, frame, scene=None, *, regions=None) -> dict:
             out["path_ztest_ok"] = int(out["path_ztest_pass"] >= ZTEST_PASS_SHARE)
     if vis is not None:
         vf = vis.frame
+        # each error map once per frame, then its statistics per region
+        has_prim = frame.prim_id is not None and vf.prim_id is not None
+        has_depth = frame.depth is not None and vf.depth is not None
+        has_normal = frame.normal is not None and vf.normal is not None
+        if has_prim:
+            pa, pb = _check_pair(vf.prim_id, frame.prim_id, "prim_id_agreement")
+            eq = pa == pb
+        if has_depth:
+            dboth, dabs, drel = _depth_maps(vf.depth, frame.depth)
+        if has_normal:
+            nboth, ang = _normal_angles(vf.normal, frame.normal)
         for suffix, m in _region_items({k: v for k, v in masks.items() if k != "background"}):
             if m is not None and not m.any():
                 continue
-            if frame.prim_id is not None and vf.prim_id is not None:
-                out[f"prim_id_agreement{suffix}"] = prim_id_agreement(vf.prim_id, frame.prim_id, m)
-            if frame.depth is not None and vf.depth is not None:
-                med, mx = depth_rel_err(vf.depth, frame.depth, m)
-                out[f"depth_rel_err{suffix}"], out[f"depth_rel_err_max{suffix}"] = med, mx
-                med, mx = depth_abs_err(vf.depth, frame.depth, m)
-                out[f"depth_abs_err{suffix}"], out[f"depth_abs_err_max{suffix}"] = med, mx
-            if frame.normal is not None and vf.normal is not None:
-                mean, mx = normal_angle_err(vf.normal, frame.normal, m)
-                out[f"normal_angle_err{suffix}"], out[f"normal_angle_err_max{suffix}"] = mean, mx
+            if has_prim:
+                e = eq if m is None else eq[m]
+                out[f"prim_id_agreement{suffix}"] = float(e.mean()) if e.size else float("nan")
+            if has_depth:
+                out[f"depth_rel_err{suffix}"], out[f"depth_rel_err_max{suffix}"] = _median_max(drel, dboth, m)
+                out[f"depth_abs_err{suffix}"], out[f"depth_abs_err_max{suffix}"] = _median_max(dabs, dboth, m)
+            if has_normal:
+                out[f"normal_angle_err{suffix}"], out[f"normal_angle_err_max{suffix}"] = _mean_max(ang, nboth, m)
     return out

@@ -41,6 +41,10 @@ EXIT_OK = 0              # finished: every reference rendered, at least one cell
 EXIT_USAGE = 2           # bad arguments or input, an existing run without --resume, a locked run
 EXIT_REFERENCE_FAILED = 3  # finished, but a reference failed: its cells have no metrics
 EXIT_NOTHING_MEASURED = 4  # finished, but no cell gave a result (every cell failed or could not run)
+#: results.parquet/.csv are rewritten at most this often during a run (every cell's record is
+#: written at once; a reader of a run that is still going, or was killed, builds the table from
+#: the records when they are newer: RunDir.results_stale)
+RESULTS_EVERY_S = 20.0
 EXIT_HELP = """exit status: 0 the run finished, every reference rendered and at least one cell measured;
 2 bad arguments or input, an existing run directory without --resume, or a run directory in use;
 3 a reference failed (its cells have no metrics; --resume renders it and reruns them);
@@ -208,7 +212,7 @@ class _References:
 def run_plan(plan: Plan, out, *, resume: bool = False, retry_failed: bool = False,
              command: list[str] | None = None, timeout_s: float | None = None,
              progress: bool = True, suite_path: str = "", executor: str = "local",
-             executor_options: dict | None = None,
+             executor_options: dict | None = None, exr: bool = False,
              warn=_warn) -> RunSummary:
     timeout_s = check_timeout(timeout_s)
     try:
@@ -226,7 +230,7 @@ def run_plan(plan: Plan, out, *, resume: bool = False, retry_failed: bool = Fals
     try:
         return _run_locked(plan, rd, timing, resume=resume, retry_failed=retry_failed, command=command,
                            progress=progress, suite_path=suite_path, executor=executor, warn=warn,
-                           executor_options=executor_options or {})
+                           executor_options=executor_options or {}, exr=bool(exr))
     except RunDirError as exc:  # e.g. a damaged manifest.json on --resume
         raise RunError(str(exc)) from None
     finally:
@@ -235,7 +239,7 @@ def run_plan(plan: Plan, out, *, resume: bool = False, retry_failed: bool = Fals
 
 
 def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry_failed, command,
-                progress, suite_path, executor, warn, executor_options) -> RunSummary:
+                progress, suite_path, executor, warn, executor_options, exr) -> RunSummary:
     info = env.prepare(quiet=True)
     t_start = time.monotonic()
     if resume and rd.manifest_path.exists():
@@ -255,7 +259,7 @@ def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry
         "git": git_revision(), "env": env_dict(info),
         "reference": {**plan.reference, "max_depth": max_depth, "provider": provider.identity()},
         "timing": timing.as_dict(), "executor": executor, "cells_planned": len(plan.cells),
-        "refs_planned": len({j.ref_id for j in plan.refs}),
+        "refs_planned": len({j.ref_id for j in plan.refs}), "frames_exr": bool(exr),
     })
     manifest.setdefault("started", now_utc())
     manifest.setdefault("resumed", [])
@@ -296,6 +300,7 @@ def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry
     cols = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
             TimeElapsedColumn(), TextColumn("{task.fields[current]}")]
     n_run = 0
+    t_table = time.monotonic()
     try:
         with Progress(*cols, disable=not progress, transient=False, console=Console(stderr=True)) as bar:
             # ---- references: every one the runnable cells need, verified or rendered
@@ -383,21 +388,30 @@ def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry
                 if res.status == "ok":
                     value = dict(res.value)
                     frame = value.pop("frame", None)
+                    maps = value.pop("maps", None)
                     status = value.pop("status", "ok")
                     row["error"] = value.pop("error", None)
                     row.update(value)
                     if frame is not None:
                         with hostlock.untimed():  # never beside a timed render on this host
-                            row.update(rd.write_frame(res.job.job_id, frame))
+                            row.update(rd.write_frame(res.job.job_id, frame, maps=maps, exr=exr))
                     row["status"] = status
                 else:
                     row["status"] = res.status
                     row["error"] = str(res.value)
                 row["finished"] = now_utc()
-                rd.write_record(row)
-                rd.write_results()
+                rd.write_record(row)  # the record is the result; the table is its copy
+                if time.monotonic() - t_table > RESULTS_EVERY_S:
+                    rd.write_results()
+                    t_table = time.monotonic()
                 n_run += 1
                 bar.advance(t_cells)
+    except BaseException:  # an interrupted run's table still holds every record written
+        try:
+            rd.write_results()
+        except Exception:
+            pass
+        raise
     finally:
         ex.close()
     df = rd.write_results()

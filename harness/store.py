@@ -188,6 +188,7 @@ class RunDir:
         self._frames: dict = {}
         self._refs: dict = {}
         self._regions: dict = {}
+        self._computed_masks: dict = {}  # masks of a run that stored none, computed once here
         self._scenes: dict = {}
         self._df = None
 
@@ -276,7 +277,9 @@ class RunDir:
         return rows
 
     # ---------------------------------------------------------------- results table
-    def write_results(self):
+    def _records_frame(self):
+        """The results table built from cells/*.json (the source of truth; results.parquet and
+        .csv are its materialised copies)."""
         import pandas as pd
 
         rows = self.read_records()
@@ -297,6 +300,11 @@ class RunDir:
                     kinds = {type(v) for v in df[col].dropna()}
                     if len(kinds) > 1:
                         df[col] = df[col].map(lambda v: v if v is None else str(v))
+        return df
+
+    def write_results(self):
+        """Materialise cells/*.json as results.parquet and results.csv (atomically)."""
+        df = self._records_frame()
         tmp = self.path / f".results.{os.getpid()}.tmp.parquet"
         df.to_parquet(tmp, index=False)
         os.replace(tmp, self.path / "results.parquet")
@@ -306,8 +314,21 @@ class RunDir:
         self._df = None
         return df
 
+    def results_stale(self) -> bool:
+        """True when a cell record is newer than results.parquet (a run that was killed between
+        its periodic table writes): readers then build the table from the records."""
+        pq = self.path / "results.parquet"
+        if not pq.is_file() or not self.cells_dir.is_dir():
+            return False
+        t = pq.stat().st_mtime_ns
+        try:
+            return any(p.stat().st_mtime_ns > t for p in self.cells_dir.glob("*.json"))
+        except OSError:
+            return True
+
     def table(self):
-        """The results as a DataFrame: results.parquet, else results.csv, else cells/*.json.
+        """The results as a DataFrame: results.parquet, else results.csv, else cells/*.json (also
+        when a record is newer than results.parquet: see :meth:`results_stale`).
         Raises :class:`RunDirError` for a directory without any, or an unreadable file."""
         if self._df is not None:
             return self._df
@@ -317,7 +338,9 @@ class RunDir:
             raise RunDirError(f"run directory not found: {self.path}")
         pq, csv = self.path / "results.parquet", self.path / "results.csv"
         try:
-            if pq.is_file():
+            if self.results_stale():
+                df = self._records_frame()
+            elif pq.is_file():
                 df = pd.read_parquet(pq)
             elif csv.is_file():
                 df = pd.read_csv(csv)
@@ -350,12 +373,32 @@ class RunDir:
         raise KeyError(f"{self.path}: no cell {cell_id!r}")
 
     # ---------------------------------------------------------------- frames
-    def write_frame(self, cell_id: str, frame) -> dict[str, str]:
-        """frames/CELL.{npz,exr,png}; returns the row's path columns (relative to the run)."""
+    def write_frame(self, cell_id: str, frame, *, maps: dict | None = None, exr: bool = False) -> dict[str, str]:
+        """frames/CELL.npz (AOVs and the cell's metric maps), .png and with ``exr`` .exr; returns
+        the row's path columns (relative to the run)."""
         from rastray.harness import images
 
-        paths = images.save_frame(self.frames / cell_id, frame)
+        paths = images.save_frame(self.frames / cell_id, frame, maps=maps, exr=exr)
         return {k: f"frames/{v}" for k, v in paths.items()}
+
+    def frame_maps(self, row_or_id) -> dict:
+        """The cell's per-pixel metric maps against its Whitted reference (``flip``, ``ssim``),
+        as the run stored them with the frame; {} for a frame stored without them."""
+        p = self.frame_path(row_or_id)
+        key = ("maps", p)
+        if key not in self._frames:
+            from rastray.harness import images
+
+            try:
+                maps = images.load_maps(p)
+            except FileNotFoundError:
+                raise
+            except Exception as exc:
+                raise RunDirError(f"{p}: unreadable frame ({type(exc).__name__}: {exc})") from None
+            if len(self._frames) > 32:
+                self._frames.clear()
+            self._frames[key] = maps
+        return self._frames[key]
 
     def frame_path(self, row_or_id) -> Path:
         row = self.row(row_or_id) if isinstance(row_or_id, str) else row_or_id
@@ -394,12 +437,24 @@ class RunDir:
         """The reference, read and verified through the provider's codec. Raises
         ``FileNotFoundError`` (absent) or ``ReferenceCorrupt`` ("PATH: reason")."""
         p = self.ref_path(ref_id_or_rel)
-        if key is not None or p not in self._refs:
+        try:
+            st = p.stat()
+            sig = (st.st_size, st.st_mtime_ns, st.st_ino)
+        except FileNotFoundError:
+            self._refs.pop(p, None)
+            sig = None
+        hit = self._refs.get(p)
+        # verified once per file version: a rewritten file (another size, time or inode) is
+        # read and verified again
+        if key is not None or hit is None or hit[0] != sig:
             from rastray.harness.refprovider import reference_provider
 
             ref = reference_provider().load(p, key=key)
-            self._refs[p] = ref
-        return self._refs[p]
+            if len(self._refs) >= 16:
+                self._refs.pop(next(iter(self._refs)))
+            self._refs[p] = (sig, ref)
+            return ref
+        return hit[1]
 
     def place_reference(self, src: Path, ref_id: str) -> Path:
         """Copy a (verified) cached reference into refs/ (a copy, never a link)."""
@@ -451,8 +506,14 @@ class RunDir:
     def regions(self, scene_key: str) -> tuple[dict, dict]:
         """(masks name -> bool (H, W), notes name -> why absent) of a scene, as the run stored
         them beside its references. Raises FileNotFoundError when the run stored none."""
-        if scene_key not in self._regions:
-            p = self.regions_path(scene_key)
+        p = self.regions_path(scene_key)
+        try:
+            st = p.stat()
+            sig = (st.st_size, st.st_mtime_ns, st.st_ino)
+        except FileNotFoundError:
+            self._regions.pop(scene_key, None)
+            raise
+        if self._regions.get(scene_key, (None,))[0] != sig:  # read again when rewritten
             try:
                 with np.load(p, allow_pickle=False) as z:
                     head = json.loads(bytes(z["header"]).decode())
@@ -463,8 +524,8 @@ class RunDir:
                 raise RunDirError(f"{p}: unreadable region masks ({type(exc).__name__}: {exc})") from None
             if head.get("scene_key") != scene_key:
                 raise RunDirError(f"{p}: holds the regions of scene {head.get('scene_key')!r}")
-            self._regions[scene_key] = (masks, dict(head.get("notes") or {}))
-        return self._regions[scene_key]
+            self._regions[scene_key] = (sig, (masks, dict(head.get("notes") or {})))
+        return self._regions[scene_key][1]
 
     def masks(self, row, shape=None) -> dict:
         """The row's region masks (``regions(scene_key)``), those of ``shape`` only if given; for
@@ -475,11 +536,13 @@ class RunDir:
         except FileNotFoundError:
             from rastray.harness.regions import region_masks
 
-            vis = self.visibility_ref(row)
-            if vis is None and row.get("ref_path"):
-                vis = self.reference(row["ref_path"])
-            masks = region_masks(vis.frame, self.scene(row))[0] if vis is not None else {}
-            self._regions[key] = (masks, {})
+            masks = self._computed_masks.get(key)
+            if masks is None:
+                vis = self.visibility_ref(row)
+                if vis is None and row.get("ref_path"):
+                    vis = self.reference(row["ref_path"])
+                masks = region_masks(vis.frame, self.scene(row))[0] if vis is not None else {}
+                self._computed_masks[key] = masks
         if shape is None:
             return dict(masks)
         return {k: v for k, v in masks.items() if v.shape == tuple(shape)}

@@ -45,6 +45,22 @@ class _Scenes:
         return sc
 
 
+_RUN_DIRS: dict = {}
+
+
+def _run_dir(path: str):
+    """One RunDir per run directory in this process: the references a worker read (and verified)
+    for one cell serve the next cells of the scene; RunDir.reference reads a file again when it
+    changed on disk."""
+    from rastray.harness.store import RunDir
+
+    if path not in _RUN_DIRS:
+        if len(_RUN_DIRS) >= 2:
+            _RUN_DIRS.clear()
+        _RUN_DIRS[path] = RunDir(path)
+    return _RUN_DIRS[path]
+
+
 def do_reference(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     from rastray.harness.refprovider import reference_provider
 
@@ -91,7 +107,8 @@ def _host_columns() -> dict:
 
 def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     """One cell: calibration, the renderer's lifecycle (setup, warm-up, timed renders, frame),
-    metrics against the run's references. Returns the row's columns and ``frame``."""
+    metrics against the run's references. Returns the row's columns, ``frame`` and ``maps`` (the
+    per-pixel FLIP and SSIM maps against the Whitted reference, when it has one)."""
     import numpy as np
 
     from rastray.harness import lifecycle, metrics, timing
@@ -121,7 +138,7 @@ def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
     if frame.rgb is not None:
         row["nonfinite_px"] = int((~np.isfinite(frame.rgb).all(axis=-1)).sum())
     with hostlock.untimed():
-        rd = RunDir(job["run_dir"])
+        rd = _run_dir(job["run_dir"])
         refs = {role: rd.reference(rel) for role, rel in (job.get("refs") or {}).items()}
         if "whitted" in refs:
             row["ref_path"] = job["refs"]["whitted"]
@@ -131,8 +148,11 @@ def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
             if job.get("regions"):
                 regions = rd.regions(job["scene_key"])
             t0 = time.perf_counter()
-            row.update(metrics.cell_metrics(refs, frame, sc, regions=regions))
+            maps: dict = {}
+            row.update(metrics.cell_metrics(refs, frame, sc, regions=regions, maps_out=maps))
             row["metrics_s"] = time.perf_counter() - t0
+            if maps:  # stored with the frame: gates and reports reuse them (metrics once per frame)
+                row["maps"] = {k: np.asarray(v, dtype=np.float32) for k, v in maps.items()}
     row["frame"] = frame
     return row
 

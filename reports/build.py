@@ -195,15 +195,20 @@ def _field(run: Run, anchors: dict) -> dict:
             "peers": peers, "references": refs}
 
 
-def _cell_images(run: Run, w: ImageWriter, rows: pd.DataFrame, ref_rgb) -> tuple[list, str | None]:
-    """One grid column per renderer's baseline cell: frame, |error| heatmap, FLIP map."""
+def _cell_images(run: Run, w: ImageWriter, rows: pd.DataFrame, ref_rgb, ref_path=None) -> tuple[list, str | None]:
+    """One grid column per renderer's baseline cell: frame, |error| heatmap, FLIP map (the map
+    the run stored with the frame when the cell was measured against this same reference, else
+    computed here)."""
     cols = []
     errs = {}
     frames = {}
+    stored_flip = {}
     for _, row in rows.iterrows():
         arr = load_arrays(run.resolve(row.get("frame_path"), "frames"))
         rgb = arr.get("rgb")
         frames[row["cell_id"]] = rgb
+        if ref_path is not None and row.get("ref_path") == ref_path and arr.get("map_flip") is not None:
+            stored_flip[row["cell_id"]] = arr["map_flip"]
         if rgb is not None and ref_rgb is not None and rgb.shape == ref_rgb.shape:
             errs[row["cell_id"]] = imaging.abs_error(ref_rgb, rgb)
     # one scale for every heatmap of the scene: the largest of the renderers' 99th percentiles
@@ -222,7 +227,7 @@ def _cell_images(run: Run, w: ImageWriter, rows: pd.DataFrame, ref_rgb) -> tuple
             if row["cell_id"] in errs:
                 c["err"] = w.png(imaging.heatmap(errs[row["cell_id"]], vmax), "abserr")
                 try:
-                    fm, mean = imaging.flip_map(ref_rgb, rgb)
+                    fm, mean = imaging.flip_map(ref_rgb, rgb, emap=stored_flip.get(row["cell_id"]))
                     c["flip"] = w.png(fm, "flip")
                     c["flip_mean"] = mean
                 except Exception as exc:
@@ -341,7 +346,9 @@ def _scene_sections(run: Run, w: ImageWriter, status: pd.Series, anchors: dict, 
                               for k in REGIONS if k in masks and masks[k].any()]
         sec["mask_notes"] = ([f"{k}: {v}" for k, v in sorted(notes.items())] + ([f"scene: {why}"] if why else [])
                              if masks else [])
-        sec["grid"], sec["colorbar"] = _cell_images(run, w, base, ref.get("rgb")) if len(base) else ([], None)
+        sec["grid"], sec["colorbar"] = (_cell_images(run, w, base, ref.get("rgb"),
+                                                     ref_row.iloc[0]["ref_path"] if len(ref_row) else None)
+                                        if len(base) else ([], None))
         sec["has_images"] = bool(sec["ref_img"] or sec["mask_img"] or any(c["rgb"] for c in sec["grid"]))
         sec["regions"] = _region_section(base, pixels) if len(base) else {"regions": [], "tables": [], "sentences": []}
         # the trade: every settings point of every renderer
@@ -460,7 +467,8 @@ def _previews(run: Run, w: ImageWriter, *, enabled: bool) -> dict:
         gen = row.get("generator")
         jobs.append({"generator": None if gen is None or (isinstance(gen, float) and np.isnan(gen)) else str(gen),
                      "scene_params": row.get("scene_params") if isinstance(row.get("scene_params"), str) else "{}",
-                     "path": str(w.root / rel), "size": [480, 360]})
+                     "path": str(w.root / rel), "size": [480, 360],
+                     "scene_key": row.get("scene_key") if isinstance(row.get("scene_key"), str) else ""})
         names.append((row["scene"], rel))
     res = render_previews(jobs)
     out = {}

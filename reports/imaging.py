@@ -59,15 +59,21 @@ def colorbar_png(vmax: float, label: str = "|error|") -> bytes:
     return buf.getvalue()
 
 
-def flip_map(ref_rgb: np.ndarray, test_rgb: np.ndarray) -> tuple[np.ndarray, float]:
+def flip_map(ref_rgb: np.ndarray, test_rgb: np.ndarray, *, emap: np.ndarray | None = None
+             ) -> tuple[np.ndarray, float]:
     """(uint8 magma FLIP map, mean FLIP): the same LDR-FLIP as the results' ``flip`` column
     (``rastray.harness.metrics.flip`` on float sRGB), so the page and the table show one number.
-    Raises ValueError on input flip-evaluator could choke on."""
+    ``emap``: the error map the run stored with the frame (frames/CELL.npz ``map_flip``), used
+    instead of computing FLIP again when its shape fits. Raises ValueError on input
+    flip-evaluator could choke on."""
     from matplotlib import colormaps
 
     from rastray.harness.metrics import flip
 
-    mean, emap = flip(ref_rgb, test_rgb, mode="ldr", full=True)
+    if emap is not None and emap.shape == np.shape(test_rgb)[:2]:
+        mean = float(np.mean(emap))
+    else:
+        mean, emap = flip(ref_rgb, test_rgb, mode="ldr", full=True)
     rgb = colormaps["magma"](np.clip(np.nan_to_num(emap, nan=1.0), 0, 1))[..., :3]
     return (rgb * 255 + 0.5).astype(np.uint8), float(mean)
 

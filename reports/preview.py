@@ -121,13 +121,91 @@ def _run_jobs(jobs: list[dict]) -> list[dict]:
     return out
 
 
-def render_previews(jobs: list[dict], *, timeout: float | None = None) -> list[dict]:
+def _cache_key(job: dict) -> str:
+    """What a preview depends on: the scene (its content key, generator and parameters), the
+    image size, this module's source and the pyvista / VTK versions."""
+    import hashlib
+    from importlib import metadata
+
+    def ver(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return ""
+
+    src = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+    blob = json.dumps({"scene_key": job["scene_key"], "generator": job.get("generator"),
+                       "scene_params": job.get("scene_params"),
+                       "size": list(job.get("size", (640, 480))), "source": src,
+                       "pyvista": ver("pyvista"), "vtk": ver("vtk")}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+def _cache_dir() -> Path:
+    from rastray.harness import env
+
+    return env.cache_dir() / "previews"
+
+
+def _cached(key: str) -> Path | None:
+    """The cached preview, verified (a PNG that decodes completely), else None; a damaged entry
+    is removed."""
+    p = _cache_dir() / f"{key}.png"
+    if not p.is_file():
+        return None
+    try:
+        from PIL import Image
+
+        with Image.open(p) as im:
+            im.load()
+            if im.format != "PNG" or min(im.size) < 1:
+                raise ValueError("not a PNG")
+        return p
+    except Exception:
+        p.unlink(missing_ok=True)
+        return None
+
+
+def render_previews(jobs: list[dict], *, timeout: float | None = None, cache: bool = True) -> list[dict]:
     """Render ``jobs`` ({generator, scene_params, path, size}) in one child process.
 
     Returns one {path, ok, reason} per job; a crash or timeout of the child marks every job it
-    did not finish as unavailable with the reason, and the report goes on."""
+    did not finish as unavailable with the reason, and the report goes on. With ``cache``, a job
+    that names its ``scene_key`` gets the preview rendered before for the same scene content,
+    size, code and library versions, copied from ``$RASTRAY_CACHE/previews`` (verified: a PNG
+    that decodes; a damaged one is removed and rendered again) instead of rendering it again."""
     if not jobs:
         return []
+    import shutil
+
+    done: dict[str, dict] = {}
+    todo = []
+    for j in jobs:
+        use = cache and bool(j.get("scene_key"))  # only a job that names its scene's content key
+        key = _cache_key(j) if use else ""
+        hit = _cached(key) if use else None
+        if hit is not None:
+            Path(j["path"]).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(hit, j["path"])
+            done[j["path"]] = {"path": j["path"], "ok": True, "reason": "", "cached": True}
+        else:
+            todo.append((j, key))
+    res = _render_in_child([j for j, _ in todo], timeout=timeout) if todo else []
+    for (j, key), r in zip(todo, res):
+        done[j["path"]] = r
+        if key and r.get("ok") and Path(j["path"]).is_file():
+            try:
+                d = _cache_dir()
+                d.mkdir(parents=True, exist_ok=True)
+                tmp = d / f".{key}.{os.getpid()}.tmp"
+                shutil.copyfile(j["path"], tmp)
+                os.replace(tmp, d / f"{key}.png")
+            except OSError:
+                pass  # a cache that cannot be written costs the next report a render
+    return [done[j["path"]] for j in jobs]
+
+
+def _render_in_child(jobs: list[dict], *, timeout: float | None = None) -> list[dict]:
     import tempfile
 
     if timeout is None:  # start-up (VTK import) plus a generous budget per scene

@@ -64,7 +64,7 @@ def smoke_run() -> SmokeRun:
     with FileLock(str(SESSION_DIR / "smoke.lock")):
         if not (out / "manifest.json").exists():
             r = subprocess.run([sys.executable, "-m", "rastray.harness.cli", "run", "--suite", "smoke",
-                                "--out", str(out), "--no-progress"], cwd=ROOT, capture_output=True,
+                                "--out", str(out), "--no-progress", "--exr"], cwd=ROOT, capture_output=True,
                                text=True, timeout=1500)
             log.write_text(f"{r.returncode}\n{r.stdout}\n\x00\n{r.stderr}")
         code, rest = log.read_text().split("\n", 1)

@@ -60,6 +60,33 @@ def test_render_previews_in_a_subprocess(tmp_path):
     assert "/nonexistent/scene.toml" in res[2]["reason"] and "not found" in res[2]["reason"], res[2]
 
 
+def test_render_previews_cache_hit_and_damaged_entry(tmp_path, monkeypatch):
+    from rastray.reports import preview
+
+    monkeypatch.setenv("RASTRAY_CACHE", str(tmp_path / "cache"))
+    job = {"generator": "phong_spheres", "scene_params": '{"width": 32, "height": 24}',
+           "path": str(tmp_path / "a.png"), "size": [120, 90], "scene_key": "k-test-1"}
+    first = render_previews([job])[0]
+    assert first["ok"] and not first.get("cached")
+    entries = list((tmp_path / "cache" / "previews").glob("*.png"))
+    assert len(entries) == 1
+    again = render_previews([{**job, "path": str(tmp_path / "b.png")}])[0]
+    assert again["ok"] and again.get("cached")
+    assert (tmp_path / "b.png").read_bytes() == (tmp_path / "a.png").read_bytes()
+    # another scene key is another entry; a damaged entry is rendered again, not used
+    entries[0].write_bytes(b"\x89PNG garbage")
+    third = render_previews([{**job, "path": str(tmp_path / "c.png")}])[0]
+    assert third["ok"] and not third.get("cached")
+    from PIL import Image
+
+    with Image.open(tmp_path / "c.png") as im:
+        assert im.size == (120, 90)
+    # a timeout never reads the cache for a job without a scene key
+    nokey = {k: v for k, v in job.items() if k != "scene_key"}
+    assert preview._cache_key(job) != preview._cache_key({**job, "scene_key": "k-test-2"})
+    assert render_previews([{**nokey, "path": str(tmp_path / "d.png")}], timeout=0.05)[0]["ok"] is False
+
+
 def test_render_previews_timeout_is_a_reason(tmp_path):
     jobs = [{"generator": "phong_spheres", "scene_params": "{}", "path": str(tmp_path / "t.png")}]
     res = render_previews(jobs, timeout=0.05)

@@ -582,6 +582,52 @@ def test_smoke_exr_frames_open_in_openexr(smoke_run):
     assert max(float(np.asarray(OpenEXR.File(str(p)).channels()["RGB"].pixels).max()) for p in exrs) > 0.1
 
 
+def test_smoke_frames_carry_their_metric_maps(smoke_run):
+    """Metrics once per frame: the FLIP and SSIM maps the worker computed are stored with the
+    frame and reproduce the row's whole-image and per-region columns exactly."""
+    from rastray.harness.store import RunDir
+
+    rd = RunDir(smoke_run.path)
+    rows = [r for r in rd.rows() if r["status"] == "ok" and r.get("flip") is not None]
+    assert len(rows) >= 10
+    regional = 0
+    for row in rows:
+        maps = rd.frame_maps(row)
+        assert set(maps) == {"flip", "ssim"}, row["cell_id"]
+        assert maps["flip"].shape == (row["height"], row["width"]) and maps["flip"].dtype == np.float32
+        assert float(maps["flip"].mean()) == pytest.approx(row["flip"], rel=1e-6, abs=1e-9)
+        # (the whole-image SSIM is scikit-image's mean without the border, so only regions here)
+        masks = rd.masks(row, maps["flip"].shape)
+        for name, m in masks.items():
+            for metric in ("flip", "ssim"):
+                if m.any() and row.get(f"{metric}@{name}") is not None:
+                    assert float(maps[metric][m].mean()) == pytest.approx(row[f"{metric}@{name}"], rel=1e-6,
+                                                                          abs=1e-9), (row["cell_id"], metric, name)
+                    regional += 1
+    assert regional >= 10
+    assert any(float(rd.frame_maps(r)["flip"].max()) > 0 for r in rows)  # not all-zero maps
+
+
+def test_results_table_is_rebuilt_from_newer_records(tmp_path):
+    """results.parquet is written every RESULTS_EVERY_S during a run; a record written after it
+    (a run killed in between) is still what readers see."""
+    import os
+
+    from rastray.harness.store import RunDir
+
+    rd = RunDir(tmp_path / "r").create()
+    rd.write_record({"cell_id": "a", "scene": "s", "impl": "i", "settings_label": "default", "status": "ok"})
+    rd.write_results()
+    assert not rd.results_stale()
+    rd.write_record({"cell_id": "b", "scene": "s", "impl": "j", "settings_label": "default", "status": "error"})
+    st = (rd.path / "results.parquet").stat()
+    os.utime(rd.record_path("b"), ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+    assert rd.results_stale()
+    assert sorted(RunDir(rd.path).table()["cell_id"]) == ["a", "b"]
+    rd.write_results()
+    assert not rd.results_stale() and len(RunDir(rd.path).table()) == 2
+
+
 # ------------------------------------------------------------------------------ the seams
 def test_local_executor_times_the_job_not_the_start_up(tmp_path):
     """The executor interface the run is a client of: a fresh worker's start-up (seconds) is not

@@ -74,6 +74,10 @@ def _frame_metric(run: _RunData, row: dict, metric: str, region: str) -> tuple[f
         return fn(ref, rgb, mask=mask), "computed from frames"
     if base == "max_abs_err":
         return metrics.max_error(ref, rgb, mask=mask)[0], "computed from frames"
+    if base in ("flip", "ssim"):  # the run stored the cell's map with its frame: a region's mean
+        mp = run.maps(row).get(base)
+        if mp is not None and mp.shape == ref.shape[:2]:
+            return float(mp[mask].mean() if mask is not None else mp.mean()), "from the stored map"
     if base in ("flip", "flip_hdr"):
         mean, emap = metrics.flip(ref, rgb, mode="hdr" if base == "flip_hdr" else "ldr", full=True)
         return (float(emap[mask].mean()) if mask is not None else mean), "computed from frames"
@@ -167,8 +171,7 @@ def _pixel_rule(run, row, r, base: Verdict) -> Verdict:
     if n == 0:
         base.status, base.message = "skipped", f"region {region} has no pixels"
         return base
-    err, _ = metrics.pixel_errors(ref, rgb)
-    mag = np.abs(ref.astype(np.float64)).max(axis=-1)
+    err, mag = run.pixel_errors(row, row["ref_path"])
     lim = float(r.get("abs", 0.0)) + float(r.get("rel", 0.0)) * mag
     over = (err > lim) & mask
     share = 100.0 * over.sum() / n

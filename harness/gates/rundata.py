@@ -72,6 +72,7 @@ class _RunData:
         except Exception:
             self.manifest = {}
         self._frames: dict = {}
+        self._derived: dict = {}
 
     def rows(self) -> list[dict]:
         rows = []
@@ -107,6 +108,30 @@ class _RunData:
             self._frames[rel] = {k: getattr(f, k) for k in ("rgb", "depth", "normal", "prim_id")
                                  if getattr(f, k) is not None}
         return self._frames[rel]
+
+    def maps(self, row) -> dict:
+        """The cell's per-pixel metric maps stored with its frame (``flip``, ``ssim``; {} when the
+        run stored none): a region's FLIP or SSIM is their mean over its mask."""
+        rel = row.get("frame_path")
+        if not rel:
+            return {}
+        return self._guard(str(self.path / rel), lambda: self.rd.frame_maps(row))
+
+    def pixel_errors(self, row, ref_rel: str):
+        """(per-pixel absolute error, max-channel |ref|) of the cell's rgb against a reference,
+        computed once per cell however many pixel rules read it."""
+        key = ("pixel_errors", row.get("frame_path"), ref_rel)
+        if key not in self._derived:
+            from rastray.harness import metrics
+
+            ref = self.ref(ref_rel).frame.rgb
+            rgb = self.frame(row).get("rgb")
+            err, _ = metrics.pixel_errors(ref, rgb)
+            mag = np.abs(np.asarray(ref, dtype=np.float64)).max(axis=-1)
+            if len(self._derived) > 64:
+                self._derived.clear()
+            self._derived[key] = (err, mag)
+        return self._derived[key]
 
     def ref(self, rel):
         """A reference, read and verified through the provider's codec."""
