@@ -393,8 +393,10 @@ def _run_locked(plan: Plan, rd: RunDir, timing: TimingSettings, *, resume, retry
                     row["error"] = value.pop("error", None)
                     row.update(value)
                     if frame is not None:
+                        t0 = time.perf_counter()
                         with hostlock.untimed():  # never beside a timed render on this host
                             row.update(rd.write_frame(res.job.job_id, frame, maps=maps, exr=exr))
+                        row["frame_write_s"] = time.perf_counter() - t0
                     row["status"] = status
                 else:
                     row["status"] = res.status

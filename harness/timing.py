@@ -94,11 +94,14 @@ class Timing:
     repeats: int
     warmup: int
     loops: int
+    timed_total_s: float = float("nan")   # wall time of the timed rounds together
+    warmup_total_s: float = float("nan")  # wall time of the untimed warm-up calls
 
     def columns(self, prefix: str = "render") -> dict:
         return {f"{prefix}_s": self.median_s, f"{prefix}_iqr_s": self.iqr_s,
                 f"{prefix}_min_s": self.min_s, f"{prefix}_max_s": self.max_s,
-                "repeats": self.repeats, "warmup": self.warmup, "loops": self.loops}
+                "repeats": self.repeats, "warmup": self.warmup, "loops": self.loops,
+                f"{prefix}_timed_total_s": self.timed_total_s, f"{prefix}_warmup_total_s": self.warmup_total_s}
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -118,14 +121,17 @@ def measure(fn, *, warmup: int = DEFAULTS.warmup, repeats: int = DEFAULTS.repeat
     if repeats < 1 or warmup < 0:
         raise ValueError(f"repeats must be >= 1 and warmup >= 0, got {repeats}, {warmup}")
     t_warm = None
+    warm_total = 0.0
     for _ in range(warmup):
         t0 = time.perf_counter()
         fn()
         t_warm = time.perf_counter() - t0
+        warm_total += t_warm
     loops = 1
     if t_warm is not None and 0 < t_warm < min_round_s:
         loops = min(max_loops, max(1, int(min_round_s / t_warm) + 1))
     samples = []
+    total = 0.0
     gc_was = gc.isenabled()
     gc.disable()
     try:
@@ -133,13 +139,16 @@ def measure(fn, *, warmup: int = DEFAULTS.warmup, repeats: int = DEFAULTS.repeat
             t0 = time.perf_counter()
             for _ in range(loops):
                 fn()
-            samples.append((time.perf_counter() - t0) / loops)
+            dt = time.perf_counter() - t0
+            total += dt
+            samples.append(dt / loops)
     finally:
         if gc_was:
             gc.enable()
     return Timing(median_s=float(statistics.median(samples)), iqr_s=iqr(samples),
                   min_s=float(min(samples)), max_s=float(max(samples)),
-                  mean_s=float(statistics.fmean(samples)), repeats=repeats, warmup=warmup, loops=loops)
+                  mean_s=float(statistics.fmean(samples)), repeats=repeats, warmup=warmup, loops=loops,
+                  timed_total_s=total, warmup_total_s=warm_total)
 
 
 def _calibration_workload() -> float:
@@ -157,18 +166,28 @@ def _calibration_workload() -> float:
     return acc + s
 
 
-def calibrate(repeats: int = 7, threads: int | None = None) -> float:
-    """Median time of a fixed CPU workload (~20 ms per thread), run on every core at once (the
+_CALIBRATED = False
+
+
+def calibrate(repeats: int | None = None, threads: int | None = None) -> float:
+    """Median time of a fixed CPU workload (~10-20 ms a round), run on every core at once (the
     renderers use every core too), measured in the same process just before the cell. Gates
-    divide render times by it, so they hold on a loaded or slower machine. Two untimed rounds
-    first: a fresh worker's first rounds run slow (page faults, frequency ramp)."""
+    divide render times by it, so they hold on a loaded or slower machine. A process's first
+    calibration runs two untimed rounds and 7 timed ones (a fresh worker's first rounds run slow:
+    page faults, frequency ramp); later ones, in a warm process, one and 5 (it runs before every
+    cell: 9 rounds cost a standard run ~16 s, 6 rounds ~11 s)."""
     import os
     from concurrent.futures import ThreadPoolExecutor
 
+    global _CALIBRATED
+    warm = 1 if _CALIBRATED else 2
+    if repeats is None:
+        repeats = 5 if _CALIBRATED else 7
+    _CALIBRATED = True
     n = threads or os.cpu_count() or 1
     if n == 1:
-        return measure(_calibration_workload, warmup=2, repeats=repeats, min_round_s=0).median_s
+        return measure(_calibration_workload, warmup=warm, repeats=repeats, min_round_s=0).median_s
     with ThreadPoolExecutor(n) as pool:
         def all_threads():
             list(pool.map(lambda _: _calibration_workload(), range(n)))
-        return measure(all_threads, warmup=2, repeats=repeats, min_round_s=0).median_s
+        return measure(all_threads, warmup=warm, repeats=repeats, min_round_s=0).median_s

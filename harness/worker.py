@@ -120,7 +120,9 @@ def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
         sc = scenes.get(job["scene_spec"], job["scene_key"])
         row: dict = _host_columns()
     with hostlock.timed():  # alone on this host while timed (several workers may share it)
+        t0 = time.perf_counter()
         row["calib_s"] = timing.calibrate()  # the harness's yardstick, not the cell's work
+        row["calib_wall_s"] = time.perf_counter() - t0  # what calibrating cost the run
         begin()
         out = lifecycle.render(job["impl"], job["settings"], sc, warmup=int(tm["warmup"]),
                                repeats=int(tm["repeats"]), catch=False,

@@ -471,3 +471,68 @@ def format_field_table(df: pd.DataFrame) -> str:
         iq = f"{r['iqr_ms']:.2f}" if r["iqr_ms"] is not None and not pd.isna(r["iqr_ms"]) else "-"
         lines.append(" ".join(f"{str(r[c])[:18]:<18}" for c in cols) + f" {ms:>10} {iq:>8}  {ratio}")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------ run overhead
+#: where a cell's wall time goes, in the order the breakdown prints it: (column, label)
+OVERHEAD_PARTS = (
+    ("render_timed_total_s", "timed rendering (the rounds the medians come from)"),
+    ("render_warmup_total_s", "warm-up renders"),
+    ("setup_s", "renderer setup() (compiles, BVH builds, uploads)"),
+    ("metrics_s", "metrics against the references"),
+)
+
+
+def overhead(results: pd.DataFrame, manifest: dict | None = None) -> dict:
+    """Where a run's time went (issue 13's harness-overhead budget): the run's wall time, the
+    cells' own wall time (the executor's, from the job's start to its result) split into timed
+    rendering, warm-up, setup, metrics and the rest (scene build, the frame's transfer, loop
+    calibration), and outside it the per-cell calibration and the client's frame writing.
+    ``timed_share`` is timed rendering over the cells' wall time."""
+    r = results
+    if "status" in r:
+        r = r[r["status"].astype(str) == "ok"]
+
+    def total(col):
+        return float(pd.to_numeric(r[col], errors="coerce").fillna(0).sum()) if col in r else float("nan")
+
+    wall = total("cell_wall_s")
+    parts = {col: total(col) for col, _ in OVERHEAD_PARTS}
+    known = sum(v for v in parts.values() if np.isfinite(v))
+    out = {"cells": int(len(r)), "run_wall_s": float((manifest or {}).get("elapsed_s") or float("nan")),
+           "cell_wall_s": wall, **parts, "other_in_cell_s": wall - known if np.isfinite(wall) else float("nan"),
+           "calib_wall_s": total("calib_wall_s"), "frame_write_s": total("frame_write_s")}
+    out["timed_share"] = parts["render_timed_total_s"] / wall if wall and np.isfinite(wall) and wall > 0 else float("nan")
+    by = []
+    if "impl" in r and len(r):
+        for impl, g in r.groupby("impl"):
+            w = float(pd.to_numeric(g.get("cell_wall_s"), errors="coerce").fillna(0).sum())
+            t = float(pd.to_numeric(g.get("render_timed_total_s", pd.Series(dtype=float)), errors="coerce").fillna(0).sum())
+            by.append({"impl": str(impl), "cells": int(len(g)), "cell_wall_s": w, "timed_s": t,
+                       "setup_s": float(pd.to_numeric(g.get("setup_s", pd.Series(dtype=float)), errors="coerce").fillna(0).sum()),
+                       "metrics_s": float(pd.to_numeric(g.get("metrics_s", pd.Series(dtype=float)), errors="coerce").fillna(0).sum()),
+                       "timed_share": t / w if w > 0 else float("nan")})
+    out["by_impl"] = by
+    return out
+
+
+def format_overhead(o: dict) -> str:
+    """The breakdown as text: ``rastray report RUN --overhead``."""
+    def s(v):
+        return "-" if v is None or not np.isfinite(v) else f"{v:7.1f} s"
+
+    lines = [f"run wall time               {s(o['run_wall_s'])}   ({o['cells']} cells measured)",
+             f"cells' own wall time        {s(o['cell_wall_s'])}"]
+    for col, label in OVERHEAD_PARTS:
+        lines.append(f"  {label:<52} {s(o[col])}")
+    lines.append(f"  {'the rest (scene build, frame transfer, loop calibration)':<52} {s(o['other_in_cell_s'])}")
+    lines.append(f"outside the cells: calibration {s(o['calib_wall_s'])}, frame files {s(o['frame_write_s'])}")
+    share = o["timed_share"]
+    lines.append(f"timed rendering / cells' wall time: {'-' if not np.isfinite(share) else f'{share:.0%}'}")
+    if o["by_impl"]:
+        lines.append(f"{'renderer':<20} {'cells':>5} {'cell wall':>10} {'timed':>9} {'setup':>9} {'metrics':>9} {'timed %':>8}")
+        for b in o["by_impl"]:
+            pct = "-" if not np.isfinite(b["timed_share"]) else f"{b['timed_share']:.0%}"
+            lines.append(f"{b['impl']:<20} {b['cells']:>5} {b['cell_wall_s']:>9.1f}s {b['timed_s']:>8.1f}s "
+                         f"{b['setup_s']:>8.1f}s {b['metrics_s']:>8.1f}s {pct:>8}")
+    return "\n".join(lines)

@@ -15,6 +15,9 @@ def add_cli(subparsers) -> None:
     p.add_argument("--field", action="store_true",
                    help="print the field table (scene x renderer at default settings: median ms, "
                         "IQR, ratio to the fastest peer of the family) and write no report")
+    p.add_argument("--overhead", action="store_true",
+                   help="print where the run's time went (timed rendering, warm-up, setup, metrics, "
+                        "calibration, frame files) and write no report")
     p.set_defaults(func=run)
 
 
@@ -58,6 +61,13 @@ def run(args) -> int:
         from .rundir import load_run
 
         print(format_field_table(field_table(load_run(args.run_dir).results)))
+        return 0
+    if args.overhead:
+        from .analysis import format_overhead, overhead
+        from .rundir import load_run
+
+        run = load_run(args.run_dir)
+        print(format_overhead(overhead(run.results, run.manifest)))
         return 0
     path = build_report(args.run_dir, out=args.out, against=args.against,
                         target_psnr=args.target_psnr if args.target_psnr is not None else DEFAULT_TARGET_PSNR,

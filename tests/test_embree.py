@@ -385,7 +385,26 @@ def test_worker_processes_give_the_in_process_frame_and_clean_up():
     assert stats["parallel"] == "processes" and stats["rays"] == s1["rays"]
     for aov in base.AOVS:
         np.testing.assert_array_equal(getattr(one, aov), getattr(two, aov), err_msg=aov)
-    assert all(p.poll() is not None for p in pool.procs) and not os.path.exists(pool.folder)
+    # close() removes the buffers and keeps the processes for the next cell's pool
+    assert not os.path.exists(pool.folder)
+    from rastray.impls.embree import pool as pool_mod
+
+    kept = [p.pid for p in pool.procs]
+    assert all(p.poll() is None for p in pool.procs) and {p.pid for p in pool_mod._IDLE} >= set(kept)
+    # the next pool takes them: another scene, the same processes, the frame of a fresh start
+    sc2 = _mirror_box()
+    fresh, _, _ = render(sc2, threads=1)
+    r2 = EmbreeRenderer(EmbreeSettings(threads=2))
+    r2.setup(sc2)
+    assert sorted(p.pid for p in r2._pool.procs) == sorted(kept) and r2._pool.reused == 2
+    r2.render()
+    again = r2.frame()
+    r2.close()
+    for aov in base.AOVS:
+        np.testing.assert_array_equal(getattr(fresh, aov), getattr(again, aov), err_msg=aov)
+    procs = list(pool_mod._IDLE)
+    pool_mod._close_idle()  # what the process's exit does
+    assert procs and all(p.poll() is not None for p in procs) and not pool_mod._IDLE
 
 
 def _render_in_daemon(q):

@@ -93,11 +93,49 @@ def _shutdown(procs, folder) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
-    shutil.rmtree(folder, ignore_errors=True)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+#: started worker processes whose pool was closed: the next pool in this process takes them
+#: (a cell's setup then costs a scene message and a BVH build, not a Python start-up and the
+#: embreex import: ~0.3-0.5 s a cell measured on the standard suite)
+_IDLE: list = []
+_MAX_IDLE = 8
+
+
+def _take_idle(n: int) -> list:
+    _IDLE[:] = [p for p in _IDLE if p.poll() is None]
+    got = _IDLE[:n]
+    del _IDLE[:n]
+    return got
+
+
+def _release(procs, folder) -> None:
+    """Keep live workers for the next pool (the rest are shut down); remove the buffers."""
+    for p in procs:
+        if p.poll() is None and len(_IDLE) < _MAX_IDLE:
+            _IDLE.append(p)
+        else:
+            _shutdown([p], None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _close_idle() -> None:
+    procs = list(_IDLE)
+    _IDLE.clear()
+    _shutdown(procs, None)
+
+
+import atexit  # noqa: E402
+
+atexit.register(_close_idle)
 
 
 class WorkerPool:
-    """``workers`` processes, each owning every ``workers``-th band (interleaved for balance)."""
+    """``workers`` processes, each owning every ``workers``-th band (interleaved for balance).
+    Processes of a closed pool are reused by the next one (``_IDLE``)."""
 
     def __init__(self, packed, settings: dict, shape: tuple, dirs, centre, bands, workers: int):
         base = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
@@ -114,7 +152,9 @@ class WorkerPool:
         self._finalizer = weakref.finalize(self, _shutdown, self.procs, self.folder)
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in [*sys.path, env.get("PYTHONPATH", "")] if p)
-        for k in range(workers):
+        self.procs.extend(_take_idle(workers))
+        self.reused = len(self.procs)
+        for k in range(workers - self.reused):
             self.procs.append(subprocess.Popen(
                 [sys.executable, "-m", "rastray.impls.embree._worker"], stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE, env=env))
@@ -138,4 +178,5 @@ class WorkerPool:
         return rays
 
     def close(self) -> None:
-        self._finalizer()
+        if self._finalizer.detach() is not None:  # not closed yet: keep the workers for reuse
+            _release(self.procs, self.folder)
