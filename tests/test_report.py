@@ -547,3 +547,25 @@ def test_report_is_bit_identical_on_rebuild(synthetic_report, tmp_path):
     assert fa == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file()) and len(fa) > 10
     for rel in fa:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+
+
+def test_field_and_overhead_tables_of_the_smoke_run(smoke_run, capsys):
+    """``rastray report RUN --field`` and ``--overhead`` read the run and print their tables; the
+    overhead parts add up to at most the cells' own wall time, timed rendering included."""
+    from rastray.harness.cli import main
+
+    assert main(["report", str(smoke_run.path), "--field"]) == 0
+    out = capsys.readouterr().out
+    assert "ratio to fastest peer" in out and "warp_raytracer" in out and "x vs " in out
+    run = load_run(smoke_run.path)
+    o = analysis.overhead(run.results, run.manifest)
+    assert o["cells"] >= 10 and o["cell_wall_s"] > 0 and o["run_wall_s"] >= o["cell_wall_s"] * 0.5
+    parts = [o[c] for c, _ in analysis.OVERHEAD_PARTS]
+    assert all(np.isfinite(v) and v >= 0 for v in parts)
+    assert o["render_timed_total_s"] > 0 and o["metrics_s"] > 0 and o["frame_write_s"] > 0
+    assert sum(parts) <= o["cell_wall_s"] * 1.001 and 0 < o["timed_share"] < 1
+    assert {b["impl"] for b in o["by_impl"]} >= {"warp_raytracer", "warp_rasterizer"}
+    assert main(["report", str(smoke_run.path), "--overhead"]) == 0
+    txt = capsys.readouterr().out
+    assert "timed rendering / cells' wall time:" in txt and "%" in txt and "warp_rasterizer" in txt
+    assert not (smoke_run.path / "report").exists()  # printed, no report written
