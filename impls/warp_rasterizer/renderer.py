@@ -343,19 +343,32 @@ class WarpRasterizer(Renderer):
         the bin would drop each of its triangles anyway (its outcode test). Per pass on the
         host, once: a 90-degree cube-map or shadow-map face bins about a sixth of a sphere."""
         M = p.matrix_np
-        planes = [M[3] + M[0], M[3] - M[0], M[3] + M[1], M[3] - M[1], M[3] + M[2]]
+        planes = np.array([M[3] + M[0], M[3] - M[0], M[3] + M[1], M[3] - M[1], M[3] + M[2]], np.float64)
+        cl = [k for k in self.clusters if k[2] > k[1] and k[0] != p.exclude_shape]
+        if not cl:
+            return []
+        # vectorised over clusters (this ran per cluster in Python: seconds of setup for the
+        # sphere scenes' thousands of clusters x passes); the same float64 tests
+        si = np.array([k[0] for k in cl])
+        t0s = np.array([k[1] for k in cl])
+        t1s = np.array([k[2] for k in cl])
+        hidden = np.zeros(len(cl), bool)
+        cull = np.asarray(p.cull_np, bool)[si]
+        if cull.any():
+            bf = self._back_facing_all(p)
+            front = np.concatenate([[0], np.cumsum(~bf)])  # front-or-edge-on triangles so far
+            hidden |= cull & (front[t1s] - front[t0s] == 0)
+        if clip_near:
+            C = np.array([k[3] for k in cl], np.float64).reshape(-1, 3)
+            R = np.array([k[4] for k in cl], np.float64)
+            slack = R * 1.001 + 1e-6 * (1 + np.abs(C).max(axis=1))
+            for pl in planes:
+                nrm = float(np.linalg.norm(pl[:3]))
+                if nrm > 0:
+                    hidden |= (C @ pl[:3] + pl[3]) / nrm < -slack
         out = []
-        for si, t0, t1, c, r in self.clusters:
-            if t1 <= t0 or si == p.exclude_shape:
-                continue
-            hidden = bool(p.cull_np[si]) and self._back_facing(p, t0, t1)
-            if clip_near:
-                for pl in planes:
-                    nrm = float(np.linalg.norm(pl[:3]))
-                    if nrm > 0 and (float(pl[:3] @ c) + pl[3]) / nrm < -(r * 1.001 + 1e-6 * (1 + float(np.abs(c).max()))):
-                        hidden = True
-                        break
-            if hidden:
+        for (_, t0, t1, _, _), h in zip(cl, hidden):
+            if h:
                 continue
             if out and out[-1][1] == t0:
                 out[-1] = (out[-1][0], t1)
@@ -363,18 +376,19 @@ class WarpRasterizer(Renderer):
                 out.append((t0, t1))
         return out
 
-    def _back_facing(self, p: _Pass, t0: int, t1: int) -> bool:
-        """Every triangle of [t0, t1) is a back face bin_kernel culls (its test, evaluated here
-        in float64 from the same float32 positions with a 100x stricter edge-on tolerance, so a
-        triangle culled here is culled there)."""
-        q = self.pos_np[self.tri_np[t0:t1]]
-        nrm = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+    def _back_facing_all(self, p: _Pass) -> np.ndarray:
+        """Per triangle: a back face bin_kernel culls in pass p (the test of _back_facing, for
+        every triangle at once)."""
+        if getattr(self, "_tri_geom", None) is None:  # pass-independent: once per setup
+            q = self.pos_np[self.tri_np]
+            self._tri_geom = (np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]), (q[:, 0] + q[:, 1] + q[:, 2]) / 3.0)
+        nrm, centroid = self._tri_geom
         if p.ortho:
             v = np.broadcast_to(np.array([p.cull_fwd[0], p.cull_fwd[1], p.cull_fwd[2]], np.float64), nrm.shape)
         else:
-            v = (q[:, 0] + q[:, 1] + q[:, 2]) / 3.0 - np.array([p.cull_eye[0], p.cull_eye[1], p.cull_eye[2]], np.float64)
+            v = centroid - np.array([p.cull_eye[0], p.cull_eye[1], p.cull_eye[2]], np.float64)
         dv = (nrm * v).sum(1)
-        return bool(np.all((dv > 0) & (dv * dv > 1e-4 * (nrm * nrm).sum(1) * (v * v).sum(1))))
+        return (dv > 0) & (dv * dv > 1e-4 * (nrm * nrm).sum(1) * (v * v).sum(1))
 
     def _cull_flags(self, scene) -> None:
         """Per pass, the spheres whose back faces may be culled: the (tessellated, convex,
@@ -491,6 +505,7 @@ class WarpRasterizer(Renderer):
         self.shape_bounds = bounds
         self.clusters = clusters
         self.pos_np = np.concatenate(pos).astype(np.float32).astype(np.float64)  # as the device has them
+        self._tri_geom = None  # per-triangle normals and centroids, made on first use
         self.tri_np = np.concatenate(tri).astype(np.int64)
         ends = np.cumsum([0] + ntri)
         self.shape_tris = [(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
