@@ -287,7 +287,8 @@ def traverse(T: Types, intersector: str, any_hit: bool):
     ``pos[tri[order[k]]]``, without the two dependent loads). One traversal, two queries
     (``any_hit`` is static): closest hit (tmax shrinks to the best hit; nearer child first) or
     any hit (shadow rays: returns at the first triangle found in (tmin, tmax), left child first;
-    t, tri, u, v are then that triangle's). The triangle test's per-ray half runs once."""
+    t, tri, u, v are then that triangle's). The triangle test's per-ray half runs once. Equal t
+    on two triangles: the lower triangle index wins (as in brute force and bvh8)."""
     real, vec3 = T.real, T.vec3
     setup, tri_fn = triangle_test_split(T, intersector)
     box = box_test(T)
@@ -318,14 +319,19 @@ def traverse(T: Types, intersector: str, any_hit: bool):
                 code = -ref - 1
                 first = code >> wp.static(BITS)
                 for k in range(first, first + (code & wp.static(MASK))):
-                    h, t, u, v = tri_fn(o, d, kx, ky, kz, sx, sy, sz, v0[k], v1[k], v2[k], tmin, best)
+                    # tmax, not best: a tie in t goes to the lower triangle index (as in bvh8
+                    # and brute force), whatever the traversal order
+                    h, t, u, v = tri_fn(o, d, kx, ky, kz, sx, sy, sz, v0[k], v1[k], v2[k], tmin, tmax)
                     if h:
                         if wp.static(ANY):
                             return True, t, order[k], u, v
-                        best = t
-                        found = k
-                        bu = u
-                        bv = v
+                        if t <= best:
+                            tri = order[k]
+                            if t < best or (found >= 0 and tri < found):
+                                best = t
+                                found = tri
+                                bu = u
+                                bv = v
                 if sp == 0:
                     break
                 sp -= 1
@@ -355,8 +361,6 @@ def traverse(T: Types, intersector: str, any_hit: bool):
                         break
                     sp -= 1
                     ref = stack[sp]
-        if found >= 0:
-            found = order[found]
         return found >= 0, best, found, bu, bv
 
     return wp.func(named(fn, f"rt_bvh_{'any' if any_hit else 'closest'}_{intersector}_{T.sfx}"))

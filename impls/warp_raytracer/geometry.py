@@ -3,7 +3,9 @@ acceleration structure for the chosen knobs, and the scene-level ``closest`` / `
 queries (triangles through the chosen accel + intersector, spheres brute force: few of them).
 
 Accel modes (``accel_mode``): "mesh" = wp.Mesh (its BVH and its Woop test, float32 watertight
-only: settings accel="wp_mesh"), "bvh" = our BVH (bvh.py), "none" = brute force.
+only: settings accel="wp_mesh"), "bvh" = our binary BVH (bvh.py), "bvh8" = the wide BVH collapsed
+from it (bvh_wide.py; a tree whose traversal could overflow its stack keeps "bvh"), "none" =
+brute force.
 """
 import functools
 import time
@@ -13,7 +15,7 @@ import numpy as np
 import warp as wp
 
 from . import bvh as bvh_mod
-from . import bvh_build
+from . import bvh_build, bvh_wide
 from ._types import Types, named
 from .intersect import sphere_test
 
@@ -23,6 +25,8 @@ def accel_mode(T: Types, intersector: str, accel: str) -> str:
         return "none"
     if accel == "wp_mesh" and intersector == "watertight" and T.name == "float32":
         return "mesh"
+    if accel == "bvh8":
+        return "bvh8"
     return "bvh"
 
 
@@ -30,6 +34,7 @@ def accel_mode(T: Types, intersector: str, accel: str) -> str:
 def geom_struct(T: Types):
     vec3, real = T.vec3, T.real
     Node = bvh_mod.node_struct(T)
+    WNode, WPacket = bvh_wide.node_struct(T), bvh_wide.packet_struct(T)
 
     class Geom:
         pos: wp.array(dtype=vec3)
@@ -45,6 +50,9 @@ def geom_struct(T: Types):
         leaf_v0: wp.array(dtype=vec3)        # leaf slot -> the triangle's vertices (BVH only)
         leaf_v1: wp.array(dtype=vec3)
         leaf_v2: wp.array(dtype=vec3)
+        wnodes: wp.array(dtype=WNode)        # the wide BVH (bvh_wide.pack)
+        wpackets: wp.array(dtype=WPacket)
+        wroot: int
         sphere_center: wp.array(dtype=vec3)
         sphere_radius: wp.array(dtype=real)
         sphere_prim: wp.array(dtype=wp.int32)
@@ -95,8 +103,10 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
     G.ntri = ntri
     G.mesh = wp.uint64(0)
     t0 = time.perf_counter()
-    if ntri and mode == "bvh":
-        bvh_build.prepare()  # the build kernel's compile counts as compile_s, not build_s
+    if ntri and mode in ("bvh", "bvh8"):
+        bvh_build.prepare()  # the build kernels' compile counts as compile_s, not build_s
+    if ntri and mode == "bvh8":
+        bvh_wide.prepare()
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     depth = 0
@@ -105,9 +115,15 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
         m = wp.Mesh(points=G.pos, indices=_arr(tri.ravel(), wp.int32))
         keep.append(m)
         G.mesh = m.id
-    elif ntri and mode == "bvh":
+    elif ntri and mode in ("bvh", "bvh8"):
         host = bvh_mod.build(pos, tri)
         depth = host.depth
+    lv = pos[tri[host.order]] if host is not None else np.zeros((1, 3, 3), dtype=T.np)
+    wide = None
+    if ntri and mode == "bvh8":
+        wide = bvh_wide.pack(host, lv, T)
+        if wide[3] > bvh_wide.STACK:  # too deep for the wide traversal's stack
+            mode, wide = "bvh", None
     build_s = time.perf_counter() - t0
     if host is None:
         host = bvh_mod.HostBVH(lo=np.zeros((1, 3)), hi=np.zeros((1, 3)), a=np.zeros(1, np.int32),
@@ -119,11 +135,17 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
     G.root_lo = T.vec3(*host.lo[0].astype(T.np))
     G.root_hi = T.vec3(*host.hi[0].astype(T.np))
     G.leaf_tri = _arr(host.order, wp.int32)
-    if ntri and mode == "bvh":
-        lv = pos[tri[host.order]]  # (T, 3, 3) in leaf-slot order, the kernel's dtype
-    else:
+    if not (ntri and mode == "bvh"):  # the leaf-slot vertices (T, 3, 3) serve the binary BVH only
         lv = np.zeros((1, 3, 3), dtype=T.np)
     G.leaf_v0, G.leaf_v1, G.leaf_v2 = (_arr(np.ascontiguousarray(lv[:, i]), T.vec3) for i in range(3))
+    if wide is None:
+        z = np.zeros((1, 3, 3), dtype=T.np)
+        wide = bvh_wide.pack(bvh_mod.HostBVH(lo=np.zeros((1, 3)), hi=np.zeros((1, 3)), a=np.zeros(1, np.int32),
+                                             b=np.zeros(1, np.int32), n=np.ones(1, np.int32),
+                                             order=np.zeros(1, np.int32), depth=0), z, T)
+    G.wnodes = wp.array(wide[0], dtype=bvh_wide.node_struct(T), device="cpu")
+    G.wpackets = wp.array(wide[1], dtype=bvh_wide.packet_struct(T), device="cpu")
+    G.wroot = wide[2]
     if nsph:
         c = np.ascontiguousarray(centers, dtype=T.np).reshape(-1, 3)
         r = np.ascontiguousarray(radii, dtype=T.np).ravel()
@@ -187,10 +209,11 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
     real, vec3 = T.real, T.vec3
     G = geom_struct(T)
     sph = sphere_test(T)
-    walk = bvh_mod.traverse if mode == "bvh" else bvh_mod.brute
+    walk = {"bvh": bvh_mod.traverse, "bvh8": bvh_wide.traverse}.get(mode, bvh_mod.brute)
     tri_closest, tri_any = walk(T, intersector, False), walk(T, intersector, True)
     MESH = mode == "mesh"
     BVH = mode == "bvh"
+    WIDE = mode == "bvh8"
     TRIS = tris
     SPH = spheres
     tag = f"{intersector}_{mode}_{int(tris)}{int(spheres)}_{T.sfx}"
@@ -214,6 +237,14 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
             elif wp.static(BVH):
                 h, t, f, u, v = tri_closest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.nodes, g.root_lo, g.root_hi, g.root, g.leaf_tri,
                                             o, d, tmin, best)
+                if h:
+                    best = t
+                    kind = 0
+                    idx = f
+                    bu = u
+                    bv = v
+            elif wp.static(WIDE):
+                h, t, f, u, v = tri_closest(g.wnodes, g.wpackets, g.root_lo, g.root_hi, g.wroot, o, d, tmin, best)
                 if h:
                     best = t
                     kind = 0
@@ -248,6 +279,9 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
                 return wp.mesh_query_ray_anyhit(g.mesh, o + tmin * d, d, tmax - tmin)
             elif wp.static(BVH):
                 h, t, f, u, v = tri_any(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.nodes, g.root_lo, g.root_hi, g.root, g.leaf_tri, o, d, tmin, tmax)
+                return h
+            elif wp.static(WIDE):
+                h, t, f, u, v = tri_any(g.wnodes, g.wpackets, g.root_lo, g.root_hi, g.wroot, o, d, tmin, tmax)
                 return h
             else:
                 h, t, f, u, v = tri_any(g.pos, g.tri, g.ntri, o, d, tmin, tmax)

@@ -41,7 +41,7 @@ class RaytracerSettings(Settings):
 
     max_depth: int = 8
     intersector: str = choice("watertight", {"watertight", "moller_trumbore"})
-    accel: str = choice("bvh", {"bvh", "wp_mesh", "none"})
+    accel: str = choice("bvh", {"bvh8", "bvh", "wp_mesh", "none"})
     precision: str = choice("float32", {"float32", "float64"})
     ray_offset: str = choice("scale_aware", {"epsilon", "scale_aware"})
     ray_epsilon: float = 1e-4

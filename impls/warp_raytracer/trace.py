@@ -85,8 +85,8 @@ def trace(positions, indices, origins, directions, *, intersector: str = "watert
     """
     init()
     T = types_for(precision)
-    if accel not in ("bvh", "wp_mesh", "none"):
-        raise ValueError(f"accel must be 'bvh', 'wp_mesh' or 'none', got {accel!r}")
+    if accel not in ("bvh8", "bvh", "wp_mesh", "none"):
+        raise ValueError(f"accel must be 'bvh8', 'bvh', 'wp_mesh' or 'none', got {accel!r}")
     tri = np.asarray(indices).reshape(-1, 3)
     gd = upload(T, intersector, accel, positions=np.asarray(positions, dtype=np.float64).reshape(-1, 3),
                 triangles=tri)
