@@ -124,7 +124,8 @@ def _collapse():
                 ch[best] = a[c]
                 ch[cnt] = b[c]
                 cnt += 1
-            # the closest-hit traversal pushes every child but the one it enters next
+            # the traversal keeps at most cnt - 1 entries per level (the one it enters next is
+            # popped) and writes up to W slots beyond them (the branch-free push)
             depth_need = need[w] + cnt - 1
             most = wp.max(most, depth_need)
             for k in range(cnt):
@@ -284,9 +285,6 @@ def traverse(T: Types, intersector: str, any_hit: bool):
         okx = vp(o[kx])
         oky = vp(o[ky])
         okz = vp(o[kz])
-        st_r = stack_i()
-        st_t = stack_f()
-        sp = int(0)
         best = tmax
         found = int(-1)
         bu = real(0.0)
@@ -294,6 +292,9 @@ def traverse(T: Types, intersector: str, any_hit: bool):
         hroot, troot = box(root_lo, root_hi, o, inv, tmin, best)
         if not hroot:
             return False, best, found, bu, bv
+        st_r = stack_i()  # after the root test: a missing ray does not pay the stack's zeroing
+        st_t = stack_f()
+        sp = int(0)
         ref = root
         while True:
             if ref >= 0:
@@ -306,26 +307,33 @@ def traverse(T: Types, intersector: str, any_hit: bool):
                 t1z = wp.cw_mul(nd.hi_z - oz, iz)
                 tn = wp.max(wp.max(wp.min(t0x, t1x), wp.min(t0y, t1y)), wp.min(t0z, t1z))
                 tf = wp.min(wp.min(wp.max(t0x, t1x), wp.max(t0y, t1y)), wp.max(t0z, t1z)) * real(widen)
+                # bvh.box_test's condition tn <= tf and tf >= tmin and tn <= best, as
+                # max(tn, tmin) <= min(tf, best) (the same boxes: tmin <= best always holds
+                # where a triangle could still be hit); pushed without branches: every child is
+                # written, the stack pointer moves past the entered ones
+                enter_lo = wp.max(tn, vw(tmin))
+                enter_hi = wp.min(tf, vw(best))
                 base = sp
                 for k in range(wp.static(W)):
-                    tk = tn[k]
-                    fk = tf[k]
-                    if tk <= fk and fk >= tmin and tk <= best:
-                        ck = nd.child[k]
-                        if wp.static(ANY):
-                            st_r[sp] = ck
-                        else:
-                            # insertion into this node's run: nearest on top
-                            j = sp
-                            while j > base:
-                                if st_t[j - 1] >= tk:
-                                    break
-                                st_t[j] = st_t[j - 1]
-                                st_r[j] = st_r[j - 1]
-                                j -= 1
-                            st_t[j] = tk
-                            st_r[j] = ck
-                        sp += 1
+                    st_r[sp] = nd.child[k]
+                    st_t[sp] = tn[k]
+                    sp += wp.where(enter_lo[k] <= enter_hi[k], 1, 0)
+                if wp.static(not ANY):
+                    # nearest on top: one pass for the minimum of this node's run
+                    if sp - base > 1:
+                        m = sp - 1
+                        tm = st_t[m]
+                        for j in range(base, sp - 1):
+                            if st_t[j] < tm:
+                                m = j
+                                tm = st_t[j]
+                        top = sp - 1
+                        if m != top:
+                            rm = st_r[m]
+                            st_r[m] = st_r[top]
+                            st_t[m] = st_t[top]
+                            st_r[top] = rm
+                            st_t[top] = tm
             else:
                 code = -ref - 1
                 cnt = code & wp.static(MASK)
@@ -357,35 +365,68 @@ def traverse(T: Types, intersector: str, any_hit: bool):
                         zc = sz * ckz
                         det = eu + ev + ew
                         num = wp.cw_mul(eu, za) + wp.cw_mul(ev, zb) + wp.cw_mul(ew, zc)
-                        for k in range(cnt):
-                            e0 = eu[k]
-                            e1 = ev[k]
-                            e2 = ew[k]
-                            dk = det[k]
-                            nk = num[k]
+                        emin = wp.min(wp.min(eu, ev), ew)
+                        emax = wp.max(wp.max(eu, ev), ew)
+                        tt = wp.cw_div(num, det)  # lanes with det == 0 are masked out below
+                        # lanes that pass (signs agree, det != 0, tmin < t < best), as bits, without
+                        # branches; an edge function exactly 0 (float32: to be recomputed in double)
+                        # sends the whole packet to the lane-by-lane path
+                        hits = int(0)
+                        zero = int(0)
+                        for k in range(wp.static(P)):
+                            # (closest hit: t == best too, a tie the triangle index decides below)
+                            inside = tt[k] < best
+                            if wp.static(not ANY):
+                                inside = tt[k] <= best
+                            ok = (emin[k] >= real(0.0) or emax[k] <= real(0.0)) and det[k] != real(0.0) \
+                                and tt[k] > tmin and inside and k < cnt
+                            hits = hits | (wp.where(ok, 1, 0) << k)
                             if wp.static(F32):
-                                if e0 == real(0.0) or e1 == real(0.0) or e2 == real(0.0):
-                                    e0 = real(wp.float64(cx_[k]) * wp.float64(by_[k]) - wp.float64(cy_[k]) * wp.float64(bx_[k]))
-                                    e1 = real(wp.float64(ax_[k]) * wp.float64(cy_[k]) - wp.float64(ay_[k]) * wp.float64(cx_[k]))
-                                    e2 = real(wp.float64(bx_[k]) * wp.float64(ay_[k]) - wp.float64(by_[k]) * wp.float64(ax_[k]))
-                                    dk = e0 + e1 + e2
-                                    nk = e0 * za[k] + e1 * zb[k] + e2 * zc[k]
-                            neg = e0 < real(0.0) or e1 < real(0.0) or e2 < real(0.0)
-                            pos = e0 > real(0.0) or e1 > real(0.0) or e2 > real(0.0)
-                            if not (neg and pos):
-                                if dk != real(0.0):
-                                    tt = nk / dk
-                                    if tt > tmin:
-                                        if wp.static(ANY):
-                                            if tt < tmax:
-                                                return True, tt, pk.tri[k], e1 / dk, e2 / dk
-                                        else:
-                                            tri = pk.tri[k]
-                                            if tt < best or (tt == best and found >= 0 and tri < found):
-                                                best = tt
-                                                found = tri
-                                                bu = e1 / dk
-                                                bv = e2 / dk
+                                zero = zero | wp.where(eu[k] == real(0.0) or ev[k] == real(0.0) or ew[k] == real(0.0), 1, 0)
+                        if zero != 0:
+                            hits = 0
+                            for k in range(cnt):
+                                e0 = eu[k]
+                                e1 = ev[k]
+                                e2 = ew[k]
+                                dk = det[k]
+                                nk = num[k]
+                                if wp.static(F32):
+                                    if e0 == real(0.0) or e1 == real(0.0) or e2 == real(0.0):
+                                        e0 = real(wp.float64(cx_[k]) * wp.float64(by_[k]) - wp.float64(cy_[k]) * wp.float64(bx_[k]))
+                                        e1 = real(wp.float64(ax_[k]) * wp.float64(cy_[k]) - wp.float64(ay_[k]) * wp.float64(cx_[k]))
+                                        e2 = real(wp.float64(bx_[k]) * wp.float64(ay_[k]) - wp.float64(by_[k]) * wp.float64(ax_[k]))
+                                        dk = e0 + e1 + e2
+                                        nk = e0 * za[k] + e1 * zb[k] + e2 * zc[k]
+                                neg = e0 < real(0.0) or e1 < real(0.0) or e2 < real(0.0)
+                                pos = e0 > real(0.0) or e1 > real(0.0) or e2 > real(0.0)
+                                if not (neg and pos):
+                                    if dk != real(0.0):
+                                        tk = nk / dk
+                                        if tk > tmin:
+                                            if wp.static(ANY):
+                                                if tk < tmax:
+                                                    return True, tk, pk.tri[k], e1 / dk, e2 / dk
+                                            else:
+                                                tri = pk.tri[k]
+                                                if tk < best or (tk == best and found >= 0 and tri < found):
+                                                    best = tk
+                                                    found = tri
+                                                    bu = e1 / dk
+                                                    bv = e2 / dk
+                        if hits != 0:
+                            for k in range(wp.static(P)):
+                                if (hits >> k) & 1:
+                                    tk = tt[k]
+                                    if wp.static(ANY):
+                                        return True, tk, pk.tri[k], ev[k] / det[k], ew[k] / det[k]
+                                    else:
+                                        tri = pk.tri[k]
+                                        if tk < best or (tk == best and found >= 0 and tri < found):
+                                            best = tk
+                                            found = tri
+                                            bu = ev[k] / det[k]
+                                            bv = ew[k] / det[k]
                     else:
                         for k in range(cnt):
                             va = vec3(pk.ax[k], pk.ay[k], pk.az[k])

@@ -122,7 +122,7 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
     wide = None
     if ntri and mode == "bvh8":
         wide = bvh_wide.pack(host, lv, T)
-        if wide[3] > bvh_wide.STACK:  # too deep for the wide traversal's stack
+        if wide[3] + bvh_wide.WIDTH > bvh_wide.STACK:  # too deep for the wide traversal's stack
             mode, wide = "bvh", None
     build_s = time.perf_counter() - t0
     if host is None:
