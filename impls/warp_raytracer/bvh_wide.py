@@ -1,32 +1,36 @@
-"""The wide BVH (``accel="bvh8"``): 8-wide nodes with SoA child boxes, 4-wide triangle packets.
+"""The wide BVH (``accel="bvh8"``): 8-wide nodes whose children's boxes are tested at once (SIMD).
 
-Embree's layout (Wald et al. 2014, "Embree: a kernel framework for efficient CPU ray tracing";
-BVH8 nodes over Triangle4 leaves), written in Warp: Warp's CPU backend compiles fixed-length
-vector types (``wp.types.vector(length=8, dtype=float32)``) to SIMD (clang vectorises their
-component loops: ``vmulps``/``vminps`` on ymm registers), so one ray tests a node's eight
-child boxes in a handful of instructions, and a leaf's four triangles in one pass of the
-watertight test (``tests/bench/raytracer_simd_micro.py`` measures both against the scalar code).
+Warp's CPU backend compiles fixed-length vector types (``wp.types.vector(length=8,
+dtype=float32)``) to SIMD: clang vectorises their component loops (``vsubps``/``vmulps`` on ymm
+registers, AVX2/AVX-512VL here), so one ray tests a node's eight child boxes held as six SoA
+vectors (lo_x ... hi_z) in a handful of instructions: 0.9 ns per box against 6.8 ns for the
+scalar vec3 slab test (``tests/bench/raytracer_simd_micro.py``). This is Embree's node layout
+(Wald et al. 2014, "Embree: a kernel framework for efficient CPU ray tracing").
 
-Build: the binary SAH tree of ``bvh.build`` (leaves of up to ``PACKET`` = ``bvh.LEAF``
-triangles), collapsed top down in one compiled Warp kernel (``_collapse``): a wide node takes its
-binary node's two children and repeatedly replaces the inner child of largest surface area by
-its two children, up to ``WIDTH`` (the standard collapse, Wald et al. 2008, "Getting rid of
-packets"). Boxes are the binary nodes' exact boxes (they contain their triangles exactly, as in
-the binary tree); every binary leaf becomes one triangle packet: the vertices of its triangles
-as nine SoA vectors (padded with its last triangle) and their triangle indices.
+Leaves are the binary tree's leaves (``BUILD_LEAF`` triangles at most) and are tested with the
+scalar watertight test on the leaf-slot vertex arrays, exactly as in the binary BVH: an 8-wide
+watertight test vectorises as arithmetic (1.2-1.5 ns per triangle), but its per-lane decisions
+(sign agreement, det != 0, tmin < t < tmax, the exact-zero recomputation) make clang scalarise
+the whole test (10-18 ns per triangle against 6.7 ns scalar; the micro-benchmark keeps it), so
+small leaves instead: the SIMD box test culls triangles almost for free.
+
+Build: the binary SAH tree of ``bvh.build``, collapsed top down in one compiled Warp kernel
+(``_collapse``): a wide node takes its binary node's two children and repeatedly replaces the
+inner child of largest surface area by its two children, up to ``WIDTH`` (the standard collapse,
+Wald et al. 2008, "Getting rid of packets"). Boxes are the binary nodes' exact boxes (they
+contain their triangles exactly, as in the binary tree).
 
 References: an inner child is its wide node's index (>= 0); a leaf is
-``-(1 + (packet << LEAF_BITS | count))``; an unused child slot has the box (+inf, +inf) (no ray
-enters it: see ``_pad``) and the reference -1 (an empty leaf).
+``-(1 + (first_slot << LEAF_BITS | count))`` as in ``bvh.pack``; an unused child slot has the box
+(+inf, +inf) (no ray enters it: see ``_PAD``) and the reference -1 (an empty leaf).
 
-Traversal: a stack of (reference, entry distance). Closest hit: the hit children go on the stack
-sorted by entry distance, nearest on top (insertion into the node's run of the stack), and a
-popped entry farther than the best hit so far is skipped. Any hit (shadow rays): children in
-slot order, the first triangle in (tmin, tmax) ends it. Each lane of the packet test does the
-scalar watertight test's arithmetic in the same order (``warp_common.triangle``), including the
-float64 recomputation of an edge function that is exactly 0, so hits, t, u, v are the same bits
-as the scalar test's; ties in t between triangles go to the lower triangle index in every accel
-(``bvh``, ``bvh8``, ``none``), so the three give identical hits.
+Traversal: a stack of (reference, entry distance), children pushed without branches (every
+slot written, the stack pointer advanced by the hit flag). Closest hit: the nearest hit child is
+moved to the top and entered next; a popped entry farther than the best hit so far is skipped.
+Any hit (shadow rays): the first triangle found in (tmin, tmax) ends it. The box condition is
+``bvh.box_test``'s (the same widened slab test), the triangle test the scalar one, and ties in t
+go to the lower triangle index in every accel (``bvh``, ``bvh8``, ``none``): the three give
+identical hits (t, u, v to the bit).
 """
 import functools
 
@@ -34,25 +38,25 @@ import numpy as np
 import warp as wp
 
 from ._types import NO_ADJOINT, Types, init, named
-from .bvh import LEAF, LEAF_BITS, HostBVH, box_test, safe_inverse
-from .intersect import moller_trumbore
+from .bvh import LEAF_BITS, HostBVH, box_test, safe_inverse
+from .intersect import triangle_test_split
 
 WIDTH = 8          # children per node
-PACKET = LEAF      # triangles per leaf packet (the binary tree's leaf size)
+BUILD_LEAF = 2     # the binary tree's leaf size for bvh8 (the box test culls, leaves stay small)
+LEAF_MAX = 2       # a binary subtree of at most this many triangles is one wide leaf
 STACK = 64         # traversal stack entries; a tree that could need more uses the binary BVH
 
 
 @functools.lru_cache(maxsize=None)
 def vec_types(T: Types):
-    """(vecW of real, vecW of int32, vecP of real, vecP of int32)."""
-    return (wp.types.vector(length=WIDTH, dtype=T.real), wp.types.vector(length=WIDTH, dtype=wp.int32),
-            wp.types.vector(length=PACKET, dtype=T.real), wp.types.vector(length=PACKET, dtype=wp.int32))
+    """(vector of WIDTH reals, vector of WIDTH int32)."""
+    return (wp.types.vector(length=WIDTH, dtype=T.real), wp.types.vector(length=WIDTH, dtype=wp.int32))
 
 
 @functools.lru_cache(maxsize=None)
 def node_struct(T: Types):
     """A wide node: its children's boxes as six SoA vectors and their references."""
-    vw, vwi, _, _ = vec_types(T)
+    vw, vwi = vec_types(T)
 
     class WideNode:
         lo_x: vw
@@ -68,35 +72,26 @@ def node_struct(T: Types):
 
 
 @functools.lru_cache(maxsize=None)
-def packet_struct(T: Types):
-    """A leaf: up to PACKET triangles' vertices a, b, c as nine SoA vectors, and their indices."""
-    _, _, vp, vpi = vec_types(T)
-
-    class TriPacket:
-        ax: vp
-        ay: vp
-        az: vp
-        bx: vp
-        by: vp
-        bz: vp
-        cx: vp
-        cy: vp
-        cz: vp
-        tri: vpi
-
-    named(TriPacket, f"RtTriPacket{PACKET}_{T.sfx}")
-    return wp.struct(TriPacket)
-
-
-@functools.lru_cache(maxsize=None)
 def _collapse():
     W = WIDTH
     vwi = wp.types.vector(length=WIDTH, dtype=wp.int32)
 
     def collapse(a: wp.array(dtype=wp.int32), b: wp.array(dtype=wp.int32), n: wp.array(dtype=wp.int32),
-                 area: wp.array(dtype=wp.float64), child: wp.array2d(dtype=wp.int32),
+                 area: wp.array(dtype=wp.float64), leaf_max: int, first: wp.array(dtype=wp.int32),
+                 tcount: wp.array(dtype=wp.int32), child: wp.array2d(dtype=wp.int32),
                  count: wp.array(dtype=wp.int32), wide_of: wp.array(dtype=wp.int32),
                  src: wp.array(dtype=wp.int32), need: wp.array(dtype=wp.int32), info: wp.array(dtype=wp.int32)):
+        # every subtree's slot range (children have higher indices than their parent, and a
+        # subtree's slots are contiguous, the left child's first): a subtree of at most
+        # leaf_max triangles becomes one leaf of the wide tree
+        for r in range(a.shape[0]):
+            i = a.shape[0] - 1 - r
+            if n[i] > 0:
+                first[i] = a[i]
+                tcount[i] = n[i]
+            else:
+                first[i] = first[a[i]]
+                tcount[i] = tcount[a[i]] + tcount[b[i]]
         # wide nodes in breadth-first order: a node's inner children get consecutive indices
         nw = int(1)
         src[0] = 0
@@ -115,7 +110,7 @@ def _collapse():
                 barea = wp.float64(-1.0)
                 for k in range(cnt):
                     c = ch[k]
-                    if n[c] == 0 and area[c] > barea:
+                    if tcount[c] > leaf_max and n[c] == 0 and area[c] > barea:
                         best = k
                         barea = area[c]
                 if best < 0:
@@ -131,7 +126,7 @@ def _collapse():
             for k in range(cnt):
                 c = ch[k]
                 child[w, k] = c
-                if n[c] == 0:
+                if tcount[c] > leaf_max and n[c] == 0:
                     wide_of[c] = nw
                     src[nw] = c
                     need[nw] = depth_need
@@ -153,21 +148,33 @@ def prepare() -> None:
     if not _PREPARED:
         z = np.zeros((3, 3))
         collapse(HostBVH(lo=z, hi=z + 1, a=np.array([1, 0, 1], np.int32), b=np.array([2, 0, 0], np.int32),
-                         n=np.array([0, 1, 1], np.int32), order=np.arange(2, dtype=np.int32), depth=2))
+                         n=np.array([0, 1, 1], np.int32), order=np.arange(2, dtype=np.int32), depth=2),
+                 leaf_max=1)
         _PREPARED = True
 
 
 _PREPARED = False
 
 
-def collapse(h: HostBVH):
+def collapse(h: HostBVH, leaf_max: int = None):
     """(child (NW, WIDTH) binary node ids or -1, count (NW,), wide_of (N,) wide index of each
-    inner binary node, stack need) of the wide tree collapsed from ``h``. NW = 0 where the root
-    is a leaf."""
+    binary node that is a wide node (else -1), first (N,) and tcount (N,) each binary subtree's
+    slot range, stack need: the most entries the traversal's stack holds) of the wide tree
+    collapsed from ``h``: a binary subtree of at most ``leaf_max`` (default ``LEAF_MAX``)
+    triangles is a leaf. NW = 0 where the root is a leaf."""
     init()
+    leaf_max = LEAF_MAX if leaf_max is None else int(leaf_max)
+    if not 1 <= leaf_max < 1 << LEAF_BITS:
+        raise ValueError(f"leaf_max must be in [1, {(1 << LEAF_BITS) - 1}], got {leaf_max}")
     nb = h.num_nodes
-    if h.n[0] > 0:
-        return np.zeros((0, WIDTH), np.int32), np.zeros(0, np.int32), np.full(nb, -1, np.int32), 0
+    inner = np.flatnonzero(h.n == 0)
+    if np.any(h.a[inner] <= inner) or np.any(h.b[inner] <= inner):
+        raise ValueError("collapse needs children numbered after their parent")
+    if h.n[0] > 0 or len(h.order) <= leaf_max:
+        z = np.zeros(nb, np.int32)
+        z[0] = len(h.order)
+        return (np.zeros((0, WIDTH), np.int32), np.zeros(0, np.int32), np.full(nb, -1, np.int32),
+                np.zeros(nb, np.int32), z, 0)
     d = np.maximum(h.hi - h.lo, 0.0)
     area = d[:, 0] * d[:, 1] + d[:, 1] * d[:, 2] + d[:, 2] * d[:, 0]
     ninner = int(np.count_nonzero(h.n == 0))
@@ -178,47 +185,38 @@ def collapse(h: HostBVH):
     src = wp.empty(ninner, dtype=wp.int32, device=dev)
     need = wp.empty(ninner, dtype=wp.int32, device=dev)
     info = wp.zeros(2, dtype=wp.int32, device=dev)
+    first = wp.empty(nb, dtype=wp.int32, device=dev)
+    tcount = wp.empty(nb, dtype=wp.int32, device=dev)
     arr = functools.partial(wp.array, device=dev)
     wp.launch(_collapse(), dim=1, device=dev,
               inputs=[arr(h.a, dtype=wp.int32), arr(h.b, dtype=wp.int32), arr(h.n, dtype=wp.int32),
-                      arr(area, dtype=wp.float64), child, count, wide_of, src, need, info])
+                      arr(area, dtype=wp.float64), leaf_max, first, tcount, child, count, wide_of, src,
+                      need, info])
     wp.synchronize_device(dev)
     nw, most = (int(x) for x in info.numpy())
-    return child.numpy()[:nw], count.numpy()[:nw], wide_of.numpy(), most
+    return child.numpy()[:nw], count.numpy()[:nw], wide_of.numpy(), first.numpy(), tcount.numpy(), most
 
 
-def _pad(T: Types):
-    # an unused child's box: (inf - o) * inv is +-inf on every axis with the sign of inv, so
-    # tn = +inf where any inv > 0 meets tf = -inf where any inv < 0; all positive gives
-    # tn = +inf > tmax, all negative tf = -inf < tmin: never entered (and its reference is an
-    # empty leaf, should tmax be infinite)
-    return T.np(np.inf)
+# an unused child's box is (+inf, +inf): (inf - o) * inv is +-inf on every axis with the sign
+# of inv, so tn = +inf where any inv > 0 meets tf = -inf where any inv < 0; all positive gives
+# tn = +inf > tmax, all negative tf = -inf < tmin: never entered (and its reference is an empty
+# leaf, should tmax be infinite)
+_PAD = np.inf
 
 
-def pack(h: HostBVH, leaf_v, T: Types):
-    """(node records, packet records, root reference, stack need) for the kernel, from the binary
-    tree ``h`` and its leaf-slot vertices ``leaf_v`` (T, 3, 3) in the kernel's dtype."""
-    if int(h.n.max(initial=0)) > PACKET:
-        raise ValueError(f"bvh8 needs leaves of up to {PACKET} triangles, got {int(h.n.max())}")
+def pack(h: HostBVH, T: Types):
+    """(node records, root reference, stack need) for the kernel, from the binary tree ``h``
+    (leaf references address ``h``'s leaf slots, as ``bvh.pack``'s do)."""
+    if int(h.n.max(initial=0)) >= 1 << LEAF_BITS:
+        raise ValueError(f"leaves of up to {(1 << LEAF_BITS) - 1} triangles, got {int(h.n.max())}")
     if len(h.order) >= 1 << (31 - LEAF_BITS):
         raise ValueError(f"at most {1 << (31 - LEAF_BITS)} triangles, got {len(h.order)}")
-    child, count, wide_of, need = collapse(h)
-    leaves = np.flatnonzero(h.n > 0)
-    rank = np.full(h.num_nodes, -1, np.int64)
-    rank[leaves] = np.arange(len(leaves))
-    # packets: lane j of leaf L is its slot a + min(j, n - 1) (padded with its last triangle)
-    lane = np.minimum(np.arange(PACKET)[None, :], h.n[leaves, None] - 1)
-    slot = h.a[leaves, None].astype(np.int64) + lane
-    prec = np.zeros(max(len(leaves), 1), dtype=packet_struct(T).numpy_dtype())
-    for vi, vname in enumerate("abc"):
-        for ci, cname in enumerate("xyz"):
-            prec[vname + cname][:len(leaves)] = leaf_v[slot, vi, ci]
-    prec["tri"][:len(leaves)] = h.order[slot]
+    child, count, wide_of, first, tcount, need = collapse(h)
 
     def ref(c):
         c = np.asarray(c, np.int64)
-        leaf = h.n[c] > 0
-        return np.where(leaf, -(1 + ((rank[c] << LEAF_BITS) | h.n[c])), wide_of[c])
+        return np.where(wide_of[c] < 0, -(1 + ((first[c].astype(np.int64) << LEAF_BITS) | tcount[c])),
+                        wide_of[c])
 
     nw = len(count)
     rec = np.zeros(max(nw, 1), dtype=node_struct(T).numpy_dtype())
@@ -227,64 +225,39 @@ def pack(h: HostBVH, leaf_v, T: Types):
         c = np.where(used, child, 0)
         for side, box in (("lo", h.lo), ("hi", h.hi)):
             for ci, cname in enumerate("xyz"):
-                rec[f"{side}_{cname}"][:nw] = np.where(used, box[c, ci], _pad(T)).astype(T.np)
+                rec[f"{side}_{cname}"][:nw] = np.where(used, box[c, ci], _PAD).astype(T.np)
         rec["child"][:nw] = np.where(used, ref(c), -1)
     else:
         for f in ("lo_x", "lo_y", "lo_z", "hi_x", "hi_y", "hi_z"):
-            rec[f] = _pad(T)
+            rec[f] = _PAD
         rec["child"] = -1
-    return rec, prec, int(ref([0])[0]), int(need)
+    return rec, int(ref([0])[0]), int(need)
 
 
 @functools.lru_cache(maxsize=None)
 def traverse(T: Types, intersector: str, any_hit: bool):
-    """wide_traverse(nodes, packets, root_lo, root_hi, root, o, d, tmin, tmax) -> (hit, t, tri, u, v).
-
-    ``nodes``/``packets``/``root`` are :func:`pack`'s; closest hit (nearest child first, farther
-    ones culled against the best hit when popped) or, with ``any_hit`` (static), the first
-    triangle found in (tmin, tmax)."""
-    from rastray.impls.warp_common.triangle import watertight_ray
-
+    """wide_traverse(v0, v1, v2, nodes, root_lo, root_hi, root, order, o, d, tmin, tmax)
+    -> (hit, t, tri, u, v), the arguments of ``bvh.traverse`` with :func:`pack`'s nodes and root:
+    closest hit, or with ``any_hit`` (static) the first triangle found in (tmin, tmax)."""
     real, vec3 = T.real, T.vec3
-    vw, vwi, vp, vpi = vec_types(T)
-    Node, Packet = node_struct(T), packet_struct(T)
+    vw, _ = vec_types(T)
+    Node = node_struct(T)
     box = box_test(T)
     sinv = safe_inverse(T)
-    setup = watertight_ray(T)
-    mt = moller_trumbore(T)
-    WT = intersector == "watertight"
-    F32 = T.name == "float32"
+    setup, tri_fn = triangle_test_split(T, intersector)
     ANY = any_hit
     BITS = LEAF_BITS
     MASK = (1 << LEAF_BITS) - 1
     W = WIDTH
-    P = PACKET
     stack_i = wp.types.vector(length=STACK, dtype=wp.int32)
     stack_f = wp.types.vector(length=STACK, dtype=T.real)
     widen = 1.0 + 2.0 * (3.0 * T.eps / 2.0) / (1.0 - 3.0 * T.eps / 2.0)  # bvh.box_test's
 
-    def pick(k: int, x: vp, y: vp, z: vp):
-        if k == 0:
-            return x
-        if k == 1:
-            return y
-        return z
-
-    pick = wp.func(named(pick, f"rt_wide_pick_{T.sfx}"))
-
-    def fn(nodes: wp.array(dtype=Node), packets: wp.array(dtype=Packet), root_lo: vec3, root_hi: vec3,
-           root: int, o: vec3, d: vec3, tmin: real, tmax: real):
+    def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
+           nodes: wp.array(dtype=Node), root_lo: vec3, root_hi: vec3, root: int,
+           order: wp.array(dtype=wp.int32), o: vec3, d: vec3, tmin: real, tmax: real):
         inv = sinv(d)
         kx, ky, kz, sx, sy, sz = setup(d)
-        ox = vw(o[0])
-        oy = vw(o[1])
-        oz = vw(o[2])
-        ix = vw(inv[0])
-        iy = vw(inv[1])
-        iz = vw(inv[2])
-        okx = vp(o[kx])
-        oky = vp(o[ky])
-        okz = vp(o[kz])
         best = tmax
         found = int(-1)
         bu = real(0.0)
@@ -292,30 +265,36 @@ def traverse(T: Types, intersector: str, any_hit: bool):
         hroot, troot = box(root_lo, root_hi, o, inv, tmin, best)
         if not hroot:
             return False, best, found, bu, bv
+        ox = vw(o[0])
+        oy = vw(o[1])
+        oz = vw(o[2])
+        ix = vw(inv[0])
+        iy = vw(inv[1])
+        iz = vw(inv[2])
         st_r = stack_i()  # after the root test: a missing ray does not pay the stack's zeroing
         st_t = stack_f()
         sp = int(0)
         ref = root
         while True:
             if ref >= 0:
-                nd = nodes[ref]
-                t0x = wp.cw_mul(nd.lo_x - ox, ix)
-                t1x = wp.cw_mul(nd.hi_x - ox, ix)
-                t0y = wp.cw_mul(nd.lo_y - oy, iy)
-                t1y = wp.cw_mul(nd.hi_y - oy, iy)
-                t0z = wp.cw_mul(nd.lo_z - oz, iz)
-                t1z = wp.cw_mul(nd.hi_z - oz, iz)
+                # field by field (``nd = nodes[ref]`` copies the whole 224-byte record first)
+                t0x = wp.cw_mul(nodes[ref].lo_x - ox, ix)
+                t1x = wp.cw_mul(nodes[ref].hi_x - ox, ix)
+                t0y = wp.cw_mul(nodes[ref].lo_y - oy, iy)
+                t1y = wp.cw_mul(nodes[ref].hi_y - oy, iy)
+                t0z = wp.cw_mul(nodes[ref].lo_z - oz, iz)
+                t1z = wp.cw_mul(nodes[ref].hi_z - oz, iz)
+                kids = nodes[ref].child
                 tn = wp.max(wp.max(wp.min(t0x, t1x), wp.min(t0y, t1y)), wp.min(t0z, t1z))
                 tf = wp.min(wp.min(wp.max(t0x, t1x), wp.max(t0y, t1y)), wp.max(t0z, t1z)) * real(widen)
                 # bvh.box_test's condition tn <= tf and tf >= tmin and tn <= best, as
                 # max(tn, tmin) <= min(tf, best) (the same boxes: tmin <= best always holds
-                # where a triangle could still be hit); pushed without branches: every child is
-                # written, the stack pointer moves past the entered ones
+                # where a triangle could still be hit)
                 enter_lo = wp.max(tn, vw(tmin))
                 enter_hi = wp.min(tf, vw(best))
                 base = sp
                 for k in range(wp.static(W)):
-                    st_r[sp] = nd.child[k]
+                    st_r[sp] = kids[k]
                     st_t[sp] = tn[k]
                     sp += wp.where(enter_lo[k] <= enter_hi[k], 1, 0)
                 if wp.static(not ANY):
@@ -336,112 +315,20 @@ def traverse(T: Types, intersector: str, any_hit: bool):
                             st_t[top] = tm
             else:
                 code = -ref - 1
-                cnt = code & wp.static(MASK)
-                if cnt > 0:
-                    pk = packets[code >> wp.static(BITS)]
-                    if wp.static(WT):
-                        # the watertight test (warp_common.triangle.watertight_pre) lane by lane:
-                        # (a - o)[kx] is a[kx] - o[kx], the same bits
-                        akx = pick(kx, pk.ax, pk.ay, pk.az) - okx
-                        aky = pick(ky, pk.ax, pk.ay, pk.az) - oky
-                        akz = pick(kz, pk.ax, pk.ay, pk.az) - okz
-                        bkx = pick(kx, pk.bx, pk.by, pk.bz) - okx
-                        bky = pick(ky, pk.bx, pk.by, pk.bz) - oky
-                        bkz = pick(kz, pk.bx, pk.by, pk.bz) - okz
-                        ckx = pick(kx, pk.cx, pk.cy, pk.cz) - okx
-                        cky = pick(ky, pk.cx, pk.cy, pk.cz) - oky
-                        ckz = pick(kz, pk.cx, pk.cy, pk.cz) - okz
-                        ax_ = akx - sx * akz
-                        ay_ = aky - sy * akz
-                        bx_ = bkx - sx * bkz
-                        by_ = bky - sy * bkz
-                        cx_ = ckx - sx * ckz
-                        cy_ = cky - sy * ckz
-                        eu = wp.cw_mul(cx_, by_) - wp.cw_mul(cy_, bx_)
-                        ev = wp.cw_mul(ax_, cy_) - wp.cw_mul(ay_, cx_)
-                        ew = wp.cw_mul(bx_, ay_) - wp.cw_mul(by_, ax_)
-                        za = sz * akz
-                        zb = sz * bkz
-                        zc = sz * ckz
-                        det = eu + ev + ew
-                        num = wp.cw_mul(eu, za) + wp.cw_mul(ev, zb) + wp.cw_mul(ew, zc)
-                        emin = wp.min(wp.min(eu, ev), ew)
-                        emax = wp.max(wp.max(eu, ev), ew)
-                        tt = wp.cw_div(num, det)  # lanes with det == 0 are masked out below
-                        # lanes that pass (signs agree, det != 0, tmin < t < best), as bits, without
-                        # branches; an edge function exactly 0 (float32: to be recomputed in double)
-                        # sends the whole packet to the lane-by-lane path
-                        hits = int(0)
-                        zero = int(0)
-                        for k in range(wp.static(P)):
-                            # (closest hit: t == best too, a tie the triangle index decides below)
-                            inside = tt[k] < best
-                            if wp.static(not ANY):
-                                inside = tt[k] <= best
-                            ok = (emin[k] >= real(0.0) or emax[k] <= real(0.0)) and det[k] != real(0.0) \
-                                and tt[k] > tmin and inside and k < cnt
-                            hits = hits | (wp.where(ok, 1, 0) << k)
-                            if wp.static(F32):
-                                zero = zero | wp.where(eu[k] == real(0.0) or ev[k] == real(0.0) or ew[k] == real(0.0), 1, 0)
-                        if zero != 0:
-                            hits = 0
-                            for k in range(cnt):
-                                e0 = eu[k]
-                                e1 = ev[k]
-                                e2 = ew[k]
-                                dk = det[k]
-                                nk = num[k]
-                                if wp.static(F32):
-                                    if e0 == real(0.0) or e1 == real(0.0) or e2 == real(0.0):
-                                        e0 = real(wp.float64(cx_[k]) * wp.float64(by_[k]) - wp.float64(cy_[k]) * wp.float64(bx_[k]))
-                                        e1 = real(wp.float64(ax_[k]) * wp.float64(cy_[k]) - wp.float64(ay_[k]) * wp.float64(cx_[k]))
-                                        e2 = real(wp.float64(bx_[k]) * wp.float64(ay_[k]) - wp.float64(by_[k]) * wp.float64(ax_[k]))
-                                        dk = e0 + e1 + e2
-                                        nk = e0 * za[k] + e1 * zb[k] + e2 * zc[k]
-                                neg = e0 < real(0.0) or e1 < real(0.0) or e2 < real(0.0)
-                                pos = e0 > real(0.0) or e1 > real(0.0) or e2 > real(0.0)
-                                if not (neg and pos):
-                                    if dk != real(0.0):
-                                        tk = nk / dk
-                                        if tk > tmin:
-                                            if wp.static(ANY):
-                                                if tk < tmax:
-                                                    return True, tk, pk.tri[k], e1 / dk, e2 / dk
-                                            else:
-                                                tri = pk.tri[k]
-                                                if tk < best or (tk == best and found >= 0 and tri < found):
-                                                    best = tk
-                                                    found = tri
-                                                    bu = e1 / dk
-                                                    bv = e2 / dk
-                        if hits != 0:
-                            for k in range(wp.static(P)):
-                                if (hits >> k) & 1:
-                                    tk = tt[k]
-                                    if wp.static(ANY):
-                                        return True, tk, pk.tri[k], ev[k] / det[k], ew[k] / det[k]
-                                    else:
-                                        tri = pk.tri[k]
-                                        if tk < best or (tk == best and found >= 0 and tri < found):
-                                            best = tk
-                                            found = tri
-                                            bu = ev[k] / det[k]
-                                            bv = ew[k] / det[k]
-                    else:
-                        for k in range(cnt):
-                            va = vec3(pk.ax[k], pk.ay[k], pk.az[k])
-                            vb = vec3(pk.bx[k], pk.by[k], pk.bz[k])
-                            vc = vec3(pk.cx[k], pk.cy[k], pk.cz[k])
-                            h, tt, u, v = mt(o, d, va, vb, vc, tmin, tmax)
-                            if h:
-                                if wp.static(ANY):
-                                    return True, tt, pk.tri[k], u, v
-                                tri = pk.tri[k]
-                                if tt < best or (tt == best and found >= 0 and tri < found):
-                                    best = tt
-                                    found = tri
-                                    bu = u
-                                    bv = v
+                first = code >> wp.static(BITS)
+                for k in range(first, first + (code & wp.static(MASK))):
+                    # tmax, not best: a tie in t goes to the lower triangle index (bvh.traverse's rule)
+                    h, t, u, v = tri_fn(o, d, kx, ky, kz, sx, sy, sz, v0[k], v1[k], v2[k], tmin, tmax)
+                    if h:
+                        if wp.static(ANY):
+                            return True, t, order[k], u, v
+                        if t <= best:
+                            tri = order[k]
+                            if t < best or (found >= 0 and tri < found):
+                                best = t
+                                found = tri
+                                bu = u
+                                bv = v
             # next: the top of the stack (closest hit: skipping entries farther than the best hit)
             nxt = int(0)
             while sp > 0:

@@ -34,7 +34,7 @@ def accel_mode(T: Types, intersector: str, accel: str) -> str:
 def geom_struct(T: Types):
     vec3, real = T.vec3, T.real
     Node = bvh_mod.node_struct(T)
-    WNode, WPacket = bvh_wide.node_struct(T), bvh_wide.packet_struct(T)
+    WNode = bvh_wide.node_struct(T)
 
     class Geom:
         pos: wp.array(dtype=vec3)
@@ -50,9 +50,8 @@ def geom_struct(T: Types):
         leaf_v0: wp.array(dtype=vec3)        # leaf slot -> the triangle's vertices (BVH only)
         leaf_v1: wp.array(dtype=vec3)
         leaf_v2: wp.array(dtype=vec3)
-        wnodes: wp.array(dtype=WNode)        # the wide BVH (bvh_wide.pack)
-        wpackets: wp.array(dtype=WPacket)
-        wroot: int
+        wnodes: wp.array(dtype=WNode)        # the wide BVH's nodes (bvh_wide.pack)
+        wroot: int                           # its root reference
         sphere_center: wp.array(dtype=vec3)
         sphere_radius: wp.array(dtype=real)
         sphere_prim: wp.array(dtype=wp.int32)
@@ -116,13 +115,12 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
         keep.append(m)
         G.mesh = m.id
     elif ntri and mode in ("bvh", "bvh8"):
-        host = bvh_mod.build(pos, tri)
+        host = bvh_mod.build(pos, tri, leaf_size=bvh_wide.BUILD_LEAF if mode == "bvh8" else bvh_mod.LEAF)
         depth = host.depth
-    lv = pos[tri[host.order]] if host is not None else np.zeros((1, 3, 3), dtype=T.np)
     wide = None
     if ntri and mode == "bvh8":
-        wide = bvh_wide.pack(host, lv, T)
-        if wide[3] + bvh_wide.WIDTH > bvh_wide.STACK:  # too deep for the wide traversal's stack
+        wide = bvh_wide.pack(host, T)
+        if wide[2] + bvh_wide.WIDTH > bvh_wide.STACK:  # too deep for the wide traversal's stack
             mode, wide = "bvh", None
     build_s = time.perf_counter() - t0
     if host is None:
@@ -135,17 +133,15 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
     G.root_lo = T.vec3(*host.lo[0].astype(T.np))
     G.root_hi = T.vec3(*host.hi[0].astype(T.np))
     G.leaf_tri = _arr(host.order, wp.int32)
-    if not (ntri and mode == "bvh"):  # the leaf-slot vertices (T, 3, 3) serve the binary BVH only
+    if ntri and mode in ("bvh", "bvh8"):
+        lv = pos[tri[host.order]]  # (T, 3, 3) in leaf-slot order, the kernel's dtype
+    else:
         lv = np.zeros((1, 3, 3), dtype=T.np)
     G.leaf_v0, G.leaf_v1, G.leaf_v2 = (_arr(np.ascontiguousarray(lv[:, i]), T.vec3) for i in range(3))
     if wide is None:
-        z = np.zeros((1, 3, 3), dtype=T.np)
-        wide = bvh_wide.pack(bvh_mod.HostBVH(lo=np.zeros((1, 3)), hi=np.zeros((1, 3)), a=np.zeros(1, np.int32),
-                                             b=np.zeros(1, np.int32), n=np.ones(1, np.int32),
-                                             order=np.zeros(1, np.int32), depth=0), z, T)
+        wide = bvh_wide.pack(host, T)
     G.wnodes = wp.array(wide[0], dtype=bvh_wide.node_struct(T), device="cpu")
-    G.wpackets = wp.array(wide[1], dtype=bvh_wide.packet_struct(T), device="cpu")
-    G.wroot = wide[2]
+    G.wroot = wide[1]
     if nsph:
         c = np.ascontiguousarray(centers, dtype=T.np).reshape(-1, 3)
         r = np.ascontiguousarray(radii, dtype=T.np).ravel()
@@ -244,7 +240,8 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
                     bu = u
                     bv = v
             elif wp.static(WIDE):
-                h, t, f, u, v = tri_closest(g.wnodes, g.wpackets, g.root_lo, g.root_hi, g.wroot, o, d, tmin, best)
+                h, t, f, u, v = tri_closest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.root_lo, g.root_hi, g.wroot, g.leaf_tri,
+                                            o, d, tmin, best)
                 if h:
                     best = t
                     kind = 0
@@ -281,7 +278,8 @@ def queries(T: Types, intersector: str, mode: str, tris: bool, spheres: bool):
                 h, t, f, u, v = tri_any(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.nodes, g.root_lo, g.root_hi, g.root, g.leaf_tri, o, d, tmin, tmax)
                 return h
             elif wp.static(WIDE):
-                h, t, f, u, v = tri_any(g.wnodes, g.wpackets, g.root_lo, g.root_hi, g.wroot, o, d, tmin, tmax)
+                h, t, f, u, v = tri_any(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.root_lo, g.root_hi, g.wroot, g.leaf_tri,
+                            o, d, tmin, tmax)
                 return h
             else:
                 h, t, f, u, v = tri_any(g.pos, g.tri, g.ntri, o, d, tmin, tmax)
