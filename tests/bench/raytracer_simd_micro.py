@@ -14,17 +14,172 @@ that stay in cache, scalar code against the SoA vector form the wide BVH (``bvh_
 Warp compiles a kernel with the host's CPU features (clang, -march=native here); clang
 vectorises the component loops of fixed-length vector types (``vmulps``/``vminps`` on ymm for
 length 8, xmm for 4: check with ``objdump -d`` on the kernel's .o in the Warp cache). Scalar
-code is not vectorised across rays (one thread = one ray). Not a test: speed is never asserted.
+code is not vectorised across rays (one thread = one ray). Times are the launching thread's CPU
+time (``time.thread_time``: a CPU launch runs on it), robust to other jobs on a shared machine.
+Not a test: speed is never asserted.
 (No ``from __future__ import annotations``: Warp reads the kernels' annotations.)
 """
 import argparse
+import functools
 import statistics
 import time
 
 import numpy as np
 import warp as wp
 
-NB = 64  # 8-box groups (512 boxes); also 64 triangles (packets of bvh_wide.PACKET)
+NB = 64  # 8-box groups (512 boxes); also 64 triangles (8 packets of P)
+P = 8    # triangle packet lanes
+
+
+@functools.lru_cache(maxsize=None)
+def packet_struct(T):
+    """Up to P triangles' vertices a, b, c as nine SoA vectors, and their indices."""
+    from rastray.impls.warp_raytracer._types import named
+
+    vp = wp.types.vector(length=P, dtype=T.real)
+    vpi = wp.types.vector(length=P, dtype=wp.int32)
+
+    class TriPacket:
+        ax: vp
+        ay: vp
+        az: vp
+        bx: vp
+        by: vp
+        bz: vp
+        cx: vp
+        cy: vp
+        cz: vp
+        tri: vpi
+
+    named(TriPacket, f"SimdMicroTriPacket{P}")
+    return wp.struct(TriPacket)
+
+
+def packet_ray(T):
+    """packet_ray(o, d) -> (op, oq, oz, sp, sq, sz, sgn, kz): the per-ray half of the packet test.
+
+    The scalar test (``warp_common.triangle.watertight_ray``) permutes the axes so that the ray
+    runs along +z: kz = the largest |d| axis, (kx, ky) = (p, q) = (kz+1, kz+2) mod 3, swapped
+    where d[kz] < 0. Selecting a packet's coordinates by a per-ray axis index costs a vector
+    select each (9 per packet: measured slower than the scalar test), so the packet test is
+    written once per kz (a static branch, taken the same way by every packet of a ray) on the
+    unswapped axes p, q, and the swap becomes a sign: swapping kx and ky negates each edge
+    function, ``a * b - c * d`` for ``c * d - a * b``, exactly (round to nearest is symmetric;
+    Warp emits no FMA contraction here: one operation per C++ statement), except that an exact
+    0 stays +0, and a packet with an edge function of 0 goes lane by lane through the scalar
+    test anyway. ``op/oq/oz``: o[p], o[q], o[kz] splatted; ``sp, sq, sz`` = d[p]/d[kz],
+    d[q]/d[kz], 1/d[kz] (the scalar test's sx, sy, sz, swapped with kx, ky); sgn = -1 where
+    swapped."""
+    from rastray.impls.warp_raytracer._types import named
+
+    real, vec3 = T.real, T.vec3
+    vp = wp.types.vector(length=P, dtype=T.real)
+
+    def fn(o: vec3, d: vec3):
+        ax = wp.abs(d[0])
+        ay = wp.abs(d[1])
+        az = wp.abs(d[2])
+        kz = int(2)
+        if ax > ay and ax > az:
+            kz = 0
+        elif ay > az:
+            kz = 1
+        p = kz + 1
+        if p == 3:
+            p = 0
+        q = p + 1
+        if q == 3:
+            q = 0
+        sgn = real(1.0)
+        if d[kz] < real(0.0):
+            sgn = real(-1.0)
+        return vp(o[p]), vp(o[q]), vp(o[kz]), d[p] / d[kz], d[q] / d[kz], real(1.0) / d[kz], sgn, kz
+
+    return wp.func(named(fn, "simd_micro_packet_ray"))
+
+
+def packet_test(T, Packet, arithmetic_only: bool):
+    """packet_test(pk, op, oq, oz, sp, sq, sz, sgn, kz, cnt, tmin, tmax) ->
+    (hits, exact, t, ev, ew, det): the watertight test (``warp_common.triangle.watertight_pre``)
+    on the first ``cnt`` triangles of packet ``pk`` at once, lane for lane the scalar test's
+    arithmetic in its order (the per-ray arguments: :func:`packet_ray`). ``hits``: bit k set
+    where lane k's triangle is hit with tmin < t <= tmax; then u = ev / det, v = ew / det.
+    ``exact`` != 0 where an edge function is exactly 0 in some lane: the scalar test recomputes
+    it in double (float32), so the caller tests the packet lane by lane with the scalar test
+    (hits is then 0). ``arithmetic_only``: no lane decisions (hits = any t > 0)."""
+    from rastray.impls.warp_raytracer._types import named
+
+    real = T.real
+    vp = wp.types.vector(length=P, dtype=T.real)
+    INCL = True
+    ONLY = arithmetic_only
+
+    def core(ap0: vp, aq0: vp, az0: vp, bp0: vp, bq0: vp, bz0: vp, cp0: vp, cq0: vp, cz0: vp,
+             op: vp, oq: vp, oz: vp, sp: real, sq: real, sz: real, sgn: real, cnt: int, tmin: real,
+             tmax: real):
+        ap = ap0 - op
+        aq = aq0 - oq
+        az = az0 - oz
+        bp = bp0 - op
+        bq = bq0 - oq
+        bz = bz0 - oz
+        cp = cp0 - op
+        cq = cq0 - oq
+        cz = cz0 - oz
+        au = ap - sp * az
+        aw = aq - sq * az
+        bu = bp - sp * bz
+        bw = bq - sq * bz
+        cu = cp - sp * cz
+        cw = cq - sq * cz
+        eu = sgn * (wp.cw_mul(cu, bw) - wp.cw_mul(cw, bu))
+        ev = sgn * (wp.cw_mul(au, cw) - wp.cw_mul(aw, cu))
+        ew = sgn * (wp.cw_mul(bu, aw) - wp.cw_mul(bw, au))
+        det = eu + ev + ew
+        num = wp.cw_mul(eu, sz * az) + wp.cw_mul(ev, sz * bz) + wp.cw_mul(ew, sz * cz)
+        emin = wp.min(wp.min(eu, ev), ew)
+        emax = wp.max(wp.max(eu, ev), ew)
+        t = wp.cw_div(num, det)  # lanes with det == 0 are masked out below
+        # "signs agree" (not (some e < 0 and some e > 0)) is emin >= 0 or emax <= 0; the lane
+        # conditions as 0/1 ints combined with | and &, not ``and``/``or`` (which Warp emits as
+        # branches: 5 per lane, unpredictable)
+        hits = int(0)
+        exact = int(0)
+        if wp.static(ONLY):  # the arithmetic alone, the lanes' t summed: what vectorises
+            return int(wp.max(t) > real(0.0)), 0, t, ev, ew, det
+        for k in range(wp.static(P)):
+            inside = wp.where(t[k] < tmax, 1, 0)
+            if wp.static(INCL):
+                inside = wp.where(t[k] <= tmax, 1, 0)
+            ok = (wp.where(emin[k] >= real(0.0), 1, 0) | wp.where(emax[k] <= real(0.0), 1, 0)) \
+                & wp.where(det[k] != real(0.0), 1, 0) & wp.where(t[k] > tmin, 1, 0) & inside
+            hits = hits | (ok << k)
+            z = wp.where(eu[k] == real(0.0), 1, 0) | wp.where(ev[k] == real(0.0), 1, 0) \
+                | wp.where(ew[k] == real(0.0), 1, 0)
+            exact = exact | (z << k)
+        lanes = (1 << cnt) - 1
+        hits = hits & lanes
+        exact = exact & lanes
+        if exact != 0:
+            hits = 0
+        return hits, exact, t, ev, ew, det
+
+    core = wp.func(named(core, f"simd_micro_packet_core_{int(ONLY)}"))
+
+    def fn(pk: Packet, op: vp, oq: vp, oz: vp, sp: real, sq: real, sz: real, sgn: real, kz: int,
+           cnt: int, tmin: real, tmax: real):
+        # (p, q, kz) = (x, y, z), (y, z, x) or (z, x, y): one static copy of the test each
+        if kz == 2:
+            return core(pk.ax, pk.ay, pk.az, pk.bx, pk.by, pk.bz, pk.cx, pk.cy, pk.cz,
+                        op, oq, oz, sp, sq, sz, sgn, cnt, tmin, tmax)
+        if kz == 0:
+            return core(pk.ay, pk.az, pk.ax, pk.by, pk.bz, pk.bx, pk.cy, pk.cz, pk.cx,
+                        op, oq, oz, sp, sq, sz, sgn, cnt, tmin, tmax)
+        return core(pk.az, pk.ax, pk.ay, pk.bz, pk.bx, pk.by, pk.cz, pk.cx, pk.cy,
+                    op, oq, oz, sp, sq, sz, sgn, cnt, tmin, tmax)
+
+    return wp.func(named(fn, f"simd_micro_packet_test_{int(ONLY)}"))
+
 
 
 def kernels():
@@ -32,15 +187,16 @@ def kernels():
     from rastray.impls.warp_raytracer._types import F32, NO_ADJOINT, named
     from rastray.impls.warp_common.triangle import watertight_pre, watertight_ray
 
-    vw, _, vp, _ = bvh_wide.vec_types(F32)
-    Packet = bvh_wide.packet_struct(F32)
+    vw, _ = bvh_wide.vec_types(F32)
+    vp = wp.types.vector(length=P, dtype=wp.float32)
+    Packet = packet_struct(F32)
     box = bvh.box_test(F32)
     sinv = bvh.safe_inverse(F32)
     setup, tri = watertight_ray(F32), watertight_pre(F32)
-    ptest = bvh_wide.packet_test(F32, inclusive=True)
-    pray = bvh_wide.packet_ray(F32)
+    ptest = packet_test(F32, Packet, False)
+    parith = packet_test(F32, Packet, True)
+    pray = packet_ray(F32)
     widen = 1.0 + 2.0 * (3.0 * F32.eps / 2.0) / (1.0 - 3.0 * F32.eps / 2.0)
-    P = bvh_wide.PACKET
 
     def ray(tid: int):
         o = wp.vec3f(0.1, -0.2, -5.0)
@@ -129,8 +285,18 @@ def kernels():
         out_t[tid] = best
         out_i[tid] = found
 
+    def tri_arith(pks: wp.array(dtype=Packet), out_t: wp.array(dtype=wp.float32), out_i: wp.array(dtype=wp.int32)):
+        tid = wp.tid()
+        o, d = ray(tid)
+        op, oq, oz, sp, sq, sz2, sgn, pkz = pray(o, d)
+        n = int(0)
+        for i in range(pks.shape[0]):
+            hits, exact, t, ev, ew, det = parith(pks[i], op, oq, oz, sp, sq, sz2, sgn, pkz, P, 0.0, 1.0e30)
+            n += hits
+        out_i[tid] = n
+
     out = {}
-    for f in (box_scalar, box_wide, tri_scalar, tri_packet):
+    for f in (box_scalar, box_wide, tri_scalar, tri_packet, tri_arith):
         named(f, f"simd_micro_{f.__name__}")
         out[f.__name__.replace("simd_micro_", "")] = wp.kernel(f, module="unique", module_options=NO_ADJOINT)
     return out
@@ -150,23 +316,24 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     k = kernels()
     arr = lambda x, t: wp.array(np.ascontiguousarray(x), dtype=t, device=dev)  # noqa: E731
-    vw, _, _, _ = bvh_wide.vec_types(F32)
+    vw, _ = bvh_wide.vec_types(F32)
 
     c = rng.uniform(-1, 1, (NB * 8, 3)).astype(np.float32)
     c[:, 2] += 2
     lo, hi = c - 0.3, c + 0.3
     n_s, n_w = (wp.zeros(N, dtype=wp.int32, device=dev) for _ in range(2))
     soa = [arr(x[:, j].reshape(NB, 8), vw) for x in (lo, hi) for j in range(3)]
-    # triangles: small, in front of the camera; packets of 4 consecutive triangles
+    # triangles: small, in front of the camera; packets of P consecutive triangles
     nt = NB
     tv = (rng.uniform(-0.8, 0.8, (nt, 1, 3)) + rng.normal(0, 0.25, (nt, 3, 3))).astype(np.float32)
     tv[..., 2] += 1.0
-    pk = np.zeros(nt // bvh_wide.PACKET, dtype=bvh_wide.packet_struct(F32).numpy_dtype())
-    g = tv.reshape(nt // bvh_wide.PACKET, bvh_wide.PACKET, 3, 3)
+    PK = packet_struct(F32)
+    pk = np.zeros(nt // P, dtype=PK.numpy_dtype())
+    g = tv.reshape(nt // P, P, 3, 3)
     for vi, vn in enumerate("abc"):
         for ci, cn in enumerate("xyz"):
             pk[vn + cn] = g[:, :, vi, ci]
-    pk["tri"] = np.arange(nt).reshape(-1, bvh_wide.PACKET)
+    pk["tri"] = np.arange(nt).reshape(-1, P)
     t_s, t_p = (wp.zeros(N, dtype=wp.float32, device=dev) for _ in range(2))
     i_s, i_p = (wp.zeros(N, dtype=wp.int32, device=dev) for _ in range(2))
     runs = {
@@ -174,17 +341,19 @@ def main(argv=None):
         "box SoA vec8": (k["box_wide"], soa + [n_w], NB * 8),
         "watertight scalar": (k["tri_scalar"], [arr(tv[:, 0], wp.vec3f), arr(tv[:, 1], wp.vec3f),
                                                 arr(tv[:, 2], wp.vec3f), t_s, i_s], nt),
-        f"watertight packet of {bvh_wide.PACKET}": (k["tri_packet"], [wp.array(pk, dtype=bvh_wide.packet_struct(F32), device=dev), t_p, i_p], nt),
+        f"watertight packet of {P}": (k["tri_packet"], [wp.array(pk, dtype=PK, device=dev), t_p, i_p], nt),
+        f"  its arithmetic alone": (k["tri_arith"], [wp.array(pk, dtype=PK, device=dev), t_p,
+                                                      wp.zeros(N, dtype=wp.int32, device=dev)], nt),
     }
     ts = {name: [] for name in runs}
     for name, (kern, inputs, _) in runs.items():  # compile / warm up
         wp.launch(kern, dim=N, inputs=inputs, device=dev)
     for _ in range(args.reps):
         for name, (kern, inputs, _) in runs.items():
-            t0 = time.perf_counter()
+            t0 = time.thread_time()  # CPU time of this thread: a CPU launch runs on it
             wp.launch(kern, dim=N, inputs=inputs, device=dev)
             wp.synchronize_device(dev)
-            ts[name].append(time.perf_counter() - t0)
+            ts[name].append(time.thread_time() - t0)
     assert np.array_equal(n_s.numpy(), n_w.numpy()), "box tests disagree"
     assert n_s.numpy().mean() > 1, "boxes: non-trivial data"
     assert np.array_equal(i_s.numpy(), i_p.numpy()) and np.array_equal(t_s.numpy(), t_p.numpy()), \
@@ -198,8 +367,10 @@ def main(argv=None):
         per[name] = [1e9 * x / N / count for x in (min(ts[name]), statistics.median(ts[name]))]
         print(f"{name:<24} {per[name][0]:6.2f} / {per[name][1]:6.2f} ns")
     b = per["box scalar (vec3)"][0] / per["box SoA vec8"][0]
-    t = per["watertight scalar"][0] / per[f"watertight packet of {bvh_wide.PACKET}"][0]
-    print(f"SoA vec8 box test {b:.2f}x the scalar one; packet watertight test {t:.2f}x (min times)")
+    t = per["watertight scalar"][0] / per[f"watertight packet of {P}"][0]
+    a = per["watertight scalar"][0] / per["  its arithmetic alone"][0]
+    print(f"SoA vec8 box test {b:.2f}x the scalar one; packet watertight test {t:.2f}x, its arithmetic"
+          f" alone {a:.2f}x (min times)")
 
 
 if __name__ == "__main__":
