@@ -8,6 +8,7 @@ import pytest
 from rastray.impls import base
 from rastray.impls.warp_raytracer import RaytracerSettings, WarpRaytracer, spawn_offset, trace, trace_scene
 from rastray.impls.warp_raytracer import bvh as bvh_mod
+from rastray.impls.warp_raytracer import bvh_wide
 from rastray.scenes import (Camera, Checker, Diffuse, DirectionalLight, ImageTexture, Mesh, Mirror, Phong,
                     PointLight, Scene, Sphere, VertexColors)
 from rastray.scenes.features import ALL_FEATURES
@@ -67,7 +68,7 @@ def test_registered_with_every_feature():
 def test_settings_defaults_and_validation():
     s = RaytracerSettings()
     assert (s.spp, s.max_depth, s.intersector, s.accel, s.precision, s.ray_offset, s.ray_epsilon) == \
-        (1, 8, "watertight", "bvh", "float32", "scale_aware", 1e-4)
+        (1, 8, "watertight", "bvh8", "float32", "scale_aware", 1e-4)
     for bad in (dict(intersector="plucker"), dict(accel="kd"), dict(precision="half"),
                 dict(ray_offset="none"), dict(max_depth=-1), dict(spp=3), dict(ray_epsilon=-1.0)):
         with pytest.raises(ValueError):
@@ -176,6 +177,103 @@ def test_bvh_matches_brute_force_exactly(combo):
         np.testing.assert_array_equal(a["u"], b["u"])
 
 
+@pytest.mark.parametrize("combo", COMBOS, ids=lambda c: "-".join(c.values()))
+def test_bvh8_bvh_and_brute_force_give_identical_hits(combo):
+    # same slab and triangle tests, ties to the lower triangle index: t, u, v to the bit
+    rng = np.random.default_rng(12)
+    for n in (1, 5, 2500):
+        pos, tri = random_soup(rng, n, size=0.3 if n < 10 else 0.15)
+        o, d = rays_at_box(rng, 2500, spread=0.2 if n < 10 else 0.35)
+        r = {a: trace(pos, tri, o, d, accel=a, **combo) for a in ("bvh8", "bvh", "none")}
+        hit = r["none"]["prim"] >= 0
+        assert 0.002 < hit.mean() < 0.95, hit.mean()  # non-trivial data
+        for a in ("bvh8", "bvh"):
+            for k in ("prim", "t", "u", "v"):
+                np.testing.assert_array_equal(r[a][k], r["none"][k], err_msg=f"{a} {k} n={n}")
+
+
+def test_equal_t_goes_to_the_lower_triangle_index_in_every_accel():
+    # one quad drawn twice (triangles 0-1 and 2-3, same vertices in the same order: the same t
+    # to the bit) and a far one: every ray that hits the quad hits two triangles at equal t,
+    # whatever order the traversal visits them in
+    quad = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
+    pos = np.vstack([quad, quad, quad + [0, 0, -2.0]])
+    tri = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7], [8, 9, 10], [8, 10, 11]])
+    tri = np.vstack([tri, tri + 12])  # 12 triangles: a real tree for bvh and bvh8
+    pos = np.vstack([pos, pos + [5.0, 0, 0]])
+    rng = np.random.default_rng(13)
+    o = np.column_stack([rng.uniform(-0.9, 0.9, 500), rng.uniform(-0.9, 0.9, 500), np.full(500, 3.0)])
+    d = np.tile([0.0, 0.0, -1.0], (500, 1))
+    for combo in COMBOS:
+        for a in ("bvh8", "bvh", "none"):
+            r = trace(pos, tri, o, d, accel=a, **combo)
+            assert np.all(np.isin(r["prim"], [0, 1])), (combo, a, np.unique(r["prim"]))
+            assert len(np.unique(r["prim"])) == 2  # non-trivial: both triangles of the quad
+
+
+def _wide_walk(rec, root, h):
+    """Triangle slots reached from ``root`` and the checks of every wide node on the way."""
+    slots = []
+    stack = [(root, h.lo[0], h.hi[0])]
+    while stack:
+        ref, lo, hi = stack.pop()
+        if ref < 0:
+            code = -ref - 1
+            first, cnt = code >> bvh_mod.LEAF_BITS, code & ((1 << bvh_mod.LEAF_BITS) - 1)
+            slots.extend(range(first, first + cnt))
+            continue
+        node = rec[ref]
+        for k in range(bvh_wide.WIDTH):
+            clo = np.array([node["lo_x"][k], node["lo_y"][k], node["lo_z"][k]], np.float64)
+            chi = np.array([node["hi_x"][k], node["hi_y"][k], node["hi_z"][k]], np.float64)
+            if node["child"][k] == -1:  # unused slot: the never-entered box
+                assert np.all(np.isposinf(clo)) and np.all(np.isposinf(chi))
+                continue
+            assert np.all(clo >= lo) and np.all(chi <= hi)  # nested in its parent's box
+            stack.append((int(node["child"][k]), clo, chi))
+    return slots
+
+
+def test_wide_nodes_collapse_the_binary_tree():
+    from rastray.impls.warp_raytracer._types import F32
+    rng = np.random.default_rng(14)
+    pos, tri = random_soup(rng, 3000)
+    p = pos.astype(np.float32)
+    h = bvh_mod.build(p, tri, leaf_size=bvh_wide.BUILD_LEAF)
+    rec, root, need = bvh_wide.pack(h, F32)
+    child, count, wide_of, first, tcount, _ = bvh_wide.collapse(h)
+    assert root == 0 and len(rec) == len(count) and 2 <= count.min() and count.max() == bvh_wide.WIDTH
+    assert count.mean() > 3  # wide, not a binary tree in disguise
+    # every triangle slot reached exactly once; leaves hold at most LEAF_MAX triangles and
+    # contain their triangles (boxes are the binary tree's exact boxes)
+    slots = _wide_walk(rec, root, h)
+    assert sorted(slots) == list(range(len(tri)))
+    for w in range(len(count)):
+        for c in child[w, :count[w]]:
+            if wide_of[c] < 0:
+                assert tcount[c] <= bvh_wide.LEAF_MAX
+                v = p[tri[h.order[first[c]:first[c] + tcount[c]]]].reshape(-1, 3).astype(np.float64)
+                assert np.all(v >= h.lo[c]) and np.all(v <= h.hi[c])
+    assert need + bvh_wide.WIDTH <= bvh_wide.STACK
+    # a tree that is one leaf, and leaf_max bounds
+    rec1, root1, need1 = bvh_wide.pack(bvh_mod.build(p[:6], tri[:2]), F32)
+    assert root1 < 0 and need1 == 0
+    with pytest.raises(ValueError, match="leaf_max"):
+        bvh_wide.collapse(h, leaf_max=16)
+
+
+def test_bvh8_falls_back_to_the_binary_bvh_where_its_stack_could_overflow(monkeypatch):
+    sc = _visibility_scene().with_resolution(24)
+    assert render(sc)[2]["accel"] == "bvh8"
+    monkeypatch.setattr(bvh_wide, "STACK", bvh_wide.WIDTH)  # no room for a tree of two levels
+    f, _, stats = render(sc)
+    assert stats["accel"] == "bvh"
+    monkeypatch.undo()
+    g, _, _ = render(sc)
+    for name in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f, name), getattr(g, name))
+
+
 def test_wp_mesh_watertight_matches_our_brute_force():
     rng = np.random.default_rng(3)
     pos, tri = random_soup(rng, 3000)
@@ -227,7 +325,8 @@ def test_wp_mesh_is_used_only_where_it_applies():
     assert render(sc, accel="wp_mesh", intersector="moller_trumbore")[2]["accel"] == "bvh"
 
 
-@pytest.mark.parametrize("precision,accel", [("float32", "bvh"), ("float32", "none"), ("float64", "bvh")])
+@pytest.mark.parametrize("precision,accel", [("float32", "bvh8"), ("float32", "bvh"), ("float32", "none"),
+                                             ("float64", "bvh8"), ("float64", "bvh")])
 def test_watertight_leaks_no_ray_through_shared_edges_and_vertices(precision, accel):
     pos, tri = icosphere(3)
     pos = pos * np.array([1.0, 0.7, 1.3]) + np.array([0.1, -0.2, 0.3])
@@ -378,7 +477,7 @@ def test_threads_give_identical_frames():
 def test_setup_reports_compile_and_build_times():
     f, stages, stats = render(_whitted_scene(16, 16), intersector="moller_trumbore")
     assert set(stages) == {"compile_s", "build_s"} and stages["compile_s"] > 0
-    assert stats["accel"] == "bvh" and stats["rays"] > 16 * 16
+    assert stats["accel"] == "bvh8" and stats["rays"] > 16 * 16
 
 
 @pytest.mark.parametrize("mode", ["epsilon", "scale_aware"])
@@ -475,8 +574,10 @@ def _visibility_scene():
                                      Mesh(pos, tri), plane(-0.8)))
 
 
-# every intersector x precision through the BVH; brute force and wp.Mesh in float32
-VIS = [dict(c, accel="bvh") for c in COMBOS] + [
+# every intersector x precision through the default bvh8; the binary BVH, brute force and
+# wp.Mesh in float32
+VIS = [dict(c, accel="bvh8") for c in COMBOS] + [
+    dict(intersector="watertight", precision="float32", accel="bvh"),
     dict(intersector="watertight", precision="float32", accel="none"),
     dict(intersector="moller_trumbore", precision="float32", accel="none"),
     dict(intersector="watertight", precision="float32", accel="wp_mesh")]

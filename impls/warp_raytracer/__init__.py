@@ -1,38 +1,51 @@
 """Warp raytracer: Whitted ray tracing in Warp kernels on the CPU, registered as ``warp_raytracer``.
 
 Stages, one file each: ``camera`` (rays through the shared sample positions), ``intersect``
-(sphere quadratic, Moller-Trumbore, watertight Woop), ``bvh`` (our BVH + brute force),
-``geometry`` (upload, wp.Mesh, scene-level closest/occluded queries: one BVH traversal with a
-static any-hit flag), ``shade`` (Whitted radiance, ray offsets), ``renderer`` (the Renderer),
-``settings`` (the knobs). Materials, lights, textures and the uv rule, the BRDFs, light
-incidence, the watertight test and Warp's start-up are shared with the rasterizer
+(sphere quadratic, Moller-Trumbore, watertight Woop), ``bvh`` (the binary SAH BVH + brute
+force), ``bvh_build`` (its build kernel), ``bvh_wide`` (the default accel: that tree collapsed
+to 8-wide SIMD nodes), ``geometry`` (upload, wp.Mesh, scene-level closest/occluded queries: one
+traversal with a static any-hit flag), ``shade`` (Whitted radiance, ray offsets), ``renderer``
+(the Renderer), ``settings`` (the knobs). Materials, lights, textures and the uv rule, the
+BRDFs, light incidence, the watertight test and Warp's start-up are shared with the rasterizer
 (``rastray.impls.warp_common``).
 
-Speed (issue 15; measured with ``tests/bench/raytracer_speed.py`` and ``raytracer_profile.py``,
-Warp 1.20.1, 2 shared cores): the BVH build is one compiled Warp kernel (``bvh_build``: 1e6
-triangles in ~1.1 s, Mitsuba's scene build ~1.06 s, same process); traversal reads one packed
-record per inner node (both children's boxes), leaf triangles straight from leaf-slot vertex
-arrays, and the watertight test's per-ray half (axis permutation, shear: 3 divisions) once per
-ray. What Warp's CPU backend does and does not do, measured (``tests/bench/raytracer_micro.py``:
-one ray per thread, 64 cache-resident primitives; ``raytracer_profile.py``: stage by stage):
+Speed (issue 15; ``tests/bench/raytracer_speed.py`` for the issue's table,
+``raytracer_profile.py`` stage by stage, ``raytracer_simd_micro.py`` for SIMD; Warp 1.20.1,
+2 shared cores). What Warp's CPU backend does and does not do, measured:
 
+- it compiles a kernel with the host's CPU features (clang, ``-march=native``: AVX2 /
+  AVX-512VL here), one thread = one ray, scalar C++ per ray; but the component loops of
+  fixed-length vector types are vectorised: a slab test of one ray against 8 boxes held as SoA
+  ``wp.types.vector(length=8, dtype=float32)`` (lo_x ... hi_z) compiles to ``vsubps``/
+  ``vmulps``/``vminps`` on ymm registers and costs 0.86 ns per box against 6.7 ns for the
+  scalar vec3 slab test (7.8x, ``raytracer_simd_micro.py``). So ``accel="bvh8"``: Embree's
+  8-wide node layout, collapsed from the binary SAH tree (``bvh_wide``);
+- vectorisation is clang's choice, not a guarantee: an 8-wide watertight triangle test
+  vectorises as arithmetic (5 ns per triangle with a horizontal reduction, 1.2-1.5 ns without),
+  but its per-lane decisions (sign agreement, det != 0, tmin < t < tmax, the exact-zero
+  recomputation), however written (branches, 0/1 masks, ``wp.sign``), make clang scalarise the
+  whole test: 10 ns per triangle against 6.7 ns for the scalar test. Selecting a packet's
+  coordinates by a per-ray axis index (``pa[kx]`` on vectors) costs a vector select each. So
+  bvh8's leaves hold at most 2 triangles, tested with the scalar test: the SIMD box test culls;
+- length-4 vectors vectorise worse than length-8 ones (clang unrolls them and re-packs them
+  with shuffles); ``wp.min``/``wp.max`` follow C ``fmin`` (NaN-aware: a compare and a blend
+  more per vector op); ``and``/``or`` compile to branches; ``nd = nodes[i]`` copies the whole
+  struct (read fields as ``nodes[i].f``); no FMA contraction is emitted (one operation per C++
+  statement), so lane-for-lane vector arithmetic gives the scalar code's bits;
 - a thread that does nothing costs 0.2-1.7 ns; launches, the thread pool, the camera ray and
-  the AOV writes together cost ~40-55 ns per pixel: fixed costs are not what limits us;
-- it compiles each thread's code as scalar C++ (clang -O2, -march=native; -O3 measured no
-  faster): no SIMD across rays or across a node's boxes, so a slab test costs ~5-6 ns, a
-  watertight triangle test ~6 ns and Moller-Trumbore ~4.5 ns on this machine, and a primary ray in box_room (5 inner
-  nodes, 7.5 triangle tests per ray) ~170-250 ns on one core. Embree's 4/8-wide nodes test
-  several boxes in one instruction; that is the gap to it (0.5-0.75x on visibility) and to
-  Mitsuba's LLVM variant (packets of 8 rays, 0.2-0.26x lit), and no scalar layout closes it;
-- a vector indexed by a variable (``pa[kx]``) is kept in memory, but reading the nine
-  coordinates from a flat array instead measured 3-9% slower (more address arithmetic), so
-  the vec3 form stays; wp.funcs are ``static`` C++ functions that clang inlines; arrays and
-  structs are passed by value (a Geom struct copy per call: a few ns, not the bottleneck).
+  the AOV writes together cost ~37-45 ns per pixel and core; wp.funcs are ``static`` C++
+  functions that clang inlines; arrays and structs are passed by value.
+
+The BVH build is one compiled Warp kernel (``bvh_build``: 1e6 triangles in ~1.1 s, Mitsuba's
+scene build ~1.06 s, same process); bvh8 adds the collapse (one more kernel). Per ray and core
+(1 thread, 512^2, CPU time, ``raytracer_profile.py``): box_room (34 triangles) primary
+traversal 154 -> 87 ns with bvh8, shading + shadow ray 130 -> 71 ns; the ant 123 -> 96 ns;
+icosphere 1e6 312 -> 295 ns (memory-bound: a wide node is 224 bytes).
 
 Low-level API (stable, used by the stability suite)::
 
     trace(positions, indices, origins, directions, *, intersector="watertight",
-          precision="float32", accel="bvh", tmin=0.0, count_all=False) -> dict(t, prim, u, v, hits)
+          precision="float32", accel="bvh8", tmin=0.0, count_all=False) -> dict(t, prim, u, v, hits)
     trace_scene(scene, origins, directions, settings=None, *, tmin=0.0, count_all=False) -> same
     spawn_offset(p, n, d, settings) -> (N, 3) ray origins leaving a surface, as the renderer does
 """

@@ -21,11 +21,18 @@ class RaytracerSettings(Settings):
     intersector  str    "watertight"  "watertight" (Woop et al. 2013: no ray leaks through shared
                                       edges/vertices) or "moller_trumbore" (Cramer's rule on
                                       [D, B-A, C-A]: a little cheaper, can leak on edges)
-    accel        str    "bvh"         "bvh": our binned-SAH BVH (conservative slab test: with
-                                      the watertight test no ray leaks); "wp_mesh": Warp's wp.Mesh
-                                      (its BVH + Woop test; float32 watertight only, other
-                                      combinations use "bvh"): ~10x faster build, ~15% faster
-                                      traversal, but its slab test is not conservative, so rays
+    accel        str    "bvh8"        "bvh8": the binned-SAH BVH collapsed to 8-wide nodes whose
+                                      children's boxes are tested at once in SIMD (Embree's node
+                                      layout), leaves of <= 2 triangles; every precision and
+                                      intersector; hits identical to "bvh" and "none" (same slab
+                                      and triangle tests, ties to the lower triangle index);
+                                      1.2-1.8x faster than "bvh" (issue 15; a tree too deep for
+                                      its 64-entry stack falls back to "bvh", stats say so);
+                                      "bvh": the binary SAH BVH itself (conservative slab test:
+                                      with the watertight test no ray leaks), leaves of <= 4;
+                                      "wp_mesh": Warp's wp.Mesh (its BVH + Woop test; float32
+                                      watertight only, other combinations use "bvh"): faster
+                                      build, but its slab test is not conservative, so rays
                                       through shared vertices can leak; "none": brute force
                                       (validation, tiny scenes)
     precision    str    "float32"     "float64" computes rays, hits and shading in double: stays
@@ -41,7 +48,7 @@ class RaytracerSettings(Settings):
 
     max_depth: int = 8
     intersector: str = choice("watertight", {"watertight", "moller_trumbore"})
-    accel: str = choice("bvh", {"bvh8", "bvh", "wp_mesh", "none"})
+    accel: str = choice("bvh8", {"bvh8", "bvh", "wp_mesh", "none"})
     precision: str = choice("float32", {"float32", "float64"})
     ray_offset: str = choice("scale_aware", {"epsilon", "scale_aware"})
     ray_epsilon: float = 1e-4

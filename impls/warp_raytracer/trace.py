@@ -77,7 +77,7 @@ def _run(gd, origins, directions, tmin, intersector, count_all):
 
 
 def trace(positions, indices, origins, directions, *, intersector: str = "watertight",
-          precision: str = "float32", accel: str = "bvh", tmin: float = 0.0,
+          precision: str = "float32", accel: str = "bvh8", tmin: float = 0.0,
           count_all: bool = False) -> dict:
     """Closest hits of rays against one triangle soup (numpy in, numpy out; see module doc).
 
