@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 SETTINGS = [dict(), dict(intersector="moller_trumbore"), dict(precision="float64"),
-            dict(accel="none"), dict(spp=4), dict(ray_offset="epsilon")]
+            dict(accel="bvh"), dict(accel="none"), dict(spp=4), dict(ray_offset="epsilon")]
 
 
 def differing(x, y) -> int:

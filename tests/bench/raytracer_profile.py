@@ -2,6 +2,8 @@
 
     .venv/bin/python tests/bench/raytracer_profile.py [--reps 7] [--threads 1] [--scenes box_room,ico1e6]
                                                       [--old DIR]   (and an older copy, same loop)
+                                                      [--accels bvh] (the current package under
+                                                      other accels too, same loop)
 
 Warp's CPU kernels cannot be sampled from Python, so each stage is the difference between two
 renders of the same frame that differ in that stage only (medians, round-robin)::
@@ -13,7 +15,10 @@ renders of the same frame that differ in that stage only (medians, round-robin):
     triangle test    (accel=none minus bvh) / (triangles - tests per ray with the BVH), box_room
 
 and the BVH build's stages (triangle boxes in numpy, the Warp kernel, the exact box reduction).
-One thread by default: ns per ray and core.
+One thread by default: ns per ray and core, timed as the thread's CPU time (``time.thread_time``:
+with one thread the launches run on the calling thread), which other jobs on a shared machine
+disturb far less than wall time; with --threads > 1, wall time. Scenes: box_room, ant, ico1e5,
+ico1e6.
 """
 from __future__ import annotations
 
@@ -26,15 +31,15 @@ import numpy as np
 RES = 512
 
 
-def med(fns: dict, reps: int) -> dict:
+def med(fns: dict, reps: int, clock=time.perf_counter) -> dict:
     for f in fns.values():
         f()
     ts = {k: [] for k in fns}
     for _ in range(reps):
         for k, f in fns.items():
-            t0 = time.perf_counter()
+            t0 = clock()
             f()
-            ts[k].append(time.perf_counter() - t0)
+            ts[k].append(clock() - t0)
     return {k: statistics.median(v) for k, v in ts.items()}
 
 
@@ -44,6 +49,7 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--scenes", default="box_room,ico1e6")
     ap.add_argument("--old", default=None, help="DIR with warp_raytracer_old (see raytracer_speed.py)")
+    ap.add_argument("--accels", default="", help="also profile the current package with these accels")
     args = ap.parse_args(argv)
     from rastray.harness import env
 
@@ -61,26 +67,35 @@ def main(argv=None):
         pkgs["old"] = old
     from rastray.scenes import generators as g
 
+    # version name -> (package, settings overrides)
+    versions = {k: (m, {}) for k, m in pkgs.items()}
+    versions.update({f"new[{a}]": (new, {"accel": a}) for a in args.accels.split(",") if a})
+    clock = time.thread_time if args.threads == 1 else time.perf_counter
+
     def setup(pkg, sc, **kw):
         r = pkg.WarpRaytracer(pkg.RaytracerSettings(threads=args.threads, **kw))
         r.setup(sc)
         return r
 
+    makers = {"box_room": lambda: g.make("box_room", width=RES, height=RES),
+              "ant": lambda: g.make("pyvista_mesh", name="ant", width=RES, height=RES),
+              "ico1e5": lambda: g.make("procedural_mesh", n_triangles=100_000, width=RES, height=RES),
+              "ico1e6": lambda: g.make("procedural_mesh", n_triangles=1_000_000, width=RES, height=RES)}
+
     n = RES * RES
     for name in args.scenes.split(","):
-        sc = (g.make("box_room", width=RES, height=RES) if name == "box_room" else
-              g.make("procedural_mesh", n_triangles=1_000_000, width=RES, height=RES))
+        sc = makers[name]()
         fwd = sc.camera.basis()[0]
         lo, hi = sc.bounds()
         behind = sc.translated(-fwd * (2.0 * float(np.linalg.norm(hi - lo)) + 1e3)).replace(camera=sc.camera)
         rs = {}
-        for v, pkg in pkgs.items():  # every stage of every version timed in one round-robin
-            rs.update({(v, "lit"): setup(pkg, sc), (v, "vis"): setup(pkg, sc.replace(lights=())),
-                       (v, "miss"): setup(pkg, behind.replace(lights=()))})
+        for v, (pkg, kw) in versions.items():  # every stage of every version in one round-robin
+            rs.update({(v, "lit"): setup(pkg, sc, **kw), (v, "vis"): setup(pkg, sc.replace(lights=()), **kw),
+                       (v, "miss"): setup(pkg, behind.replace(lights=()), **kw)})
             if name == "box_room":
                 rs[(v, "none")] = setup(pkg, sc.replace(lights=()), accel="none")
-        m = med({k: r.render for k, r in rs.items()}, args.reps)
-        for v in pkgs:
+        m = med({k: r.render for k, r in rs.items()}, args.reps, clock)
+        for v in versions:
             ns = {k: 1e9 * m[(v, k)] / n for k in ("lit", "vis", "miss", "none") if (v, k) in m}
             rays = rs[(v, "lit")].stats()["rays"] / n
             print(f"## {name} ({sc.num_triangles} triangles), {v}, {args.threads} thread(s), ns per pixel:")

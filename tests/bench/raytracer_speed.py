@@ -1,6 +1,7 @@
 """The raytracer-speed table (issue 15), one process, A/B interleaved, medians.
 
-    .venv/bin/python tests/bench/raytracer_speed.py [--reps 7] [--old DIR] [--rows lit,vis,build,threads]
+    .venv/bin/python tests/bench/raytracer_speed.py [--reps 7] [--old DIR] [--accels bvh]
+                                                    [--rows lit,vis,build,threads]
 
 Rows: lit (shadow rays) ant / icosphere 1e5 / box_room against Mitsuba's ``direct`` integrator
 (1 spp, one emitter sample, no BSDF sample, ``mi.render``); visibility (the scene's lights
@@ -13,6 +14,11 @@ against Mitsuba's scene build (``mi.load_dict``); 2 threads against 1 (lit box_r
 ``register(...)`` line of its ``__init__``); it is timed in the same loop, round-robin with the
 current one and the peer, so load on the machine hits all of them alike. Not a test: speed is
 never asserted.
+
+``--accels bvh,none``: the current package under these accels too (``new[bvh]`` ...), in the
+same round-robin as its default (``new``: ``accel="bvh8"``): old accel against new, one process.
+The build row then times bvh8's build (the binary tree with bvh8's leaf size plus the collapse
+and packing) beside the binary build.
 """
 from __future__ import annotations
 
@@ -91,6 +97,14 @@ def embree(scene):
     return lambda: es.run(o, d, output=1)
 
 
+def variants(mods: dict, accels) -> dict:
+    """name -> (package, settings overrides): every package at its defaults, and the current one
+    under each of ``accels``."""
+    out = {k: (m, {}) for k, m in mods.items()}
+    out.update({f"new[{a}]": (mods["new"], {"accel": a}) for a in accels})
+    return out
+
+
 def row(name, impls: dict, peer_name, peer, reps):
     fns = {k: r.render for k, r in impls.items()}
     if peer is not None:
@@ -99,6 +113,7 @@ def row(name, impls: dict, peer_name, peer, reps):
     cells = "  ".join(f"{k} {v:7.1f} ms" for k, v in m.items())
     ratio = f"  ratio {m[peer_name] / m['new']:.2f}x" if peer is not None else ""
     old = f"  new/old {m['old'] / m['new']:.2f}x faster" if "old" in m else ""
+    old += "".join(f"  new/{k} {m[k] / m['new']:.2f}x faster" for k in m if k.startswith("new["))
     print(f"| {name:<24} {cells}{ratio}{old}", flush=True)
     for r in impls.values():
         r.close()
@@ -109,6 +124,7 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=7)
     ap.add_argument("--old", default=None)
     ap.add_argument("--rows", default="lit,vis,build,threads")
+    ap.add_argument("--accels", default="", help="also time the current package with these accels")
     args = ap.parse_args(argv)
     from rastray.harness import env
 
@@ -122,6 +138,7 @@ def main(argv=None):
 
         mods["old"] = old
     rows = args.rows.split(",")
+    vs = variants(mods, [a for a in args.accels.split(",") if a])
     import mitsuba as mi
     import warp as wp
 
@@ -132,12 +149,12 @@ def main(argv=None):
     print(f"# 512x512, medians of {args.reps}, round-robin; ratio = peer time / new time (>1: new is faster)")
     if "lit" in rows:
         for name, sc in scenes("lit").items():
-            row(f"lit, {name}", {k: ours(m, sc) for k, m in mods.items()}, "mitsuba direct",
+            row(f"lit, {name}", {k: ours(m, sc, **kw) for k, (m, kw) in vs.items()}, "mitsuba direct",
                 mitsuba_direct(sc), args.reps)
     if "vis" in rows:
         for name, sc in scenes("vis").items():
             vis = sc.replace(lights=())
-            row(f"visibility, {name}", {k: ours(m, vis) for k, m in mods.items()}, "embree(1 thr)",
+            row(f"visibility, {name}", {k: ours(m, vis, **kw) for k, (m, kw) in vs.items()}, "embree(1 thr)",
                 embree(vis), args.reps)
     if "build" in rows:
         from rastray.impls.mitsuba_reference.convert import build as mi_build
@@ -148,15 +165,21 @@ def main(argv=None):
         a = scene_arrays(sc)
         p, t = a["positions"].astype(np.float32), a["triangles"].astype(np.int32)
         fns = {k: (lambda m=m: m.bvh.build(p, t)) for k, m in mods.items()}
+        from rastray.impls.warp_raytracer import bvh_wide
+        from rastray.impls.warp_raytracer._types import F32
+
+        bvh_wide.prepare()
+        fns["new bvh8"] = lambda: bvh_wide.pack(new.bvh.build(p, t, leaf_size=bvh_wide.BUILD_LEAF), F32)
         fns["mitsuba load_dict"] = lambda: mi_build(sc)
         ms = median_ms(fns, max(1, args.reps // 2))
         cells = "  ".join(f"{k} {v / 1e3:6.2f} s" for k, v in ms.items())
         print(f"| BVH build, 1e6 triangles {cells}  new/mitsuba {ms['new'] / ms['mitsuba load_dict']:.2f}x"
+              f"  new bvh8/mitsuba {ms['new bvh8'] / ms['mitsuba load_dict']:.2f}x"
               + (f"  new/old {ms['old'] / ms['new']:.1f}x faster" if "old" in ms else ""), flush=True)
     if "threads" in rows:
         sc = scenes("lit")["box_room"]
-        for k, m in mods.items():
-            r1, r2 = ours(m, sc, threads=1), ours(m, sc, threads=2)
+        for k, (m, kw) in vs.items():
+            r1, r2 = ours(m, sc, threads=1, **kw), ours(m, sc, threads=2, **kw)
             ms = median_ms({"1": r1.render, "2": r2.render}, args.reps)
             print(f"| 2 threads vs 1 ({k}), lit box_room: 1 thr {ms['1']:.1f} ms, 2 thr {ms['2']:.1f} ms,"
                   f" speed-up {ms['1'] / ms['2']:.2f}x", flush=True)
