@@ -15,6 +15,12 @@ against Mitsuba's scene build (``mi.load_dict``); 2 threads against 1 (lit box_r
 current one and the peer, so load on the machine hits all of them alike. Not a test: speed is
 never asserted.
 
+``--cpu``: CPU time instead of wall time (``time.process_time``: every thread of the process),
+our renderers on one thread: CPU-seconds per frame, which other jobs on a shared machine
+disturb far less than wall time (a loaded second core makes "2 threads" meaningless). Mitsuba's
+``direct`` counts the CPU time of all its worker threads (and its per-frame JIT launch), Embree
+its one thread: the ratio is then work per frame, not latency. The "threads" row is skipped.
+
 ``--accels bvh,none``: the current package under these accels too (``new[bvh]`` ...), in the
 same round-robin as its default (``new``: ``accel="bvh8"``): old accel against new, one process.
 The build row then times bvh8's build (the binary tree with bvh8's leaf size plus the collapse
@@ -47,6 +53,9 @@ def scenes(which):
     return out
 
 
+CLOCK = time.perf_counter
+
+
 def median_ms(fns: dict, reps: int) -> dict:
     """Round-robin: each rep times every fn once (after one warm-up each)."""
     for f in fns.values():
@@ -54,9 +63,9 @@ def median_ms(fns: dict, reps: int) -> dict:
     ts = {k: [] for k in fns}
     for _ in range(reps):
         for k, f in fns.items():
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             f()
-            ts[k].append(time.perf_counter() - t0)
+            ts[k].append(CLOCK() - t0)
     return {k: 1e3 * statistics.median(v) for k, v in ts.items()}
 
 
@@ -125,6 +134,7 @@ def main(argv=None):
     ap.add_argument("--old", default=None)
     ap.add_argument("--rows", default="lit,vis,build,threads")
     ap.add_argument("--accels", default="", help="also time the current package with these accels")
+    ap.add_argument("--cpu", action="store_true", help="CPU time, one thread for ours (see the docstring)")
     args = ap.parse_args(argv)
     from rastray.harness import env
 
@@ -139,6 +149,11 @@ def main(argv=None):
         mods["old"] = old
     rows = args.rows.split(",")
     vs = variants(mods, [a for a in args.accels.split(",") if a])
+    global CLOCK
+    if args.cpu:
+        CLOCK = time.process_time
+        vs = {k: (m, dict(kw, threads=1)) for k, (m, kw) in vs.items()}
+        rows = [r for r in rows if r != "threads"]
     import mitsuba as mi
     import warp as wp
 
@@ -146,7 +161,8 @@ def main(argv=None):
 
     print(f"# warp {wp.__version__}, mitsuba {mi.__version__} {_mi.variant()}, {os.cpu_count()} cores,"
           f" load average {os.getloadavg()[0]:.1f}")
-    print(f"# 512x512, medians of {args.reps}, round-robin; ratio = peer time / new time (>1: new is faster)")
+    print(f"# 512x512, medians of {args.reps}, round-robin; ratio = peer time / new time (>1: new is faster);"
+          f" {'CPU time, ours on 1 thread' if args.cpu else 'wall time'}")
     if "lit" in rows:
         for name, sc in scenes("lit").items():
             row(f"lit, {name}", {k: ours(m, sc, **kw) for k, (m, kw) in vs.items()}, "mitsuba direct",
