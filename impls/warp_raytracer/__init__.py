@@ -29,18 +29,34 @@ Speed (issue 15; ``tests/bench/raytracer_speed.py`` for the issue's table,
   bvh8's leaves hold at most 2 triangles, tested with the scalar test: the SIMD box test culls;
 - length-4 vectors vectorise worse than length-8 ones (clang unrolls them and re-packs them
   with shuffles); ``wp.min``/``wp.max`` follow C ``fmin`` (NaN-aware: a compare and a blend
-  more per vector op); ``and``/``or`` compile to branches; ``nd = nodes[i]`` copies the whole
-  struct (read fields as ``nodes[i].f``); no FMA contraction is emitted (one operation per C++
-  statement), so lane-for-lane vector arithmetic gives the scalar code's bits;
+  more per vector op); ``and``/``or`` compile to branches; no FMA contraction is emitted (one
+  operation per C++ statement), so lane-for-lane vector arithmetic gives the scalar code's
+  bits. Tried on bvh8 and measured no faster (within 5%): 4-wide nodes, depth-first node order,
+  one 36-byte record per leaf triangle, near/far plane rows picked per ray (no min/max per
+  axis), a full insertion sort of a node's hit children, reading node fields in place;
 - a thread that does nothing costs 0.2-1.7 ns; launches, the thread pool, the camera ray and
   the AOV writes together cost ~37-45 ns per pixel and core; wp.funcs are ``static`` C++
   functions that clang inlines; arrays and structs are passed by value.
 
-The BVH build is one compiled Warp kernel (``bvh_build``: 1e6 triangles in ~1.1 s, Mitsuba's
-scene build ~1.06 s, same process); bvh8 adds the collapse (one more kernel). Per ray and core
-(1 thread, 512^2, CPU time, ``raytracer_profile.py``): box_room (34 triangles) primary
-traversal 154 -> 87 ns with bvh8, shading + shadow ray 130 -> 71 ns; the ant 123 -> 96 ns;
-icosphere 1e6 312 -> 295 ns (memory-bound: a wide node is 224 bytes).
+The BVH build is one compiled Warp kernel (``bvh_build``: 1e6 triangles in ~1.0 s, Mitsuba's
+scene build ~1.1-1.5 s, same process); bvh8 builds that tree with leaves of 2 and collapses it
+(one more kernel): ~1.7 s. Cold compile of a render kernel: ~4.2 s with bvh8 (its build
+kernels included), ~2.8 s with bvh. Per pixel and core (1 thread, 512^2, thread CPU time,
+``raytracer_profile.py --old``, old = the binary BVH before this change, one run):
+
+=========================  =====================  ===================  =====================
+ns per pixel, old -> bvh8  camera + miss + AOVs   primary traversal    shading + shadow ray
+=========================  =====================  ===================  =====================
+box_room (34 triangles)    49 -> 48               180 -> 86            155 -> 66
+ant (914 triangles)        37 -> 39               124 -> 100           98 -> 79
+icosphere 1e6              36 -> 38               318 -> 293           255 -> 205
+=========================  =====================  ===================  =====================
+
+A large mesh is memory-bound (a wide node is 224 bytes: 8 boxes and references): its traversal
+gains least. Per core, against Embree 4 on one thread (CPU time, ``raytracer_speed.py --cpu``):
+0.54x on the ant, 0.70x on box_room, 0.40x on the icosphere 1e6; lit frames cost 3-4x the CPU
+time of Mitsuba's ``direct`` integrator (whose LLVM variant traces packets of rays: SIMD
+across rays, which one ray per Warp thread cannot use).
 
 Low-level API (stable, used by the stability suite)::
 

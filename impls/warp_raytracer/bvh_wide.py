@@ -7,12 +7,17 @@ vectors (lo_x ... hi_z) in a handful of instructions: 0.9 ns per box against 6.8
 scalar vec3 slab test (``tests/bench/raytracer_simd_micro.py``). This is Embree's node layout
 (Wald et al. 2014, "Embree: a kernel framework for efficient CPU ray tracing").
 
+Why 8 and not 4: 4-wide nodes measured about the same on the ant and the icosphere 1e6 and
+slower on box_room (length-4 vectors compile worse: clang re-packs them with shuffles).
+
 Leaves are the binary tree's leaves (``BUILD_LEAF`` triangles at most) and are tested with the
 scalar watertight test on the leaf-slot vertex arrays, exactly as in the binary BVH: an 8-wide
-watertight test vectorises as arithmetic (1.2-1.5 ns per triangle), but its per-lane decisions
+watertight test vectorises as arithmetic (1.2-5 ns per triangle), but its per-lane decisions
 (sign agreement, det != 0, tmin < t < tmax, the exact-zero recomputation) make clang scalarise
-the whole test (10-18 ns per triangle against 6.7 ns scalar; the micro-benchmark keeps it), so
-small leaves instead: the SIMD box test culls triangles almost for free.
+the whole test (10 ns per triangle against 6.7 ns scalar; the micro-benchmark keeps it), so
+small leaves instead (a binary subtree of at most ``LEAF_MAX`` triangles is one leaf; 2
+measured best: 4 was 1.4x slower on box_room, the same elsewhere): the SIMD box test culls
+triangles almost for free.
 
 Build: the binary SAH tree of ``bvh.build``, collapsed top down in one compiled Warp kernel
 (``_collapse``): a wide node takes its binary node's two children and repeatedly replaces the

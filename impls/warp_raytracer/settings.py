@@ -26,7 +26,7 @@ class RaytracerSettings(Settings):
                                       layout), leaves of <= 2 triangles; every precision and
                                       intersector; hits identical to "bvh" and "none" (same slab
                                       and triangle tests, ties to the lower triangle index);
-                                      1.2-1.8x faster than "bvh" (issue 15; a tree too deep for
+                                      1.04-1.6x faster than "bvh" (issue 15; a tree too deep for
                                       its 64-entry stack falls back to "bvh", stats say so);
                                       "bvh": the binary SAH BVH itself (conservative slab test:
                                       with the watertight test no ray leaks), leaves of <= 4;
