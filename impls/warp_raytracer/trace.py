@@ -77,7 +77,7 @@ def _run(gd, origins, directions, tmin, intersector, count_all):
 
 
 def trace(positions, indices, origins, directions, *, intersector: str = "watertight",
-          precision: str = "float32", accel: str = "bvh", tmin: float = 0.0,
+          precision: str = "float32", accel: str = "bvh8", tmin: float = 0.0,
           count_all: bool = False) -> dict:
     """Closest hits of rays against one triangle soup (numpy in, numpy out; see module doc).
 
@@ -85,8 +85,8 @@ def trace(positions, indices, origins, directions, *, intersector: str = "watert
     """
     init()
     T = types_for(precision)
-    if accel not in ("bvh", "wp_mesh", "none"):
-        raise ValueError(f"accel must be 'bvh', 'wp_mesh' or 'none', got {accel!r}")
+    if accel not in ("bvh8", "bvh", "wp_mesh", "none"):
+        raise ValueError(f"accel must be 'bvh8', 'bvh', 'wp_mesh' or 'none', got {accel!r}")
     tri = np.asarray(indices).reshape(-1, 3)
     gd = upload(T, intersector, accel, positions=np.asarray(positions, dtype=np.float64).reshape(-1, 3),
                 triangles=tri)
