@@ -68,6 +68,15 @@ def inside(e: Any, tl: int) -> int:
     return 0
 
 
+vec8d = wp.types.vector(length=8, dtype=wp.float64)
+LANES8 = vec8d(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
+
+
+@wp.func
+def bc8(v: wp.float64):
+    return vec8d(v, v, v, v, v, v, v, v)
+
+
 @wp.kernel
 def clear_band(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32), start: int):
     tid = wp.tid()
@@ -213,6 +222,42 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     CT = wp.float64 if subpixel_bits > 0 else wp.float32
     SCALE = float(2 ** subpixel_bits)
     INV_SCALE = 1.0 / SCALE
+    # the vec8 span path: perspective weights, exact (snapped) spans, a visibility buffer
+    VEC = (not affine) and subpixel_bits > 0 and depth_code != DEPTH_CODES["linear"]
+
+    @wp.func
+    def frag_weights(minv: wp.mat33d, nx: wp.float64, ny: wp.float64, Ws: wp.vec3d, Zs: wp.vec3d,
+                     zA: wp.float64, zK: wp.float64):
+        """A fragment's perspective weights beta = M^-1 (nx, ny, 1) / sum, its w = beta . Ws,
+        z_ndc = beta . Zs / w and z_ndc from w (zA - zK / w): (ok, beta, w, z_ndc, z from w).
+        Two float64 divides, not nine: the divides' latency chain was most of a fragment's
+        cost. ok == 0: clamped to nothing (clipping='near')."""
+        u0 = minv[0, 0] * nx + minv[0, 1] * ny + minv[0, 2]
+        u1 = minv[1, 0] * nx + minv[1, 1] * ny + minv[1, 2]
+        u2 = minv[2, 0] * nx + minv[2, 1] * ny + minv[2, 2]
+        s = u0 + u1 + u2
+        beta = wp.vec3d(wp.float64(-1.0), wp.float64(-1.0), wp.float64(-1.0))
+        if s != wp.float64(0.0):
+            rs = wp.float64(1.0) / s
+            beta = wp.vec3d(u0 * rs, u1 * rs, u2 * rs)
+        ok = int(1)
+        if wp.static(clip_near):
+            # a covered sample is inside: clamp what rounding (or a nearly edge-on triangle's
+            # ill-conditioned M) pushes outside
+            zero = wp.float64(0.0)
+            if beta[0] < zero or beta[1] < zero or beta[2] < zero:
+                beta = wp.vec3d(wp.max(beta[0], zero), wp.max(beta[1], zero), wp.max(beta[2], zero))
+                bs = beta[0] + beta[1] + beta[2]
+                if bs == zero:
+                    ok = 0
+                else:
+                    beta = beta / bs
+        Wp = beta[0] * Ws[0] + beta[1] * Ws[1] + beta[2] * Ws[2]
+        iW = wp.float64(1.0) / Wp
+        zn = (beta[0] * Zs[0] + beta[1] * Zs[1] + beta[2] * Zs[2]) * iW
+        # standard perspective: z_ndc is a function of W alone, and W (view depth) is the
+        # better-conditioned of the two float32 inputs
+        return ok, beta, Wp, zn, zA - zK * iW
 
     @wp.func
     def raster_tri(t: int, iv: wp.vec3i, c0: V4, c1: V4, c2: V4, world: wp.array(dtype=wp.vec3),
@@ -247,12 +292,17 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                       wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
         # M^-1 is computed at the first covered sample (most small triangles cover none)
         minv = wp.mat33d()
+        det = wp.float64(0.0)
         ready = int(0)
         Zs = wp.vec3d(wp.float64(c0[2]), wp.float64(c1[2]), wp.float64(c2[2]))
         Ws = wp.vec3d(wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
         p0 = world[iv[0]]
         p1 = world[iv[1]]
         p2 = world[iv[2]]
+        sxn = wp.float64(2.0) / wp.float64(W)  # NDC per pixel
+        syn = wp.float64(2.0) / wp.float64(H)
+        zA = (far + near) / (far - near)  # z_ndc = zA - zK / w (zfromw)
+        zK = wp.float64(2.0) * far * near / (far - near)
         frags = int(0)
         for j in range(1, n - 1):
             a0 = CT(sx[0])
@@ -331,6 +381,88 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             lo += 1
                         while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
                             hi -= 1
+                    if ready == 0 and lo <= hi:
+                        # M^-1 once per triangle, out of the fragment loop (no loop-carried
+                        # matrix: the loop's iterations overlap)
+                        minv, det = inverse33(m)
+                        ready = 1
+                    if wp.static(VEC):
+                        # eight fragments at a time: the float64 setup of a span's fragments as
+                        # vec8 (independent lanes: the divides' latency overlaps; clang emits
+                        # packed AVX code), then per lane the tests and writes. The same
+                        # operations as frag_weights, lane by lane, so the same values
+                        if lo > hi:
+                            continue
+                        if det == wp.float64(0.0):
+                            for mm in range(lo, hi + 1):  # the scalar path's exit: first covered sample
+                                px = ix0 + mm
+                                if mask0 >= 0:
+                                    if mask[mask0 + py * width + px] == 0:
+                                        continue
+                                if wp.static(count):
+                                    cnt[(py * width + px) * S + k] = cnt[(py * width + px) * S + k] + 1
+                                return
+                            continue
+                        ny = wp.float64(1.0) - (wp.float64(py) + wp.float64(o[1])) * syn
+                        cy0 = bc8(minv[0, 1] * ny)
+                        cy1 = bc8(minv[1, 1] * ny)
+                        cy2 = bc8(minv[2, 1] * ny)
+                        cc0 = bc8(minv[0, 2])
+                        cc1 = bc8(minv[1, 2])
+                        cc2 = bc8(minv[2, 2])
+                        ox = bc8(wp.float64(o[0]))
+                        for base in range(lo, hi + 1, 8):
+                            nx8 = wp.cw_mul(LANES8 + bc8(wp.float64(ix0 + base)) + ox, bc8(sxn)) - bc8(wp.float64(1.0))
+                            u0 = nx8 * minv[0, 0] + cy0 + cc0
+                            u1 = nx8 * minv[1, 0] + cy1 + cc1
+                            u2 = nx8 * minv[2, 0] + cy2 + cc2
+                            s8 = u0 + u1 + u2
+                            rs = wp.cw_div(bc8(wp.float64(1.0)), s8)
+                            g0 = wp.cw_mul(u0, rs)
+                            g1 = wp.cw_mul(u1, rs)
+                            g2 = wp.cw_mul(u2, rs)
+                            W8 = g0 * Ws[0] + g1 * Ws[1] + g2 * Ws[2]
+                            iW8 = wp.cw_div(bc8(wp.float64(1.0)), W8)
+                            zn8 = wp.cw_mul(g0 * Zs[0] + g1 * Zs[1] + g2 * Zs[2], iW8)
+                            zf8 = bc8(zA) - iW8 * zK
+                            for kk in range(wp.min(8, hi + 1 - base)):
+                                px = ix0 + base + kk
+                                if mask0 >= 0:
+                                    if mask[mask0 + py * width + px] == 0:
+                                        continue  # a cube-map texel no lookup reads this frame
+                                idx = (py * width + px) * S + k
+                                if wp.static(count):
+                                    cnt[idx] = cnt[idx] + 1
+                                beta = wp.vec3d(g0[kk], g1[kk], g2[kk])
+                                Wq = W8[kk]
+                                zq = zn8[kk]
+                                zr = zf8[kk]
+                                slow = int(s8[kk] == wp.float64(0.0))
+                                if wp.static(clip_near):
+                                    if g0[kk] < wp.float64(0.0) or g1[kk] < wp.float64(0.0) or g2[kk] < wp.float64(0.0):
+                                        slow = 1
+                                if slow == 1:  # clamped or degenerate: frag_weights decides
+                                    ok, beta, Wq, zq, zr = frag_weights(minv, nx8[kk], ny, Ws, Zs, zA, zK)
+                                    if ok == 0:
+                                        continue
+                                if not (zq >= wp.float64(-1.000001) and zq <= wp.float64(1.000001)):
+                                    continue  # depth clip (far plane; near with clipping='none')
+                                if zfromw == 1:
+                                    zq = zr
+                                zw = wp.clamp(wp.float64(0.5) * zq + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+                                q = encode_depth(depth_code, zw, Wq, near, far)
+                                if use_plane == 1:
+                                    pw = wp.vec3(float(beta[0]), float(beta[1]), float(beta[2]))
+                                    pp = pw[0] * p0 + pw[1] * p1 + pw[2] * p2
+                                    sd = wp.dot(wp.vec3(plane[0], plane[1], plane[2]), pp) - plane[3]
+                                    if sd * plane_side <= plane_eps:
+                                        continue
+                                frags += 1
+                                if q < zbuf[idx]:
+                                    zbuf[idx] = q
+                                    tbuf[idx] = t
+                                    bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
+                        continue
                     for mm in range(lo, hi + 1):
                         px = ix0 + mm
                         e0 = f0 + CT(mm) * d0
@@ -349,37 +481,23 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                         idx = (py * width + px) * S + k
                         if wp.static(count):
                             cnt[idx] = cnt[idx] + 1
-                        nx = wp.float64(2.0) * (wp.float64(px) + wp.float64(o[0])) / wp.float64(W) - wp.float64(1.0)
-                        ny = wp.float64(1.0) - wp.float64(2.0) * (wp.float64(py) + wp.float64(o[1])) / wp.float64(H)
-                        if ready == 0:
-                            minv, det = inverse33(m)
-                            if det == wp.float64(0.0):
-                                return
-                            ready = 1
+                        nx = (wp.float64(px) + wp.float64(o[0])) * sxn - wp.float64(1.0)
+                        ny = wp.float64(1.0) - (wp.float64(py) + wp.float64(o[1])) * syn
+                        if det == wp.float64(0.0):
+                            return  # (at the first covered sample, as before the hoist)
                         if wp.static(affine):
                             if bready == 0:
                                 B0 = persp_weights(minv, h0[0], h0[1], h0[2])
                                 B1 = persp_weights(minv, h1[0], h1[1], h1[2])
                                 B2 = persp_weights(minv, h2[0], h2[1], h2[2])
                                 bready = 1
-                        beta = persp_weights(minv, nx, ny, wp.float64(1.0))
-                        if wp.static(clip_near):
-                            # a covered sample is inside: clamp what rounding (or a nearly edge-on
-                            # triangle's ill-conditioned M) pushes outside
-                            zero = wp.float64(0.0)
-                            beta = wp.vec3d(wp.max(beta[0], zero), wp.max(beta[1], zero), wp.max(beta[2], zero))
-                            bs = beta[0] + beta[1] + beta[2]
-                            if bs == zero:
-                                continue
-                            beta = beta / bs
-                        Wp = wp.dot(beta, Ws)
-                        zn = wp.dot(beta, Zs) / Wp
+                        ok, beta, Wp, zn, zf = frag_weights(minv, nx, ny, Ws, Zs, zA, zK)
+                        if ok == 0:
+                            continue
                         if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
                             continue  # depth clip (far plane; near with clipping='none')
                         if zfromw == 1:
-                            # standard perspective: z_ndc is a function of W alone, and W (view
-                            # depth) is the better-conditioned of the two float32 inputs
-                            zn = (far + near) / (far - near) - wp.float64(2.0) * far * near / ((far - near) * Wp)
+                            zn = zf
                         zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
                         if wp.static(depth_code == 4):
                             if ortho == 1:
