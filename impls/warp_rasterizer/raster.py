@@ -77,6 +77,15 @@ def bc8(v: wp.float64):
     return vec8d(v, v, v, v, v, v, v, v)
 
 
+@wp.func
+def sqrt8(v: vec8d):
+    # wp.sqrt has no vector overload: a fixed 8-lane loop (clang's SLP vectoriser packs it)
+    r = vec8d()
+    for k in range(8):
+        r[k] = wp.sqrt(v[k])
+    return r
+
+
 @wp.kernel
 def clear_band(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32), start: int):
     tid = wp.tid()
@@ -742,6 +751,32 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                 ny = wp.float64(1.0) - dny * (wp.float64(py) + wp.float64(0.5))
                 ny2 = wp.float64(1.0) + ny * ny
                 row = py * width + ix0
+                if wp.static(SNAP):
+                    # eight texels at a time (plane_depth's operations as vec8: the square
+                    # root's and divide's latency overlap), then per texel the test and write
+                    cz = bc8(zY * ny)
+                    cs = bc8(sY * ny)
+                    for base in range(lo, hi + 1, 8):
+                        nx8 = wp.cw_mul(bc8(dnx), LANES8 + bc8(wp.float64(ix0 + base) + wp.float64(0.5))) - bc8(wp.float64(1.0))
+                        zn8 = nx8 * zX + cz + bc8(zC)
+                        s8 = nx8 * sX + cs + bc8(sC)
+                        D8 = wp.cw_div(sqrt8(bc8(ny2) + wp.cw_mul(nx8, nx8)), s8)
+                        for kk in range(wp.min(8, hi + 1 - base)):
+                            zn = zn8[kk]
+                            if not (zn >= wp.float64(-1.000001) and zn <= wp.float64(1.000001)):
+                                continue
+                            D = D8[kk]
+                            if ortho == 1:
+                                zw = wp.clamp(wp.float64(0.5) * zn + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+                                D = near + zw * (far - near)
+                            elif s8[kk] <= wp.float64(0.0):
+                                continue
+                            frags += 1
+                            q = wp.float32(D)
+                            i = row + base + kk
+                            if q < zbuf[i]:
+                                zbuf[i] = q
+                    continue
                 for mm in range(lo, hi + 1):
                     px = ix0 + mm
                     if wp.static(not SNAP):
