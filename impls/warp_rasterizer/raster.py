@@ -69,6 +69,8 @@ def inside(e: Any, tl: int) -> int:
 
 
 vec8d = wp.types.vector(length=8, dtype=wp.float64)
+VEC_MIN = wp.constant(4)  # fragments in a span from which the raster's vec8 path pays
+SPAN_SOLVE = wp.constant(8)  # box widths (pixels) above which a row's span is solved, not walked
 LANES8 = vec8d(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
 
 
@@ -305,9 +307,15 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         ready = int(0)
         Zs = wp.vec3d(wp.float64(c0[2]), wp.float64(c1[2]), wp.float64(c2[2]))
         Ws = wp.vec3d(wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
-        p0 = world[iv[0]]
-        p1 = world[iv[1]]
-        p2 = world[iv[2]]
+        # world positions: only for the user clip plane and linear depth (each load of a
+        # small triangle's vertices is a likely cache miss)
+        p0 = wp.vec3()
+        p1 = wp.vec3()
+        p2 = wp.vec3()
+        if use_plane == 1 or wp.static(depth_code == 4):
+            p0 = world[iv[0]]
+            p1 = world[iv[1]]
+            p2 = world[iv[2]]
         sxn = wp.float64(2.0) / wp.float64(W)  # NDC per pixel
         syn = wp.float64(2.0) / wp.float64(H)
         zA = (far + near) / (far - near)  # z_ndc = zA - zK / w (zfromw)
@@ -385,7 +393,9 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                     lo = int(0)
                     hi = nspan
                     if wp.static(subpixel_bits > 0):
-                        lo, hi = row_span(f0, f1, f2, d0, d1, d2, nspan)
+                        if nspan > SPAN_SOLVE:
+                            # a wide box: solve the span (divides), then trim it exactly
+                            lo, hi = row_span(f0, f1, f2, d0, d1, d2, nspan)
                         while lo <= hi and inside(f0 + CT(lo) * d0, tl0) + inside(f1 + CT(lo) * d1, tl1) + inside(f2 + CT(lo) * d2, tl2) != 3:
                             lo += 1
                         while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
@@ -395,13 +405,12 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                         # matrix: the loop's iterations overlap)
                         minv, det = inverse33(m)
                         ready = 1
-                    if wp.static(VEC):
+                    if wp.static(VEC) and hi - lo >= VEC_MIN - 1:
                         # eight fragments at a time: the float64 setup of a span's fragments as
                         # vec8 (independent lanes: the divides' latency overlaps; clang emits
                         # packed AVX code), then per lane the tests and writes. The same
-                        # operations as frag_weights, lane by lane, so the same values
-                        if lo > hi:
-                            continue
+                        # operations as frag_weights, lane by lane, so the same values. Short
+                        # spans (small triangles) take the scalar loop below
                         if det == wp.float64(0.0):
                             for mm in range(lo, hi + 1):  # the scalar path's exit: first covered sample
                                 px = ix0 + mm
