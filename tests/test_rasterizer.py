@@ -187,6 +187,47 @@ def test_fill_rule_fan_and_quad_grid_draw_every_sample_exactly_once(bits):
     assert checked > 0
 
 
+@pytest.mark.parametrize("fmt", ["float64", "float32"])
+def test_fragment_weights_and_depth_match_a_float64_solve_on_every_span_length(fmt):
+    """Brute force vs accelerated: raster.py computes spans of >= VEC_MIN fragments eight at a
+    time (vec8 lanes, a tail of 1-7) and shorter ones in a scalar loop. Every covered sample's
+    weights and stored depth must equal M^-1 (nx, ny, 1) solved per sample by numpy, whichever
+    path and lane drew it: triangles in separate 4-row stripes, span lengths 1 to 60."""
+    from rastray.impls.warp_rasterizer import raster
+
+    W = H = 64
+    rng = np.random.default_rng(7)
+    verts, tris = [], []
+    for i in range(H // 4):
+        y0, x0, width = 4.0 * i + 0.2, rng.uniform(0.0, 3.0), 1.0 + 59.0 * (i / (H // 4 - 1)) ** 2
+        verts += [(x0, y0), (x0 + width, y0 + 1.1), (x0 + 0.3 * width, y0 + 3.6)]
+        tris.append((3 * i, 3 * i + 1, 3 * i + 2))
+    clip = _to_clip(verts, W, H)
+    w = rng.uniform(0.5, 3.0, len(clip))
+    clip[:, 2] = rng.uniform(-0.9, 0.9, len(clip))  # z_ndc in (-1, 1), varying per vertex
+    clip *= w[:, None]  # perspective: the same pixels, screen-nonlinear weights
+    res = rasterize(clip, tris, W, H, RS(depth_format=fmt), count_writes=False)
+    if fmt == "float32":
+        clip = clip.astype(np.float32).astype(np.float64)  # what that path's kernels hold
+    ys, xs = np.nonzero(res.prim[..., 0] >= 0)
+    t = res.prim[ys, xs, 0]
+    nx, ny = 2.0 * (xs + 0.5) / W - 1.0, 1.0 - 2.0 * (ys + 0.5) / H
+    M = np.stack([clip[np.asarray(tris)[t]][:, :, k] for k in (0, 1, 3)], axis=1)  # (n, 3, 3)
+    u = np.linalg.solve(M, np.stack([nx, ny, np.ones_like(nx)], 1)[..., None])[..., 0]
+    beta = u / u.sum(1, keepdims=True)
+    assert np.abs(res.weights[ys, xs, 0] - beta).max() < 2e-6  # stored as float32
+    Z = clip[np.asarray(tris)[t]][:, :, 2]
+    zw = 0.5 * (beta * Z).sum(1) / (beta * M[:, 2]).sum(1) + 0.5
+    want = zw if fmt == "float64" else zw.astype(np.float32).astype(np.float64)
+    tol = 1e-12 if fmt == "float64" else 1.2e-7  # float32: one rounding step at most
+    assert np.abs(res.stored[ys, xs, 0] - want).max() <= tol
+    # non-trivial: both paths drew many samples (row spans per stripe from 1 to 60 pixels)
+    spans = np.array([np.bincount(ys[t == i]).max() if (t == i).any() else 0 for i in range(len(tris))])
+    vec_min = int(raster.VEC_MIN)
+    assert (spans >= vec_min + 8).sum() >= 8 and ((spans > 0) & (spans < vec_min)).sum() >= 2, spans
+    assert len(ys) > 500
+
+
 def test_guard_band_huge_triangle_covers_the_image_once():
     W = H = 32
     big = np.array([[-1e6, -1e6], [3e6, -1e6], [-1e6, 3e6]])

@@ -14,9 +14,20 @@ different threads, each triangle touching only the rows of its band. Per triangl
    functions are evaluated with the endpoints in a canonical order, so the two triangles that
    share an edge get exactly opposite values: every sample on a shared edge belongs to one.
    Snapped, they are integers: per row and sample they are evaluated once and then stepped by
-   an exact integer per pixel, over the row's span (solved, then trimmed by the exact test);
+   an exact integer per pixel, over the row's span (solved when the box is wider than
+   ``SPAN_SOLVE`` pixels, else walked; then trimmed by the exact test);
 4. visibility buffer per sample: stored depth (interpolate.py), triangle index, and the two
-   barycentric weights (perspective or affine) of the original triangle.
+   barycentric weights (perspective or affine) of the original triangle. A fragment's setup
+   (``frag_weights``: weights, w, z_ndc, z from w) costs two float64 divides; spans of at
+   least ``VEC_MIN`` fragments compute it eight at a time as ``vec8d`` (the same operations
+   per lane, so the same values: packed AVX code whose lanes overlap the divides' latency),
+   then test and write lane by lane. The shadow raster does the same for its depth planes.
+
+Why (``tests/bench/raster_simd_micro.py``, issue 14): a fragment's cost was a dependency
+chain -- nine float64 divides and a matrix carried from fragment to fragment -- not the edge
+functions (already stepped per span, so free inside it). Fewer divides, M^-1 out of the loop
+and vec8 lanes made the raster stage 1.5x faster at 512^2 (box_room, the ant), frames
+bit-identical.
 
 ``bin_kernel`` does the per-pass culling first (outcodes, sphere back faces, boxes that hold no
 pixel centre, the scissor) and flags triangles that need no clipping. ``shadow_kernel`` is the
