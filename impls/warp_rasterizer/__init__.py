@@ -30,6 +30,24 @@ clip positions (clipping, divide, setup) and renders camera-relative: the scene 
 maps) hold small coordinates and a scene 1e6 from the origin renders as at the origin.
 ``max_depth`` is 0 (mirrors black) or 1 (one reflection pass): only one level is rasterized.
 
+What Warp's CPU backend can do (``tests/bench/raster_simd_micro.py``, 512^2, one thread):
+it compiles kernels with clang for the host (AVX2 / AVX-512VL), and a fixed-length
+``wp.types.vector(length=8, ...)`` becomes packed ymm code, but a scalar kernel is never
+vectorised across threads. Measured: three edge functions x 16 triangles per pixel 10.9 ns
+scalar float64, 11.2 float32, 6.3 vec8 float64, 5.5 vec8 float32; a fragment's perspective
+setup 4.3 ns with nine float64 divides, 1.8 with two (``raster.frag_weights``), 2.4 in scalar
+float32, 4.3 / 2.2 as vec8 float64 / float32; a shadow texel's depth (sqrt, divide) 1.5 ns
+scalar, 1.7 as vec8 (no vector sqrt: an 8-lane loop). So vec8 float64 buys nothing where the
+scalar loop's iterations are already independent (the core overlaps them); it pays where the
+scalar loop is a chain carried from fragment to fragment, as the raster's was (a conditionally
+computed M^-1, branches, nine divides: ~20 ns a fragment). There, two divides, M^-1 out of the
+loop and vec8 lanes for spans of >= 4 fragments made the raster stage 1.5x faster with
+bit-identical frames; float32 setup (2x) would change depth and weights, so it is not used.
+Edge functions cost nothing inside a span (solved once per row, then exact integer steps).
+Other limits measured: a launch replayed ~8 us, a stage barrier 40-120 us; the per-triangle
+prologue (clipping polygons of 9 vertices, zero-initialised) ~100-200 ns; shading lit frames
+is bound by shadow-map reads (cache misses in 4 MB faces).
+
 Public API (kept stable; the stability suite uses the low-level call)::
 
     WarpRasterizer(RasterizerSettings(...))      # the Renderer "warp_rasterizer"

@@ -14,8 +14,8 @@ body. Measured here, per pixel, on a 512 x 512 grid of one thread per pixel (sca
   scalar float64 (the rasterizer's exact snapped form), scalar float32, vec8 float32 and vec8
   float64 (a span's values f + m d stepped from one evaluation, as the rasterizer's row walk);
 * perspective setup per fragment (the main raster's per-sample work: u = M^-1 (nx, ny, 1),
-  normalised weights, 1/w, z_ndc, z from w; 6-9 float64 divides): scalar float64 vs vec8
-  float64 vs vec8 float32;
+  normalised weights, 1/w, z_ndc, z from w; 9 float64 divides): scalar float64 (and in
+  ``raster.frag_weights``' form with 2 divides), scalar float32, vec8 float64, vec8 float32;
 * a shadow-map texel's distance (two screen-linear planes, a square root and a divide):
   scalar float64 vs vec8 float64.
 
@@ -123,6 +123,45 @@ def persp_scalar64(minv: wp.mat33d, out: wp.array(dtype=wp.float64)):
     Wp = beta[0] * wp.float64(1.0) + beta[1] * wp.float64(2.0) + beta[2] * wp.float64(3.0)
     zn = (far + near) / (far - near) - wp.float64(2.0) * far * near / ((far - near) * Wp)
     out[tid] = wp.float64(wp.float32(zn * wp.float64(0.5) + wp.float64(0.5))) + beta[1]
+
+
+@wp.kernel(enable_backward=False)
+def persp_scalar64_2div(minv: wp.mat33d, out: wp.array(dtype=wp.float64)):
+    # raster.frag_weights' form: 1/s and 1/w the only divides
+    tid = wp.tid()
+    px = tid % W
+    py = tid / W
+    far = wp.float64(100.0)
+    near = wp.float64(0.1)
+    s2 = wp.float64(2.0) / wp.float64(W)
+    nx = (wp.float64(px) + wp.float64(0.5)) * s2 - wp.float64(1.0)
+    ny = wp.float64(1.0) - (wp.float64(py) + wp.float64(0.5)) * s2
+    u0 = minv[0, 0] * nx + minv[0, 1] * ny + minv[0, 2]
+    u1 = minv[1, 0] * nx + minv[1, 1] * ny + minv[1, 2]
+    u2 = minv[2, 0] * nx + minv[2, 1] * ny + minv[2, 2]
+    rs = wp.float64(1.0) / (u0 + u1 + u2)
+    b1 = u1 * rs
+    Wp = u0 * rs + b1 * wp.float64(2.0) + u2 * rs * wp.float64(3.0)
+    zn = (far + near) / (far - near) - wp.float64(2.0) * far * near / (far - near) * (wp.float64(1.0) / Wp)
+    out[tid] = wp.float64(wp.float32(zn * wp.float64(0.5) + wp.float64(0.5))) + b1
+
+
+@wp.kernel(enable_backward=False)
+def persp_scalar32(minv: wp.mat33, out: wp.array(dtype=wp.float64)):
+    tid = wp.tid()
+    px = tid % W
+    py = tid / W
+    far = 100.0
+    near = 0.1
+    nx = 2.0 * (float(px) + 0.5) / float(W) - 1.0
+    ny = 1.0 - 2.0 * (float(py) + 0.5) / float(W)
+    u = wp.mul(minv, wp.vec3(nx, ny, 1.0))
+    beta = u / (u[0] + u[1] + u[2])
+    beta = wp.vec3(wp.max(beta[0], 0.0), wp.max(beta[1], 0.0), wp.max(beta[2], 0.0))
+    beta = beta / (beta[0] + beta[1] + beta[2])
+    Wp = beta[0] + beta[1] * 2.0 + beta[2] * 3.0
+    zn = (far + near) / (far - near) - 2.0 * far * near / ((far - near) * Wp)
+    out[tid] = wp.float64(zn * 0.5 + 0.5) + wp.float64(beta[1])
 
 
 @wp.func
@@ -277,6 +316,8 @@ def main(argv=None):
     out_d = wp.zeros(N, dtype=wp.float64)
     ref = None
     for name, k, dim, args in (("perspective setup, scalar float64", persp_scalar64, N, [wp.mat33d(*m.reshape(-1))]),
+                               ("  same, 2 divides (frag_weights)", persp_scalar64_2div, N, [wp.mat33d(*m.reshape(-1))]),
+                               ("perspective setup, scalar float32", persp_scalar32, N, [wp.mat33(*m.reshape(-1))]),
                                ("perspective setup, vec8 float64", persp_vec8d, N // 8, [wp.mat33d(*m.reshape(-1))]),
                                ("perspective setup, vec8 float32", persp_vec8f, N // 8, [wp.mat33(*m.reshape(-1))])):
         t = timed(k, dim, args + [out_d], a.reps)
