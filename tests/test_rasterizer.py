@@ -378,6 +378,48 @@ def test_cluster_culling_and_sphere_order_keep_the_frame(monkeypatch):
         np.testing.assert_array_equal(getattr(f1, aov), getattr(f0, aov), err_msg=aov)
 
 
+def test_closed_meshes_lose_their_back_faces_not_their_pixels(monkeypatch):
+    """Back-face culling of closed, outward-oriented meshes seen from outside (renderer
+    ``closed_outward``): the ant is one (the box_room walls are not), and a closed mesh
+    rendered with and without culling gives the same frame with fewer triangles; a camera
+    inside the mesh's bounding sphere keeps every face; a reversed winding or an open mesh
+    is not culled at all."""
+    from rastray.impls.warp_rasterizer import renderer as R
+
+    ant = make("pyvista_mesh", width=64, height=64, name="ant").replace(lights=())
+    mesh = next(s for s in ant.shapes if isinstance(s, Mesh))
+    assert R.closed_outward(mesh.positions, mesh.indices)
+    assert not R.closed_outward(mesh.positions, mesh.indices[:, ::-1])  # inward
+    assert not R.closed_outward(mesh.positions, mesh.indices[1:])  # a hole
+    box = make("box_room", width=8, height=8)
+    walls = [s for s in box.shapes if isinstance(s, Mesh) and len(s.indices) == 2]
+    assert walls and not any(R.closed_outward(s.positions, s.indices) for s in walls)
+    out = []
+    orig = R.closed_outward
+    for closed in (orig, lambda p, i: False):
+        monkeypatch.setattr(R, "closed_outward", closed)
+        r = WarpRasterizer(RS(shadow_map_size=128, threads=2))
+        r.setup(ant)
+        r.render()
+        rows = r.main.rows.numpy()
+        out.append((r.frame(), int((rows[:, 1] >= rows[:, 0]).sum()), r.main.cull_np.copy()))
+        r.close()
+    (f1, n1, c1), (f0, n0, c0) = out
+    assert c1.sum() >= 1 and c0.sum() == 0
+    assert n1 < 0.7 * n0, (n1, n0)  # triangles left after binning: the back faces go
+    for aov in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f1, aov), getattr(f0, aov), err_msg=aov)
+    # the eye inside the bounding sphere: nothing is culled in the main view
+    centre = np.asarray(mesh.positions).mean(0)
+    inside = ant.replace(camera=Camera(eye=tuple(centre), target=tuple(centre + (0.0, 0.0, 1.0)),
+                                       up=(0.0, 1.0, 0.0), fov_y=60.0, width=8, height=8))
+    monkeypatch.setattr(R, "closed_outward", orig)
+    r = WarpRasterizer(RS(shadow_map_size=16, threads=1))
+    r.setup(inside)
+    assert r.main.cull_np.sum() == 0
+    r.close()
+
+
 def test_pcf_and_no_shadow_pass_without_lights():
     sc = make("vertex_color_triangle", width=16, height=16)
     _, st = _render(sc)

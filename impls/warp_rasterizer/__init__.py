@@ -22,9 +22,13 @@ faces are rasterised only there (tiles and triangles that meet no marked texel a
 face no lookup reads is not drawn), so a map costs what is read, not its resolution; then
 cube-map texels (only the marked ones), planar passes and the main view are shaded. What is
 never read is never computed, so the image is the same as with full maps. Where the frame's
-time goes: ``python tests/bench/raster_profile.py`` (per stage). Shadow maps store float32 depth (their format: distance to the
-light); back faces of spheres seen from outside are culled in the bin; shapes whose bounding
-sphere is outside a view's planes are not binned. ``depth_format='float64'`` rasterises float64
+time goes: ``python tests/bench/raster_profile.py`` (per stage). Shadow maps store float32
+depth (their format: distance to the light); back faces of spheres and of closed, outward-
+oriented meshes (``renderer.closed_outward``: the ant, the 1e5 icosphere, box_room's boxes)
+seen from outside are culled in the bin (the visible surface of a closed one is always a front
+face: frames identical, or a back face that leaked through now shows the front face, as in the
+raytracer); shapes whose bounding sphere is outside a view's planes are not binned.
+``depth_format='float64'`` rasterises float64
 clip positions (clipping, divide, setup) and renders camera-relative: the scene is shifted by
 -eye in float64 on the host, so the float32 shading stages (world positions, lights, shadow
 maps) hold small coordinates and a scene 1e6 from the origin renders as at the origin.

@@ -29,7 +29,7 @@ functions (already stepped per span, so free inside it). Fewer divides, M^-1 out
 and vec8 lanes made the raster stage 1.5x faster at 512^2 (box_room, the ant), frames
 bit-identical.
 
-``bin_kernel`` does the per-pass culling first (outcodes, sphere back faces, boxes that hold no
+``bin_kernel`` does the per-pass culling first (outcodes, back faces of spheres and closed meshes, boxes that hold no
 pixel centre, the scissor) and flags triangles that need no clipping. ``shadow_kernel`` is the
 depth-only variant for shadow maps. With ``depth_format='float64'`` the kernels take float64
 clip positions (``f64``): clipping and the divide by w run in float64 as well.

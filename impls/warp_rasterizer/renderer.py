@@ -53,6 +53,24 @@ def coherent_order(n: int) -> np.ndarray:
         q //= 4
     return np.lexsort(digits[::-1])
 
+def closed_outward(positions, indices) -> bool:
+    """A closed, consistently oriented triangle mesh whose faces (p1 - p0) x (p2 - p0) point
+    outward: every directed edge occurs once and its reverse once, and the signed volume is
+    positive (bin_kernel's back-face test then culls exactly the faces turned away)."""
+    f = np.asarray(indices, np.int64).reshape(-1, 3)
+    if len(f) < 4:
+        return False
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    n = int(e.max()) + 1
+    key = np.unique(e[:, 0] * n + e[:, 1])
+    if len(key) != len(e) or not np.array_equal(key, np.unique(e[:, 1] * n + e[:, 0])):
+        return False
+    p = np.asarray(positions, np.float64)
+    p = p - 0.5 * (p.min(0) + p.max(0))  # centred: the sum is exact enough far from the origin
+    vol = np.einsum("ij,ij->i", p[f[:, 0]], np.cross(p[f[:, 1]], p[f[:, 2]])).sum()
+    return bool(vol > 1e-9 * float(np.abs(p).max()) ** 3)
+
+
 def _arr(a, dtype, empty_shape=1):
     a = np.asarray(a)
     if a.size == 0:
@@ -377,9 +395,11 @@ class WarpRasterizer(Renderer):
         return bool(np.all((dv > 0) & (dv * dv > 1e-4 * (nrm * nrm).sum(1) * (v * v).sum(1))))
 
     def _cull_flags(self, scene) -> None:
-        """Per pass, the spheres whose back faces may be culled: the (tessellated, convex,
-        closed) sphere is seen from outside, no near plane cuts it and, in a planar pass, it does
-        not cross the mirror's plane (the user clip plane would open it)."""
+        """Per pass, the shapes whose back faces may be culled: a tessellated sphere, or a mesh
+        that is closed and oriented outward (``closed_outward``), seen from outside its bounding
+        sphere so that no near plane cuts it and, in a planar pass, not crossing the mirror's
+        plane (the user clip plane would open it). A ray from outside a closed surface enters
+        it through a front face before it can meet a back face, so a back face never shows."""
         from rastray.scenes import Sphere
 
         cam = self.scene.camera
@@ -397,15 +417,18 @@ class WarpRasterizer(Renderer):
             k = main_k if p.kind in ("main", "planar") else float(np.sqrt(3.0))
             flags = np.zeros(max(1, len(scene.shapes)), np.int32)
             for si, shp in enumerate(scene.shapes):
-                if not isinstance(shp, Sphere):
+                if isinstance(shp, Sphere):
+                    c, radius = np.asarray(shp.center, np.float64), float(shp.radius)
+                elif self._closed[si]:
+                    c, radius = np.asarray(self.shape_bounds[si][0], np.float64), float(self.shape_bounds[si][1])
+                else:
                     continue
-                c = np.asarray(shp.center, np.float64)
                 if self.settings.clipping != "near":
                     continue  # clipping='none' shows what w <= 0 does to every face: keep them
-                ok = p.ortho == 1 or np.linalg.norm(c - eye) > shp.radius * (1 + 1e-6) + p.near * k
+                ok = p.ortho == 1 or np.linalg.norm(c - eye) > radius * (1 + 1e-6) + p.near * k
                 if p.plane is not None:
                     n, d, _ = p.plane
-                    ok = ok and abs(float(n @ c) - d) > shp.radius * (1 + 1e-6)
+                    ok = ok and abs(float(n @ c) - d) > radius * (1 + 1e-6)
                 flags[si] = int(ok)
             p.cull = wp.array(flags, dtype=wp.int32)
             p.cull_np = flags
@@ -489,6 +512,8 @@ class WarpRasterizer(Renderer):
         g.shape_mirror = _arr(np.array(mirror_of, np.int32), wp.int32)
         self.geo = g
         self.shape_bounds = bounds
+        self._closed = [isinstance(shp, Mesh) and closed_outward(shp.positions, shp.indices)
+                        for shp in scene.shapes]
         self.clusters = clusters
         self.pos_np = np.concatenate(pos).astype(np.float32).astype(np.float64)  # as the device has them
         self.tri_np = np.concatenate(tri).astype(np.int64)
