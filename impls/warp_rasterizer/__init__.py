@@ -49,8 +49,9 @@ loop and vec8 lanes for spans of >= 4 fragments made the raster stage 1.5x faste
 bit-identical frames; float32 setup (2x) would change depth and weights, so it is not used.
 Edge functions cost nothing inside a span (solved once per row, then exact integer steps).
 Other limits measured: a launch replayed ~8 us, a stage barrier 40-120 us; the per-triangle
-prologue (clipping polygons of 9 vertices, zero-initialised) ~100-200 ns; shading lit frames
-is bound by shadow-map reads (cache misses in 4 MB faces).
+prologue (clipping polygons of 9 vertices, zero-initialised) ~100-200 ns; box_room's lit
+shading runs 2x faster when every shadow-map read hits one texel (memory-bound on 4 MB
+faces), but an 8 x 8-tiled texel layout made shading and the shadow raster 1.45x slower.
 
 Public API (kept stable; the stability suite uses the low-level call)::
 
