@@ -1,13 +1,15 @@
 """Per-stage profile of ``warp_rasterizer`` frames (issue 14): where a frame's time goes.
 
-    python tests/bench/raster_profile.py [--reps 7] [--threads N] [--scene NAME ...]
+    python tests/bench/raster_profile.py [--reps 7] [--threads N] [--cpu] [--scene NAME ...]
 
 Each ``render()`` is a sequence of stages, each stage one ``_run`` (a batch of launches on the
 thread pool, ending in a barrier). The renderer's ``_run`` is wrapped to time each stage (wall
 time, barrier included); what is left of the frame is host work between stages. Medians over
 ``--reps`` warm frames. ``--baseline PKG``: a copy of an older package profiled alongside
 (frames interleaved, so the load of a shared machine falls on both alike). Scenes: box_room and the pyvista ant at 512^2 (lit and unlit) and the
-smoke suite's scenes at their own size.
+smoke suite's scenes at their own size. ``--cpu`` (with ``--threads 1``: every launch then runs
+on the calling thread) times the thread's CPU time instead of wall time, so time other jobs
+of a shared machine take the core away is not counted: the steadiest A/B.
 """
 from __future__ import annotations
 
@@ -50,9 +52,10 @@ def _label(fn, jobs) -> str:
 class Profiler:
     """One renderer on one scene whose ``_run`` is timed per stage; ``frame()`` renders once."""
 
-    def __init__(self, scene, cls=None, settings=None, threads: int = 0):
+    def __init__(self, scene, cls=None, settings=None, threads: int = 0, cpu: bool = False):
         if cls is None:
             from rastray.impls.warp_rasterizer import WarpRasterizer as cls
+        self.clock = clock = time.thread_time if cpu else time.perf_counter
         self.r = r = cls(settings or cls.Settings(threads=threads))
         r.setup(scene)
         r.render()  # warm
@@ -62,17 +65,17 @@ class Profiler:
         orig = r._run
 
         def timed(fn, jobs, serial):
-            t = time.perf_counter()
+            t = clock()
             orig(fn, jobs, serial)
-            self.rec[_label(fn, jobs)] += time.perf_counter() - t
+            self.rec[_label(fn, jobs)] += clock() - t
 
         r._run = timed
 
     def frame(self):
         self.rec.clear()
-        t = time.perf_counter()
+        t = self.clock()
         self.r.render()
-        total = time.perf_counter() - t
+        total = self.clock() - t
         self.totals.append(total)
         for k, v in self.rec.items():
             self.per_stage[k].append(v)
@@ -85,9 +88,9 @@ class Profiler:
                 {k: statistics.median(v) for k, v in self.per_stage.items()}, st)
 
 
-def profile(scene, reps: int = 7, threads: int = 0, settings=None, classes=(None,)):
+def profile(scene, reps: int = 7, threads: int = 0, settings=None, classes=(None,), cpu: bool = False):
     """Per-stage medians of ``reps`` warm frames, one Profiler per class, frames interleaved."""
-    ps = [Profiler(scene, c, settings, threads) for c in classes]
+    ps = [Profiler(scene, c, settings, threads, cpu) for c in classes]
     for _ in range(reps):
         for p in ps:
             p.frame()
@@ -100,9 +103,12 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=7)
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--scene", nargs="*", default=None)
+    ap.add_argument("--cpu", action="store_true", help="thread CPU time (needs --threads 1)")
     ap.add_argument("--baseline", default=None,
                     help="folder of an older copy of the package: profiled alongside, interleaved")
     a = ap.parse_args(argv)
+    if a.cpu and a.threads != 1:
+        ap.error("--cpu times the calling thread: it needs --threads 1")
     from rastray.harness import env
 
     env.prepare(quiet=True)
@@ -116,7 +122,7 @@ def main(argv=None):
         names.insert(0, "before")
     for name, mk in scenes(a.scene).items():
         sc = mk()
-        res = profile(sc, a.reps, a.threads, classes=classes)
+        res = profile(sc, a.reps, a.threads, classes=classes, cpu=a.cpu)
         res = res if len(classes) > 1 else [res]
         st = res[-1][2]
         print(f"\n{name}: {sc.camera.width}x{sc.camera.height}, {st['triangles']} triangles, "
