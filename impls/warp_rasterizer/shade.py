@@ -101,10 +101,11 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
 
     @wp.func
     def radiance(geo: Geometry, mats: Materials, lights: Lights, maps: ShadowMaps, mirrors: Mirrors,
-                 t: int, b: wp.vec2, idx: int, eye: wp.vec3, plane: wp.vec4) -> wp.vec3:
+                 t: int, b: wp.vec2, idx: int, eye: wp.vec3, plane: wp.vec4, p: wp.vec3,
+                 n: wp.vec3, uv: wp.vec2, s: int) -> wp.vec3:
+        # (p, n, uv, s): surface(geo, t, b), computed by the caller (the AOVs reuse it)
         if t < 0:
             return wp.vec3(0.0)
-        p, n, uv, s = surface(geo, t, b)
         wo = wp.normalize(eye - p)
         if wp.static(PLANAR):
             # the point is seen through the mirror: view direction of its mirror image, reflected
@@ -161,9 +162,20 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
             if mask[mask0 + pix] == 0:
                 return  # a cube-map texel no lookup of this frame reads
         acc = wp.vec3(0.0)
+        na = wp.vec3(0.0)  # the AOV sample's surface normal, when it is a shaded sample
         for k in range(spp):
             idx = pix * S + k
-            L = radiance(geo, mats, lights, maps, mirrors, tbuf[idx], bbuf[idx], idx, eye, plane)
+            t = tbuf[idx]
+            b = bbuf[idx]
+            p = wp.vec3(0.0)
+            n = wp.vec3(0.0)
+            uv = wp.vec2(0.0)
+            s = int(0)
+            if t >= 0:
+                p, n, uv, s = surface(geo, t, b)
+            if k == aov_slot:
+                na = n
+            L = radiance(geo, mats, lights, maps, mirrors, t, b, idx, eye, plane, p, n, uv, s)
             if wp.static(per_sample):
                 srgb[idx] = L
             acc = acc + L
@@ -177,8 +189,10 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
                 prim[pix] = -1
             else:
                 b = bbuf[idx]
-                p, n, uv, s = surface(geo, t, b)
-                normal[pix] = n
+                if aov_slot >= spp:  # the extra centre sample (spp > 1): not shaded above
+                    p, n, uv, s = surface(geo, t, b)
+                    na = n
+                normal[pix] = na
                 prim[pix] = geo.tri_prim[t]
                 if wp.static(affine):
                     iv = geo.tri[t]
