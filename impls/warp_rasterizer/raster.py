@@ -175,6 +175,31 @@ def prologue_func(f64: bool, subpixel_bits: int, clip_near: bool):
     # largest |coordinate| accepted without clipping: keeps snapped values below 2^24 units
     SAFE = float(2 ** 24) / SCALE if subpixel_bits > 0 else 1.0e7
 
+    def clip_triangle(x: V9, y: V9, z: V9, w: V9, gx: F, gy: F, stats: wp.array(dtype=wp.int32),
+                      band: int):
+        # its own function: the clipped polygons' temporaries (zero-initialised, as every
+        # Warp local) cost only the triangles that need clipping, not every triangle
+        n = int(3)
+        ok = int(1)
+        # trivial reject: the whole triangle outside one plane
+        for k in range(5):
+            if all_outside_(k, x, y, z, w, gx, gy) == 1:
+                ok = 0
+        if ok == 1:
+            clipped = int(0)
+            for k in range(5):
+                if n >= 3:
+                    if needs_clip_(k, x, y, z, w, n, gx, gy) == 1:
+                        x, y, z, w, n = clip_polygon_(k, x, y, z, w, n, gx, gy)
+                        clipped = 1
+            if clipped == 1:
+                stats[band * 4 + 0] += 1
+            if n < 3:
+                ok = 0
+        return ok, n, x, y, z, w
+
+    clip_triangle = wp.func(named(clip_triangle, f"raster_clip_{int(f64)}_{subpixel_bits}"))
+
     def prologue(c0: V4, c1: V4, c2: V4, W: float, H: float, noclip: int,
                  stats: wp.array(dtype=wp.int32), band: int):
         gx = F(1.0) + F(2.0 * GUARD_PX) / F(W)
@@ -198,22 +223,8 @@ def prologue_func(f64: bool, subpixel_bits: int, clip_near: bool):
         n = int(3)
         ok = int(1)
         if wp.static(clip_near):
-            if noclip == 0:  # bin_kernel found nothing to clip
-                # trivial reject: the whole triangle outside one plane
-                for k in range(5):
-                    if all_outside_(k, x, y, z, w, gx, gy) == 1:
-                        ok = 0
-                if ok == 1:
-                    clipped = int(0)
-                    for k in range(5):
-                        if n >= 3:
-                            if needs_clip_(k, x, y, z, w, n, gx, gy) == 1:
-                                x, y, z, w, n = clip_polygon_(k, x, y, z, w, n, gx, gy)
-                                clipped = 1
-                    if clipped == 1:
-                        stats[band * 4 + 0] += 1
-                    if n < 3:
-                        ok = 0
+            if noclip == 0:  # bin_kernel found something to clip
+                ok, n, x, y, z, w = clip_triangle(x, y, z, w, gx, gy, stats, band)
         # project (the divide by w)
         sx = V9()
         sy = V9()
