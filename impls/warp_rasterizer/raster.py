@@ -586,6 +586,22 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
 
 
 @wp.func
+def first_tile(tile_list: wp.array(dtype=wp.int32), start: int, count: int, col: int) -> int:
+    """Binary search of a row of tiles' sorted list (shadow_map.tile_lists): the first k in
+    [0, count) whose column is >= col (count if none). A linear scan cost O(marked tiles)
+    per row of tiles of every triangle."""
+    lo = int(0)
+    hi = count
+    while lo < hi:
+        mid = (lo + hi) / 2
+        if tile_list[start + mid] < col:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@wp.func
 def depth_planes(m: wp.mat33d, Zs: wp.vec3d):
     """The shadow raster's two screen-linear planes of a triangle: u = M^-1 (nx, ny, 1) sums to
     1/w and dots with the clip z's to z_ndc. Returns (det, sX, sY, sC, zX, zY, zC)."""
@@ -711,10 +727,8 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                 # order) that meet the bounding box, and in them the marked texels, each tested
                 # exactly (the same integer edge values as the row walk below)
                 for ty in range(iy0 / TILE, iy1 / TILE + 1):
-                    for k in range(tile_count[ty]):
+                    for k in range(first_tile(tile_list, ty * tiles, tile_count[ty], ix0 / TILE), tile_count[ty]):
                         tc = tile_list[ty * tiles + k]
-                        if tc < ix0 / TILE:
-                            continue
                         if tc > ix1 / TILE:
                             break
                         ma = wp.max(0, tc * TILE - ix0)
@@ -847,15 +861,11 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
             cb = (r[3] >> 16) / TILE
             hit = int(0)
             for ty in range(wp.max(r[0], y0) / TILE, wp.min(r[1], y1 - 1) / TILE + 1):
-                for k in range(tile_count[ty]):
-                    tc = tile_list[ty * tiles + k]
-                    if tc > cb:
-                        break
-                    if tc >= ca:
+                k = first_tile(tile_list, ty * tiles, tile_count[ty], ca)
+                if k < tile_count[ty]:
+                    if tile_list[ty * tiles + k] <= cb:
                         hit = 1
                         break
-                if hit == 1:
-                    break
             if hit == 0:
                 return
         iv = tri[t]
