@@ -22,13 +22,36 @@ faces are rasterised only there (tiles and triangles that meet no marked texel a
 face no lookup reads is not drawn), so a map costs what is read, not its resolution; then
 cube-map texels (only the marked ones), planar passes and the main view are shaded. What is
 never read is never computed, so the image is the same as with full maps. Where the frame's
-time goes: ``python tests/bench/raster_profile.py`` (per stage). Shadow maps store float32 depth (their format: distance to the
-light); back faces of spheres seen from outside are culled in the bin; shapes whose bounding
-sphere is outside a view's planes are not binned. ``depth_format='float64'`` rasterises float64
+time goes: ``python tests/bench/raster_profile.py`` (per stage). Shadow maps store float32
+depth (their format: distance to the light); back faces of spheres and of closed, outward-
+oriented meshes (``renderer.closed_outward``: the ant, the 1e5 icosphere, box_room's boxes)
+seen from outside are culled in the bin (the visible surface of a closed one is always a front
+face: frames identical, or a back face that leaked through now shows the front face, as in the
+raytracer); shapes whose bounding sphere is outside a view's planes are not binned.
+``depth_format='float64'`` rasterises float64
 clip positions (clipping, divide, setup) and renders camera-relative: the scene is shifted by
 -eye in float64 on the host, so the float32 shading stages (world positions, lights, shadow
 maps) hold small coordinates and a scene 1e6 from the origin renders as at the origin.
 ``max_depth`` is 0 (mirrors black) or 1 (one reflection pass): only one level is rasterized.
+
+What Warp's CPU backend can do (``tests/bench/raster_simd_micro.py``, 512^2, one thread):
+it compiles kernels with clang for the host (AVX2 / AVX-512VL), and a fixed-length
+``wp.types.vector(length=8, ...)`` becomes packed ymm code, but a scalar kernel is never
+vectorised across threads. Measured: three edge functions x 16 triangles per pixel 10.9 ns
+scalar float64, 11.2 float32, 6.3 vec8 float64, 5.5 vec8 float32; a fragment's perspective
+setup 4.3 ns with nine float64 divides, 1.8 with two (``raster.frag_weights``), 2.4 in scalar
+float32, 4.3 / 2.2 as vec8 float64 / float32; a shadow texel's depth (sqrt, divide) 1.5 ns
+scalar, 1.7 as vec8 (no vector sqrt: an 8-lane loop). So vec8 float64 buys nothing where the
+scalar loop's iterations are already independent (the core overlaps them); it pays where the
+scalar loop is a chain carried from fragment to fragment, as the raster's was (a conditionally
+computed M^-1, branches, nine divides: ~20 ns a fragment). There, two divides, M^-1 out of the
+loop and vec8 lanes for spans of >= 4 fragments made the raster stage 1.5x faster with
+bit-identical frames; float32 setup (2x) would change depth and weights, so it is not used.
+Edge functions cost nothing inside a span (solved once per row, then exact integer steps).
+Other limits measured: a launch replayed ~8 us, a stage barrier 40-120 us; the per-triangle
+prologue (clipping polygons of 9 vertices, zero-initialised) ~100-200 ns; box_room's lit
+shading runs 2x faster when every shadow-map read hits one texel (memory-bound on 4 MB
+faces), but an 8 x 8-tiled texel layout made shading and the shadow raster 1.45x slower.
 
 Public API (kept stable; the stability suite uses the low-level call)::
 
