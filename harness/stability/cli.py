@@ -1,4 +1,5 @@
-"""``rastray stability --out RUN_DIR [--size small|full] [--sweep NAME ...] [--impl NAME ...]``."""
+"""``rastray stability --out RUN_DIR [--size small|full] [--sweep NAME ...] [--impl NAME ...]
+[--jobs N]``."""
 from __future__ import annotations
 
 import sys
@@ -22,6 +23,9 @@ def add_cli(subparsers) -> None:
     p.add_argument("--impl", action="append", metavar="NAME",
                    help=f"restrict to these registered renderers (or {EMULATION}, the numpy "
                         "brute-force cross-check); repeatable")
+    p.add_argument("--jobs", type=int, default=0, metavar="N",
+                   help="processes to spread the sweeps over (default 0: every core; 1: this "
+                        "process only); the results are the same for any N")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cli)
 
@@ -50,7 +54,10 @@ def _cli(args) -> int:
         if not args.quiet:
             print(f"[stability] {name}: {len(rows)} rows in {dt:.1f} s", flush=True)
 
-    df = run(args.size, args.sweep, args.impl, progress=progress)
+    if args.jobs < 0:
+        print(f"rastray stability: --jobs: must be >= 0, got {args.jobs}", file=sys.stderr)
+        return 2
+    df = run(args.size, args.sweep, args.impl, progress=progress, jobs=args.jobs)
     pq, csv = write(df, args.out)
     if not args.quiet:
         for line in summary(df):

@@ -1,11 +1,22 @@
 """The runner: resolve who is measured, run the named sweeps, fill breaking points, write
-``stability.parquet`` and ``.csv`` atomically, summarise one line per series."""
+``stability.parquet`` and ``.csv`` atomically, summarise one line per series.
+
+A sweep runs as parts, one per unit (:class:`.sweeps.Sweep`: a tracer, a setting, ...). With
+``jobs > 1`` the parts are spread over the calling process and ``jobs - 1`` worker processes
+(spawned, each resolving the registry itself), costliest first; the rows are put back in the
+order of the serial run, so the table, its breaking points and the progress lines are the same
+whatever ``jobs`` is. A part that raises, or whose worker dies, is an ``error`` row naming the
+unit; the run goes on. A worker that resolves a different unit than the parent (a renderer
+registered only in the parent) hands the part back, and the parent runs it."""
 from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 import traceback
+from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +25,161 @@ from rastray.scenes import stability as st
 
 from .rows import COLUMNS, SERIES, breaking_points, row
 from .subjects import discover
-from .sweeps import SWEEPS
+from .sweeps import SWEEPS, unit_key
 
 
-def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None):
+@dataclass(frozen=True)
+class Part:
+    """One unit of one sweep: ``part`` indexes ``SWEEPS[sweep].units`` (None: the whole sweep,
+    when its units could not be listed: running it gives the error row)."""
+
+    index: int                  # position in the serial run
+    sweep: str
+    part: int | None
+    key: tuple                  # unit_key of the unit, as the parent resolved it
+    cost: float
+
+
+def _error_rows(name, spec, key, exc) -> list[dict]:
+    impl, label, variant = key
+    msg = "".join(traceback.format_exception_only(type(exc), exc)).strip()[:500]
+    return [row(name, impl, label, "-", np.nan, "-", np.nan, spec.get("threshold", 0),
+                variant=variant, status="error", message=msg)]
+
+
+def _subjects_for(spec, ctx):
+    return ctx if spec.get("emulate", True) else ctx.without_emulation()  # emulation: slow
+
+
+def _run_part(spec, ctx, p: Part) -> list[dict]:
+    try:
+        return SWEEPS[p.sweep](spec, _subjects_for(spec, ctx), p.part)
+    except Exception as exc:
+        return _error_rows(p.sweep, spec, p.key, exc)
+
+
+def plan(suite: dict, names, ctx) -> list[Part]:
+    """Every part of the named sweeps, in the order of the serial run."""
+    parts = []
+    for n in names:
+        spec = suite[n]
+        try:
+            units = SWEEPS[n].units(spec, _subjects_for(spec, ctx))
+        except Exception:
+            units = None
+        if units is None:
+            parts.append(Part(len(parts), n, None, unit_key(None), SWEEPS[n].cost))
+            continue
+        for k, u in enumerate(units):
+            parts.append(Part(len(parts), n, k, unit_key(u), SWEEPS[n].cost))
+    return parts
+
+
+# ------------------------------------------------------------------ worker processes
+_WORKER: dict = {}
+
+
+def _init_worker(filters) -> None:
+    import warnings
+
+    if os.environ.get("RASTRAY_ENV_DONE") == "1":   # the parent chose Mitsuba's variant
+        from rastray.harness import env
+
+        env.prepare(quiet=True)
+    warnings.filters[:] = filters
+
+
+def _worker_part(size: str, impls, p: Part):
+    """Run one part in a worker: ('ok', rows, seconds) or ('foreign', why) when this process
+    resolves a different unit than the parent did."""
+    t0 = time.perf_counter()
+    if "ctx" not in _WORKER or _WORKER["impls"] != impls:
+        _WORKER.update(ctx=discover(impls), impls=impls, suite={})
+    if size not in _WORKER["suite"]:
+        _WORKER["suite"][size] = st.load_suite(size)
+    spec, ctx = _WORKER["suite"][size][p.sweep], _WORKER["ctx"]
+    if p.part is not None:
+        try:
+            units = SWEEPS[p.sweep].units(spec, _subjects_for(spec, ctx))
+            got = unit_key(units[p.part]) if p.part < len(units) else None
+        except Exception as exc:
+            got = f"{type(exc).__name__}: {exc}"
+        if got != p.key:
+            return ("foreign", f"worker resolved {got}, parent {p.key}")
+    return ("ok", _run_part(spec, ctx, p), time.perf_counter() - t0)
+
+
+def _execute(parts, size, impls, suite, ctx, jobs, done) -> None:
+    """Run ``parts``: here and in ``jobs - 1`` worker processes; ``done(part, rows, seconds)``
+    is called once per part, from this thread for parts run here, else from a dispatcher
+    thread (one per worker process)."""
+    queue = deque(sorted(parts, key=lambda p: (-p.cost, p.index)))
+    lock = threading.Lock()
+    handed_back: list = []
+
+    def take():
+        with lock:
+            return queue.popleft() if queue else None
+
+    def local(p):
+        t0 = time.perf_counter()
+        done(p, _run_part(suite[p.sweep], ctx, p), time.perf_counter() - t0)
+
+    def dispatch():
+        import multiprocessing
+        import warnings
+        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures.process import BrokenProcessPool
+
+        ex = None
+        try:
+            while (p := take()) is not None:
+                if ex is None:
+                    ex = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_init_worker,
+                                             initargs=(list(warnings.filters),))
+                t0 = time.perf_counter()
+                try:
+                    out = ex.submit(_worker_part, size, impls, p).result()
+                except BrokenProcessPool as exc:    # the worker died (a renderer crashed it)
+                    ex.shutdown(wait=False, cancel_futures=True)
+                    ex = None
+                    done(p, _error_rows(p.sweep, suite[p.sweep], p.key,
+                                        RuntimeError(f"worker process died: {exc}")),
+                         time.perf_counter() - t0)
+                    continue
+                except Exception as exc:            # e.g. rows that cannot be pickled
+                    done(p, _error_rows(p.sweep, suite[p.sweep], p.key, exc),
+                         time.perf_counter() - t0)
+                    continue
+                if out[0] == "foreign":
+                    with lock:
+                        handed_back.append(p)
+                else:
+                    done(p, out[1], out[2])
+        finally:
+            if ex is not None:
+                ex.shutdown(wait=True)
+
+    threads = [threading.Thread(target=dispatch, daemon=True) for _ in range(max(0, jobs - 1))]
+    for t in threads:
+        t.start()
+    while (p := take()) is not None:
+        local(p)
+    for t in threads:
+        t.join()
+    for p in handed_back:
+        local(p)
+
+
+def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None, jobs: int = 1):
     """Run the named sweeps (all by default) at ``size`` over every renderer the registry offers
-    (or only ``impls``); returns a pandas DataFrame (one row per measurement, COLUMNS first)."""
+    (or only ``impls``); returns a pandas DataFrame (one row per measurement, COLUMNS first).
+
+    ``jobs``: processes to spread the sweeps' parts over (0: every core); the result is the same
+    for any value. A caller-built ``ctx`` (:class:`.subjects.Subjects`) runs here alone.
+    ``progress(name, rows, seconds)`` is called per sweep, in sweep order; ``seconds`` (also the
+    ``sweep_s`` column) is the time its parts took, summed over processes."""
     import pandas as pd
 
     suite = st.load_suite(size)
@@ -27,23 +187,48 @@ def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None):
     unknown = [n for n in names if n not in SWEEPS]
     if unknown:
         raise ValueError(f"unknown sweep(s) {unknown}; known: {sorted(SWEEPS)}")
+    jobs = int(jobs) or (os.cpu_count() or 1)
+    if ctx is not None:
+        jobs = 1             # its subjects live in this process only
     ctx = ctx or discover(impls)
+    parts = plan(suite, names, ctx)
+    jobs = max(1, min(jobs, len(parts)))
+    got: dict[int, tuple] = {}
+    pending = {n: sum(p.sweep == n for p in parts) for n in names}
+    reported = [0]
+    lock = threading.Lock()
+
+    def done(p, rows, dt):
+        with lock:
+            got[p.index] = (rows, dt)
+            pending[p.sweep] -= 1
+
+    def report():            # progress lines in sweep order, as soon as a prefix is complete
+        while reported[0] < len(names) and pending[names[reported[0]]] == 0:
+            n = names[reported[0]]
+            rows, dt = _sweep_rows(n)
+            if progress:
+                progress(n, rows, dt)
+            reported[0] += 1
+
+    def _sweep_rows(n):
+        mine = [got[p.index] for p in parts if p.sweep == n]
+        return [r for rows, _ in mine for r in rows], sum(dt for _, dt in mine)
+
+    def done_and_report(p, rows, dt):
+        done(p, rows, dt)
+        if threading.current_thread() is threading.main_thread():
+            report()
+
+    _execute(parts, size, frozenset(impls) if impls else None, suite, ctx, jobs,
+             done_and_report)
+    report()
     rows: list[dict] = []
     for n in names:
-        spec = suite[n]
-        t0 = time.perf_counter()
-        c = ctx if spec.get("emulate", True) else ctx.without_emulation()  # emulation: slow
-        try:
-            got = SWEEPS[n](spec, c)
-        except Exception as exc:
-            got = [row(n, "-", "-", "-", np.nan, "-", np.nan, spec.get("threshold", 0),
-                       status="error", message="".join(traceback.format_exception_only(
-                           type(exc), exc)).strip()[:500])]
-        for r in got:
-            r["sweep_s"] = time.perf_counter() - t0
-        rows += got
-        if progress:
-            progress(n, got, time.perf_counter() - t0)
+        got_rows, dt = _sweep_rows(n)
+        for r in got_rows:
+            r["sweep_s"] = dt
+        rows += got_rows
     for impl, why in ctx.missing:
         rows.append(row("renderers", impl, "-", "-", np.nan, "-", np.nan, 0,
                         status="unavailable", message=why))
@@ -89,5 +274,3 @@ def summary(df) -> list[str]:
     for key, g in bad.groupby(["sweep", "impl", "settings_label", "status"], sort=False):
         lines.append(f"{key[0]:<18} {key[1]:<16} {key[2]:<48} {key[3]}: {g['message'].iloc[0]}")
     return lines
-
-

@@ -14,6 +14,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -174,11 +175,29 @@ def discover(impls=None) -> Subjects:
     return sub
 
 
+def _one_thread(impl: str, values: dict) -> dict:
+    """``values`` with ``threads = 1`` where the renderer's Settings has the shared ``threads``
+    field and the suite does not set it: the suite measures numbers, not speed, so each render
+    runs on one thread and the runner spreads the sweeps over the cores instead (a thread or
+    worker-process pool per render costs more than a small stability frame; the frames are the
+    same for any thread count: tests/test_stability_parallel.py)."""
+    if "threads" in values:
+        return values
+    from rastray.impls import base
+
+    try:
+        fields = {f.name for f in dataclasses.fields(base.get(impl).Settings)}
+    except (KeyError, TypeError):        # unregistered: the lifecycle says so
+        return values
+    return {"threads": 1, **values} if "threads" in fields else values
+
+
 def render(setting: Setting, scene):
-    """Render ``scene`` once through the lifecycle; returns (frame, status, message)."""
+    """Render ``scene`` once through the lifecycle (on one thread, see :func:`_one_thread`);
+    returns (frame, status, message)."""
     from rastray.harness import lifecycle
 
     if setting.coords == "camera_relative":
         scene = scene.translated(-np.asarray(scene.camera.eye, np.float64))
-    out = lifecycle.render(setting.impl, setting.values, scene)
+    out = lifecycle.render(setting.impl, _one_thread(setting.impl, setting.values), scene)
     return out.frame, out.status, out.message

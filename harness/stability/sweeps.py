@@ -1,11 +1,19 @@
 """The sweep definitions: each pushes one quantity toward its extreme and returns rows
-(:func:`rastray.harness.stability.rows.row`). ``sweep(spec, subjects) -> list[dict]``: ``spec``
-is the sweep's grid from ``scenes/suites/stability.toml`` (common + size), ``subjects`` the
-tracers, rasterizers and scene-level settings to measure (:mod:`.subjects`). No sweep names a
-renderer: what it measures is whatever the registry offers."""
+(:func:`rastray.harness.stability.rows.row`). ``SWEEPS[name](spec, subjects) -> list[dict]``:
+``spec`` is the sweep's grid from ``scenes/suites/stability.toml`` (common + size), ``subjects``
+the tracers, rasterizers and scene-level settings to measure (:mod:`.subjects`). No sweep names a
+renderer: what it measures is whatever the registry offers.
+
+Each sweep's outermost loop runs over its *units* (:attr:`Sweep.units`: tracers, settings, ...),
+and a unit's rows depend on nothing another unit computes, so ``SWEEPS[name](spec, subjects,
+part=k)`` gives the k-th unit's rows alone and the parts, concatenated in order, are the whole
+sweep's rows: the runner spreads parts over processes (:mod:`.runner`). What several units of a
+process would compute again (scenes, exact answers) is cached per process (``_cached``)."""
 from __future__ import annotations
 
+import functools
 import math
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -14,20 +22,49 @@ from rastray.scenes import stability as st
 from rastray.scenes.stability import exact
 
 from .rows import failed_rows, row
-from .subjects import render
+from .subjects import Setting, render
 from .truth import (boundary, cast, exact_primary, exact_shadow, exact_uv, nan_count,
                     offset_origin, shape_index)
 
 OFFSETS = ("none", "epsilon", "scale_aware")
 
+# Per-process caches of what every unit of a sweep builds alike: scenes are frozen and the exact
+# answers are read only, so sharing them changes no row. Keyed by the generator's arguments.
+_cached = functools.lru_cache(maxsize=256)
+_far_scene = _cached(st.far_scenes)
+
+
+@_cached
+def _shadow_truth(scale, elev, res):
+    sc = st.shadow_scene(scale, elev, res)
+    return sc, exact_shadow(sc)
+
+
+@_cached
+def _near_truth(v, res, near):
+    sc = st.near_plane_scene(v, res, near)
+    ep = exact_primary(sc)
+    return sc, (ep["prim"] >= 0) & (ep["depth"] > near)
+
+
+@_cached
+def _affine_truth(v, res):
+    sc = st.floor_scene(v, res, _uv_ramp())
+    return sc, exact_uv(sc)
+
+
+@_cached
+def _uv_ramp():
+    return st.uv_ramp_texture()
+
 
 # ------------------------------------------------------------------ sweeps 1-3, 6: ray sets
-def sweep_leak(spec, ctx, *, name):
+def sweep_leak(spec, ctx, units, *, name):
     pos, idx = st.perturbed_sphere(spec["subdiv"], spec["amp"], seed=1)
     d, kind = st.leak_rays(pos, idx, spec["random_rays"], seed=2)
     rows = []
     param = "translation" if name == "leak_translate" else "scale"
-    for tr in ctx.tracers:
+    for tr in units:
         for v in spec["values"]:
             if param == "translation":
                 world, o = pos + v, np.full(3, v)
@@ -49,11 +86,11 @@ def sweep_leak(spec, ctx, *, name):
     return rows
 
 
-def sweep_small(spec, ctx, *, name):
+def sweep_small(spec, ctx, units, *, name):
     rows = []
     cache: dict = {}
     needle = name == "needle_triangles"
-    for tr in ctx.tracers:
+    for tr in units:
         for v in spec["values"]:
             size, aspect = (spec["size"], v) if needle else (v, 1.0)
             P, I, d = st.small_triangles(size, aspect, spec["triangles"], seed=3)
@@ -70,9 +107,9 @@ def sweep_small(spec, ctx, *, name):
     return rows
 
 
-def sweep_grazing(spec, ctx, *, name="grazing"):
+def sweep_grazing(spec, ctx, units, *, name="grazing"):
     rows = []
-    for tr in ctx.tracers:
+    for tr in units:
         for v in spec["values"]:
             P, I, o, d, should = st.grazing_rays(v, spec["rays"], seed=4)
             t_true = np.where(should, 1.0, np.inf)          # exact by construction (float64)
@@ -94,7 +131,8 @@ def sweep_grazing(spec, ctx, *, name="grazing"):
     return rows
 
 
-def sweep_selfhit(spec, ctx, *, name="self_intersection"):
+def sweep_selfhit(spec, ctx, units, *, name="self_intersection"):
+    """One unit: the jitter of the secondary rays is drawn per value, tracer after tracer."""
     rows = []
     for v in spec["values"]:
         P, I, o, d, mag = st.scattered_triangles(spec["triangles"], v / 10 ** 0.5, v * 10 ** 0.5,
@@ -143,7 +181,7 @@ def gate_threshold(rule: str = "psnr", bound: str = "fail_below", gate: str = "d
         raise ValueError(f"{path}: rules.{rule}.{bound}: cannot read it ({exc})") from None
 
 
-def sweep_far(spec, ctx, *, name="far"):
+def sweep_far(spec, ctx, units, *, name="far"):
     """Each of the sweep's ``scenes`` (default ``lit``: ``lit_far_scene``, a Phong mesh, a mirror
     sphere, a checker floor, two point lights, shadows) translated by (T, T, T), against the same
     renderer's untranslated render: PSNR (peak 1, NaN counts as error), broken below the gate's
@@ -155,50 +193,48 @@ def sweep_far(spec, ctx, *, name="far"):
     res = spec["res"]
     thr = gate_threshold(spec.get("gate_rule", "psnr"))
     metric = "psnr_db"
-    for scene_name in spec.get("scenes", ["lit"]):
+    for scene_name, s in units:      # (scene, setting): the untranslated render once per unit
         variant = f"scene={scene_name}"
-        base_scene = st.far_scenes(scene_name, 0, res)
-        for s in ctx.settings(spec):
-            base, status, msg = render(s, base_scene)
-            if base is None:
-                rows += failed_rows(name, s.impl, s.label, "translation", spec["values"], metric,
-                                    thr, status, msg, variant)
+        base_scene = _far_scene(scene_name, 0, res)
+        base, status, msg = render(s, base_scene)
+        if base is None:
+            rows += failed_rows(name, s.impl, s.label, "translation", spec["values"], metric,
+                                thr, status, msg, variant)
+            continue
+        ref = np.asarray(base.rgb, np.float64)
+        sh0 = shape_index(base_scene, base.prim_id) if base.prim_id is not None else None
+        edge = max(1, int(boundary(sh0).sum())) if sh0 is not None else 0
+        for v in spec["values"]:
+            sc = _far_scene(scene_name, v, res)
+            f, status, msg = render(s, sc)
+            if f is None:
+                rows += failed_rows(name, s.impl, s.label, "translation", [v], metric, thr,
+                                    status, msg, variant)
                 continue
-            ref = np.asarray(base.rgb, np.float64)
-            sh0 = shape_index(base_scene, base.prim_id) if base.prim_id is not None else None
-            edge = max(1, int(boundary(sh0).sum())) if sh0 is not None else 0
-            for v in spec["values"]:
-                sc = st.far_scenes(scene_name, v, res)
-                f, status, msg = render(s, sc)
-                if f is None:
-                    rows += failed_rows(name, s.impl, s.label, "translation", [v], metric, thr,
-                                        status, msg, variant)
-                    continue
-                rgb = np.nan_to_num(np.asarray(f.rgb, np.float64), nan=1e3, posinf=1e3,
-                                    neginf=1e3)
-                p = psnr(ref, rgb)
-                extra = dict(rgb_rmse=float(np.sqrt(np.mean((rgb - ref) ** 2))),
-                             nan_values=nan_count(f), pixels=int(ref.shape[0] * ref.shape[1]))
-                if sh0 is not None and f.prim_id is not None:
-                    diff = int((shape_index(sc, f.prim_id) != sh0).sum())
-                    extra.update(mismatched_pixels=diff, silhouette_pixels=edge,
-                                 silhouette_shift_px=diff / edge)
-                rows.append(row(name, s.impl, s.label, "translation", v, metric, p, thr,
-                                variant=variant, broken=bool(not (p >= thr)), **extra))
+            rgb = np.nan_to_num(np.asarray(f.rgb, np.float64), nan=1e3, posinf=1e3,
+                                neginf=1e3)
+            p = psnr(ref, rgb)
+            extra = dict(rgb_rmse=float(np.sqrt(np.mean((rgb - ref) ** 2))),
+                         nan_values=nan_count(f), pixels=int(ref.shape[0] * ref.shape[1]))
+            if sh0 is not None and f.prim_id is not None:
+                diff = int((shape_index(sc, f.prim_id) != sh0).sum())
+                extra.update(mismatched_pixels=diff, silhouette_pixels=edge,
+                             silhouette_shift_px=diff / edge)
+            rows.append(row(name, s.impl, s.label, "translation", v, metric, p, thr,
+                            variant=variant, broken=bool(not (p >= thr)), **extra))
     return rows
 
 
 # ------------------------------------------------------------------ sweep 5: shadows
-# ------------------------------------------------------------------ sweep 5: shadows
-def sweep_shadow(spec, ctx, *, name):
+def sweep_shadow(spec, ctx, units, *, name):
     rows = []
     by_scale = name == "acne_scale"
     param = "scale" if by_scale else "elevation_deg"
     gap_name = name.replace("acne", "peterpan")
-    for s in ctx.settings(spec):
+    for s in units:
         for v in spec["values"]:
             scale, elev = (v, spec["elevation"]) if by_scale else (spec["scale"], v)
-            sc = st.shadow_scene(scale, elev, spec["res"])
+            sc, (ground, vis, _) = _shadow_truth(scale, elev, spec["res"])
             f, status, msg = render(s, sc)
             if f is None:
                 rows += failed_rows(name, s.impl, s.label, param, [v], "false_shadow_share",
@@ -206,7 +242,6 @@ def sweep_shadow(spec, ctx, *, name):
                 rows += failed_rows(gap_name, s.impl, s.label, param, [v], "contact_gap_share",
                                     spec["gap_threshold"], status, msg)
                 continue
-            ground, vis, _ = exact_shadow(sc)
             lit = 0.8 * math.sin(math.radians(elev))         # albedo/pi * E * cos, E = pi
             on = ground & (shape_index(sc, f.prim_id) == 0)
             V = np.nan_to_num(np.asarray(f.rgb, np.float64).mean(-1), nan=-1.0) / lit
@@ -228,10 +263,10 @@ def sweep_shadow(spec, ctx, *, name):
 DEPTH_FORMATS = ("unorm24", "float32", "reversed_float32", "float64")
 
 
-def sweep_zfight(spec, ctx, *, name="zfight"):
+def sweep_zfight(spec, ctx, units, *, name="zfight"):
     rows = []
     near = spec["near"]
-    for s in ctx.settings(spec):
+    for s in units:
         fmt = s.values.get("depth_format", "float32")
         for z in spec["depths"]:
             far = 200.0 * z
@@ -267,11 +302,11 @@ FILL_VARIANTS = (("w=1", None, False), ("w=[0.1,4]", (0.1, 4.0), False),
                  ("snapped,w=1", None, True), ("snapped,w=[0.1,4]", (0.1, 4.0), True))
 
 
-def sweep_fill(spec, ctx, *, name="fill_rule"):
+def sweep_fill(spec, ctx, units, *, name="fill_rule"):
     """Every raster-level entry point on quads sharing edges: drawn twice, missed, outside."""
     rows = []
     res = spec["res"]
-    for ras in ctx.rasterizers:
+    for ras in units:
         for wlab, wr, snap in FILL_VARIANTS:
             for v in spec["values"]:
                 clip, idx, ndc = st.shared_edge_quads(v, spec["grid"], res, res, wr, seed=7,
@@ -297,17 +332,12 @@ def sweep_fill(spec, ctx, *, name="fill_rule"):
 
 
 # ------------------------------------------------------------------ sweep 9: near plane
-def sweep_near(spec, ctx, *, name="near_plane"):
+def sweep_near(spec, ctx, units, *, name="near_plane"):
     rows = []
     near = spec["near"]
-    truth = {}
-    for v in spec["values"]:
-        sc = st.near_plane_scene(v, spec["res"], near)
-        ep = exact_primary(sc)
-        truth[v] = (sc, (ep["prim"] >= 0) & (ep["depth"] > near))
-    for s in ctx.settings(spec):
+    for s in units:
         for v in spec["values"]:
-            sc, cov = truth[v]
+            sc, cov = _near_truth(v, spec["res"], near)
             f, status, msg = render(s, sc)
             if f is None:
                 rows += failed_rows(name, s.impl, s.label, "w", [v], "coverage_error_share",
@@ -323,17 +353,12 @@ def sweep_near(spec, ctx, *, name="near_plane"):
 
 
 # ------------------------------------------------------------------ sweep 10: affine
-def sweep_affine(spec, ctx, *, name="affine"):
+def sweep_affine(spec, ctx, units, *, name="affine"):
     rows = []
-    tex = st.uv_ramp_texture()
     span = st.generators.UV_HI - st.generators.UV_LO
-    cache = {}
-    for s in ctx.settings(spec):
+    for s in units:
         for v in spec["values"]:
-            sc = st.floor_scene(v, spec["res"], tex)
-            if v not in cache:
-                cache[v] = exact_uv(sc)
-            uv = cache[v]
+            sc, uv = _affine_truth(v, spec["res"])
             f, status, msg = render(s, sc)
             if f is None:
                 rows += failed_rows(name, s.impl, s.label, "depth_ratio", [v], "uv_err_max",
@@ -369,7 +394,8 @@ def degenerate_ray_cases():
     ]
 
 
-def sweep_degenerate(spec, ctx, *, name="degenerate"):
+def sweep_degenerate(spec, ctx, units, *, name="degenerate"):
+    """Units: the scene-level settings (scene cases), then the tracers (ray cases)."""
     rows = []
     cases = st.degenerate_cases(spec["res"])
     built = []
@@ -378,7 +404,7 @@ def sweep_degenerate(spec, ctx, *, name="degenerate"):
             built.append((i, case, build(), ""))
         except Exception as exc:     # SceneError expected for the invalid ones
             built.append((i, case, None, f"{type(exc).__name__}: {exc}"))
-    for s in ctx.settings(spec):
+    for s in (u for u in units if isinstance(u, Setting)):
         for i, case, sc, err in built:
             invalid = case in INVALID_CASES
             common = dict(case=case, expected="refuse" if invalid else "render")
@@ -400,7 +426,7 @@ def sweep_degenerate(spec, ctx, *, name="degenerate"):
             rows.append(row(name, s.impl, s.label, "case", i, "nan_values", nan_count(f),
                             spec["threshold"], outcome="rendered", **common))
     # ray level: every tracer must return a finite t or inf, never NaN
-    for tr in ctx.tracers:
+    for tr in (u for u in units if not isinstance(u, Setting)):
         for j, (case, P, I, o, d) in enumerate(degenerate_ray_cases()):
             try:
                 r = tr(P, I, o, d, count_all=True)
@@ -416,20 +442,58 @@ def sweep_degenerate(spec, ctx, *, name="degenerate"):
     return rows
 
 
-SWEEPS: dict[str, Callable] = {
-    "leak_translate": lambda s, c: sweep_leak(s, c, name="leak_translate"),
-    "leak_scale": lambda s, c: sweep_leak(s, c, name="leak_scale"),
-    "tiny_triangles": lambda s, c: sweep_small(s, c, name="tiny_triangles"),
-    "needle_triangles": lambda s, c: sweep_small(s, c, name="needle_triangles"),
-    "grazing": lambda s, c: sweep_grazing(s, c),
-    "self_intersection": lambda s, c: sweep_selfhit(s, c),
-    "far": lambda s, c: sweep_far(s, c),
-    "acne_scale": lambda s, c: sweep_shadow(s, c, name="acne_scale"),
-    "acne_elevation": lambda s, c: sweep_shadow(s, c, name="acne_elevation"),
-    "zfight": lambda s, c: sweep_zfight(s, c),
-    "fill_rule": lambda s, c: sweep_fill(s, c),
-    "near_plane": lambda s, c: sweep_near(s, c),
-    "affine": lambda s, c: sweep_affine(s, c),
-    "degenerate": lambda s, c: sweep_degenerate(s, c),
-}
+@dataclass(frozen=True)
+class Sweep:
+    """A sweep: ``fn(spec, subjects, units, name=)`` over ``units(spec, subjects)``, its
+    outermost loop (in row order); ``cost`` is a rough relative cost of one unit at the small
+    size, for scheduling only (the costliest parts start first)."""
 
+    name: str
+    fn: Callable
+    units: Callable
+    cost: float = 1.0
+
+    def __call__(self, spec, ctx, part: int | None = None) -> list[dict]:
+        units = self.units(spec, ctx)
+        return self.fn(spec, ctx, units if part is None else [units[part]], name=self.name)
+
+
+def _tracers(spec, ctx):
+    return list(ctx.tracers)
+
+
+def _settings(spec, ctx):
+    return ctx.settings(spec)
+
+
+def _far_units(spec, ctx):
+    return [(n, s) for n in spec.get("scenes", ["lit"]) for s in ctx.settings(spec)]
+
+
+SWEEPS: dict[str, Sweep] = {s.name: s for s in (
+    Sweep("leak_translate", sweep_leak, _tracers, 0.1),
+    Sweep("leak_scale", sweep_leak, _tracers, 0.1),
+    Sweep("tiny_triangles", sweep_small, _tracers, 0.05),
+    Sweep("needle_triangles", sweep_small, _tracers, 0.05),
+    Sweep("grazing", sweep_grazing, _tracers, 0.02),
+    Sweep("self_intersection", sweep_selfhit, lambda spec, ctx: [None], 1.0),
+    Sweep("far", sweep_far, _far_units, 3.0),
+    Sweep("acne_scale", sweep_shadow, _settings, 0.3),
+    Sweep("acne_elevation", sweep_shadow, _settings, 0.2),
+    Sweep("zfight", sweep_zfight, _settings, 0.6),
+    Sweep("fill_rule", sweep_fill, lambda spec, ctx: list(ctx.rasterizers), 0.2),
+    Sweep("near_plane", sweep_near, _settings, 0.2),
+    Sweep("affine", sweep_affine, _settings, 0.3),
+    Sweep("degenerate", sweep_degenerate,
+          lambda spec, ctx: ctx.settings(spec) + list(ctx.tracers), 0.1),
+)}
+
+
+def unit_key(unit) -> tuple:
+    """(impl, settings label, variant) of a unit: who it measures (error rows, and the check that
+    a worker process resolved the same unit as the parent)."""
+    if unit is None:
+        return ("-", "-", "")
+    if isinstance(unit, tuple):                  # far: (scene, setting)
+        return (unit[1].impl, unit[1].label, f"scene={unit[0]}")
+    return (unit.impl, unit.label, "")
