@@ -1,7 +1,8 @@
 """The stability suite at its small size: the known behaviour of every sweep, plus unit checks of
 the exact answers the sweeps compare against (closed forms, brute force, non-trivial data).
 
-One module-scoped run of every sweep (``rastray.harness.stability.run("small")``, ~60 s on 2 cores)
+One module-scoped run of every sweep (``rastray.harness.stability.run("small")``, ~25 s in one
+process)
 feeds the behavioural tests; a renderer that is missing makes its rows 'unavailable', and the
 tests that need it fail (they do not skip: the renderers are part of this project)."""
 from __future__ import annotations
@@ -219,6 +220,7 @@ def test_far_breaking_point_predicts_a_user_scene(df, impl, settings, label):
     thr = S.sweeps.gate_threshold("psnr")
     spec = st.load_suite("small")["far"]
     user = _user_scene(spec["res"])
+    settings = S.subjects._one_thread(impl, settings)        # as the sweep renders
     base = lifecycle.render(impl, settings, user)
     assert base.ok, base.message
     assert base.frame.rgb.mean() > 0.05                      # lit, not black
@@ -227,6 +229,8 @@ def test_far_breaking_point_predicts_a_user_scene(df, impl, settings, label):
         f = lifecycle.render(impl, settings, user.translated((v, v, v)))
         assert f.ok, f.message
         curve.append((v, psnr(base.frame.rgb, f.frame.rgb)))
+        if curve[-1][1] < thr:                               # the first broken value is all
+            break                                            # the comparison needs
     user_bp = next((v for v, p in curve if p < thr), np.nan)
     sweep_bp = _series(df, "far", impl, label, "scene=lit").breaking_point.iloc[0]
     assert np.isfinite(user_bp), curve                        # float32 does break in range

@@ -1,5 +1,5 @@
 """``rastray stability --out RUN_DIR [--size small|full] [--sweep NAME ...] [--impl NAME ...]
-[--jobs N]``."""
+[--jobs N] [--isolate]``."""
 from __future__ import annotations
 
 import sys
@@ -26,6 +26,9 @@ def add_cli(subparsers) -> None:
     p.add_argument("--jobs", type=int, default=0, metavar="N",
                    help="processes to spread the sweeps over (default 0: every core; 1: this "
                         "process only); the results are the same for any N")
+    p.add_argument("--isolate", action="store_true",
+                   help="run every part in a worker process (a renderer that crashes its "
+                        "process costs an error row, not the run)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cli)
 
@@ -57,7 +60,8 @@ def _cli(args) -> int:
     if args.jobs < 0:
         print(f"rastray stability: --jobs: must be >= 0, got {args.jobs}", file=sys.stderr)
         return 2
-    df = run(args.size, args.sweep, args.impl, progress=progress, jobs=args.jobs)
+    df = run(args.size, args.sweep, args.impl, progress=progress, jobs=args.jobs,
+             isolate=args.isolate)
     pq, csv = write(df, args.out)
     if not args.quiet:
         for line in summary(df):

@@ -109,21 +109,24 @@ def _worker_part(size: str, impls, p: Part):
     return ("ok", _run_part(spec, ctx, p), time.perf_counter() - t0)
 
 
-def _execute(parts, size, impls, suite, ctx, jobs, done) -> None:
-    """Run ``parts``: here and in ``jobs - 1`` worker processes; ``done(part, rows, seconds)``
-    is called once per part, from this thread for parts run here, else from a dispatcher
-    thread (one per worker process)."""
+def _execute(parts, size, impls, suite, ctx, workers, local, done) -> dict:
+    """Run ``parts`` in ``workers`` worker processes and, with ``local``, here too;
+    ``done(part, rows, seconds)`` is called once per part, from this thread for parts run here,
+    else from a dispatcher thread (one per worker process). Returns where the parts ran."""
     queue = deque(sorted(parts, key=lambda p: (-p.cost, p.index)))
     lock = threading.Lock()
     handed_back: list = []
+    where = {"local": 0, "worker": 0, "handed_back": 0, "worker_deaths": 0}
 
     def take():
         with lock:
             return queue.popleft() if queue else None
 
-    def local(p):
+    def run_here(p):
         t0 = time.perf_counter()
         done(p, _run_part(suite[p.sweep], ctx, p), time.perf_counter() - t0)
+        with lock:
+            where["local"] += 1
 
     def dispatch():
         import multiprocessing
@@ -144,6 +147,8 @@ def _execute(parts, size, impls, suite, ctx, jobs, done) -> None:
                 except BrokenProcessPool as exc:    # the worker died (a renderer crashed it)
                     ex.shutdown(wait=False, cancel_futures=True)
                     ex = None
+                    with lock:
+                        where["worker_deaths"] += 1
                     done(p, _error_rows(p.sweep, suite[p.sweep], p.key,
                                         RuntimeError(f"worker process died: {exc}")),
                          time.perf_counter() - t0)
@@ -155,29 +160,42 @@ def _execute(parts, size, impls, suite, ctx, jobs, done) -> None:
                 if out[0] == "foreign":
                     with lock:
                         handed_back.append(p)
+                        where["handed_back"] += 1
                 else:
                     done(p, out[1], out[2])
+                    with lock:
+                        where["worker"] += 1
         finally:
             if ex is not None:
                 ex.shutdown(wait=True)
 
-    threads = [threading.Thread(target=dispatch, daemon=True) for _ in range(max(0, jobs - 1))]
+    threads = [threading.Thread(target=dispatch, daemon=True) for _ in range(workers)]
     for t in threads:
         t.start()
-    while (p := take()) is not None:
-        local(p)
+    while local and (p := take()) is not None:
+        run_here(p)
     for t in threads:
         t.join()
     for p in handed_back:
-        local(p)
+        run_here(p)
+    return where
 
 
-def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None, jobs: int = 1):
+#: Where the parts of this process's last :func:`run` ran: {"local", "worker", "handed_back",
+#: "worker_deaths"} (diagnostics; the rows never depend on it).
+last_run: dict = {}
+
+
+def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None, jobs: int = 1,
+        isolate: bool = False):
     """Run the named sweeps (all by default) at ``size`` over every renderer the registry offers
     (or only ``impls``); returns a pandas DataFrame (one row per measurement, COLUMNS first).
 
-    ``jobs``: processes to spread the sweeps' parts over (0: every core); the result is the same
-    for any value. A caller-built ``ctx`` (:class:`.subjects.Subjects`) runs here alone.
+    ``jobs``: processes to spread the sweeps' parts over (0: every core): this one and
+    ``jobs - 1`` workers; the result is the same for any value. ``isolate``: run every part in
+    ``jobs`` worker processes and none here, so a renderer that kills its process (an abort, a
+    segfault) costs that part an error row, never the run. A caller-built ``ctx``
+    (:class:`.subjects.Subjects`) runs here alone.
     ``progress(name, rows, seconds)`` is called per sweep, in sweep order; ``seconds`` (also the
     ``sweep_s`` column) is the time its parts took, summed over processes."""
     import pandas as pd
@@ -189,14 +207,15 @@ def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None, j
         raise ValueError(f"unknown sweep(s) {unknown}; known: {sorted(SWEEPS)}")
     jobs = int(jobs) or (os.cpu_count() or 1)
     if ctx is not None:
-        jobs = 1             # its subjects live in this process only
+        jobs, isolate = 1, False     # its subjects live in this process only
     ctx = ctx or discover(impls)
     parts = plan(suite, names, ctx)
     jobs = max(1, min(jobs, len(parts)))
+    workers = jobs if isolate else jobs - 1
     got: dict[int, tuple] = {}
     pending = {n: sum(p.sweep == n for p in parts) for n in names}
     reported = [0]
-    lock = threading.Lock()
+    lock, report_lock = threading.Lock(), threading.Lock()
 
     def done(p, rows, dt):
         with lock:
@@ -217,11 +236,12 @@ def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None, j
 
     def done_and_report(p, rows, dt):
         done(p, rows, dt)
-        if threading.current_thread() is threading.main_thread():
+        with report_lock:    # whichever thread completes a sweep's last part prints it
             report()
 
-    _execute(parts, size, frozenset(impls) if impls else None, suite, ctx, jobs,
-             done_and_report)
+    last_run.clear()
+    last_run.update(_execute(parts, size, frozenset(impls) if impls else None, suite, ctx,
+                             workers, not isolate, done_and_report))
     report()
     rows: list[dict] = []
     for n in names:
