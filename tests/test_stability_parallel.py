@@ -120,3 +120,24 @@ def test_a_part_only_the_parent_resolves_runs_in_the_parent(test_renderers, monk
     assert runner.last_run["handed_back"] == 1 and runner.last_run["worker"] == 1
     assert set(iso.impl) == set(impls) and (iso.status == "ok").all()
     _same(serial, iso)
+
+
+def test_a_script_without_main_guard_runs_once(tmp_path):
+    """Workers are ``python -m rastray.harness.stability.worker``, not multiprocessing children:
+    a caller's unguarded script is not run again in them."""
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text("from rastray.harness import stability as S\n"
+                      "from rastray.harness.stability import runner\n"
+                      "df = S.run('small', ['grazing'], ['numpy_emulation'], jobs=2, isolate=True)\n"
+                      "print('ROWS', len(df), runner.last_run['worker'])\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=120, env=dict(os.environ))
+    assert r.returncode == 0, r.stderr[-2000:]
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("ROWS")]
+    n = 4 * len(st.load_suite("small")["grazing"]["values"])
+    assert len(lines) == 1 and lines[0].split()[1] == str(n), r.stdout
+    assert int(lines[0].split()[2]) > 0                      # a worker did run parts

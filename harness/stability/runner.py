@@ -79,20 +79,26 @@ def plan(suite: dict, names, ctx) -> list[Part]:
 _WORKER: dict = {}
 
 
-def _init_worker(filters) -> None:
+def init_worker(filters: bytes | None) -> None:
+    """Set a worker process up as its parent: Mitsuba's variant (if the parent chose it) and
+    the parent's warning filters (pickled)."""
+    import pickle
     import warnings
 
     if os.environ.get("RASTRAY_ENV_DONE") == "1":   # the parent chose Mitsuba's variant
         from rastray.harness import env
 
         env.prepare(quiet=True)
-    warnings.filters[:] = filters
+    try:
+        warnings.filters[:] = pickle.loads(filters) if filters else warnings.filters
+    except Exception:        # a category this process cannot import: keep the defaults
+        pass
 
 
-def _worker_part(size: str, impls, p: Part):
-    """Run one part in a worker: ('ok', rows, seconds) or ('foreign', why) when this process
-    resolves a different unit than the parent did."""
-    t0 = time.perf_counter()
+def worker_part(size: str, impls, p: Part):
+    """Run one part in a worker: ('ok', rows, seconds, (pid, start)) or ('foreign', why) when
+    this process resolves a different unit than the parent did."""
+    t0, start = time.perf_counter(), time.time()
     if "ctx" not in _WORKER or _WORKER["impls"] != impls:
         _WORKER.update(ctx=discover(impls), impls=impls, suite={})
     if size not in _WORKER["suite"]:
@@ -106,7 +112,63 @@ def _worker_part(size: str, impls, p: Part):
             got = f"{type(exc).__name__}: {exc}"
         if got != p.key:
             return ("foreign", f"worker resolved {got}, parent {p.key}")
-    return ("ok", _run_part(spec, ctx, p), time.perf_counter() - t0)
+    return ("ok", _run_part(spec, ctx, p), time.perf_counter() - t0, (os.getpid(), start))
+
+
+class WorkerDied(RuntimeError):
+    """A worker process ended while running a part (a renderer aborted or crashed it)."""
+
+
+class _Worker:
+    """One worker process (:mod:`.worker`), started on the first part it is given."""
+
+    def __init__(self):
+        self.proc = None
+
+    def _start(self):
+        import pickle
+        import subprocess
+        import sys
+        import warnings
+
+        env = dict(os.environ)   # the parent's modules (plugins, tests) importable there too
+        env["PYTHONPATH"] = os.pathsep.join(
+            p for p in dict.fromkeys([*sys.path, *env.get("PYTHONPATH", "").split(os.pathsep)])
+            if p)
+        self.proc = subprocess.Popen([sys.executable, "-m", "rastray.harness.stability.worker"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        try:
+            filters = pickle.dumps(list(warnings.filters))
+        except Exception:            # a filter that does not pickle: the worker keeps its own
+            filters = None
+        pickle.dump(("init", filters), self.proc.stdin)
+        self.proc.stdin.flush()
+
+    def call(self, *request):
+        """The worker's reply; :class:`WorkerDied` if it dies on the way (the next call starts
+        a new one)."""
+        import pickle
+
+        if self.proc is None:
+            self._start()
+        try:
+            pickle.dump(("part", *request), self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            self.proc.stdin.flush()
+            return pickle.load(self.proc.stdout)
+        except (EOFError, OSError, pickle.UnpicklingError):
+            code = self.proc.wait()
+            self.proc = None
+            raise WorkerDied(f"worker process died (exit status {code})") from None
+
+    def close(self):
+        if self.proc is not None:
+            self.proc.stdin.close()          # end of file: the worker returns
+            try:
+                self.proc.wait(timeout=30)
+            except Exception:
+                self.proc.kill()
+                self.proc.wait()
+            self.proc = None
 
 
 def _execute(parts, size, impls, suite, ctx, workers, local, done) -> dict:
@@ -116,44 +178,32 @@ def _execute(parts, size, impls, suite, ctx, workers, local, done) -> dict:
     queue = deque(sorted(parts, key=lambda p: (-p.cost, p.index)))
     lock = threading.Lock()
     handed_back: list = []
-    where = {"local": 0, "worker": 0, "handed_back": 0, "worker_deaths": 0}
+    where = {"local": 0, "worker": 0, "handed_back": 0, "worker_deaths": 0, "timeline": []}
+    t_run = time.time()
 
     def take():
         with lock:
             return queue.popleft() if queue else None
 
     def run_here(p):
-        t0 = time.perf_counter()
-        done(p, _run_part(suite[p.sweep], ctx, p), time.perf_counter() - t0)
+        t0, start = time.perf_counter(), time.time()
+        rows = _run_part(suite[p.sweep], ctx, p)
+        done(p, rows, time.perf_counter() - t0)
         with lock:
             where["local"] += 1
+            where["timeline"].append((p.sweep, p.key, os.getpid(), start - t_run,
+                                      time.perf_counter() - t0))
 
     def dispatch():
-        import multiprocessing
-        import warnings
-        from concurrent.futures import ProcessPoolExecutor
-        from concurrent.futures.process import BrokenProcessPool
-
-        ex = None
+        w = _Worker()
         try:
             while (p := take()) is not None:
-                if ex is None:
-                    ex = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_init_worker,
-                                             initargs=(list(warnings.filters),))
                 t0 = time.perf_counter()
                 try:
-                    out = ex.submit(_worker_part, size, impls, p).result()
-                except BrokenProcessPool as exc:    # the worker died (a renderer crashed it)
-                    ex.shutdown(wait=False, cancel_futures=True)
-                    ex = None
+                    out = w.call(size, impls, p)
+                except Exception as exc:     # it died (a renderer crashed it), or a bad reply
                     with lock:
-                        where["worker_deaths"] += 1
-                    done(p, _error_rows(p.sweep, suite[p.sweep], p.key,
-                                        RuntimeError(f"worker process died: {exc}")),
-                         time.perf_counter() - t0)
-                    continue
-                except Exception as exc:            # e.g. rows that cannot be pickled
+                        where["worker_deaths"] += isinstance(exc, WorkerDied)
                     done(p, _error_rows(p.sweep, suite[p.sweep], p.key, exc),
                          time.perf_counter() - t0)
                     continue
@@ -161,13 +211,17 @@ def _execute(parts, size, impls, suite, ctx, workers, local, done) -> dict:
                     with lock:
                         handed_back.append(p)
                         where["handed_back"] += 1
+                elif out[0] == "failed":
+                    done(p, _error_rows(p.sweep, suite[p.sweep], p.key, RuntimeError(out[1])),
+                         time.perf_counter() - t0)
                 else:
                     done(p, out[1], out[2])
                     with lock:
                         where["worker"] += 1
+                        where["timeline"].append((p.sweep, p.key, out[3][0], out[3][1] - t_run,
+                                                  out[2]))
         finally:
-            if ex is not None:
-                ex.shutdown(wait=True)
+            w.close()
 
     threads = [threading.Thread(target=dispatch, daemon=True) for _ in range(workers)]
     for t in threads:
@@ -181,8 +235,9 @@ def _execute(parts, size, impls, suite, ctx, workers, local, done) -> dict:
     return where
 
 
-#: Where the parts of this process's last :func:`run` ran: {"local", "worker", "handed_back",
-#: "worker_deaths"} (diagnostics; the rows never depend on it).
+#: Where the parts of this process's last :func:`run` ran: counts {"local", "worker",
+#: "handed_back", "worker_deaths"} and "timeline", one (sweep, unit key, pid, start s after the
+#: run began, seconds) per part (diagnostics: the rows never depend on it).
 last_run: dict = {}
 
 
