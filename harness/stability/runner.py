@@ -79,9 +79,10 @@ def plan(suite: dict, names, ctx) -> list[Part]:
 _WORKER: dict = {}
 
 
-def init_worker(filters: bytes | None) -> None:
-    """Set a worker process up as its parent: Mitsuba's variant (if the parent chose it) and
-    the parent's warning filters (pickled)."""
+def init_worker(filters: bytes | None, impls=None) -> None:
+    """Set a worker process up as its parent: Mitsuba's variant (if the parent chose it), the
+    parent's warning filters (pickled), and who is measured (resolved now, while the parent
+    does the same)."""
     import pickle
     import warnings
 
@@ -93,6 +94,7 @@ def init_worker(filters: bytes | None) -> None:
         warnings.filters[:] = pickle.loads(filters) if filters else warnings.filters
     except Exception:        # a category this process cannot import: keep the defaults
         pass
+    _WORKER.update(ctx=discover(impls), impls=impls, suite={})
 
 
 def worker_part(size: str, impls, p: Part):
@@ -120,12 +122,13 @@ class WorkerDied(RuntimeError):
 
 
 class _Worker:
-    """One worker process (:mod:`.worker`), started on the first part it is given."""
+    """One worker process (:mod:`.worker`), started by :meth:`start` or on its first part."""
 
-    def __init__(self):
+    def __init__(self, impls=None):
         self.proc = None
+        self.impls = impls
 
-    def _start(self):
+    def start(self) -> "_Worker":
         import pickle
         import subprocess
         import sys
@@ -141,8 +144,9 @@ class _Worker:
             filters = pickle.dumps(list(warnings.filters))
         except Exception:            # a filter that does not pickle: the worker keeps its own
             filters = None
-        pickle.dump(("init", filters), self.proc.stdin)
+        pickle.dump(("init", filters, self.impls), self.proc.stdin)
         self.proc.stdin.flush()
+        return self
 
     def call(self, *request):
         """The worker's reply; :class:`WorkerDied` if it dies on the way (the next call starts
@@ -150,7 +154,7 @@ class _Worker:
         import pickle
 
         if self.proc is None:
-            self._start()
+            self.start()
         try:
             pickle.dump(("part", *request), self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
             self.proc.stdin.flush()
@@ -172,7 +176,7 @@ class _Worker:
 
 
 def _execute(parts, size, impls, suite, ctx, workers, local, done) -> dict:
-    """Run ``parts`` in ``workers`` worker processes and, with ``local``, here too;
+    """Run ``parts`` in the ``workers`` (:class:`_Worker`) and, with ``local``, here too;
     ``done(part, rows, seconds)`` is called once per part, from this thread for parts run here,
     else from a dispatcher thread (one per worker process). Returns where the parts ran."""
     queue = deque(sorted(parts, key=lambda p: (-p.cost, p.index)))
@@ -194,8 +198,7 @@ def _execute(parts, size, impls, suite, ctx, workers, local, done) -> dict:
             where["timeline"].append((p.sweep, p.key, os.getpid(), start - t_run,
                                       time.perf_counter() - t0))
 
-    def dispatch():
-        w = _Worker()
+    def dispatch(w):
         try:
             while (p := take()) is not None:
                 t0 = time.perf_counter()
@@ -223,7 +226,7 @@ def _execute(parts, size, impls, suite, ctx, workers, local, done) -> dict:
         finally:
             w.close()
 
-    threads = [threading.Thread(target=dispatch, daemon=True) for _ in range(workers)]
+    threads = [threading.Thread(target=dispatch, args=(w,), daemon=True) for w in workers]
     for t in threads:
         t.start()
     while local and (p := take()) is not None:
@@ -260,13 +263,23 @@ def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None, j
     unknown = [n for n in names if n not in SWEEPS]
     if unknown:
         raise ValueError(f"unknown sweep(s) {unknown}; known: {sorted(SWEEPS)}")
-    jobs = int(jobs) or (os.cpu_count() or 1)
+    jobs = max(1, int(jobs) or (os.cpu_count() or 1))
     if ctx is not None:
         jobs, isolate = 1, False     # its subjects live in this process only
-    ctx = ctx or discover(impls)
-    parts = plan(suite, names, ctx)
-    jobs = max(1, min(jobs, len(parts)))
-    workers = jobs if isolate else jobs - 1
+    key = frozenset(impls) if impls else None
+    # started before this process resolves the registry: they do the same meanwhile
+    workers = [_Worker(key).start() for _ in range(jobs if isolate else jobs - 1)]
+    try:
+        ctx = ctx or discover(impls)
+        parts = plan(suite, names, ctx)
+    except BaseException:
+        for w in workers:
+            w.close()
+        raise
+    keep = max(0, len(parts) - (0 if isolate else 1))     # no more processes than parts
+    for w in workers[keep:]:
+        w.close()
+    workers = workers[:keep]
     got: dict[int, tuple] = {}
     pending = {n: sum(p.sweep == n for p in parts) for n in names}
     reported = [0]
@@ -295,8 +308,8 @@ def run(size: str = "small", sweeps=None, impls=None, ctx=None, progress=None, j
             report()
 
     last_run.clear()
-    last_run.update(_execute(parts, size, frozenset(impls) if impls else None, suite, ctx,
-                             workers, not isolate, done_and_report))
+    last_run.update(_execute(parts, size, key, suite, ctx, workers, not isolate,
+                             done_and_report))
     report()
     rows: list[dict] = []
     for n in names:

@@ -7,7 +7,7 @@ answers each on its own copy of stdout; what renderers print goes to stderr (fd 
 there first, so no print can corrupt the replies). End of file on stdin (the parent is gone, or
 done) ends it.
 
-Requests: ``("init", warnings_filters)`` once, then ``("part", size, impls, Part)`` answered by
+Requests: ``("init", warnings_filters, impls)`` once, then ``("part", size, impls, Part)`` answered by
 :func:`rastray.harness.stability.runner.worker_part`'s reply.
 """
 from __future__ import annotations
@@ -30,7 +30,10 @@ def main() -> int:
         except EOFError:
             return 0
         if msg[0] == "init":
-            runner.init_worker(msg[1])
+            try:
+                runner.init_worker(*msg[1:])
+            except Exception:            # answered per part instead (worker_part resolves again)
+                pass
             continue
         if msg[0] != "part":
             return 2
