@@ -3,7 +3,8 @@ the entry points against an exact answer, and record where it breaks.
 
 One concept per module: ``sweeps`` (the sweep definitions and their registry ``SWEEPS``),
 ``subjects`` (who is measured, found through capabilities), ``truth`` (exact float64 answers),
-``rows`` (the row schema and breaking points), ``runner`` (run, write, summary), ``cli``.
+``rows`` (the row schema and breaking points), ``runner`` (run, write, summary), ``worker``
+(a worker process of the runner), ``cli``.
 Grids live in ``scenes/suites/stability.toml``, generators in ``rastray.scenes.stability``.
 
 ==================  ===========================  ==================================  ===============
@@ -47,8 +48,20 @@ parameters of a sub-series (e.g. ``z=100`` in zfight, empty elsewhere). ``broken
 same on every row of the series, NaN if it never breaks. ``status`` is ``ok``, ``unavailable``
 (renderer or entry point missing: ``message`` says why), ``unsupported`` or ``error``.
 
-CLI: ``rastray stability --out RUN_DIR [--size small|full] [--sweep NAME ...] [--impl NAME ...]``
-writes ``RUN_DIR/stability.parquet`` and ``.csv`` atomically.
+How it runs (cheap enough for ``make report``): a sweep's outermost loop is over *units* (a
+tracer, a renderer setting, a (scene, setting) pair in far) whose rows depend on no other unit,
+so each unit is a *part*; ``--jobs N`` (default: every core) spreads the parts over this process
+and N - 1 worker processes (``python -m rastray.harness.stability.worker``), costliest first, and
+puts the rows back in serial order: the table, the breaking points and the progress lines are
+the same for any N. Each scene-level render runs on one thread (``threads = 1``, the shared
+Settings field, unless the suite sets it): the suite measures numbers, not speed, and a
+per-render thread or process pool costs more than a stability frame. A part that raises, or
+whose worker dies, is an ``error`` row naming its unit; ``--isolate`` runs every part in a worker,
+so a renderer that aborts its process never ends the run. Scenes and exact answers that several
+units need are built once per process.
+
+CLI: ``rastray stability --out RUN_DIR [--size small|full] [--sweep NAME ...] [--impl NAME ...]
+[--jobs N] [--isolate]`` writes ``RUN_DIR/stability.parquet`` and ``.csv`` atomically.
 """
 from .cli import add_cli
 from .rows import COLUMNS, SERIES, breaking_points, row
