@@ -3,11 +3,12 @@
 
 A sweep runs as parts, one per unit (:class:`.sweeps.Sweep`: a tracer, a setting, ...). With
 ``jobs > 1`` the parts are spread over the calling process and ``jobs - 1`` worker processes
-(spawned, each resolving the registry itself), costliest first; the rows are put back in the
-order of the serial run, so the table, its breaking points and the progress lines are the same
-whatever ``jobs`` is. A part that raises, or whose worker dies, is an ``error`` row naming the
-unit; the run goes on. A worker that resolves a different unit than the parent (a renderer
-registered only in the parent) hands the part back, and the parent runs it."""
+(:mod:`.worker`, each resolving the registry itself), costliest first, one part at a time to
+whichever process is free; the rows are put back in the order of the serial run, so the table,
+its breaking points and the progress lines are the same whatever ``jobs`` is. A part that
+raises, or whose worker dies, is an ``error`` row naming the unit; the run goes on. A worker
+that resolves a different unit than the parent (a renderer registered only in the parent)
+hands the part back, and the parent runs it."""
 from __future__ import annotations
 
 import math
