@@ -66,11 +66,12 @@ def _wt(v0, v1, v2, o, d, tmin):
         sy = (d[r, ky] / dz)[:, None]
         sz = (ft(1) / dz)[:, None]
 
+        ox, oy, oz = o[r, kx][:, None], o[r, ky][:, None], o[r, kz][:, None]
+
         def rel(v):
-            a = v[None] - o[:, None, :]                       # (R, T, 3)
-            ax = np.take_along_axis(a, kx[:, None, None].repeat(a.shape[1], 1), 2)[..., 0]
-            ay = np.take_along_axis(a, ky[:, None, None].repeat(a.shape[1], 1), 2)[..., 0]
-            az = np.take_along_axis(a, kz[:, None, None].repeat(a.shape[1], 1), 2)[..., 0]
+            # the vertex relative to the origin in the ray's permuted axes, (R, T) each: the
+            # same per-component differences as (v - o)[..., k], without an (R, T, 3) gather
+            ax, ay, az = v[:, kx].T - ox, v[:, ky].T - oy, v[:, kz].T - oz
             return ax - sx * az, ay - sy * az, sz * az
 
         ax, ay, az = rel(v0)
