@@ -76,7 +76,7 @@ def settings_hash(settings: dict) -> str:
 
 def expand_settings(entry) -> list[dict]:
     """A suite's renderer entry: a list of dicts, or {"sweep": [...], "grid": {k: [...]}}."""
-    if entry is None:
+    if entry is None or (isinstance(entry, tuple) and not entry):  # absent, or run = false
         return [{}]
     if isinstance(entry, (list, tuple)):
         return [dict(d) for d in entry] or [{}]
@@ -98,7 +98,8 @@ def scene_spec(ss) -> dict:
 
 def build_plan(suite, impls: list[str] | None = None, *, source: str = "") -> Plan:
     """Expand ``suite`` (rastray.scenes.suite.Suite) for the renderers ``impls`` (default: every one)."""
-    names = impls or base.names()
+    # a renderer the suite turns off (``run = false``) runs only when --impl names it
+    names = list(impls) if impls else [n for n in base.names() if suite.renderers.get(n) != ()]
     for n in names:
         base.get(n)  # raises KeyError naming the registered ones
     classes = {n: base.get(n) for n in names}

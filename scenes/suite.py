@@ -35,6 +35,8 @@ A suite is a TOML file, ``scenes/suites/NAME.toml`` (``load_suite("NAME")``) or 
     sweep = [ {}, { spp = 4 } ]
     grid = { spp = [1, 4], precision = ["float32", "float64"] }   # cartesian product, appended
                                                                   # to sweep (duplicates dropped)
+    [renderers.mitsuba_reference]
+    run = false                          # not in this suite (only when --impl names it)
 
 In a generator's ``params`` and ``grid``, ``resolution = N`` is short for ``width = N,
 height = N`` (suffix ``-resN``), and a relative ``path`` (mesh_file) resolves against the suite
@@ -59,7 +61,7 @@ from .scene import Scene
 SUITES_DIR = Path(__file__).resolve().parent / "suites"
 SUITE_KEYS = ("name", "description", "timing", "reference", "scene", "renderers")
 SCENE_KEYS = ("generator", "file", "name", "params", "grid", "sweep")
-RENDERER_KEYS = ("sweep", "grid")
+RENDERER_KEYS = ("sweep", "grid", "run")
 # The keys a suite may set. Their defaults live with their owners, not here: the timing in
 # rastray.harness.timing.TimingSettings, the reference's max depth in the reference provider
 # (hi_spp and path_spp default to 0: no such reference). A suite holds only what its file says.
@@ -290,6 +292,14 @@ class _Reader:
         for rname, spec in d.items():
             field = f"renderers.{rname}"
             self.keys(spec, RENDERER_KEYS, field)
+            run = spec.get("run", True)
+            if not isinstance(run, bool):
+                raise self.err(f"{field}.run", f"expected true or false, got {run!r}")
+            if not run:  # not in this suite (unless `rastray run --impl` names it)
+                if "sweep" in spec or "grid" in spec:
+                    raise self.err(f"{field}.run", "run = false with a sweep or grid: say one or the other")
+                out[rname] = ()
+                continue
             sweep = spec.get("sweep", [] if "grid" in spec else [{}])
             if not isinstance(sweep, list) or not all(isinstance(s, dict) for s in sweep):
                 raise self.err(f"{field}.sweep", f"expected a list of settings tables, got {sweep!r}")

@@ -645,7 +645,7 @@ def test_standard_suite():
     assert {"intersector": "moller_trumbore"} in rt and not any(c.get("accel") == "none" for c in rt)
     assert {"shadows": "shadow_map", "shadow_map_size": 256} in ra and {"interpolation": "affine"} in ra
     assert {c.get("tessellation") for c in ra} >= {2, 4, 6}
-    assert s.renderers["mitsuba_reference"] == ({},)
+    assert s.renderers["mitsuba_reference"] == ()  # run = false: the reference is not a contender
     assert set(s.reference["path_scenes"]) <= set(names)
     pixels = sum(x.scene.camera.width * x.scene.camera.height for x in s.scenes)
     assert pixels <= 2.5e6  # keep the standard run modest
@@ -1070,3 +1070,28 @@ def test_obj_quads_split_inside_the_quad(tmp_path):
     area = m.triangle_areas()
     assert area[:2].sum() == pytest.approx(4.0) and area[2:].sum() == pytest.approx(1.5)
     assert (m.face_normals()[:, 2] > 0.99).all()  # the file's winding (+z) kept
+
+
+def test_suite_can_turn_a_renderer_off(tmp_path):
+    """``run = false`` leaves a registered renderer out of the suite's plan, unless --impl names
+    it; with a sweep it is refused, naming the field."""
+    from rastray.harness.plan import build_plan
+    from rastray.scenes.errors import SceneError
+    from rastray.scenes.suite import load_suite
+
+    p = tmp_path / "s.toml"
+    p.write_text('name = "s"\n[[scene]]\ngenerator = "phong_spheres"\nparams = { width = 16, height = 16 }\n'
+                 '[renderers.mitsuba_reference]\nrun = false\n')
+    plan = build_plan(load_suite(str(p)))
+    impls = {c.impl for c in plan.cells}
+    assert "mitsuba_reference" not in impls and {"warp_raytracer", "warp_rasterizer"} <= impls
+    named = build_plan(load_suite(str(p)), impls=["mitsuba_reference"])
+    assert {c.impl for c in named.cells} == {"mitsuba_reference"} and len(named.cells) == 1
+    assert "mitsuba_reference" not in {c.impl for c in build_plan(load_suite("standard")).cells}
+    p.write_text('name = "s"\n[[scene]]\ngenerator = "phong_spheres"\n'
+                 '[renderers.mitsuba_reference]\nrun = false\nsweep = [ {} ]\n')
+    with pytest.raises(SceneError, match=r"renderers\.mitsuba_reference\.run"):
+        load_suite(str(p))
+    p.write_text('name = "s"\n[[scene]]\ngenerator = "phong_spheres"\n[renderers.warp_raytracer]\nrun = "no"\n')
+    with pytest.raises(SceneError, match=r"renderers\.warp_raytracer\.run"):
+        load_suite(str(p))
