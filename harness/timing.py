@@ -174,15 +174,16 @@ def calibrate(repeats: int | None = None, threads: int | None = None) -> float:
     renderers use every core too), measured in the same process just before the cell. Gates
     divide render times by it, so they hold on a loaded or slower machine. A process's first
     calibration runs two untimed rounds and 7 timed ones (a fresh worker's first rounds run slow:
-    page faults, frequency ramp); later ones, in a warm process, one and 5 (it runs before every
-    cell: 9 rounds cost a standard run ~16 s, 6 rounds ~11 s)."""
+    page faults, frequency ramp); later ones, in a warm process, one and 3 (it runs before every
+    cell: 9 rounds cost a standard run ~16 s, 4 rounds ~7 s; the median of 3 still ignores one
+    disturbed round)."""
     import os
     from concurrent.futures import ThreadPoolExecutor
 
     global _CALIBRATED
     warm = 1 if _CALIBRATED else 2
     if repeats is None:
-        repeats = 5 if _CALIBRATED else 7
+        repeats = 3 if _CALIBRATED else 7
     _CALIBRATED = True
     n = threads or os.cpu_count() or 1
     if n == 1:
