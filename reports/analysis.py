@@ -463,13 +463,16 @@ def format_field_table(df: pd.DataFrame) -> str:
         return "no cell finished at default settings"
     lines = []
     cols = [c for c in ("scene", "host", "impl", "family", "origin") if c in df]
-    head = " ".join(f"{c:<18}" for c in cols) + f" {'median ms':>10} {'IQR ms':>8}  ratio to fastest peer"
+    # columns as wide as their longest value: scene names must stay whole (icosphere-n_triangles1000
+    # and ...10000 differ only at the end)
+    width = {c: max([len(c)] + [len(str(v)) for v in df[c]]) for c in cols}
+    head = " ".join(f"{c:<{width[c]}}" for c in cols) + f" {'median ms':>10} {'IQR ms':>8}  ratio to fastest peer"
     lines.append(head)
     for _, r in df.iterrows():
         ratio = f"{r['ratio']:.2f}x vs {r['fastest_peer']}" if r["ratio"] is not None and not pd.isna(r["ratio"]) else "-"
         ms = f"{r['render_ms']:.2f}" if r["render_ms"] is not None and not pd.isna(r["render_ms"]) else "-"
         iq = f"{r['iqr_ms']:.2f}" if r["iqr_ms"] is not None and not pd.isna(r["iqr_ms"]) else "-"
-        lines.append(" ".join(f"{str(r[c])[:18]:<18}" for c in cols) + f" {ms:>10} {iq:>8}  {ratio}")
+        lines.append(" ".join(f"{str(r[c]):<{width[c]}}" for c in cols) + f" {ms:>10} {iq:>8}  {ratio}")
     return "\n".join(lines)
 
 

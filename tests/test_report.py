@@ -557,6 +557,9 @@ def test_field_and_overhead_tables_of_the_smoke_run(smoke_run, capsys):
     assert main(["report", str(smoke_run.path), "--field"]) == 0
     out = capsys.readouterr().out
     assert "ratio to fastest peer" in out and "warp_raytracer" in out and "x vs " in out
+    run0 = load_run(smoke_run.path)
+    longest = max(run0.results["scene"].astype(str), key=len)
+    assert longest in out  # whole scene names, never cut
     run = load_run(smoke_run.path)
     o = analysis.overhead(run.results, run.manifest)
     assert o["cells"] >= 10 and o["cell_wall_s"] > 0 and o["run_wall_s"] >= o["cell_wall_s"] * 0.5
