@@ -384,20 +384,23 @@ class RunDir:
     def frame_maps(self, row_or_id) -> dict:
         """The cell's per-pixel metric maps against its Whitted reference (``flip``, ``ssim``),
         as the run stored them with the frame; {} for a frame stored without them."""
-        p = self.frame_path(row_or_id)
-        key = ("maps", p)
-        if key not in self._frames:
-            from rastray.harness import images
+        from rastray.harness import images
 
+        return self._read_frame_file(("maps", self.frame_path(row_or_id)), images.load_maps)
+
+    def _read_frame_file(self, key: tuple, read):
+        """``read(path)`` of a frame file, cached (32 entries); a damaged file is RunDirError."""
+        if key not in self._frames:
+            p = key[1]
             try:
-                maps = images.load_maps(p)
+                value = read(p)
             except FileNotFoundError:
                 raise
             except Exception as exc:
                 raise RunDirError(f"{p}: unreadable frame ({type(exc).__name__}: {exc})") from None
             if len(self._frames) > 32:
                 self._frames.clear()
-            self._frames[key] = maps
+            self._frames[key] = value
         return self._frames[key]
 
     def frame_path(self, row_or_id) -> Path:
@@ -409,21 +412,13 @@ class RunDir:
 
     def frame(self, row_or_id):
         """The cell's Frame (``rastray.impls.base.Frame``) from frames/CELL.npz."""
-        p = self.frame_path(row_or_id)
-        if p not in self._frames:
-            from rastray.impls.base import Frame
+        from rastray.impls.base import Frame
 
-            try:
-                with np.load(p, allow_pickle=False) as z:
-                    arr = {k: z[k] for k in ("rgb", "depth", "normal", "prim_id") if k in z.files}
-            except FileNotFoundError:
-                raise
-            except Exception as exc:
-                raise RunDirError(f"{p}: unreadable frame ({type(exc).__name__}: {exc})") from None
-            if len(self._frames) > 32:
-                self._frames.clear()
-            self._frames[p] = Frame(**arr)
-        return self._frames[p]
+        def read(p):
+            with np.load(p, allow_pickle=False) as z:
+                return Frame(**{k: z[k] for k in ("rgb", "depth", "normal", "prim_id") if k in z.files})
+
+        return self._read_frame_file(("frame", self.frame_path(row_or_id)), read)
 
     # ---------------------------------------------------------------- references
     def ref_path(self, ref_id_or_rel: str) -> Path:

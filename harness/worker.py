@@ -113,7 +113,6 @@ def do_cell(job: dict, scenes: _Scenes, begin=_noop) -> dict:
 
     from rastray.harness import lifecycle, metrics, timing
     from rastray.harness import hostlock
-    from rastray.harness.store import RunDir
 
     tm = job["timing"]
     with hostlock.untimed():

@@ -144,8 +144,6 @@ def _metric_value(run, row, metric, region) -> tuple[float, str, str, bool]:
 
 
 def _pixel_rule(run, row, r, base: Verdict) -> Verdict:
-    from rastray.harness import metrics
-
     region = r.get("region", "all")
     base.metric, base.region = "pixel_error", region
     if not row.get("ref_path") or not row.get("frame_path"):
