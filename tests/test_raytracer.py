@@ -192,6 +192,26 @@ def test_bvh8_bvh_and_brute_force_give_identical_hits(combo):
                 np.testing.assert_array_equal(r[a][k], r["none"][k], err_msg=f"{a} {k} n={n}")
 
 
+def test_bvh8_big_mesh_leaves_give_the_same_hits(monkeypatch):
+    """Meshes of BIG_MESH triangles or more get leaves of BIG_LEAF (a speed choice only): the
+    same hits as the small-leaf tree and brute force, to the bit."""
+    from rastray.impls.warp_raytracer import bvh_wide
+
+    rng = np.random.default_rng(21)
+    pos, tri = random_soup(rng, 3000, size=0.15)
+    o, d = rays_at_box(rng, 2500, spread=0.35)
+    small = trace(pos, tri, o, d, accel="bvh8")
+    assert bvh_wide.leaf_size(len(tri)) == bvh_wide.BUILD_LEAF
+    monkeypatch.setattr(bvh_wide, "BIG_MESH", 1000)
+    assert bvh_wide.leaf_size(len(tri)) == bvh_wide.BIG_LEAF > bvh_wide.BUILD_LEAF
+    big = trace(pos, tri, o, d, accel="bvh8")
+    brute = trace(pos, tri, o, d, accel="none")
+    assert 0.002 < (brute["prim"] >= 0).mean() < 0.95
+    for k in ("prim", "t", "u", "v"):
+        np.testing.assert_array_equal(big[k], small[k], err_msg=k)
+        np.testing.assert_array_equal(big[k], brute[k], err_msg=k)
+
+
 def test_equal_t_goes_to_the_lower_triangle_index_in_every_accel():
     # one quad drawn twice (triangles 0-1 and 2-3, same vertices in the same order: the same t
     # to the bit) and a far one: every ray that hits the quad hits two triangles at equal t,

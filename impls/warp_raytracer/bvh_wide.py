@@ -49,6 +49,17 @@ from .intersect import triangle_test_split
 WIDTH = 8          # children per node
 BUILD_LEAF = 2     # the binary tree's leaf size for bvh8 (the box test culls, leaves stay small)
 LEAF_MAX = 2       # a binary subtree of at most this many triangles is one wide leaf
+# large meshes are memory-bound: leaves of 4 halve the nodes a ray fetches. Measured (1 thread,
+# 512^2, thread CPU time, leaves 2 -> 4): icosphere 1e6 visibility 102.8 -> 78.2 ms, lit 137.7
+# -> 133.0, build 1.44 -> 1.08 s; at 1e5-3e5 triangles within +-8% either way; box_room (34
+# triangles) 32.2 -> 42.9 ms. Hits are the same at any leaf size (ties go to the lower index).
+BIG_MESH = 500_000  # triangles from which bvh8 builds leaves of BIG_LEAF
+BIG_LEAF = 4
+
+
+def leaf_size(ntri: int) -> int:
+    """The leaf size bvh8 builds for ``ntri`` triangles (binary leaves and wide leaves alike)."""
+    return BIG_LEAF if ntri >= BIG_MESH else BUILD_LEAF
 STACK = 64         # traversal stack entries; a tree that could need more uses the binary BVH
 
 
@@ -209,14 +220,15 @@ def collapse(h: HostBVH, leaf_max: int = None):
 _PAD = np.inf
 
 
-def pack(h: HostBVH, T: Types):
+def pack(h: HostBVH, T: Types, leaf_max: int | None = None):
     """(node records, root reference, stack need) for the kernel, from the binary tree ``h``
-    (leaf references address ``h``'s leaf slots, as ``bvh.pack``'s do)."""
+    (leaf references address ``h``'s leaf slots, as ``bvh.pack``'s do); ``leaf_max`` as in
+    :func:`collapse`."""
     if int(h.n.max(initial=0)) >= 1 << LEAF_BITS:
         raise ValueError(f"leaves of up to {(1 << LEAF_BITS) - 1} triangles, got {int(h.n.max())}")
     if len(h.order) >= 1 << (31 - LEAF_BITS):
         raise ValueError(f"at most {1 << (31 - LEAF_BITS)} triangles, got {len(h.order)}")
-    child, count, wide_of, first, tcount, need = collapse(h)
+    child, count, wide_of, first, tcount, need = collapse(h, leaf_max)
 
     def ref(c):
         c = np.asarray(c, np.int64)

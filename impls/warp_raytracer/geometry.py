@@ -115,11 +115,11 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
         keep.append(m)
         G.mesh = m.id
     elif ntri and mode in ("bvh", "bvh8"):
-        host = bvh_mod.build(pos, tri, leaf_size=bvh_wide.BUILD_LEAF if mode == "bvh8" else bvh_mod.LEAF)
+        host = bvh_mod.build(pos, tri, leaf_size=bvh_wide.leaf_size(ntri) if mode == "bvh8" else bvh_mod.LEAF)
         depth = host.depth
     wide = None
     if ntri and mode == "bvh8":
-        wide = bvh_wide.pack(host, T)
+        wide = bvh_wide.pack(host, T, bvh_wide.leaf_size(ntri))
         if wide[2] + bvh_wide.WIDTH > bvh_wide.STACK:  # too deep for the wide traversal's stack
             mode, wide = "bvh", None
     build_s = time.perf_counter() - t0
@@ -139,7 +139,7 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
         lv = np.zeros((1, 3, 3), dtype=T.np)
     G.leaf_v0, G.leaf_v1, G.leaf_v2 = (_arr(np.ascontiguousarray(lv[:, i]), T.vec3) for i in range(3))
     if wide is None:
-        wide = bvh_wide.pack(host, T)
+        wide = bvh_wide.pack(host, T, bvh_wide.leaf_size(ntri))
     G.wnodes = wp.array(wide[0], dtype=bvh_wide.node_struct(T), device="cpu")
     G.wroot = wide[1]
     if nsph:

@@ -185,7 +185,8 @@ def main(argv=None):
         from rastray.impls.warp_raytracer._types import F32
 
         bvh_wide.prepare()
-        fns["new bvh8"] = lambda: bvh_wide.pack(new.bvh.build(p, t, leaf_size=bvh_wide.BUILD_LEAF), F32)
+        fns["new bvh8"] = lambda: bvh_wide.pack(new.bvh.build(p, t, leaf_size=bvh_wide.leaf_size(len(t))), F32,
+                                                bvh_wide.leaf_size(len(t)))
         fns["mitsuba load_dict"] = lambda: mi_build(sc)
         ms = median_ms(fns, max(1, args.reps // 2))
         cells = "  ".join(f"{k} {v / 1e3:6.2f} s" for k, v in ms.items())
