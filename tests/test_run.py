@@ -279,7 +279,9 @@ def test_timeout_counts_the_cells_work_not_the_worker_start_up(tmp_path):
 def test_resume_after_kill_loses_duplicates_and_reruns_nothing(tmp_path):
     body = TINY.format(name="resume").replace("sweep = [ {}, { value = 0.5 } ]",
                                                "grid = { value = [0.1, 0.2, 0.3, 0.4] }")
-    body = body.replace("repeats = 2", "repeats = 40")
+    # cells of >= 120 rounds x 25 ms: the 6 left after the first two outlast the second process's
+    # start-up below, so the kill lands mid-run (the run's own overhead per cell is small now)
+    body = body.replace("repeats = 2", "repeats = 120")
     suite = write_suite(tmp_path, body)
     out = tmp_path / "run"
     args = ["run", "--suite", str(suite), "--out", str(out), "--impl", "test_constant", "--no-progress"]
