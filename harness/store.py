@@ -432,12 +432,9 @@ class RunDir:
         """The reference, read and verified through the provider's codec. Raises
         ``FileNotFoundError`` (absent) or ``ReferenceCorrupt`` ("PATH: reason")."""
         p = self.ref_path(ref_id_or_rel)
-        try:
-            st = p.stat()
-            sig = (st.st_size, st.st_mtime_ns, st.st_ino)
-        except FileNotFoundError:
+        sig = file_version(p)
+        if sig is None:
             self._refs.pop(p, None)
-            sig = None
         hit = self._refs.get(p)
         # verified once per file version: a rewritten file (another size, time or inode) is
         # read and verified again
@@ -502,12 +499,10 @@ class RunDir:
         """(masks name -> bool (H, W), notes name -> why absent) of a scene, as the run stored
         them beside its references. Raises FileNotFoundError when the run stored none."""
         p = self.regions_path(scene_key)
-        try:
-            st = p.stat()
-            sig = (st.st_size, st.st_mtime_ns, st.st_ino)
-        except FileNotFoundError:
+        sig = file_version(p)
+        if sig is None:
             self._regions.pop(scene_key, None)
-            raise
+            raise FileNotFoundError(f"{p}: no region masks stored")
         if self._regions.get(scene_key, (None,))[0] != sig:  # read again when rewritten
             try:
                 with np.load(p, allow_pickle=False) as z:
@@ -541,6 +536,16 @@ class RunDir:
         if shape is None:
             return dict(masks)
         return {k: v for k, v in masks.items() if v.shape == tuple(shape)}
+
+
+def file_version(path: Path):
+    """(size, mtime, inode) of a file, None when absent: what the caches of a RunDir compare to
+    read a rewritten file again."""
+    try:
+        st = Path(path).stat()
+    except FileNotFoundError:
+        return None
+    return (st.st_size, st.st_mtime_ns, st.st_ino)
 
 
 def move_aside(path: Path) -> Path:
