@@ -91,6 +91,216 @@ def render_kernel(spec: Spec):
     return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
 
 
+def packet_ok(spec: Spec) -> bool:
+    """Whether the packet kernel renders this specialisation: bvh8, one sample, no mirror."""
+    return spec.mode == "bvh8" and spec.tris and not spec.multi and not spec.mirror
+
+
+@functools.lru_cache(maxsize=None)
+def packet_kernel(spec: Spec):
+    """The render kernel with 8-ray packets (``packet``): one thread per 8-pixel span of a row,
+    the primary rays traced together, then per light the span's shadow rays together; shading
+    per lane with the one-ray kernel's functions, so the frame is the one-ray kernel's to the bit."""
+    from .packet import LANES, lane_types, packet_traverse
+    from .geometry import sphere_test
+    from .shade import spawn
+    from rastray.impls.warp_common import shading
+    from rastray.impls.warp_common.materials import POINT
+
+    T = spec.T
+    real, vec3 = T.real, T.vec3
+    vl, vli = lane_types(T)
+    G, M, A, LS, C = geom_struct(T), materials_struct(T), attributes_struct(T), lights_struct(T), cam_struct(T)
+    ray = primary_ray(T)
+    surface = surface_func(spec)
+    pclosest = packet_traverse(T, spec.intersector, False)
+    pany = packet_traverse(T, spec.intersector, True)
+    sph = sphere_test(T)
+    sp = spawn(T, spec.offset)
+    albedo = shading.albedo(T, spec.checker, spec.image, spec.vcol)
+    brdf = shading.brdf(T, spec.phong)
+    incidence = shading.incidence(T, spec.point)
+    LIT, SHADOWS, SPH = spec.lit, spec.shadows, spec.spheres
+    NL = LANES
+
+    def k(g: G, m: M, a: A, lights: LS, cam: C, offs: wp.array(dtype=T.vec2), spp: int, max_depth: int,
+          eps: real, y0: int, rgb: wp.array2d(dtype=wp.vec3f), depth: wp.array2d(dtype=wp.float32),
+          normal: wp.array2d(dtype=wp.vec3f), prim: wp.array2d(dtype=wp.int32),
+          rays: wp.array2d(dtype=wp.int32)):
+        i, jj = wp.tid()
+        y = i + y0
+        x0 = jj * wp.static(NL)
+        off = offs[0]
+        ox = vl(cam.eye[0])
+        oy = vl(cam.eye[1])
+        oz = vl(cam.eye[2])
+        dx = vl()
+        dy = vl()
+        dz = vl()
+        tmx = vl()
+        for l in range(wp.static(NL)):
+            d = ray(cam, real(x0 + l) + off[0], real(y) + off[1])
+            dx[l] = d[0]
+            dy[l] = d[1]
+            dz[l] = d[2]
+            tmx[l] = wp.where(x0 + l < cam.width, real(1.0e30), real(-1.0))
+        found, tt, tu, tv = pclosest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
+                                     ox, oy, oz, dx, dy, dz, real(0.0), tmx)
+        # per lane: the hit's surface (stashed for the lights), the AOVs
+        px = vl()
+        py = vl()
+        pz = vl()
+        gx = vl()
+        gy = vl()
+        gz = vl()
+        nx = vl()
+        ny = vl()
+        nz = vl()
+        ar = vl()
+        ag = vl()
+        ab = vl()
+        shp = vli()
+        hit = int(0)
+        lr = vl()
+        lg = vl()
+        lb = vl()
+        l = int(0)
+        while l < wp.static(NL):
+            x = x0 + l
+            if x < cam.width:
+                d = vec3(dx[l], dy[l], dz[l])
+                t = tt[l]
+                kind = int(-1)
+                idx = found[l]
+                if idx >= 0:
+                    kind = 0
+                if wp.static(SPH):
+                    for s in range(g.nspheres):
+                        h, ts = sph(g.sphere_center[s], g.sphere_radius[s], cam.eye, d, real(0.0), t)
+                        if h:
+                            t = ts
+                            kind = 1
+                            idx = s
+                if kind < 0:
+                    depth[y, x] = wp.inf
+                    normal[y, x] = wp.vec3f(0.0, 0.0, 0.0)
+                    prim[y, x] = -1
+                else:
+                    p, ng, ns, uv, shape, vcol = surface(g, a, kind, idx, tu[l], tv[l], cam.eye, d, t)
+                    depth[y, x] = wp.float32(t * wp.dot(d, cam.fwd))
+                    normal[y, x] = wp.vec3f(wp.float32(ns[0]), wp.float32(ns[1]), wp.float32(ns[2]))
+                    if kind == 0:
+                        prim[y, x] = g.tri_prim[idx]
+                    else:
+                        prim[y, x] = g.sphere_prim[idx]
+                    if wp.dot(ns, d) > real(0.0):
+                        ns = -ns
+                    alb = albedo(m, shape, uv, vcol)
+                    if wp.static(not LIT):
+                        lr[l] = alb[0]
+                        lg[l] = alb[1]
+                        lb[l] = alb[2]
+                    else:
+                        hit = hit | (1 << l)
+                        px[l] = p[0]
+                        py[l] = p[1]
+                        pz[l] = p[2]
+                        gx[l] = ng[0]
+                        gy[l] = ng[1]
+                        gz[l] = ng[2]
+                        nx[l] = ns[0]
+                        ny[l] = ns[1]
+                        nz[l] = ns[2]
+                        ar[l] = alb[0]
+                        ag[l] = alb[1]
+                        ab[l] = alb[2]
+                        shp[l] = shape
+            l += 1
+        nr = vli()
+        if wp.static(LIT):
+            if hit != 0:
+                for li in range(lights.count):
+                    # the span's shadow rays toward light li, traced together
+                    sox = vl()
+                    soy = vl()
+                    soz = vl()
+                    sdx = vl()
+                    sdy = vl()
+                    sdz = vl()
+                    smax = vl(real(-1.0))
+                    lit = int(0)
+                    l = int(0)
+                    while l < wp.static(NL):
+                        if (hit >> l) & 1 != 0:
+                            p = vec3(px[l], py[l], pz[l])
+                            ns = vec3(nx[l], ny[l], nz[l])
+                            wi, E = incidence(lights, li, p)
+                            if wp.dot(ns, wi) > real(0.0):
+                                lit = lit | (1 << l)
+                                if wp.static(SHADOWS):
+                                    so = sp(p, vec3(gx[l], gy[l], gz[l]), wi, eps)
+                                    tmax = real(1.0e30)
+                                    if lights.kind[li] == POINT:
+                                        tmax = wp.length(lights.position[li] - so)
+                                    nr[l] = nr[l] + 1
+                                    sox[l] = so[0]
+                                    soy[l] = so[1]
+                                    soz[l] = so[2]
+                                    sdx[l] = wi[0]
+                                    sdy[l] = wi[1]
+                                    sdz[l] = wi[2]
+                                    smax[l] = tmax
+                        l += 1
+                    occ = vli()
+                    if wp.static(SHADOWS):
+                        if wp.static(SPH):
+                            l = int(0)
+                            while l < wp.static(NL):
+                                if (lit >> l) & 1 != 0:
+                                    so = vec3(sox[l], soy[l], soz[l])
+                                    wi = vec3(sdx[l], sdy[l], sdz[l])
+                                    for s in range(g.nspheres):
+                                        h, ts = sph(g.sphere_center[s], g.sphere_radius[s], so, wi, real(0.0), smax[l])
+                                        if h:
+                                            occ[l] = 1
+                                    if occ[l] != 0:
+                                        smax[l] = real(-1.0)
+                                l += 1
+                        tri_occ, _t, _u, _v = pany(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
+                                                   sox, soy, soz, sdx, sdy, sdz, real(0.0), smax)
+                        for l2 in range(wp.static(NL)):
+                            if tri_occ[l2] > 0:
+                                occ[l2] = 1
+                    l = int(0)
+                    while l < wp.static(NL):
+                        if (lit >> l) & 1 != 0:
+                            p = vec3(px[l], py[l], pz[l])
+                            ns = vec3(nx[l], ny[l], nz[l])
+                            wi, E = incidence(lights, li, p)
+                            cosl = wp.dot(ns, wi)
+                            vis = real(1.0)
+                            if occ[l] != 0:
+                                vis = real(0.0)
+                            wo = -vec3(dx[l], dy[l], dz[l])
+                            f = brdf(m, shp[l], vec3(ar[l], ag[l], ab[l]), ns, wi, wo)
+                            c = wp.cw_mul(f, E) * (cosl * vis)
+                            lr[l] = lr[l] + c[0]
+                            lg[l] = lg[l] + c[1]
+                            lb[l] = lb[l] + c[2]
+                        l += 1
+        l = int(0)
+        while l < wp.static(NL):
+            x = x0 + l
+            if x < cam.width:
+                acc = vec3(lr[l], lg[l], lb[l]) / real(spp)
+                rgb[y, x] = wp.vec3f(wp.float32(acc[0]), wp.float32(acc[1]), wp.float32(acc[2]))
+                rays[y, x] = nr[l] + 1
+            l += 1
+
+    named(k, f"rt_render_packet_{spec.tag}")
+    return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
+
+
 class WarpRaytracer(Renderer):
     """Whitted raytracer in Warp kernels on the CPU (see the package docstring)."""
 
@@ -142,7 +352,10 @@ class WarpRaytracer(Renderer):
         self.normal = wp.zeros((H, W), dtype=wp.vec3f, device=dev)
         self.prim = wp.zeros((H, W), dtype=wp.int32, device=dev)
         self.rays = wp.zeros((H, W), dtype=wp.int32, device=dev)
-        self.kernel = render_kernel(self.spec)
+        self.packets = bool(s.packets) and packet_ok(self.spec)
+        self.kernel = packet_kernel(self.spec) if self.packets else render_kernel(self.spec)
+        from .packet import LANES
+        cols = (W + LANES - 1) // LANES if self.packets else W
 
         def inputs(y0):
             return [self.geom.struct, self.mats, self.attrs, self.lights, self.cam, self.offs, s.spp, s.max_depth,
@@ -153,7 +366,7 @@ class WarpRaytracer(Renderer):
         wp.synchronize_device(dev)
         compile_s = time.perf_counter() - t0 + self.geom.compile_s
         self._pool = TilePool(H, s.num_threads)
-        self._cmds = {(y0, y1): wp.launch(self.kernel, dim=(y1 - y0, W), inputs=inputs(y0), device=dev,
+        self._cmds = {(y0, y1): wp.launch(self.kernel, dim=(y1 - y0, cols), inputs=inputs(y0), device=dev,
                                           record_cmd=True)
                       for y0, y1 in self._pool.bands}
         self._ready = True
@@ -181,7 +394,8 @@ class WarpRaytracer(Renderer):
         if not self._ready or not self._rendered:
             return {}
         return {"rays": int(self.rays.numpy().astype(np.int64).sum()), "accel": self.geom.mode,
-                "bvh_depth": self.geom.bvh_depth, "kernel": self.kernel.key}
+                "bvh_depth": self.geom.bvh_depth, "kernel": self.kernel.key,
+                "packets": self.packets}
 
     def close(self) -> None:
         if self._pool is not None:

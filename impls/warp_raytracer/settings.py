@@ -43,6 +43,10 @@ class RaytracerSettings(Settings):
                                       acne or light leaks); "scale_aware" moves it by a few ulps of
                                       the hit point (Wachter & Binder, Ray Tracing Gems ch. 6)
     ray_epsilon  float  1e-4          the fixed offset of ``ray_offset="epsilon"`` (world units)
+    packets      bool   True          trace 8-pixel spans as packets of 8 rays, SIMD across the
+                                      rays (``packet.py``; primary and shadow rays): the same
+                                      frame to the bit, faster; used with "bvh8" at spp 1
+                                      without mirrors (other frames trace one ray per thread)
     ===========  =====  ============  ==============================================================
     """
 
@@ -52,6 +56,7 @@ class RaytracerSettings(Settings):
     precision: str = choice("float32", {"float32", "float64"})
     ray_offset: str = choice("scale_aware", {"epsilon", "scale_aware"})
     ray_epsilon: float = 1e-4
+    packets: bool = True
 
     def validate(self) -> None:
         super().validate()

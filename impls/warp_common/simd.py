@@ -1,0 +1,110 @@
+"""Lane operations Warp's language lacks, for fixed-length vectors on the CPU (``wp.func_native``).
+
+Warp compiles a CPU kernel with clang for the host (AVX2 / AVX-512VL here), and clang vectorises
+the component loops of a ``wp.types.vector(length=8, ...)`` — until a per-lane decision needs a
+scalar: Warp has no vector compare, so a lane mask is written ``m |= wp.where(a[l] <= b[l], 1 << l, 0)``
+over the lanes, and ``wp.min``/``wp.max`` follow C ``fmin``/``fmax`` (a NaN operand is ignored:
+two compares and two blends per lane op). Measured (``tests/bench/raytracer_simd_micro.py
+--packet``): eight rays against a wide node's eight boxes (the six slab planes as vectors over
+rays, the mask of rays entering each box) cost 400 ns per node when the mask is taken lane by
+lane: clang then keeps the whole test scalar. With :func:`lanes_le` (one vector compare into a
+bit mask) it is 82 ns, and with :func:`vmin`/:func:`vmax` (``a < b ? a : b`` as one vector op)
+and :func:`hmin` 36 ns: 0.57 ns per ray and box.
+
+The functions are clang vector-extension snippets (``__attribute__((vector_size))``, element-wise
+compares and ``?:``, ``__builtin_shufflevector``): no intrinsics, so they compile for any x86 or
+ARM host clang targets; on a host without 256-bit vectors clang splits them. CPU only (the
+project's renderers run on the CPU).
+
+Semantics differ from Warp's built-ins only for NaN: ``vmin(a, b)`` is ``a < b ? a : b`` lane by
+lane (a NaN in ``a`` gives ``b``, a NaN in ``b`` gives ``b``), so callers use them where no lane
+can be NaN (the slab test with ``bvh.safe_inverse``: every plane distance is finite or +-inf).
+"""
+import warp as wp
+
+LANES = 8
+
+
+def _ctype(real) -> tuple[str, int]:
+    if real == wp.float32:
+        return "float", 4
+    if real == wp.float64:
+        return "double", 8
+    raise TypeError(f"simd: float32 or float64 lanes, got {real}")
+
+
+def _head(real, names) -> str:
+    c, size = _ctype(real)
+    nb = LANES * size
+    lines = [f"typedef {c} vr __attribute__((vector_size({nb})));"]
+    for n in names:
+        lines += [f"vr v{n};", f"__builtin_memcpy(&v{n}, &{n}, {nb});"]
+    return "\n".join(lines) + "\n"
+
+
+def _snippets(real) -> dict:
+    c, size = _ctype(real)
+    nb = LANES * size
+    out = f"wp::vec_t<{LANES}, wp::{'float32' if size == 4 else 'float64'}> out;\n" \
+          f"__builtin_memcpy(&out, &r, {nb});\nreturn out;\n"
+    itype = "int" if size == 4 else "long long"
+    mask = (f"typedef {itype} vm __attribute__((vector_size({nb})));\n"
+            "vm m = va OP vb;\nint r = 0;\n"
+            f"for (int i = 0; i < {LANES}; ++i) r |= (int)(m[i] & 1) << i;\nreturn r;\n")
+    shuf = []
+    step = LANES // 2
+    while step >= 1:
+        idx = ", ".join(str(i ^ step) for i in range(LANES))
+        shuf.append(f"vr s{step} = __builtin_shufflevector(va, va, {idx});\nva = va OP s{step} ? va : s{step};")
+        step //= 2
+    red = "\n".join(shuf) + "\nreturn va[0];\n"
+    return {"vmin": _head(real, "ab") + "vr r = va < vb ? va : vb;\n" + out,
+            "vmax": _head(real, "ab") + "vr r = va > vb ? va : vb;\n" + out,
+            "le": _head(real, "ab") + mask.replace("OP", "<="),
+            "lt": _head(real, "ab") + mask.replace("OP", "<"),
+            "hmin": _head(real, "a") + red.replace("OP", "<"),
+            "hmax": _head(real, "a") + red.replace("OP", ">")}
+
+
+# Warp resolves a native stub's annotations in its module's globals: the stubs live here
+V8F = wp.types.vector(length=LANES, dtype=wp.float32)
+V8D = wp.types.vector(length=LANES, dtype=wp.float64)
+_SF, _SD = _snippets(wp.float32), _snippets(wp.float64)
+
+
+@wp.func_native(_SF["vmin"])
+def vmin_f(a: V8F, b: V8F) -> V8F: ...
+@wp.func_native(_SF["vmax"])
+def vmax_f(a: V8F, b: V8F) -> V8F: ...
+@wp.func_native(_SF["le"])
+def lanes_le_f(a: V8F, b: V8F) -> int: ...
+@wp.func_native(_SF["lt"])
+def lanes_lt_f(a: V8F, b: V8F) -> int: ...
+@wp.func_native(_SF["hmin"])
+def hmin_f(a: V8F) -> wp.float32: ...
+@wp.func_native(_SF["hmax"])
+def hmax_f(a: V8F) -> wp.float32: ...
+@wp.func_native(_SD["vmin"])
+def vmin_d(a: V8D, b: V8D) -> V8D: ...
+@wp.func_native(_SD["vmax"])
+def vmax_d(a: V8D, b: V8D) -> V8D: ...
+@wp.func_native(_SD["le"])
+def lanes_le_d(a: V8D, b: V8D) -> int: ...
+@wp.func_native(_SD["lt"])
+def lanes_lt_d(a: V8D, b: V8D) -> int: ...
+@wp.func_native(_SD["hmin"])
+def hmin_d(a: V8D) -> wp.float64: ...
+@wp.func_native(_SD["hmax"])
+def hmax_d(a: V8D) -> wp.float64: ...
+
+
+def ops(real=wp.float32):
+    """(vmin, vmax, lanes_le, lanes_lt, hmin, hmax) for vectors of LANES ``real``s:
+
+    - ``vmin(a, b)``, ``vmax(a, b)``: lane-wise ``a < b ? a : b`` / ``a > b ? a : b``;
+    - ``lanes_le(a, b)``, ``lanes_lt(a, b)``: int, bit l set where ``a[l] <= b[l]`` (``<``);
+    - ``hmin(a)``, ``hmax(a)``: the smallest / largest lane (a tree of shuffles)."""
+    _ctype(real)
+    if real == wp.float32:
+        return vmin_f, vmax_f, lanes_le_f, lanes_lt_f, hmin_f, hmax_f
+    return vmin_d, vmax_d, lanes_le_d, lanes_lt_d, hmin_d, hmax_d

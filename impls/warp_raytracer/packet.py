@@ -1,0 +1,246 @@
+"""Ray packets over the wide BVH (``packets=True``, the default with ``accel="bvh8"``): one Warp
+thread traces 8 rays of neighbouring pixels together, SIMD across the rays.
+
+Why: one ray per thread leaves SIMD to the node's 8 child boxes (``bvh_wide``), and the rest of a
+ray's traversal (the stack, the ordering of hit children, the loop) is scalar control flow paid
+per ray. A packet of 8 coherent rays (an 8-pixel span of one row; the shadow rays of those
+pixels) pays that control once for the 8: a node is fetched once, each child box is tested
+against the 8 rays at once (six ``vec8`` slab planes over rays, the node's box broadcast), and
+the 8 results become a lane mask (``enter_lo[l] <= enter_hi[l]`` over the unrolled lanes
+compiles to one ``vcmpps`` into a mask register). This is the packet traversal of Wald et al.
+2001 ("Interactive rendering with coherent ray tracing") on Embree's 8-wide nodes; Mitsuba's LLVM
+variant traces its rays in packets too.
+
+Exactness: every lane's box planes are computed with the single-ray code's arithmetic (the same
+widened slab test, the same operations in the same order), and each lane's triangle test is
+the scalar test with that lane's own ray setup (watertight permutation and shear, or
+Moller-Trumbore), so a lane computes the same (t, u, v) for a triangle as a lone ray would.
+Closest hit is the minimum of (t, triangle index) over every triangle whose test succeeds (ties
+to the lower index, as in every accel): it does not depend on the order nodes are visited, and
+the conservative box test never culls a triangle a ray hits, so a packet gives a lone ray's hits
+to the bit. A lane enters a node only where it entered the node's parent (the mask is carried
+on the stack), so incoherent lanes cost the triangles of nodes they do enter, not their
+neighbours'. Any hit (shadow rays): a lane that finds an occluder leaves the packet; the packet
+ends when none is left.
+
+Used by the render kernel for frames of one sample per pixel (``spp == 1``) without mirrors; a
+frame with mirrors or several samples per pixel keeps the one-ray kernel.
+"""
+import functools
+
+import warp as wp
+
+from rastray.impls.warp_common import simd
+
+from ._types import Types, named
+from .bvh import safe_inverse
+from .bvh_wide import STACK, WIDTH, node_struct, vec_types
+from .intersect import triangle_test_split
+
+LANES = 8  # rays per packet (vec8 lanes: AVX2 ymm registers at float32)
+
+
+@functools.lru_cache(maxsize=None)
+def lane_types(T: Types):
+    """(vector of LANES reals, vector of LANES int32): one value per ray of a packet."""
+    return (wp.types.vector(length=LANES, dtype=T.real), wp.types.vector(length=LANES, dtype=wp.int32))
+
+
+@functools.lru_cache(maxsize=None)
+def packet_traverse(T: Types, intersector: str, any_hit: bool):
+    """packet(v0, v1, v2, nodes, root, order, ox, oy, oz, dx, dy, dz, tmin, tmax)
+    -> (found, t, u, v): the wide BVH's (``bvh_wide.pack``) closest hits of 8 rays, lane by
+    lane: found[l] the triangle (``order`` applied) or -1, t[l] its distance (tmax[l] on a miss),
+    u, v its barycentrics. A lane with tmax[l] < tmin is idle (never enters a node). With
+    ``any_hit`` (static): found[l] is 1 where some triangle lies in (tmin, tmax[l]), else -1."""
+    real, vec3 = T.real, T.vec3
+    vl, vli = lane_types(T)
+    _, vwi = vec_types(T)
+    Node = node_struct(T)
+    sinv = safe_inverse(T)
+    setup, tri_fn = triangle_test_split(T, intersector)
+    ANY = any_hit
+    from .bvh import LEAF_BITS
+    BITS = LEAF_BITS
+    MASK = (1 << LEAF_BITS) - 1
+    L = LANES
+    ALL = (1 << LANES) - 1
+    stack_i = wp.types.vector(length=STACK, dtype=wp.int32)
+    stack_m = wp.types.vector(length=STACK, dtype=wp.int32)
+    stack_f = wp.types.vector(length=STACK, dtype=T.real)
+    widen = 1.0 + 2.0 * (3.0 * T.eps / 2.0) / (1.0 - 3.0 * T.eps / 2.0)  # bvh.box_test's
+    assert WIDTH == 8 and LANES == simd.LANES
+    vmin, vmax, lanes_le, lanes_lt, hmin, hmax = simd.ops(T.real)
+    import os
+    TRANSPOSED = os.environ.get('RT_PKT', 'T') == 'T'
+
+    def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
+           nodes: wp.array(dtype=Node), root: int, order: wp.array(dtype=wp.int32),
+           ox: vl, oy: vl, oz: vl, dx: vl, dy: vl, dz: vl, tmin: real, tmax: vl):
+        ix = vl()
+        iy = vl()
+        iz = vl()
+        lkx = vli()
+        lky = vli()
+        lkz = vli()
+        lsx = vl()
+        lsy = vl()
+        lsz = vl()
+        live = int(0)
+        for l in range(wp.static(L)):
+            d = vec3(dx[l], dy[l], dz[l])
+            inv = sinv(d)
+            ix[l] = inv[0]
+            iy[l] = inv[1]
+            iz[l] = inv[2]
+            kx, ky, kz, sx, sy, sz = setup(d)
+            lkx[l] = kx
+            lky[l] = ky
+            lkz[l] = kz
+            lsx[l] = sx
+            lsy[l] = sy
+            lsz[l] = sz
+            live = live | wp.where(tmax[l] >= tmin, 1 << l, 0)
+        best = tmax
+        found = vli()
+        for l in range(wp.static(L)):
+            found[l] = -1
+        bu = vl()
+        bv = vl()
+        if live == 0:
+            return found, best, bu, bv
+        vtmin = vl(tmin)
+        st_r = stack_i()
+        st_m = stack_m()
+        st_t = stack_f()
+        sp = int(0)
+        ref = root
+        msk = live
+        while True:
+            if ref >= 0:
+                lx = nodes[ref].lo_x
+                ly = nodes[ref].lo_y
+                lz = nodes[ref].lo_z
+                hx = nodes[ref].hi_x
+                hy = nodes[ref].hi_y
+                hz = nodes[ref].hi_z
+                kids = nodes[ref].child
+                base = sp
+                if wp.static(TRANSPOSED):
+                    # per lane, the single-ray test of the node's 8 boxes (SIMD over children)
+                    cm = vwi()
+                    ct = vl(real(1.0e30))
+                    for l in range(wp.static(L)):
+                        if (msk >> l) & 1 != 0:
+                            bx = vl(ox[l])
+                            by = vl(oy[l])
+                            bz = vl(oz[l])
+                            jx = vl(ix[l])
+                            jy = vl(iy[l])
+                            jz = vl(iz[l])
+                            t0x = wp.cw_mul(lx - bx, jx)
+                            t1x = wp.cw_mul(hx - bx, jx)
+                            t0y = wp.cw_mul(ly - by, jy)
+                            t1y = wp.cw_mul(hy - by, jy)
+                            t0z = wp.cw_mul(lz - bz, jz)
+                            t1z = wp.cw_mul(hz - bz, jz)
+                            tn = wp.max(wp.max(wp.min(t0x, t1x), wp.min(t0y, t1y)), wp.min(t0z, t1z))
+                            tf = wp.min(wp.min(wp.max(t0x, t1x), wp.max(t0y, t1y)), wp.max(t0z, t1z)) * real(widen)
+                            enter_lo = wp.max(tn, vtmin)
+                            enter_hi = wp.min(tf, vl(best[l]))
+                            ct = wp.min(ct, enter_lo)
+                            for c in range(wp.static(WIDTH)):
+                                cm[c] = cm[c] | wp.where(enter_lo[c] <= enter_hi[c], wp.static(1 << l), 0)
+                    for c in range(wp.static(WIDTH)):
+                        st_r[sp] = kids[c]
+                        st_m[sp] = cm[c]
+                        st_t[sp] = ct[c]
+                        sp += wp.where(cm[c] != 0, 1, 0)
+                else:
+                    for c in range(wp.static(WIDTH)):
+                        # the child's box against the 8 rays (the single-ray test's arithmetic)
+                        t0x = wp.cw_mul(vl(lx[c]) - ox, ix)
+                        t1x = wp.cw_mul(vl(hx[c]) - ox, ix)
+                        t0y = wp.cw_mul(vl(ly[c]) - oy, iy)
+                        t1y = wp.cw_mul(vl(hy[c]) - oy, iy)
+                        t0z = wp.cw_mul(vl(lz[c]) - oz, iz)
+                        t1z = wp.cw_mul(vl(hz[c]) - oz, iz)
+                        tn = vmax(vmax(vmin(t0x, t1x), vmin(t0y, t1y)), vmin(t0z, t1z))
+                        tf = vmin(vmin(vmax(t0x, t1x), vmax(t0y, t1y)), vmax(t0z, t1z)) * real(widen)
+                        enter_lo = vmax(tn, vtmin)
+                        m = lanes_le(enter_lo, vmin(tf, best)) & msk
+                        st_r[sp] = kids[c]
+                        st_m[sp] = m
+                        st_t[sp] = hmin(enter_lo)
+                        sp += wp.where(m != 0, 1, 0)
+                if wp.static(not ANY):
+                    # nearest (by its nearest lane) on top
+                    if sp - base > 1:
+                        j0 = sp - 1
+                        tm = st_t[j0]
+                        for j in range(base, sp - 1):
+                            if st_t[j] < tm:
+                                j0 = j
+                                tm = st_t[j]
+                        top = sp - 1
+                        if j0 != top:
+                            rr = st_r[j0]
+                            rm = st_m[j0]
+                            st_r[j0] = st_r[top]
+                            st_m[j0] = st_m[top]
+                            st_t[j0] = st_t[top]
+                            st_r[top] = rr
+                            st_m[top] = rm
+                            st_t[top] = tm
+            else:
+                code = -ref - 1
+                first = code >> wp.static(BITS)
+                for k in range(first, first + (code & wp.static(MASK))):
+                    a = v0[k]
+                    b = v1[k]
+                    c3 = v2[k]
+                    l = int(0)
+                    while l < wp.static(L):
+                        if (msk >> l) & 1 != 0:
+                            o = vec3(ox[l], oy[l], oz[l])
+                            d = vec3(dx[l], dy[l], dz[l])
+                            # tmax, not best: a tie in t goes to the lower triangle index
+                            h, t, u, v = tri_fn(o, d, lkx[l], lky[l], lkz[l], lsx[l], lsy[l], lsz[l],
+                                                a, b, c3, tmin, tmax[l])
+                            if h:
+                                if wp.static(ANY):
+                                    found[l] = 1
+                                    best[l] = real(-1.0)  # idle from now on
+                                    live = live & (wp.static(ALL) ^ (1 << l))
+                                    msk = msk & (wp.static(ALL) ^ (1 << l))
+                                else:
+                                    if t <= best[l]:
+                                        tri = order[k]
+                                        if t < best[l] or (found[l] >= 0 and tri < found[l]):
+                                            best[l] = t
+                                            found[l] = tri
+                                            bu[l] = u
+                                            bv[l] = v
+                        l += 1
+                if wp.static(ANY):
+                    if live == 0:
+                        return found, best, bu, bv
+            # next: the top of the stack; its lanes that are still live (and, closest hit, the
+            # entry is not beyond every lane's best hit)
+            nxt = int(0)
+            while sp > 0:
+                sp -= 1
+                msk = st_m[sp] & live
+                if msk != 0:
+                    if wp.static(ANY):
+                        nxt = 1
+                        break
+                    if st_t[sp] <= hmax(best):
+                        nxt = 1
+                        break
+            if nxt == 0:
+                break
+            ref = st_r[sp]
+        return found, best, bu, bv
+
+    return wp.func(named(fn, f"rt_packet{L}{'T' if TRANSPOSED else 'B'}_{'any' if any_hit else 'closest'}_{intersector}_{T.sfx}"))
