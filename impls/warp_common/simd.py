@@ -62,6 +62,7 @@ def _snippets(real) -> dict:
             "vmax": _head(real, "ab") + "vr r = va > vb ? va : vb;\n" + out,
             "le": _head(real, "ab") + mask.replace("OP", "<="),
             "lt": _head(real, "ab") + mask.replace("OP", "<"),
+            "eq": _head(real, "ab") + mask.replace("OP", "=="),
             "hmin": _head(real, "a") + red.replace("OP", "<"),
             "hmax": _head(real, "a") + red.replace("OP", ">")}
 
@@ -80,6 +81,8 @@ def vmax_f(a: V8F, b: V8F) -> V8F: ...
 def lanes_le_f(a: V8F, b: V8F) -> int: ...
 @wp.func_native(_SF["lt"])
 def lanes_lt_f(a: V8F, b: V8F) -> int: ...
+@wp.func_native(_SF["eq"])
+def lanes_eq_f(a: V8F, b: V8F) -> int: ...
 @wp.func_native(_SF["hmin"])
 def hmin_f(a: V8F) -> wp.float32: ...
 @wp.func_native(_SF["hmax"])
@@ -92,19 +95,27 @@ def vmax_d(a: V8D, b: V8D) -> V8D: ...
 def lanes_le_d(a: V8D, b: V8D) -> int: ...
 @wp.func_native(_SD["lt"])
 def lanes_lt_d(a: V8D, b: V8D) -> int: ...
+@wp.func_native(_SD["eq"])
+def lanes_eq_d(a: V8D, b: V8D) -> int: ...
 @wp.func_native(_SD["hmin"])
 def hmin_d(a: V8D) -> wp.float64: ...
 @wp.func_native(_SD["hmax"])
 def hmax_d(a: V8D) -> wp.float64: ...
 
 
+@wp.func_native("return __builtin_ctz((unsigned)m);")
+def lowest_bit(m: int) -> int: ...
+
+
 def ops(real=wp.float32):
-    """(vmin, vmax, lanes_le, lanes_lt, hmin, hmax) for vectors of LANES ``real``s:
+    """(vmin, vmax, lanes_le, lanes_lt, lanes_eq, hmin, hmax) for vectors of LANES ``real``s:
 
     - ``vmin(a, b)``, ``vmax(a, b)``: lane-wise ``a < b ? a : b`` / ``a > b ? a : b``;
-    - ``lanes_le(a, b)``, ``lanes_lt(a, b)``: int, bit l set where ``a[l] <= b[l]`` (``<``);
-    - ``hmin(a)``, ``hmax(a)``: the smallest / largest lane (a tree of shuffles)."""
+    - ``lanes_le(a, b)``, ``lanes_lt(a, b)``, ``lanes_eq(a, b)``: int, bit l set where
+      ``a[l] <= b[l]`` (``<``, ``==``; IEEE: false where a lane is NaN);
+    - ``hmin(a)``, ``hmax(a)``: the smallest / largest lane (a tree of shuffles).
+    ``lowest_bit(m)`` (module level): the index of m's lowest set bit (m != 0)."""
     _ctype(real)
     if real == wp.float32:
-        return vmin_f, vmax_f, lanes_le_f, lanes_lt_f, hmin_f, hmax_f
-    return vmin_d, vmax_d, lanes_le_d, lanes_lt_d, hmin_d, hmax_d
+        return vmin_f, vmax_f, lanes_le_f, lanes_lt_f, lanes_eq_f, hmin_f, hmax_f
+    return vmin_d, vmax_d, lanes_le_d, lanes_lt_d, lanes_eq_d, hmin_d, hmax_d

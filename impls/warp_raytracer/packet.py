@@ -70,7 +70,10 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
     stack_f = wp.types.vector(length=STACK, dtype=T.real)
     widen = 1.0 + 2.0 * (3.0 * T.eps / 2.0) / (1.0 - 3.0 * T.eps / 2.0)  # bvh.box_test's
     assert WIDTH == 8 and LANES == simd.LANES
-    vmin, vmax, lanes_le, lanes_lt, hmin, hmax = simd.ops(T.real)
+    vmin, vmax, lanes_le, lanes_lt, lanes_eq, hmin, hmax = simd.ops(T.real)
+    ctz = simd.lowest_bit
+    WT = intersector == "watertight"
+    F32 = T.name == "float32"
     import os
     TRANSPOSED = os.environ.get('RT_PKT', 'T') == 'T'
 
@@ -101,6 +104,39 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
             lsy[l] = sy
             lsz[l] = sz
             live = live | wp.where(tmax[l] >= tmin, 1 << l, 0)
+        # one permutation for every live lane (the usual case for neighbouring pixels): the
+        # watertight test then runs on the 8 lanes at once
+        shared = int(0)
+        kx0 = int(0)
+        ky0 = int(0)
+        kz0 = int(0)
+        if wp.static(WT):
+            if live != 0:
+                l0 = ctz(live)
+                kx0 = lkx[l0]
+                ky0 = lky[l0]
+                kz0 = lkz[l0]
+                shared = 1
+                for l in range(wp.static(L)):
+                    if (live >> l) & 1 != 0:
+                        if lkx[l] != kx0 or lky[l] != ky0:
+                            shared = 0
+        okx = ox
+        oky = oy
+        okz = oz
+        if kx0 == 1:
+            okx = oy
+        elif kx0 == 2:
+            okx = oz
+        if ky0 == 0:
+            oky = ox
+        elif ky0 == 2:
+            oky = oz
+        if kz0 == 0:
+            okz = ox
+        elif kz0 == 1:
+            okz = oy
+        vz = vl(real(0.0))
         best = tmax
         found = vli()
         for l in range(wp.static(L)):
@@ -199,29 +235,78 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
                     a = v0[k]
                     b = v1[k]
                     c3 = v2[k]
-                    l = int(0)
-                    while l < wp.static(L):
-                        if (msk >> l) & 1 != 0:
-                            o = vec3(ox[l], oy[l], oz[l])
-                            d = vec3(dx[l], dy[l], dz[l])
-                            # tmax, not best: a tie in t goes to the lower triangle index
-                            h, t, u, v = tri_fn(o, d, lkx[l], lky[l], lkz[l], lsx[l], lsy[l], lsz[l],
-                                                a, b, c3, tmin, tmax[l])
-                            if h:
-                                if wp.static(ANY):
-                                    found[l] = 1
-                                    best[l] = real(-1.0)  # idle from now on
-                                    live = live & (wp.static(ALL) ^ (1 << l))
-                                    msk = msk & (wp.static(ALL) ^ (1 << l))
-                                else:
-                                    if t <= best[l]:
-                                        tri = order[k]
-                                        if t < best[l] or (found[l] >= 0 and tri < found[l]):
-                                            best[l] = t
-                                            found[l] = tri
-                                            bu[l] = u
-                                            bv[l] = v
-                        l += 1
+                    rest = msk
+                    if shared != 0:
+                        # watertight_pre's arithmetic, lane by lane in vectors (same bits)
+                        pax = vl(a[kx0]) - okx
+                        pay = vl(a[ky0]) - oky
+                        paz = vl(a[kz0]) - okz
+                        pbx = vl(b[kx0]) - okx
+                        pby = vl(b[ky0]) - oky
+                        pbz = vl(b[kz0]) - okz
+                        pcx = vl(c3[kx0]) - okx
+                        pcy = vl(c3[ky0]) - oky
+                        pcz = vl(c3[kz0]) - okz
+                        ax_ = pax - wp.cw_mul(lsx, paz)
+                        ay_ = pay - wp.cw_mul(lsy, paz)
+                        bx_ = pbx - wp.cw_mul(lsx, pbz)
+                        by_ = pby - wp.cw_mul(lsy, pbz)
+                        cx_ = pcx - wp.cw_mul(lsx, pcz)
+                        cy_ = pcy - wp.cw_mul(lsy, pcz)
+                        eu = wp.cw_mul(cx_, by_) - wp.cw_mul(cy_, bx_)
+                        ev = wp.cw_mul(ax_, cy_) - wp.cw_mul(ay_, cx_)
+                        ew = wp.cw_mul(bx_, ay_) - wp.cw_mul(by_, ax_)
+                        zero = int(0)
+                        if wp.static(F32):
+                            # an exact-zero edge function is recomputed in double: the scalar test
+                            zero = (lanes_eq(eu, vz) | lanes_eq(ev, vz) | lanes_eq(ew, vz)) & msk
+                        neg = lanes_lt(eu, vz) | lanes_lt(ev, vz) | lanes_lt(ew, vz)
+                        pos = lanes_lt(vz, eu) | lanes_lt(vz, ev) | lanes_lt(vz, ew)
+                        det = eu + ev + ew
+                        tt = wp.cw_div(wp.cw_mul(eu, wp.cw_mul(lsz, paz)) + wp.cw_mul(ev, wp.cw_mul(lsz, pbz))
+                                       + wp.cw_mul(ew, wp.cw_mul(lsz, pcz)), det)
+                        hm = msk & (wp.static(ALL) ^ zero) & (wp.static(ALL) ^ (neg & pos))
+                        hm = hm & (wp.static(ALL) ^ lanes_eq(det, vz)) & lanes_lt(vtmin, tt) & lanes_lt(tt, tmax)
+                        rest = zero
+                        while hm != 0:
+                            l = ctz(hm)
+                            hm = hm & (hm - 1)
+                            t = tt[l]
+                            if wp.static(ANY):
+                                found[l] = 1
+                                best[l] = real(-1.0)  # idle from now on
+                                live = live & (wp.static(ALL) ^ (1 << l))
+                                msk = msk & (wp.static(ALL) ^ (1 << l))
+                            else:
+                                if t <= best[l]:
+                                    tri = order[k]
+                                    if t < best[l] or (found[l] >= 0 and tri < found[l]):
+                                        best[l] = t
+                                        found[l] = tri
+                                        bu[l] = ev[l] / det[l]
+                                        bv[l] = ew[l] / det[l]
+                    while rest != 0:
+                        l = ctz(rest)
+                        rest = rest & (rest - 1)
+                        o = vec3(ox[l], oy[l], oz[l])
+                        d = vec3(dx[l], dy[l], dz[l])
+                        # tmax, not best: a tie in t goes to the lower triangle index
+                        h, t, u, v = tri_fn(o, d, lkx[l], lky[l], lkz[l], lsx[l], lsy[l], lsz[l],
+                                            a, b, c3, tmin, tmax[l])
+                        if h:
+                            if wp.static(ANY):
+                                found[l] = 1
+                                best[l] = real(-1.0)  # idle from now on
+                                live = live & (wp.static(ALL) ^ (1 << l))
+                                msk = msk & (wp.static(ALL) ^ (1 << l))
+                            else:
+                                if t <= best[l]:
+                                    tri = order[k]
+                                    if t < best[l] or (found[l] >= 0 and tri < found[l]):
+                                        best[l] = t
+                                        found[l] = tri
+                                        bu[l] = u
+                                        bv[l] = v
                 if wp.static(ANY):
                     if live == 0:
                         return found, best, bu, bv
