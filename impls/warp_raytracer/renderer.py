@@ -122,6 +122,8 @@ def packet_kernel(spec: Spec):
     incidence = shading.incidence(T, spec.point)
     LIT, SHADOWS, SPH = spec.lit, spec.shadows, spec.spheres
     NL = LANES
+    import os
+    NOSH = os.environ.get("RT_NOSH", "0") == "1"
 
     def k(g: G, m: M, a: A, lights: LS, cam: C, offs: wp.array(dtype=T.vec2), spp: int, max_depth: int,
           eps: real, y0: int, rgb: wp.array2d(dtype=wp.vec3f), depth: wp.array2d(dtype=wp.float32),
@@ -164,8 +166,7 @@ def packet_kernel(spec: Spec):
         lr = vl()
         lg = vl()
         lb = vl()
-        l = int(0)
-        while l < wp.static(NL):
+        for l in range(wp.static(NL)):
             x = x0 + l
             if x < cam.width:
                 d = vec3(dx[l], dy[l], dz[l])
@@ -215,7 +216,6 @@ def packet_kernel(spec: Spec):
                         ag[l] = alb[1]
                         ab[l] = alb[2]
                         shp[l] = shape
-            l += 1
         nr = vli()
         if wp.static(LIT):
             if hit != 0:
@@ -228,15 +228,26 @@ def packet_kernel(spec: Spec):
                     sdy = vl()
                     sdz = vl()
                     smax = vl(real(-1.0))
+                    ex = vl()
+                    ey = vl()
+                    ez = vl()
+                    cv = vl()
                     lit = int(0)
-                    l = int(0)
-                    while l < wp.static(NL):
+                    for l in range(wp.static(NL)):
                         if (hit >> l) & 1 != 0:
                             p = vec3(px[l], py[l], pz[l])
                             ns = vec3(nx[l], ny[l], nz[l])
                             wi, E = incidence(lights, li, p)
-                            if wp.dot(ns, wi) > real(0.0):
+                            cosl = wp.dot(ns, wi)
+                            if cosl > real(0.0):
                                 lit = lit | (1 << l)
+                                sdx[l] = wi[0]
+                                sdy[l] = wi[1]
+                                sdz[l] = wi[2]
+                                ex[l] = E[0]
+                                ey[l] = E[1]
+                                ez[l] = E[2]
+                                cv[l] = cosl
                                 if wp.static(SHADOWS):
                                     so = sp(p, vec3(gx[l], gy[l], gz[l]), wi, eps)
                                     tmax = real(1.0e30)
@@ -246,16 +257,11 @@ def packet_kernel(spec: Spec):
                                     sox[l] = so[0]
                                     soy[l] = so[1]
                                     soz[l] = so[2]
-                                    sdx[l] = wi[0]
-                                    sdy[l] = wi[1]
-                                    sdz[l] = wi[2]
                                     smax[l] = tmax
-                        l += 1
                     occ = vli()
                     if wp.static(SHADOWS):
                         if wp.static(SPH):
-                            l = int(0)
-                            while l < wp.static(NL):
+                            for l in range(wp.static(NL)):
                                 if (lit >> l) & 1 != 0:
                                     so = vec3(sox[l], soy[l], soz[l])
                                     wi = vec3(sdx[l], sdy[l], sdz[l])
@@ -265,19 +271,19 @@ def packet_kernel(spec: Spec):
                                             occ[l] = 1
                                     if occ[l] != 0:
                                         smax[l] = real(-1.0)
-                                l += 1
+                        if wp.static(NOSH):
+                            smax = vl(real(-1.0))
                         tri_occ, _t, _u, _v = pany(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
                                                    sox, soy, soz, sdx, sdy, sdz, real(0.0), smax)
                         for l2 in range(wp.static(NL)):
                             if tri_occ[l2] > 0:
                                 occ[l2] = 1
-                    l = int(0)
-                    while l < wp.static(NL):
+                    for l in range(wp.static(NL)):
                         if (lit >> l) & 1 != 0:
-                            p = vec3(px[l], py[l], pz[l])
                             ns = vec3(nx[l], ny[l], nz[l])
-                            wi, E = incidence(lights, li, p)
-                            cosl = wp.dot(ns, wi)
+                            wi = vec3(sdx[l], sdy[l], sdz[l])
+                            E = vec3(ex[l], ey[l], ez[l])
+                            cosl = cv[l]
                             vis = real(1.0)
                             if occ[l] != 0:
                                 vis = real(0.0)
@@ -287,17 +293,14 @@ def packet_kernel(spec: Spec):
                             lr[l] = lr[l] + c[0]
                             lg[l] = lg[l] + c[1]
                             lb[l] = lb[l] + c[2]
-                        l += 1
-        l = int(0)
-        while l < wp.static(NL):
+        for l in range(wp.static(NL)):
             x = x0 + l
             if x < cam.width:
                 acc = vec3(lr[l], lg[l], lb[l]) / real(spp)
                 rgb[y, x] = wp.vec3f(wp.float32(acc[0]), wp.float32(acc[1]), wp.float32(acc[2]))
                 rays[y, x] = nr[l] + 1
-            l += 1
 
-    named(k, f"rt_render_packet_{spec.tag}")
+    named(k, f"rt_render_packet_{spec.tag}_{int(NOSH)}")
     return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
 
 
