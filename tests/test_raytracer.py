@@ -718,3 +718,4 @@ def test_max_depth_cuts_mirror_paths_to_black():
     assert mirror.sum() > 100
     assert np.all(f0.rgb[mirror] == 0) and f3.rgb[mirror].max() > 0.05
     assert s3["rays"] > s0["rays"]
+

@@ -1,30 +1,41 @@
 """Ray packets over the wide BVH (``packets=True``, the default with ``accel="bvh8"``): one Warp
-thread traces 8 rays of neighbouring pixels together, SIMD across the rays.
+thread traces the 8 rays of an 8-pixel span of a row together, SIMD across the rays; then the
+span's shadow rays toward each light, together.
 
 Why: one ray per thread leaves SIMD to the node's 8 child boxes (``bvh_wide``), and the rest of a
-ray's traversal (the stack, the ordering of hit children, the loop) is scalar control flow paid
-per ray. A packet of 8 coherent rays (an 8-pixel span of one row; the shadow rays of those
-pixels) pays that control once for the 8: a node is fetched once, each child box is tested
-against the 8 rays at once (six ``vec8`` slab planes over rays, the node's box broadcast), and
-the 8 results become a lane mask (``enter_lo[l] <= enter_hi[l]`` over the unrolled lanes
-compiles to one ``vcmpps`` into a mask register). This is the packet traversal of Wald et al.
-2001 ("Interactive rendering with coherent ray tracing") on Embree's 8-wide nodes; Mitsuba's LLVM
-variant traces its rays in packets too.
+ray's traversal (the stack, the ordering of hit children, the loop, the triangle tests) is scalar
+code paid per ray. A packet of 8 coherent rays pays the control once for the 8: a node is
+fetched once, each child box is tested against the 8 rays at once (the six slab planes as
+vectors over the rays, the node's box broadcast), and a leaf's triangle is tested against the
+8 rays at once. This is the packet traversal of Wald et al. 2001 ("Interactive rendering with
+coherent ray tracing") on Embree's 8-wide nodes; Mitsuba's LLVM variants trace packets too.
 
-Exactness: every lane's box planes are computed with the single-ray code's arithmetic (the same
-widened slab test, the same operations in the same order), and each lane's triangle test is
-the scalar test with that lane's own ray setup (watertight permutation and shear, or
-Moller-Trumbore), so a lane computes the same (t, u, v) for a triangle as a lone ray would.
-Closest hit is the minimum of (t, triangle index) over every triangle whose test succeeds (ties
-to the lower index, as in every accel): it does not depend on the order nodes are visited, and
-the conservative box test never culls a triangle a ray hits, so a packet gives a lone ray's hits
-to the bit. A lane enters a node only where it entered the node's parent (the mask is carried
-on the stack), so incoherent lanes cost the triangles of nodes they do enter, not their
+What makes it pay in Warp (``rastray.impls.warp_common.simd``): the lane decisions (which rays
+enter a box, which hit a triangle) are taken by vector compares into a bit mask, and min/max are
+one vector op, through ``wp.func_native`` snippets. Written in Warp's language (a lane mask built
+lane by lane, NaN-aware ``wp.min``), clang keeps the whole test scalar: the packet kernel was then
+0.82-1.09x the one-ray kernel; with the lane operations it is 1.9-2.6x (unlit) and 1.8-2.2x
+(lit) on one thread (CPU time, 512^2; ``tests/bench/raytracer_speed.py``).
+
+Exactness: every lane's box planes are the single-ray code's arithmetic (the same widened slab
+test, the same operations in the same order; ``vmin``/``vmax`` differ from ``wp.min``/``wp.max``
+only for NaN, and no plane distance is NaN). A leaf's triangle is tested by
+``warp_common.triangle.watertight_pre``'s arithmetic lane by lane in vectors when every ray of
+the packet has the same watertight permutation (kx, ky, kz; the usual case for neighbouring
+pixels), else, and for lanes whose edge function is exactly 0 (recomputed in double) and for
+Moller-Trumbore, by the scalar test with that lane's own ray setup: a lane computes the same
+(t, u, v) for a triangle as a lone ray. Closest hit is the minimum of (t, triangle index) over
+every triangle whose test succeeds (ties to the lower index, as in every accel): it does not
+depend on the order nodes are visited, and the conservative box test never culls a triangle a
+ray hits, so a packet gives a lone ray's hits to the bit (tests/test_raytracer.py compares whole
+frames). A lane enters a node only where it entered the node's parent (the mask is carried on
+the stack), so incoherent lanes cost the triangles of nodes they do enter, not their
 neighbours'. Any hit (shadow rays): a lane that finds an occluder leaves the packet; the packet
 ends when none is left.
 
-Used by the render kernel for frames of one sample per pixel (``spp == 1``) without mirrors; a
-frame with mirrors or several samples per pixel keeps the one-ray kernel.
+Used by the render kernel (``renderer.packet_kernel``) for frames of one sample per pixel
+without mirrors; frames with mirrors or several samples per pixel, and the other accels, keep
+the one-ray kernel.
 """
 import functools
 
@@ -74,8 +85,6 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
     ctz = simd.lowest_bit
     WT = intersector == "watertight"
     F32 = T.name == "float32"
-    import os
-    TRANSPOSED = os.environ.get('RT_PKT', 'T') == 'T'
 
     def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
            nodes: wp.array(dtype=Node), root: int, order: wp.array(dtype=wp.int32),
@@ -162,53 +171,22 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
                 hz = nodes[ref].hi_z
                 kids = nodes[ref].child
                 base = sp
-                if wp.static(TRANSPOSED):
-                    # per lane, the single-ray test of the node's 8 boxes (SIMD over children)
-                    cm = vwi()
-                    ct = vl(real(1.0e30))
-                    for l in range(wp.static(L)):
-                        if (msk >> l) & 1 != 0:
-                            bx = vl(ox[l])
-                            by = vl(oy[l])
-                            bz = vl(oz[l])
-                            jx = vl(ix[l])
-                            jy = vl(iy[l])
-                            jz = vl(iz[l])
-                            t0x = wp.cw_mul(lx - bx, jx)
-                            t1x = wp.cw_mul(hx - bx, jx)
-                            t0y = wp.cw_mul(ly - by, jy)
-                            t1y = wp.cw_mul(hy - by, jy)
-                            t0z = wp.cw_mul(lz - bz, jz)
-                            t1z = wp.cw_mul(hz - bz, jz)
-                            tn = wp.max(wp.max(wp.min(t0x, t1x), wp.min(t0y, t1y)), wp.min(t0z, t1z))
-                            tf = wp.min(wp.min(wp.max(t0x, t1x), wp.max(t0y, t1y)), wp.max(t0z, t1z)) * real(widen)
-                            enter_lo = wp.max(tn, vtmin)
-                            enter_hi = wp.min(tf, vl(best[l]))
-                            ct = wp.min(ct, enter_lo)
-                            for c in range(wp.static(WIDTH)):
-                                cm[c] = cm[c] | wp.where(enter_lo[c] <= enter_hi[c], wp.static(1 << l), 0)
-                    for c in range(wp.static(WIDTH)):
-                        st_r[sp] = kids[c]
-                        st_m[sp] = cm[c]
-                        st_t[sp] = ct[c]
-                        sp += wp.where(cm[c] != 0, 1, 0)
-                else:
-                    for c in range(wp.static(WIDTH)):
-                        # the child's box against the 8 rays (the single-ray test's arithmetic)
-                        t0x = wp.cw_mul(vl(lx[c]) - ox, ix)
-                        t1x = wp.cw_mul(vl(hx[c]) - ox, ix)
-                        t0y = wp.cw_mul(vl(ly[c]) - oy, iy)
-                        t1y = wp.cw_mul(vl(hy[c]) - oy, iy)
-                        t0z = wp.cw_mul(vl(lz[c]) - oz, iz)
-                        t1z = wp.cw_mul(vl(hz[c]) - oz, iz)
-                        tn = vmax(vmax(vmin(t0x, t1x), vmin(t0y, t1y)), vmin(t0z, t1z))
-                        tf = vmin(vmin(vmax(t0x, t1x), vmax(t0y, t1y)), vmax(t0z, t1z)) * real(widen)
-                        enter_lo = vmax(tn, vtmin)
-                        m = lanes_le(enter_lo, vmin(tf, best)) & msk
-                        st_r[sp] = kids[c]
-                        st_m[sp] = m
-                        st_t[sp] = hmin(enter_lo)
-                        sp += wp.where(m != 0, 1, 0)
+                for c in range(wp.static(WIDTH)):
+                    # the child's box against the 8 rays (the single-ray test's arithmetic)
+                    t0x = wp.cw_mul(vl(lx[c]) - ox, ix)
+                    t1x = wp.cw_mul(vl(hx[c]) - ox, ix)
+                    t0y = wp.cw_mul(vl(ly[c]) - oy, iy)
+                    t1y = wp.cw_mul(vl(hy[c]) - oy, iy)
+                    t0z = wp.cw_mul(vl(lz[c]) - oz, iz)
+                    t1z = wp.cw_mul(vl(hz[c]) - oz, iz)
+                    tn = vmax(vmax(vmin(t0x, t1x), vmin(t0y, t1y)), vmin(t0z, t1z))
+                    tf = vmin(vmin(vmax(t0x, t1x), vmax(t0y, t1y)), vmax(t0z, t1z)) * real(widen)
+                    enter_lo = vmax(tn, vtmin)
+                    m = lanes_le(enter_lo, vmin(tf, best)) & msk
+                    st_r[sp] = kids[c]
+                    st_m[sp] = m
+                    st_t[sp] = hmin(enter_lo)
+                    sp += wp.where(m != 0, 1, 0)
                 if wp.static(not ANY):
                     # nearest (by its nearest lane) on top
                     if sp - base > 1:
@@ -328,4 +306,4 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
             ref = st_r[sp]
         return found, best, bu, bv
 
-    return wp.func(named(fn, f"rt_packet{L}{'T' if TRANSPOSED else 'B'}_{'any' if any_hit else 'closest'}_{intersector}_{T.sfx}"))
+    return wp.func(named(fn, f"rt_packet{L}_{'any' if any_hit else 'closest'}_{intersector}_{T.sfx}"))

@@ -122,8 +122,6 @@ def packet_kernel(spec: Spec):
     incidence = shading.incidence(T, spec.point)
     LIT, SHADOWS, SPH = spec.lit, spec.shadows, spec.spheres
     NL = LANES
-    import os
-    NOSH = os.environ.get("RT_NOSH", "0") == "1"
 
     def k(g: G, m: M, a: A, lights: LS, cam: C, offs: wp.array(dtype=T.vec2), spp: int, max_depth: int,
           eps: real, y0: int, rgb: wp.array2d(dtype=wp.vec3f), depth: wp.array2d(dtype=wp.float32),
@@ -271,8 +269,6 @@ def packet_kernel(spec: Spec):
                                             occ[l] = 1
                                     if occ[l] != 0:
                                         smax[l] = real(-1.0)
-                        if wp.static(NOSH):
-                            smax = vl(real(-1.0))
                         tri_occ, _t, _u, _v = pany(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
                                                    sox, soy, soz, sdx, sdy, sdz, real(0.0), smax)
                         for l2 in range(wp.static(NL)):
@@ -300,7 +296,7 @@ def packet_kernel(spec: Spec):
                 rgb[y, x] = wp.vec3f(wp.float32(acc[0]), wp.float32(acc[1]), wp.float32(acc[2]))
                 rays[y, x] = nr[l] + 1
 
-    named(k, f"rt_render_packet_{spec.tag}_{int(NOSH)}")
+    named(k, f"rt_render_packet_{spec.tag}")
     return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
 
 
