@@ -91,6 +91,12 @@ def render_kernel(spec: Spec):
     return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
 
 
+# a packet's pixels: a block of PACKET_W x (LANES / PACKET_W). 4 x 2 measured 1.05-1.13x faster
+# than 8 x 1 (a rounder block's rays stay together deeper in the tree: icosphere 1e6 unlit
+# 61.0 -> 53.3 ms, box_room lit 24.7 -> 22.4 ms; 1 thread, 512^2)
+PACKET_W = 4
+
+
 def packet_ok(spec: Spec) -> bool:
     """Whether the packet kernel renders this specialisation: bvh8, one sample, no mirror."""
     return spec.mode == "bvh8" and spec.tris and not spec.multi and not spec.mirror
@@ -122,14 +128,16 @@ def packet_kernel(spec: Spec):
     incidence = shading.incidence(T, spec.point)
     LIT, SHADOWS, SPH = spec.lit, spec.shadows, spec.spheres
     NL = LANES
+    PW = PACKET_W
+    PH = LANES // PACKET_W
 
     def k(g: G, m: M, a: A, lights: LS, cam: C, offs: wp.array(dtype=T.vec2), spp: int, max_depth: int,
-          eps: real, y0: int, rgb: wp.array2d(dtype=wp.vec3f), depth: wp.array2d(dtype=wp.float32),
+          eps: real, y0: int, nrow: int, rgb: wp.array2d(dtype=wp.vec3f), depth: wp.array2d(dtype=wp.float32),
           normal: wp.array2d(dtype=wp.vec3f), prim: wp.array2d(dtype=wp.int32),
           rays: wp.array2d(dtype=wp.int32)):
         i, jj = wp.tid()
-        y = i + y0
-        x0 = jj * wp.static(NL)
+        yb = y0 + i * wp.static(PH)
+        x0 = jj * wp.static(PW)
         off = offs[0]
         ox = vl(cam.eye[0])
         oy = vl(cam.eye[1])
@@ -139,11 +147,12 @@ def packet_kernel(spec: Spec):
         dz = vl()
         tmx = vl()
         for l in range(wp.static(NL)):
-            d = ray(cam, real(x0 + l) + off[0], real(y) + off[1])
+            d = ray(cam, real(x0 + l % wp.static(PW)) + off[0], real(yb + l / wp.static(PW)) + off[1])
             dx[l] = d[0]
             dy[l] = d[1]
             dz[l] = d[2]
-            tmx[l] = wp.where(x0 + l < cam.width, real(1.0e30), real(-1.0))
+            ok = x0 + l % wp.static(PW) < cam.width and yb + l / wp.static(PW) < y0 + nrow
+            tmx[l] = wp.where(ok, real(1.0e30), real(-1.0))
         found, tt, tu, tv = pclosest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
                                      ox, oy, oz, dx, dy, dz, real(0.0), tmx)
         # per lane: the hit's surface (stashed for the lights), the AOVs
@@ -165,8 +174,9 @@ def packet_kernel(spec: Spec):
         lg = vl()
         lb = vl()
         for l in range(wp.static(NL)):
-            x = x0 + l
-            if x < cam.width:
+            x = x0 + l % wp.static(PW)
+            y = yb + l / wp.static(PW)
+            if x < cam.width and y < y0 + nrow:
                 d = vec3(dx[l], dy[l], dz[l])
                 t = tt[l]
                 kind = int(-1)
@@ -290,13 +300,14 @@ def packet_kernel(spec: Spec):
                             lg[l] = lg[l] + c[1]
                             lb[l] = lb[l] + c[2]
         for l in range(wp.static(NL)):
-            x = x0 + l
-            if x < cam.width:
+            x = x0 + l % wp.static(PW)
+            y = yb + l / wp.static(PW)
+            if x < cam.width and y < y0 + nrow:
                 acc = vec3(lr[l], lg[l], lb[l]) / real(spp)
                 rgb[y, x] = wp.vec3f(wp.float32(acc[0]), wp.float32(acc[1]), wp.float32(acc[2]))
                 rays[y, x] = nr[l] + 1
 
-    named(k, f"rt_render_packet_{spec.tag}")
+    named(k, f"rt_render_packet{PW}x{PH}_{spec.tag}")
     return wp.kernel(k, module="unique", module_options=_NO_ADJOINT)
 
 
@@ -354,18 +365,24 @@ class WarpRaytracer(Renderer):
         self.packets = bool(s.packets) and packet_ok(self.spec)
         self.kernel = packet_kernel(self.spec) if self.packets else render_kernel(self.spec)
         from .packet import LANES
-        cols = (W + LANES - 1) // LANES if self.packets else W
 
-        def inputs(y0):
+        def inputs(y0, y1=1):
+            band = [y0, y1 - y0] if self.packets else [y0]
             return [self.geom.struct, self.mats, self.attrs, self.lights, self.cam, self.offs, s.spp, s.max_depth,
-                    T.real(s.ray_epsilon), y0, self.rgb, self.depth, self.normal, self.prim, self.rays]
+                    T.real(s.ray_epsilon), *band, self.rgb, self.depth, self.normal, self.prim, self.rays]
+
+        def dim(y0, y1):
+            if not self.packets:
+                return (y1 - y0, W)
+            ph = LANES // PACKET_W
+            return ((y1 - y0 + ph - 1) // ph, (W + PACKET_W - 1) // PACKET_W)
 
         t0 = time.perf_counter()
         wp.launch(self.kernel, dim=(1, 1), inputs=inputs(0), device=dev)  # compiles (or loads) it
         wp.synchronize_device(dev)
         compile_s = time.perf_counter() - t0 + self.geom.compile_s
         self._pool = TilePool(H, s.num_threads)
-        self._cmds = {(y0, y1): wp.launch(self.kernel, dim=(y1 - y0, cols), inputs=inputs(y0), device=dev,
+        self._cmds = {(y0, y1): wp.launch(self.kernel, dim=dim(y0, y1), inputs=inputs(y0, y1), device=dev,
                                           record_cmd=True)
                       for y0, y1 in self._pool.bands}
         self._ready = True

@@ -1,6 +1,6 @@
 """The raytracer-speed table (issue 15), one process, A/B interleaved, medians.
 
-    .venv/bin/python tests/bench/raytracer_speed.py [--reps 7] [--old DIR] [--accels bvh]
+    .venv/bin/python tests/bench/raytracer_speed.py [--reps 7] [--old DIR] [--accels bvh] [--one-ray]
                                                     [--rows lit,vis,build,threads]
 
 Rows: lit (shadow rays) ant / icosphere 1e5 / box_room against Mitsuba's ``direct`` integrator
@@ -20,6 +20,9 @@ our renderers on one thread: CPU-seconds per frame, which other jobs on a shared
 disturb far less than wall time (a loaded second core makes "2 threads" meaningless). Mitsuba's
 ``direct`` counts the CPU time of all its worker threads (and its per-frame JIT launch), Embree
 its one thread: the ratio is then work per frame, not latency. The "threads" row is skipped.
+
+``--one-ray``: the current package with ``packets=False`` too (``new[one-ray]``: one ray per
+Warp thread, the kernel before ray packets), same round-robin.
 
 ``--accels bvh,none``: the current package under these accels too (``new[bvh]`` ...), in the
 same round-robin as its default (``new``: ``accel="bvh8"``): old accel against new, one process.
@@ -106,11 +109,13 @@ def embree(scene):
     return lambda: es.run(o, d, output=1)
 
 
-def variants(mods: dict, accels) -> dict:
-    """name -> (package, settings overrides): every package at its defaults, and the current one
-    under each of ``accels``."""
+def variants(mods: dict, accels, one_ray: bool = False) -> dict:
+    """name -> (package, settings overrides): every package at its defaults, the current one
+    under each of ``accels``, and with ``one_ray`` the current one with ``packets=False``."""
     out = {k: (m, {}) for k, m in mods.items()}
     out.update({f"new[{a}]": (mods["new"], {"accel": a}) for a in accels})
+    if one_ray:
+        out["new[one-ray]"] = (mods["new"], {"packets": False})
     return out
 
 
@@ -135,6 +140,7 @@ def main(argv=None):
     ap.add_argument("--rows", default="lit,vis,build,threads")
     ap.add_argument("--accels", default="", help="also time the current package with these accels")
     ap.add_argument("--cpu", action="store_true", help="CPU time, one thread for ours (see the docstring)")
+    ap.add_argument("--one-ray", action="store_true", help="also time the current package with packets=False")
     args = ap.parse_args(argv)
     from rastray.harness import env
 
@@ -148,7 +154,7 @@ def main(argv=None):
 
         mods["old"] = old
     rows = args.rows.split(",")
-    vs = variants(mods, [a for a in args.accels.split(",") if a])
+    vs = variants(mods, [a for a in args.accels.split(",") if a], args.one_ray)
     global CLOCK
     if args.cpu:
         CLOCK = time.process_time
