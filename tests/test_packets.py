@@ -61,8 +61,8 @@ def test_packets_give_the_one_ray_kernels_frames(name, combo):
 
 
 def test_packets_mix_permutations_on_a_diagonal_view():
-    """The diagonal scene really has packets whose rays disagree on the dominant axis (so both
-    the vector and the scalar triangle paths ran in the test above)."""
+    """The diagonal scene really has packets (4 x 2 pixel blocks) whose rays disagree on the
+    dominant axis (so both the vector and the scalar triangle paths ran in the test above)."""
     sc = _diagonal_scene(48, 32)
     cam = sc.camera
     f, r, u = (np.asarray(v) for v in cam.basis())
@@ -70,8 +70,12 @@ def test_packets_mix_permutations_on_a_diagonal_view():
     ys = (1 - 2 * (np.arange(cam.height) + 0.5) / cam.height) * cam.tan_half_fov
     d = f + xs[None, :, None] * r + ys[:, None, None] * u
     kz = np.argmax(np.abs(d), axis=2)                      # (H, W)
-    spans = kz[:, : cam.width // 8 * 8].reshape(cam.height, -1, 8)
-    mixed = (spans != spans[..., :1]).any(axis=2)
+    from rastray.impls.warp_raytracer.packet import LANES
+    from rastray.impls.warp_raytracer.renderer import PACKET_W
+    pw, ph = PACKET_W, LANES // PACKET_W
+    blocks = kz[: cam.height // ph * ph, : cam.width // pw * pw].reshape(cam.height // ph, ph, -1, pw)
+    blocks = blocks.transpose(0, 2, 1, 3).reshape(cam.height // ph, -1, LANES)
+    mixed = (blocks != blocks[..., :1]).any(axis=2)
     assert mixed.any() and (~mixed).any()
 
 
