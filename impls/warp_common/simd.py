@@ -4,12 +4,13 @@ Warp compiles a CPU kernel with clang for the host (AVX2 / AVX-512VL here), and 
 the component loops of a ``wp.types.vector(length=8, ...)`` — until a per-lane decision needs a
 scalar: Warp has no vector compare, so a lane mask is written ``m |= wp.where(a[l] <= b[l], 1 << l, 0)``
 over the lanes, and ``wp.min``/``wp.max`` follow C ``fmin``/``fmax`` (a NaN operand is ignored:
-two compares and two blends per lane op). Measured (``tests/bench/raytracer_simd_micro.py
---packet``): eight rays against a wide node's eight boxes (the six slab planes as vectors over
-rays, the mask of rays entering each box) cost 400 ns per node when the mask is taken lane by
-lane: clang then keeps the whole test scalar. With :func:`lanes_le` (one vector compare into a
-bit mask) it is 82 ns, and with :func:`vmin`/:func:`vmax` (``a < b ? a : b`` as one vector op)
-and :func:`hmin` 36 ns: 0.57 ns per ray and box.
+two compares and two blends per lane op). Measured (``tests/bench/raytracer_simd_micro.py``,
+one thread): eight rays against a wide node's eight boxes (the six slab planes as vectors over
+the rays, the mask of the rays entering each box) cost 351 ns per node when written in Warp's
+language (clang then keeps the whole test scalar: 5.5 ns per ray and box), and 37 ns with
+:func:`lanes_le` (one vector compare into a bit mask), :func:`vmin`/:func:`vmax` (one vector op
+each) and :func:`hmin`: 0.58 ns per ray and box, 9.4x. The ray packets of
+``rastray.impls.warp_raytracer.packet`` rest on them.
 
 The functions are clang vector-extension snippets (``__attribute__((vector_size))``, element-wise
 compares and ``?:``, ``__builtin_shufflevector``): no intrinsics, so they compile for any x86 or

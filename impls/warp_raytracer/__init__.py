@@ -4,9 +4,11 @@ Stages, one file each: ``camera`` (rays through the shared sample positions), ``
 (sphere quadratic, Moller-Trumbore, watertight Woop), ``bvh`` (the binary SAH BVH + brute
 force), ``bvh_build`` (its build kernel), ``bvh_wide`` (the default accel: that tree collapsed
 to 8-wide SIMD nodes), ``geometry`` (upload, wp.Mesh, scene-level closest/occluded queries: one
-traversal with a static any-hit flag), ``shade`` (Whitted radiance, ray offsets), ``renderer``
-(the Renderer), ``settings`` (the knobs). Materials, lights, textures and the uv rule, the
-BRDFs, light incidence, the watertight test and Warp's start-up are shared with the rasterizer
+traversal with a static any-hit flag), ``packet`` (8-ray packets over bvh8, SIMD across rays:
+the default for frames of one sample without mirrors), ``shade`` (Whitted radiance, ray
+offsets), ``renderer`` (the Renderer: the one-ray and the packet kernel), ``settings`` (the
+knobs). Materials, lights, textures and the uv rule, the BRDFs, light incidence, the watertight
+test, Warp's start-up and the SIMD lane operations are shared with the rasterizer
 (``rastray.impls.warp_common``).
 
 Speed (issue 15; ``tests/bench/raytracer_speed.py`` for the issue's table,
@@ -36,7 +38,16 @@ Speed (issue 15; ``tests/bench/raytracer_speed.py`` for the issue's table,
   axis), a full insertion sort of a node's hit children, reading node fields in place;
 - a thread that does nothing costs 0.2-1.7 ns; launches, the thread pool, the camera ray and
   the AOV writes together cost ~37-45 ns per pixel and core; wp.funcs are ``static`` C++
-  functions that clang inlines; arrays and structs are passed by value.
+  functions that clang inlines; arrays and structs are passed by value;
+- SIMD across rays: Warp has no vector compare, and a lane mask written lane by lane
+  (``m |= wp.where(a[l] <= b[l], 1 << l, 0)``) makes clang keep the whole computation scalar
+  (8 rays x a node's 8 boxes: 351 ns per node, against 37 ns with a vector compare;
+  ``raytracer_simd_micro.py``). Small ``wp.func_native`` snippets in clang's vector
+  extensions (``rastray.impls.warp_common.simd``: a compare into a bit mask, min/max without
+  Warp's NaN handling, horizontal min/max) give Warp's CPU backend those operations, and with
+  them ray packets pay (``packet``): 4 x 2-pixel blocks of 8 rays, one node fetch and one
+  vector box test for the 8, the watertight test on 8 rays at once where they share a
+  permutation. Same frames to the bit (``tests/test_packets.py``).
 
 The BVH build is one compiled Warp kernel (``bvh_build``: 1e6 triangles in ~1.0 s, Mitsuba's
 scene build ~1.1-1.5 s, same process); bvh8 builds that tree with leaves of 2 and collapses it

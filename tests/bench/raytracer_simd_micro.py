@@ -7,7 +7,13 @@ that stay in cache, scalar code against the SoA vector form the wide BVH (``bvh_
    against 64 x 8 boxes held as SoA ``vector(length=8)`` (lo_x ... hi_z), the very arithmetic of
    the wide traversal (same t values per lane, same widened condition): the number of boxes hit
    per ray must be equal, and is asserted.
-2. Triangle test: one ray against 64 triangles, the scalar watertight test
+2. Packet box test (issue 15's finding): 8 rays (one packet per
+   thread) against the same 64 x 8 boxes, each box broadcast against the rays as vectors over
+   the 8 rays and the rays entering it taken as a bit mask: written in Warp's language (the mask
+   built lane by lane, ``wp.min``/``wp.max``) against ``warp_common.simd``'s native lane
+   operations (``lanes_le``, ``vmin``/``vmax``, ``hmin``). Hits asserted equal to the scalar
+   test's.
+3. Triangle test: one ray against 64 triangles, the scalar watertight test
    (``warp_common.triangle``, per-ray half hoisted as the traversals do) against 16 packets of 4
    (8 packets of 8) through ``bvh_wide.packet_test``: closest t and triangle per ray asserted identical.
 
@@ -29,6 +35,10 @@ import warp as wp
 
 NB = 64  # 8-box groups (512 boxes); also 64 triangles (8 packets of P)
 P = 8    # triangle packet lanes
+
+
+@wp.func_native("return __builtin_popcount((unsigned)m);")
+def popcount(m: int) -> int: ...
 
 
 @functools.lru_cache(maxsize=None)
@@ -295,8 +305,88 @@ def kernels():
             n += hits
         out_i[tid] = n
 
+    from rastray.impls.warp_common import simd
+    vmin, vmax, lanes_le, _lt, _eq, hmin, _hmax = simd.ops(wp.float32)
+
+    def packet_rays(t: int):
+        """The 8 rays of packet t (rays 8t ... 8t+7 of ``ray``) as vectors over the lanes."""
+        ox = vp()
+        oy = vp()
+        oz = vp()
+        ix = vp()
+        iy = vp()
+        iz = vp()
+        for l in range(8):
+            o, d = ray(t * 8 + l)
+            inv = sinv(d)
+            ox[l] = o[0]
+            oy[l] = o[1]
+            oz[l] = o[2]
+            ix[l] = inv[0]
+            iy[l] = inv[1]
+            iz[l] = inv[2]
+        return ox, oy, oz, ix, iy, iz
+
+    packet_rays = wp.func(named(packet_rays, "simd_micro_packet_rays"))
+
+    def pbox_warp(lx: wp.array(dtype=vw), ly: wp.array(dtype=vw), lz: wp.array(dtype=vw),
+                  hx: wp.array(dtype=vw), hy: wp.array(dtype=vw), hz: wp.array(dtype=vw),
+                  out: wp.array(dtype=wp.int32)):
+        t = wp.tid()
+        ox, oy, oz, ix, iy, iz = packet_rays(t)
+        n = int(0)
+        for i in range(lx.shape[0]):
+            bx0 = lx[i]
+            by0 = ly[i]
+            bz0 = lz[i]
+            bx1 = hx[i]
+            by1 = hy[i]
+            bz1 = hz[i]
+            for c in range(8):
+                t0x = wp.cw_mul(vp(bx0[c]) - ox, ix)
+                t1x = wp.cw_mul(vp(bx1[c]) - ox, ix)
+                t0y = wp.cw_mul(vp(by0[c]) - oy, iy)
+                t1y = wp.cw_mul(vp(by1[c]) - oy, iy)
+                t0z = wp.cw_mul(vp(bz0[c]) - oz, iz)
+                t1z = wp.cw_mul(vp(bz1[c]) - oz, iz)
+                tn = wp.max(wp.max(wp.min(t0x, t1x), wp.min(t0y, t1y)), wp.min(t0z, t1z))
+                tf = wp.min(wp.min(wp.max(t0x, t1x), wp.max(t0y, t1y)), wp.max(t0z, t1z)) * float(widen)
+                lo_ = wp.max(tn, vp(0.0))
+                hi_ = wp.min(tf, vp(1.0e30))
+                m = int(0)
+                for l in range(8):
+                    m = m | wp.where(lo_[l] <= hi_[l], 1 << l, 0)
+                n += popcount(m)
+        out[t] = n
+
+    def pbox_native(lx: wp.array(dtype=vw), ly: wp.array(dtype=vw), lz: wp.array(dtype=vw),
+                    hx: wp.array(dtype=vw), hy: wp.array(dtype=vw), hz: wp.array(dtype=vw),
+                    out: wp.array(dtype=wp.int32)):
+        t = wp.tid()
+        ox, oy, oz, ix, iy, iz = packet_rays(t)
+        n = int(0)
+        for i in range(lx.shape[0]):
+            bx0 = lx[i]
+            by0 = ly[i]
+            bz0 = lz[i]
+            bx1 = hx[i]
+            by1 = hy[i]
+            bz1 = hz[i]
+            for c in range(8):
+                t0x = wp.cw_mul(vp(bx0[c]) - ox, ix)
+                t1x = wp.cw_mul(vp(bx1[c]) - ox, ix)
+                t0y = wp.cw_mul(vp(by0[c]) - oy, iy)
+                t1y = wp.cw_mul(vp(by1[c]) - oy, iy)
+                t0z = wp.cw_mul(vp(bz0[c]) - oz, iz)
+                t1z = wp.cw_mul(vp(bz1[c]) - oz, iz)
+                tn = vmax(vmax(vmin(t0x, t1x), vmin(t0y, t1y)), vmin(t0z, t1z))
+                tf = vmin(vmin(vmax(t0x, t1x), vmax(t0y, t1y)), vmax(t0z, t1z)) * float(widen)
+                lo_ = vmax(tn, vp(0.0))
+                n += popcount(lanes_le(lo_, vmin(tf, vp(1.0e30))))
+        out[t] = n
+
     out = {}
-    for f in (box_scalar, box_wide, tri_scalar, tri_packet, tri_arith):
+    for f in (box_scalar, box_wide, tri_scalar, tri_packet, tri_arith, pbox_warp, pbox_native):
         named(f, f"simd_micro_{f.__name__}")
         out[f.__name__.replace("simd_micro_", "")] = wp.kernel(f, module="unique", module_options=NO_ADJOINT)
     return out
@@ -345,17 +435,24 @@ def main(argv=None):
         f"  its arithmetic alone": (k["tri_arith"], [wp.array(pk, dtype=PK, device=dev), t_p,
                                                       wp.zeros(N, dtype=wp.int32, device=dev)], nt),
     }
+    n_pw, n_pn = (wp.zeros(N // 8, dtype=wp.int32, device=dev) for _ in range(2))
+    runs["packet box, Warp lanes"] = (k["pbox_warp"], soa + [n_pw], NB * 8)
+    runs["packet box, simd ops"] = (k["pbox_native"], soa + [n_pn], NB * 8)
+    dims = {name: (N // 8 if name.startswith("packet") else N) for name in runs}
     ts = {name: [] for name in runs}
     for name, (kern, inputs, _) in runs.items():  # compile / warm up
-        wp.launch(kern, dim=N, inputs=inputs, device=dev)
+        wp.launch(kern, dim=dims[name], inputs=inputs, device=dev)
     for _ in range(args.reps):
         for name, (kern, inputs, _) in runs.items():
             t0 = time.thread_time()  # CPU time of this thread: a CPU launch runs on it
-            wp.launch(kern, dim=N, inputs=inputs, device=dev)
+            wp.launch(kern, dim=dims[name], inputs=inputs, device=dev)
             wp.synchronize_device(dev)
             ts[name].append(time.thread_time() - t0)
     assert np.array_equal(n_s.numpy(), n_w.numpy()), "box tests disagree"
     assert n_s.numpy().mean() > 1, "boxes: non-trivial data"
+    per_packet = n_s.numpy()[: N // 8 * 8].reshape(-1, 8).sum(1)
+    assert np.array_equal(n_pw.numpy(), per_packet) and np.array_equal(n_pn.numpy(), per_packet), \
+        "packet box tests disagree with the scalar one"
     assert np.array_equal(i_s.numpy(), i_p.numpy()) and np.array_equal(t_s.numpy(), t_p.numpy()), \
         "triangle tests disagree"
     assert 0.05 < (i_s.numpy() >= 0).mean() < 0.95, "triangles: non-trivial data"
@@ -371,6 +468,9 @@ def main(argv=None):
     a = per["watertight scalar"][0] / per["  its arithmetic alone"][0]
     print(f"SoA vec8 box test {b:.2f}x the scalar one; packet watertight test {t:.2f}x, its arithmetic"
           f" alone {a:.2f}x (min times)")
+    pw, pn = per["packet box, Warp lanes"][0], per["packet box, simd ops"][0]
+    print(f"packet box test (per ray and box): Warp lanes {pw:.2f} ns, simd ops {pn:.2f} ns ({pw / pn:.1f}x);"
+          f" per node of 8 boxes and packet of 8 rays: {64 * pw:.0f} vs {64 * pn:.0f} ns")
 
 
 if __name__ == "__main__":
