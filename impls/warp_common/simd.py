@@ -108,6 +108,10 @@ def hmax_d(a: V8D) -> wp.float64: ...
 def lowest_bit(m: int) -> int: ...
 
 
+@wp.func_native("return __builtin_popcount((unsigned)m);")
+def bit_count(m: int) -> int: ...
+
+
 def ops(real=wp.float32):
     """(vmin, vmax, lanes_le, lanes_lt, lanes_eq, hmin, hmax) for vectors of LANES ``real``s:
 
@@ -115,7 +119,8 @@ def ops(real=wp.float32):
     - ``lanes_le(a, b)``, ``lanes_lt(a, b)``, ``lanes_eq(a, b)``: int, bit l set where
       ``a[l] <= b[l]`` (``<``, ``==``; IEEE: false where a lane is NaN);
     - ``hmin(a)``, ``hmax(a)``: the smallest / largest lane (a tree of shuffles).
-    ``lowest_bit(m)`` (module level): the index of m's lowest set bit (m != 0)."""
+    ``lowest_bit(m)``, ``bit_count(m)`` (module level): the index of m's lowest set bit
+    (m != 0), the number of set bits."""
     _ctype(real)
     if real == wp.float32:
         return vmin_f, vmax_f, lanes_le_f, lanes_lt_f, lanes_eq_f, hmin_f, hmax_f

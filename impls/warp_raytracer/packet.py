@@ -83,6 +83,12 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
     assert WIDTH == 8 and LANES == simd.LANES
     vmin, vmax, lanes_le, lanes_lt, lanes_eq, hmin, hmax = simd.ops(T.real)
     ctz = simd.lowest_bit
+    nbits = simd.bit_count
+    # a leaf entered by at most FEW rays of the packet tests them one by one: an 8-lane test for
+    # one or two rays costs more than their scalar tests (1 thread, 512^2: icosphere 1e6, where
+    # neighbouring pixels meet different leaves, lit 115.4 -> 76.1 ms, unlit 56.0 -> 46.4 ms;
+    # the ant and box_room within 2%)
+    FEW = 2
     WT = intersector == "watertight"
     F32 = T.name == "float32"
 
@@ -214,7 +220,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
                     b = v1[k]
                     c3 = v2[k]
                     rest = msk
-                    if shared != 0:
+                    if shared != 0 and nbits(msk) > wp.static(FEW):
                         # watertight_pre's arithmetic, lane by lane in vectors (same bits)
                         pax = vl(a[kx0]) - okx
                         pay = vl(a[ky0]) - oky
