@@ -84,10 +84,11 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
     vmin, vmax, lanes_le, lanes_lt, lanes_eq, hmin, hmax = simd.ops(T.real)
     ctz = simd.lowest_bit
     nbits = simd.bit_count
-    # a leaf entered by at most FEW rays of the packet tests them one by one: an 8-lane test for
-    # one or two rays costs more than their scalar tests (1 thread, 512^2: icosphere 1e6, where
-    # neighbouring pixels meet different leaves, lit 115.4 -> 76.1 ms, unlit 56.0 -> 46.4 ms;
-    # the ant and box_room within 2%)
+    # a node or leaf entered by at most FEW rays of the packet is tested ray by ray (the one-ray
+    # node test, SIMD over the 8 children; the scalar triangle test): an 8-lane test for one or
+    # two rays costs more (1 thread, 512^2: icosphere 1e6, where neighbouring pixels meet
+    # different leaves, lit 115.4 -> 70.7 ms, unlit 56.0 -> 45.1 ms; the ant and box_room
+    # within the noise)
     FEW = 2
     WT = intersector == "watertight"
     F32 = T.name == "float32"
@@ -177,22 +178,56 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
                 hz = nodes[ref].hi_z
                 kids = nodes[ref].child
                 base = sp
-                for c in range(wp.static(WIDTH)):
-                    # the child's box against the 8 rays (the single-ray test's arithmetic)
-                    t0x = wp.cw_mul(vl(lx[c]) - ox, ix)
-                    t1x = wp.cw_mul(vl(hx[c]) - ox, ix)
-                    t0y = wp.cw_mul(vl(ly[c]) - oy, iy)
-                    t1y = wp.cw_mul(vl(hy[c]) - oy, iy)
-                    t0z = wp.cw_mul(vl(lz[c]) - oz, iz)
-                    t1z = wp.cw_mul(vl(hz[c]) - oz, iz)
-                    tn = vmax(vmax(vmin(t0x, t1x), vmin(t0y, t1y)), vmin(t0z, t1z))
-                    tf = vmin(vmin(vmax(t0x, t1x), vmax(t0y, t1y)), vmax(t0z, t1z)) * real(widen)
-                    enter_lo = vmax(tn, vtmin)
-                    m = lanes_le(enter_lo, vmin(tf, best)) & msk
-                    st_r[sp] = kids[c]
-                    st_m[sp] = m
-                    st_t[sp] = hmin(enter_lo)
-                    sp += wp.where(m != 0, 1, 0)
+                if nbits(msk) <= wp.static(FEW):
+                    # one or two rays left: each tests the node's 8 boxes at once (the one-ray
+                    # test, SIMD over the children), and the children get their lane masks
+                    cm = vwi()
+                    ct = vl(real(1.0e30))
+                    rest = msk
+                    while rest != 0:
+                        l = ctz(rest)
+                        rest = rest & (rest - 1)
+                        bx = vl(ox[l])
+                        by = vl(oy[l])
+                        bz = vl(oz[l])
+                        jx = vl(ix[l])
+                        jy = vl(iy[l])
+                        jz = vl(iz[l])
+                        t0x = wp.cw_mul(lx - bx, jx)
+                        t1x = wp.cw_mul(hx - bx, jx)
+                        t0y = wp.cw_mul(ly - by, jy)
+                        t1y = wp.cw_mul(hy - by, jy)
+                        t0z = wp.cw_mul(lz - bz, jz)
+                        t1z = wp.cw_mul(hz - bz, jz)
+                        tn = vmax(vmax(vmin(t0x, t1x), vmin(t0y, t1y)), vmin(t0z, t1z))
+                        tf = vmin(vmin(vmax(t0x, t1x), vmax(t0y, t1y)), vmax(t0z, t1z)) * real(widen)
+                        enter_lo = vmax(tn, vtmin)
+                        ct = vmin(ct, enter_lo)
+                        kidm = lanes_le(enter_lo, vmin(tf, vl(best[l])))
+                        for c in range(wp.static(WIDTH)):
+                            cm[c] = cm[c] | (((kidm >> c) & 1) << l)
+                    for c in range(wp.static(WIDTH)):
+                        st_r[sp] = kids[c]
+                        st_m[sp] = cm[c]
+                        st_t[sp] = ct[c]
+                        sp += wp.where(cm[c] != 0, 1, 0)
+                else:
+                    for c in range(wp.static(WIDTH)):
+                        # the child's box against the 8 rays (the single-ray test's arithmetic)
+                        t0x = wp.cw_mul(vl(lx[c]) - ox, ix)
+                        t1x = wp.cw_mul(vl(hx[c]) - ox, ix)
+                        t0y = wp.cw_mul(vl(ly[c]) - oy, iy)
+                        t1y = wp.cw_mul(vl(hy[c]) - oy, iy)
+                        t0z = wp.cw_mul(vl(lz[c]) - oz, iz)
+                        t1z = wp.cw_mul(vl(hz[c]) - oz, iz)
+                        tn = vmax(vmax(vmin(t0x, t1x), vmin(t0y, t1y)), vmin(t0z, t1z))
+                        tf = vmin(vmin(vmax(t0x, t1x), vmax(t0y, t1y)), vmax(t0z, t1z)) * real(widen)
+                        enter_lo = vmax(tn, vtmin)
+                        m = lanes_le(enter_lo, vmin(tf, best)) & msk
+                        st_r[sp] = kids[c]
+                        st_m[sp] = m
+                        st_t[sp] = hmin(enter_lo)
+                        sp += wp.where(m != 0, 1, 0)
                 if wp.static(not ANY):
                     # nearest (by its nearest lane) on top
                     if sp - base > 1:
