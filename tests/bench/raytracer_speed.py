@@ -15,11 +15,13 @@ against Mitsuba's scene build (``mi.load_dict``); 2 threads against 1 (lit box_r
 current one and the peer, so load on the machine hits all of them alike. Not a test: speed is
 never asserted.
 
-``--cpu``: CPU time instead of wall time (``time.process_time``: every thread of the process),
-our renderers on one thread: CPU-seconds per frame, which other jobs on a shared machine
-disturb far less than wall time (a loaded second core makes "2 threads" meaningless). Mitsuba's
-``direct`` counts the CPU time of all its worker threads (and its per-frame JIT launch), Embree
-its one thread: the ratio is then work per frame, not latency. The "threads" row is skipped.
+``--cpu``: CPU time instead of wall time, our renderers on one thread: CPU-seconds per frame,
+which other jobs on a shared machine disturb far less than wall time (a loaded second core
+makes "2 threads" meaningless). Ours and Embree run on the calling thread and are timed by its
+CPU time (``time.thread_time``; ``process_time`` would also count the threads Mitsuba's pool
+leaves spinning after its render); Mitsuba's ``direct`` by every thread of the process
+(``time.process_time``: its workers and its per-frame JIT launch): the ratio is then work per
+frame, not latency. The "threads" row is skipped.
 
 ``--one-ray``: the current package with ``packets=False`` too (``new[one-ray]``: one ray per
 Warp thread, the kernel before ray packets), same round-robin.
@@ -57,6 +59,7 @@ def scenes(which):
 
 
 CLOCK = time.perf_counter
+PEER_CLOCK = {}  # --cpu: name -> clock for the peers that run threads of their own
 
 
 def median_ms(fns: dict, reps: int) -> dict:
@@ -66,9 +69,10 @@ def median_ms(fns: dict, reps: int) -> dict:
     ts = {k: [] for k in fns}
     for _ in range(reps):
         for k, f in fns.items():
-            t0 = CLOCK()
+            clock = PEER_CLOCK.get(k, CLOCK)
+            t0 = clock()
             f()
-            ts[k].append(CLOCK() - t0)
+            ts[k].append(clock() - t0)
     return {k: 1e3 * statistics.median(v) for k, v in ts.items()}
 
 
@@ -157,7 +161,11 @@ def main(argv=None):
     vs = variants(mods, [a for a in args.accels.split(",") if a], args.one_ray)
     global CLOCK
     if args.cpu:
-        CLOCK = time.process_time
+        # ours (one thread) and Embree run on the calling thread: its CPU time, which the
+        # threads Mitsuba's pool leaves spinning after a render do not reach; Mitsuba: every
+        # thread of the process (its workers)
+        CLOCK = time.thread_time
+        PEER_CLOCK["mitsuba direct"] = time.process_time
         vs = {k: (m, dict(kw, threads=1)) for k, (m, kw) in vs.items()}
         rows = [r for r in rows if r != "threads"]
     import mitsuba as mi
