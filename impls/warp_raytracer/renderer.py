@@ -136,6 +136,9 @@ def packet_kernel(spec: Spec):
           normal: wp.array2d(dtype=wp.vec3f), prim: wp.array2d(dtype=wp.int32),
           rays: wp.array2d(dtype=wp.int32)):
         i, jj = wp.tid()
+        # the light loops' lane loops stay loops (unrolled they were 2-3% faster but took 1-1.5 s
+        # more to compile per specialisation); the camera and first-hit lane loops are unrolled
+        nld = int(wp.static(NL))
         yb = y0 + i * wp.static(PH)
         x0 = jj * wp.static(PW)
         off = offs[0]
@@ -241,7 +244,7 @@ def packet_kernel(spec: Spec):
                     ez = vl()
                     cv = vl()
                     lit = int(0)
-                    for l in range(wp.static(NL)):
+                    for l in range(nld):
                         if (hit >> l) & 1 != 0:
                             p = vec3(px[l], py[l], pz[l])
                             ns = vec3(nx[l], ny[l], nz[l])
@@ -284,7 +287,7 @@ def packet_kernel(spec: Spec):
                         for l2 in range(wp.static(NL)):
                             if tri_occ[l2] > 0:
                                 occ[l2] = 1
-                    for l in range(wp.static(NL)):
+                    for l in range(nld):
                         if (lit >> l) & 1 != 0:
                             ns = vec3(nx[l], ny[l], nz[l])
                             wi = vec3(sdx[l], sdy[l], sdz[l])
