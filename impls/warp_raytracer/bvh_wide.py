@@ -49,12 +49,16 @@ from .intersect import triangle_test_split
 WIDTH = 8          # children per node
 BUILD_LEAF = 2     # the binary tree's leaf size for bvh8 (the box test culls, leaves stay small)
 LEAF_MAX = 2       # a binary subtree of at most this many triangles is one wide leaf
-# large meshes are memory-bound: leaves of 4 halve the nodes a ray fetches. Measured (1 thread,
+# large meshes are memory-bound: bigger leaves halve the nodes a ray fetches. Measured (1 thread,
 # 512^2, thread CPU time, leaves 2 -> 4): icosphere 1e6 visibility 102.8 -> 78.2 ms, lit 137.7
 # -> 133.0, build 1.44 -> 1.08 s; at 1e5-3e5 triangles within +-8% either way; box_room (34
-# triangles) 32.2 -> 42.9 ms. Hits are the same at any leaf size (ties go to the lower index).
+# triangles) 32.2 -> 42.9 ms. With ray packets (packet.py: a leaf's triangle tested against the
+# packet's rays at once), leaves 4 -> 8 on the icosphere 1e6: visibility 44.0 -> 41.5 ms, lit
+# 68.1 -> 59.3 (one ray per thread: 84.0 -> 77.3 and 123.5 -> 125.0); smaller meshes keep 2
+# (box_room with packets: 12.8 ms at 2, 18.1 at 4). Hits are the same at any leaf size (ties go
+# to the lower index).
 BIG_MESH = 500_000  # triangles from which bvh8 builds leaves of BIG_LEAF
-BIG_LEAF = 4
+BIG_LEAF = 8
 
 
 def leaf_size(ntri: int) -> int:
