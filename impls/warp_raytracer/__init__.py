@@ -50,24 +50,23 @@ Speed (issue 15; ``tests/bench/raytracer_speed.py`` for the issue's table,
   permutation. Same frames to the bit (``tests/test_packets.py``).
 
 The BVH build is one compiled Warp kernel (``bvh_build``: 1e6 triangles in ~1.0 s, Mitsuba's
-scene build ~1.1-1.5 s, same process); bvh8 builds that tree with leaves of 2 and collapses it
-(one more kernel): ~1.7 s. Cold compile of a render kernel: ~4.2 s with bvh8 (its build
-kernels included), ~2.8 s with bvh. Per pixel and core (1 thread, 512^2, thread CPU time,
-``raytracer_profile.py --old``, old = the binary BVH before this change, one run):
+scene build ~1.1-1.5 s, same process); bvh8 builds that tree and collapses it (one more
+kernel). Cold compile of a render kernel: ~4.2 s with bvh8 (its build kernels included), the
+packet kernel 1-1.5 s more. Per pixel and core (1 thread, 512^2, thread CPU time,
+``raytracer_profile.py --old``; one ray per thread = the bvh8 kernel before packets, one run):
 
-=========================  =====================  ===================  =====================
-ns per pixel, old -> bvh8  camera + miss + AOVs   primary traversal    shading + shadow ray
-=========================  =====================  ===================  =====================
-box_room (34 triangles)    49 -> 48               180 -> 86            155 -> 66
-ant (914 triangles)        37 -> 39               124 -> 100           98 -> 79
-icosphere 1e6              36 -> 38               318 -> 293           255 -> 205
-=========================  =====================  ===================  =====================
+=============================  =====================  ===================  =====================
+ns per pixel, one ray -> 8     camera + miss + AOVs   primary traversal    shading + shadow ray
+=============================  =====================  ===================  =====================
+box_room (34 triangles)        38.0 -> 24.2           85.4 -> 23.2         76.8 -> 45.9
+ant (914 triangles)            36.9 -> 23.8           96.8 -> 27.0         92.0 -> 56.1
+icosphere 1e6                  36.4 -> 23.8           259.5 -> 136.9       175.8 -> 105.1
+=============================  =====================  ===================  =====================
 
-A large mesh is memory-bound (a wide node is 224 bytes: 8 boxes and references): its traversal
-gains least. Per core, against Embree 4 on one thread (CPU time, ``raytracer_speed.py --cpu``):
-0.54x on the ant, 0.70x on box_room, 0.40x on the icosphere 1e6; lit frames cost 3-4x the CPU
-time of Mitsuba's ``direct`` integrator (whose LLVM variant traces packets of rays: SIMD
-across rays, which one ray per Warp thread cannot use).
+What is left: shading runs lane by lane (scalar: the BRDF, the light's incidence, the shadow
+ray's offset; ~40 ns per pixel on box_room); on the icosphere 1e6 neighbouring pixels meet
+different leaves, so packets split early (a node or leaf entered by at most 2 rays is tested
+ray by ray). Against the field: ``raytracer_speed.py`` (the issue's table).
 
 Low-level API (stable, used by the stability suite)::
 
