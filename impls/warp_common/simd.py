@@ -64,6 +64,11 @@ def _snippets(real) -> dict:
             "le": _head(real, "ab") + mask.replace("OP", "<="),
             "lt": _head(real, "ab") + mask.replace("OP", "<"),
             "eq": _head(real, "ab") + mask.replace("OP", "=="),
+            "sqrt": _head(real, "a") + f"vr r;\nfor (int i = 0; i < {LANES}; ++i) r[i] = "
+                    + ("__builtin_sqrtf" if size == 4 else "__builtin_sqrt") + "(va[i]);\n" + out,
+            "select": (_head(real, "ab") + f"typedef {itype} vm __attribute__((vector_size({nb})));\n"
+                       "vm bits = {" + ", ".join(str(1 << i) for i in range(LANES)) + "};\n"
+                       f"vm sel = bits & ({itype})m;\nvr r = sel != 0 ? va : vb;\n" + out),
             "hmin": _head(real, "a") + red.replace("OP", "<"),
             "hmax": _head(real, "a") + red.replace("OP", ">")}
 
@@ -84,6 +89,10 @@ def lanes_le_f(a: V8F, b: V8F) -> int: ...
 def lanes_lt_f(a: V8F, b: V8F) -> int: ...
 @wp.func_native(_SF["eq"])
 def lanes_eq_f(a: V8F, b: V8F) -> int: ...
+@wp.func_native(_SF["sqrt"])
+def vsqrt_f(a: V8F) -> V8F: ...
+@wp.func_native(_SF["select"])
+def select_f(m: int, a: V8F, b: V8F) -> V8F: ...
 @wp.func_native(_SF["hmin"])
 def hmin_f(a: V8F) -> wp.float32: ...
 @wp.func_native(_SF["hmax"])
@@ -98,6 +107,10 @@ def lanes_le_d(a: V8D, b: V8D) -> int: ...
 def lanes_lt_d(a: V8D, b: V8D) -> int: ...
 @wp.func_native(_SD["eq"])
 def lanes_eq_d(a: V8D, b: V8D) -> int: ...
+@wp.func_native(_SD["sqrt"])
+def vsqrt_d(a: V8D) -> V8D: ...
+@wp.func_native(_SD["select"])
+def select_d(m: int, a: V8D, b: V8D) -> V8D: ...
 @wp.func_native(_SD["hmin"])
 def hmin_d(a: V8D) -> wp.float64: ...
 @wp.func_native(_SD["hmax"])
@@ -110,6 +123,12 @@ def lowest_bit(m: int) -> int: ...
 
 @wp.func_native("return __builtin_popcount((unsigned)m);")
 def bit_count(m: int) -> int: ...
+
+
+def lane_math(real=wp.float32):
+    """(vsqrt, select) for vectors of LANES ``real``s: the lane-wise square root (correctly
+    rounded, as ``wp.sqrt``) and ``select(m, a, b)``: lane l of a where bit l of m is set, else of b."""
+    return (vsqrt_f, select_f) if _ctype(real)[1] == 4 else (vsqrt_d, select_d)
 
 
 def ops(real=wp.float32):

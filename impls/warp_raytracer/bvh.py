@@ -257,9 +257,14 @@ def box_test(T: Types):
 
 
 @functools.lru_cache(maxsize=None)
+def safe_tiny(T: Types) -> float:
+    """The magnitude :func:`safe_inverse` gives a zero (or smaller) direction component."""
+    return 1e-20 if T.name == "float32" else 1e-200
+
+
 def safe_inverse(T: Types):
     real, vec3 = T.real, T.vec3
-    tiny = 1e-20 if T.name == "float32" else 1e-200
+    tiny = safe_tiny(T)
 
     def fn(d: vec3):
         # a zero component would give 0 * inf = NaN in the slab test: use a tiny one instead

@@ -44,7 +44,7 @@ import warp as wp
 from rastray.impls.warp_common import simd
 
 from ._types import Types, named
-from .bvh import safe_inverse
+from .bvh import safe_tiny
 from .bvh_wide import STACK, WIDTH, node_struct, vec_types
 from .intersect import triangle_test_split
 
@@ -58,6 +58,36 @@ def lane_types(T: Types):
 
 
 @functools.lru_cache(maxsize=None)
+def permutation(T: Types):
+    """perm(d) -> (kx, ky, kz): the axis permutation of ``warp_common.triangle.watertight_ray``
+    (its integer half; the packet computes the shear itself, on the lanes at once)."""
+    real, vec3 = T.real, T.vec3
+
+    def fn(d: vec3):
+        ax = wp.abs(d[0])
+        ay = wp.abs(d[1])
+        az = wp.abs(d[2])
+        kz = int(2)
+        if ax > ay and ax > az:
+            kz = 0
+        elif ay > az:
+            kz = 1
+        kx = kz + 1
+        if kx == 3:
+            kx = 0
+        ky = kx + 1
+        if ky == 3:
+            ky = 0
+        if d[kz] < real(0.0):
+            tmp = kx
+            kx = ky
+            ky = tmp
+        return kx, ky, kz
+
+    return wp.func(named(fn, f"rt_packet_permutation_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
 def packet_traverse(T: Types, intersector: str, any_hit: bool):
     """packet(v0, v1, v2, nodes, root, order, ox, oy, oz, dx, dy, dz, tmin, tmax)
     -> (found, t, u, v): the wide BVH's (``bvh_wide.pack``) closest hits of 8 rays, lane by
@@ -68,7 +98,6 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
     vl, vli = lane_types(T)
     _, vwi = vec_types(T)
     Node = node_struct(T)
-    sinv = safe_inverse(T)
     setup, tri_fn = triangle_test_split(T, intersector)
     ANY = any_hit
     from .bvh import LEAF_BITS
@@ -92,41 +121,40 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
     FEW = 2
     WT = intersector == "watertight"
     F32 = T.name == "float32"
+    TINY = safe_tiny(T)
+    _vsqrt, select = simd.lane_math(T.real)
+    perm = permutation(T)
 
     def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
            nodes: wp.array(dtype=Node), root: int, order: wp.array(dtype=wp.int32),
            ox: vl, oy: vl, oz: vl, dx: vl, dy: vl, dz: vl, tmin: real, tmax: vl):
-        ix = vl()
-        iy = vl()
-        iz = vl()
+        # the rays' setup on the 8 lanes at once: bvh.safe_inverse and the watertight shear of
+        # warp_common.triangle.watertight_ray, operation for operation (the same bits)
+        one = vl(real(1.0))
+        vzero = vl(real(0.0))
+        vtiny = vl(real(TINY))
+        ix = wp.cw_div(one, select(lanes_lt(wp.abs(dx), vtiny), select(lanes_lt(dx, vzero), -vtiny, vtiny), dx))
+        iy = wp.cw_div(one, select(lanes_lt(wp.abs(dy), vtiny), select(lanes_lt(dy, vzero), -vtiny, vtiny), dy))
+        iz = wp.cw_div(one, select(lanes_lt(wp.abs(dz), vtiny), select(lanes_lt(dz, vzero), -vtiny, vtiny), dz))
+        live = lanes_le(vl(tmin), tmax)
         lkx = vli()
         lky = vli()
         lkz = vli()
         lsx = vl()
         lsy = vl()
         lsz = vl()
-        live = int(0)
-        for l in range(wp.static(L)):
-            d = vec3(dx[l], dy[l], dz[l])
-            inv = sinv(d)
-            ix[l] = inv[0]
-            iy[l] = inv[1]
-            iz[l] = inv[2]
-            kx, ky, kz, sx, sy, sz = setup(d)
-            lkx[l] = kx
-            lky[l] = ky
-            lkz[l] = kz
-            lsx[l] = sx
-            lsy[l] = sy
-            lsz[l] = sz
-            live = live | wp.where(tmax[l] >= tmin, 1 << l, 0)
         # one permutation for every live lane (the usual case for neighbouring pixels): the
-        # watertight test then runs on the 8 lanes at once
+        # shear and the watertight test then run on the 8 lanes at once
         shared = int(0)
         kx0 = int(0)
         ky0 = int(0)
         kz0 = int(0)
         if wp.static(WT):
+            for l in range(wp.static(L)):
+                kx, ky, kz = perm(vec3(dx[l], dy[l], dz[l]))
+                lkx[l] = kx
+                lky[l] = ky
+                lkz[l] = kz
             if live != 0:
                 l0 = ctz(live)
                 kx0 = lkx[l0]
@@ -137,6 +165,31 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
                     if (live >> l) & 1 != 0:
                         if lkx[l] != kx0 or lky[l] != ky0:
                             shared = 0
+            if shared != 0:
+                dkx = dx
+                dky = dy
+                dkz = dz
+                if kx0 == 1:
+                    dkx = dy
+                elif kx0 == 2:
+                    dkx = dz
+                if ky0 == 0:
+                    dky = dx
+                elif ky0 == 2:
+                    dky = dz
+                if kz0 == 0:
+                    dkz = dx
+                elif kz0 == 1:
+                    dkz = dy
+                lsx = wp.cw_div(dkx, dkz)
+                lsy = wp.cw_div(dky, dkz)
+                lsz = wp.cw_div(one, dkz)
+            else:
+                for l in range(wp.static(L)):
+                    d = vec3(dx[l], dy[l], dz[l])
+                    lsx[l] = d[lkx[l]] / d[lkz[l]]
+                    lsy[l] = d[lky[l]] / d[lkz[l]]
+                    lsz[l] = real(1.0) / d[lkz[l]]
         okx = ox
         oky = oy
         okz = oz

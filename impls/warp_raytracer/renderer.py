@@ -110,8 +110,9 @@ def packet_kernel(spec: Spec):
     from .packet import LANES, lane_types, packet_traverse
     from .geometry import sphere_test
     from .shade import spawn
-    from rastray.impls.warp_common import shading
+    from rastray.impls.warp_common import shading, simd
     from rastray.impls.warp_common.materials import POINT
+    from .shade import spawn_constants as shade_offsets
 
     T = spec.T
     real, vec3 = T.real, T.vec3
@@ -126,7 +127,13 @@ def packet_kernel(spec: Spec):
     albedo = shading.albedo(T, spec.checker, spec.image, spec.vcol)
     brdf = shading.brdf(T, spec.phong)
     incidence = shading.incidence(T, spec.point)
-    LIT, SHADOWS, SPH = spec.lit, spec.shadows, spec.spheres
+    LIT, SHADOWS, SPH, POINTL, PHONG = spec.lit, spec.shadows, spec.spheres, spec.point, spec.phong
+    EPSOFF = spec.offset == "epsilon"
+    FSCALE, ISCALE, ORIGIN = shade_offsets(T)
+    INV_PI = shading._INV_PI
+    vsqrt, select = simd.lane_math(T.real)
+    _, _, _, lanes_lt, _, _, _ = simd.ops(T.real)
+    ctz = simd.lowest_bit
     NL = LANES
     PW = PACKET_W
     PH = LANES // PACKET_W
@@ -228,77 +235,102 @@ def packet_kernel(spec: Spec):
                         ab[l] = alb[2]
                         shp[l] = shape
         nr = vli()
+        vz = vl(real(0.0))
+        vorg = vl(real(ORIGIN))
         if wp.static(LIT):
             if hit != 0:
                 for li in range(lights.count):
-                    # the span's shadow rays toward light li, traced together
-                    sox = vl()
-                    soy = vl()
-                    soz = vl()
-                    sdx = vl()
-                    sdy = vl()
-                    sdz = vl()
-                    smax = vl(real(-1.0))
-                    ex = vl()
-                    ey = vl()
-                    ez = vl()
-                    cv = vl()
-                    lit = int(0)
-                    for l in range(nld):
-                        if (hit >> l) & 1 != 0:
-                            p = vec3(px[l], py[l], pz[l])
-                            ns = vec3(nx[l], ny[l], nz[l])
-                            wi, E = incidence(lights, li, p)
-                            cosl = wp.dot(ns, wi)
-                            if cosl > real(0.0):
-                                lit = lit | (1 << l)
-                                sdx[l] = wi[0]
-                                sdy[l] = wi[1]
-                                sdz[l] = wi[2]
-                                ex[l] = E[0]
-                                ey[l] = E[1]
-                                ez[l] = E[2]
-                                cv[l] = cosl
-                                if wp.static(SHADOWS):
-                                    so = sp(p, vec3(gx[l], gy[l], gz[l]), wi, eps)
-                                    tmax = real(1.0e30)
-                                    if lights.kind[li] == POINT:
-                                        tmax = wp.length(lights.position[li] - so)
-                                    nr[l] = nr[l] + 1
-                                    sox[l] = so[0]
-                                    soy[l] = so[1]
-                                    soz[l] = so[2]
-                                    smax[l] = tmax
-                    occ = vli()
+                    # the light's incidence, the cosine and the shadow rays' origins on the 8 lanes
+                    # at once: warp_common.shading.incidence and shade.spawn operation for
+                    # operation (the same bits), then the span's shadow rays traced together
+                    sdx = vl(-lights.direction[li][0])
+                    sdy = vl(-lights.direction[li][1])
+                    sdz = vl(-lights.direction[li][2])
+                    ex = vl(lights.irradiance[li][0])
+                    ey = vl(lights.irradiance[li][1])
+                    ez = vl(lights.irradiance[li][2])
+                    point = int(0)
+                    if wp.static(POINTL):
+                        if lights.kind[li] == POINT:
+                            point = 1
+                            lp = lights.position[li]
+                            dlx = vl(lp[0]) - px
+                            dly = vl(lp[1]) - py
+                            dlz = vl(lp[2]) - pz
+                            d2 = wp.cw_mul(dlx, dlx) + wp.cw_mul(dly, dly) + wp.cw_mul(dlz, dlz)
+                            sq = vsqrt(d2)
+                            sdx = wp.cw_div(dlx, sq)
+                            sdy = wp.cw_div(dly, sq)
+                            sdz = wp.cw_div(dlz, sq)
+                            ex = wp.cw_div(vl(lights.intensity[li][0]), d2)
+                            ey = wp.cw_div(vl(lights.intensity[li][1]), d2)
+                            ez = wp.cw_div(vl(lights.intensity[li][2]), d2)
+                    cv = wp.cw_mul(nx, sdx) + wp.cw_mul(ny, sdy) + wp.cw_mul(nz, sdz)
+                    lit = lanes_lt(vz, cv) & hit
+                    if lit == 0:
+                        continue
+                    occm = int(0)
                     if wp.static(SHADOWS):
+                        # spawn: the geometric normal turned to the light's side, then the offset
+                        flip = lanes_lt(wp.cw_mul(gx, sdx) + wp.cw_mul(gy, sdy) + wp.cw_mul(gz, sdz), vz)
+                        fx = select(flip, -gx, gx)
+                        fy = select(flip, -gy, gy)
+                        fz = select(flip, -gz, gz)
+                        if wp.static(EPSOFF):
+                            sox = px + eps * fx
+                            soy = py + eps * fy
+                            soz = pz + eps * fz
+                        else:
+                            qx = wp.abs(px)
+                            qy = wp.abs(py)
+                            qz = wp.abs(pz)
+                            sox = select(lanes_lt(qx, vorg), px + fx * real(FSCALE), px + wp.cw_mul(qx * real(ISCALE), fx))
+                            soy = select(lanes_lt(qy, vorg), py + fy * real(FSCALE), py + wp.cw_mul(qy * real(ISCALE), fy))
+                            soz = select(lanes_lt(qz, vorg), pz + fz * real(FSCALE), pz + wp.cw_mul(qz * real(ISCALE), fz))
+                        smax = vl(real(1.0e30))
+                        if point != 0:
+                            lp = lights.position[li]
+                            tx = vl(lp[0]) - sox
+                            ty = vl(lp[1]) - soy
+                            tz = vl(lp[2]) - soz
+                            smax = vsqrt(wp.cw_mul(tx, tx) + wp.cw_mul(ty, ty) + wp.cw_mul(tz, tz))
+                        smax = select(lit, smax, vl(real(-1.0)))
+                        for l in range(wp.static(NL)):
+                            nr[l] = nr[l] + ((lit >> l) & 1)
                         if wp.static(SPH):
-                            for l in range(wp.static(NL)):
-                                if (lit >> l) & 1 != 0:
-                                    so = vec3(sox[l], soy[l], soz[l])
-                                    wi = vec3(sdx[l], sdy[l], sdz[l])
-                                    for s in range(g.nspheres):
-                                        h, ts = sph(g.sphere_center[s], g.sphere_radius[s], so, wi, real(0.0), smax[l])
-                                        if h:
-                                            occ[l] = 1
-                                    if occ[l] != 0:
-                                        smax[l] = real(-1.0)
+                            rest = lit
+                            while rest != 0:
+                                l = ctz(rest)
+                                rest = rest & (rest - 1)
+                                so = vec3(sox[l], soy[l], soz[l])
+                                wi = vec3(sdx[l], sdy[l], sdz[l])
+                                for s in range(g.nspheres):
+                                    h, ts = sph(g.sphere_center[s], g.sphere_radius[s], so, wi, real(0.0), smax[l])
+                                    if h:
+                                        occm = occm | (1 << l)
+                            smax = select(occm, vl(real(-1.0)), smax)
                         tri_occ, _t, _u, _v = pany(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
                                                    sox, soy, soz, sdx, sdy, sdz, real(0.0), smax)
-                        for l2 in range(wp.static(NL)):
-                            if tri_occ[l2] > 0:
-                                occ[l2] = 1
-                    for l in range(nld):
-                        if (lit >> l) & 1 != 0:
+                        for l in range(wp.static(NL)):
+                            occm = occm | wp.where(tri_occ[l] > 0, 1 << l, 0)
+                    vis = select(occm, vz, vl(real(1.0)))
+                    if wp.static(not PHONG):
+                        # Lambert: f = alb / pi; L += (f * E) * (cos * vis), lane by lane in vectors
+                        w = wp.cw_mul(cv, vis)
+                        lr = select(lit, lr + wp.cw_mul(wp.cw_mul(ar * real(INV_PI), ex), w), lr)
+                        lg = select(lit, lg + wp.cw_mul(wp.cw_mul(ag * real(INV_PI), ey), w), lg)
+                        lb = select(lit, lb + wp.cw_mul(wp.cw_mul(ab * real(INV_PI), ez), w), lb)
+                    else:
+                        rest = lit
+                        while rest != 0:
+                            l = ctz(rest)
+                            rest = rest & (rest - 1)
                             ns = vec3(nx[l], ny[l], nz[l])
                             wi = vec3(sdx[l], sdy[l], sdz[l])
                             E = vec3(ex[l], ey[l], ez[l])
-                            cosl = cv[l]
-                            vis = real(1.0)
-                            if occ[l] != 0:
-                                vis = real(0.0)
                             wo = -vec3(dx[l], dy[l], dz[l])
                             f = brdf(m, shp[l], vec3(ar[l], ag[l], ab[l]), ns, wi, wo)
-                            c = wp.cw_mul(f, E) * (cosl * vis)
+                            c = wp.cw_mul(f, E) * (cv[l] * vis[l])
                             lr[l] = lr[l] + c[0]
                             lg[l] = lg[l] + c[1]
                             lb[l] = lb[l] + c[2]

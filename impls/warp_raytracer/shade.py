@@ -121,6 +121,12 @@ def make_attributes(T: Types, scene, arrs: dict):
     return A
 
 
+def spawn_constants(T: Types) -> tuple[float, float, float]:
+    """(float_scale, int_scale, origin) of the "scale_aware" offset (see :func:`spawn`)."""
+    float_scale = 1.0 / 65536.0 if T.name == "float32" else 1.0 / 65536.0 * 2.0 ** -29
+    return float_scale, 256.0 * T.eps, 1.0 / 32.0
+
+
 @functools.lru_cache(maxsize=None)
 def spawn(T: Types, offset: str):
     """spawn(p, ng, d, eps) -> origin of a ray leaving the surface at p (geometric normal ng)
@@ -132,9 +138,7 @@ def spawn(T: Types, offset: str):
     the step is 256 * eps * |p_i| instead of exactly 256 ulps."""
     real, vec3 = T.real, T.vec3
     EPS = offset == "epsilon"
-    origin = 1.0 / 32.0
-    float_scale = 1.0 / 65536.0 if T.name == "float32" else 1.0 / 65536.0 * 2.0 ** -29
-    int_scale = 256.0 * T.eps
+    float_scale, int_scale, origin = spawn_constants(T)
 
     def fn(p: vec3, ng: vec3, d: vec3, eps: real):
         n = ng
