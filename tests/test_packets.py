@@ -103,11 +103,15 @@ def test_simd_lane_ops_match_numpy(real):
 
     init()
     vmin, vmax, le, lt, eq, hmin, hmax = simd.ops(real)
+    vsqrt, select = simd.lane_math(real)
     vec = wp.types.vector(length=simd.LANES, dtype=real)
 
     def k(a: wp.array(dtype=vec), b: wp.array(dtype=vec), omin: wp.array(dtype=vec), omax: wp.array(dtype=vec),
-          masks: wp.array2d(dtype=wp.int32), red: wp.array2d(dtype=real)):
+          masks: wp.array2d(dtype=wp.int32), red: wp.array2d(dtype=real), osel: wp.array(dtype=vec),
+          osqrt: wp.array(dtype=vec)):
         t = wp.tid()
+        osel[t] = select(lt(a[t], b[t]) ^ 85, a[t], b[t])
+        osqrt[t] = vsqrt(wp.cw_mul(a[t], a[t]) + vec(real(0.5)))
         omin[t] = vmin(a[t], b[t])
         omax[t] = vmax(a[t], b[t])
         masks[t, 0] = le(a[t], b[t])
@@ -126,7 +130,8 @@ def test_simd_lane_ops_match_numpy(real):
     B = rng.integers(-3, 4, (n, 8)).astype(npt)
     A[0, 3], B[1, 2], A[2], B[3, 5] = np.inf, -np.inf, 7.0, np.inf
     assert (A == B).any() and (A < B).any() and (A > B).any()
-    outs = [wp.zeros(n, dtype=vec), wp.zeros(n, dtype=vec), wp.zeros((n, 4), dtype=wp.int32), wp.zeros((n, 2), dtype=real)]
+    outs = [wp.zeros(n, dtype=vec), wp.zeros(n, dtype=vec), wp.zeros((n, 4), dtype=wp.int32), wp.zeros((n, 2), dtype=real),
+            wp.zeros(n, dtype=vec), wp.zeros(n, dtype=vec)]
     wp.launch(kern, n, [wp.array(A, dtype=vec), wp.array(B, dtype=vec)] + outs, device="cpu")
     bits = 1 << np.arange(8)
     m = outs[2].numpy()
@@ -139,3 +144,6 @@ def test_simd_lane_ops_match_numpy(real):
     np.testing.assert_array_equal(m[:, 3], low)
     np.testing.assert_array_equal(outs[3].numpy()[:, 0], A.min(1))
     np.testing.assert_array_equal(outs[3].numpy()[:, 1], A.max(1))
+    pick = (A < B) ^ ((85 >> np.arange(8)) & 1).astype(bool)
+    np.testing.assert_array_equal(outs[4].numpy(), np.where(pick, A, B))
+    np.testing.assert_array_equal(outs[5].numpy(), np.sqrt(A * A + npt(0.5)))
