@@ -496,6 +496,39 @@ def test_supersampling_matches_reference_and_threads_agree():
     np.testing.assert_array_equal(f1.prim_id, f4.prim_id)
 
 
+def test_fused_band_jobs_keep_the_frame_stage_by_stage(monkeypatch):
+    """Without cube maps a band job runs raster, shadow requests and shading of its rows for
+    every view (planar passes, then the main view) without a barrier between them: frames equal
+    the stage-by-stage pipeline's, with 8 bands (their count forced up) against one, for unlit
+    and lit frames, dense (rectangle) and sparse (texel marks: lookups kept for shading)
+    shadow requests, a planar mirror, supersampling."""
+    from rastray.impls.warp_rasterizer import renderer
+
+    room = make("box_room", width=48, height=40)
+    cases = [(room.replace(lights=()), {}, 0), (room, {"shadow_map_size": 16}, 0),
+             (room, {"shadow_map_size": 256, "pcf": 3}, 1),
+             (make("planar_mirror", width=40, height=48), {"spp": 4}, 1),
+             (make("pyvista_mesh", width=48, height=48, name="ant"), {}, 1)]
+    for sc, st, texel_level in cases:
+        frames = []
+        for fuse, threads in ((False, 1), (True, 2)):
+            monkeypatch.setattr(renderer, "FUSE", fuse)
+            monkeypatch.setattr(renderer, "BAND_US", 1e-3)  # as many bands as allowed
+            r = WarpRasterizer(RS(threads=threads, **st))
+            r.setup(sc)
+            assert r.fused == fuse and len(r.main.bands) == (8 if fuse else 1), (sc.name, st)
+            assert r.maps.texel_level == texel_level, (sc.name, st)
+            assert sum(p.kind == "planar" for p in r.passes) == (sc.name == "planar_mirror")
+            r.render()
+            r.render()
+            frames.append(r.frame())
+            r.close()
+        assert (frames[0].prim_id >= 0).mean() > 0.3, sc.name
+        for aov in ("rgb", "depth", "normal", "prim_id"):
+            np.testing.assert_array_equal(getattr(frames[0], aov), getattr(frames[1], aov),
+                                          err_msg=(sc.name, st, aov))
+
+
 def test_sphere_tessellation_error_shrinks_with_level():
     sc = make("spheres_checker", width=N, height=N, n_spheres=3)
     vis = _ref(sc, "visibility").frame

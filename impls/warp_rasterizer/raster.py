@@ -49,6 +49,7 @@ from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
 from .shadow_map import TILE
 
 FAR = 1.0e300  # the cleared z-buffer value
+TRI_CHUNK_N = 16  # triangles per raster thread (kernel-thread entry costs: package docstring)
 
 
 @wp.func
@@ -573,13 +574,16 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=V4), tri: wp.array(dtype=wp.vec3i),
                rows: wp.array(dtype=wp.vec4i), world: wp.array(dtype=wp.vec3), view: View,
-               y0: int, y1: int, stats: wp.array(dtype=wp.int32), band: int, start: int):
-        t = start + wp.tid()
-        r = rows[t]  # from bin_kernel: the rows this triangle may touch
-        if r[1] < y0 or r[0] >= y1:
-            return
-        iv = tri[t]
-        raster_tri(t, iv, clip[iv[0]], clip[iv[1]], clip[iv[2]], world, view, y0, y1, stats, band, r[2])
+               y0: int, y1: int, stats: wp.array(dtype=wp.int32), band: int, start: int,
+               end: int, chunk: int):
+        # a thread per `chunk` triangles (kernel-thread entry costs: package docstring)
+        t0 = start + wp.tid() * chunk
+        for t in range(t0, wp.min(t0 + chunk, end)):
+            r = rows[t]  # from bin_kernel: the rows this triangle may touch
+            if r[1] < y0 or r[0] >= y1:
+                continue
+            iv = tri[t]
+            raster_tri(t, iv, clip[iv[0]], clip[iv[1]], clip[iv[2]], world, view, y0, y1, stats, band, r[2])
 
     return raster
 
@@ -1031,8 +1035,8 @@ class RasterTarget:
 
         for t0, t1 in ranges if ranges is not None else [(0, tri.shape[0])]:
             # a target belongs to one view: the key is what varies between its launches
-            replay(self.cmds, ("raster", id(kernel), y0, y1, band, t0, t1), kernel, t1 - t0, lambda: [
-                clip, tri, rows, world, view(), int(y0), int(y1), stats, int(band), int(t0)])
+            replay(self.cmds, ("raster", id(kernel), y0, y1, band, t0, t1), kernel, -(-(t1 - t0) // TRI_CHUNK_N), lambda: [
+                clip, tri, rows, world, view(), int(y0), int(y1), stats, int(band), int(t0), int(t1), TRI_CHUNK_N])
 
 
 @dataclass

@@ -38,6 +38,18 @@ from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
+SHADE_SPAN = 64  # pixels per shading / request thread (kernel-thread entry: package docstring)
+# row bands of the main view (and planar passes) per frame: est_us = samples * PX_US +
+# visible triangles * TRI_US, one band per BAND_US of it, at most BANDS_PER_THREAD per thread
+# (2 beyond MANY_TRIS triangles: each band re-walks them)
+BANDS_PER_THREAD = 4
+MANY_TRIS = 50_000
+PX_US = 0.012
+TRI_US = 0.05
+BAND_US = 250.0
+SERIAL_VERTS = 65536  # below (vertices x passes): transforms on the calling thread
+SERIAL_TRIS = 16384  # below (visible triangles of the views): bins on the calling thread
+FUSE = True  # band jobs that run several stages (False: stage by stage, the tests' reference)
 CLUSTER = 256  # triangles per cluster culled on the host per pass (shapes of >= 8 clusters)
 
 
@@ -221,7 +233,7 @@ class WarpRasterizer(Renderer):
         if planar_list or cube_list:
             feats.add("mirror_lookup")
         aux_feats = frozenset(feats)
-        shade_aux = shade_kernel(aux_feats, "aux", False, self.code, False)
+        shade_aux = (aux_feats, "aux", False, self.code, False)  # shade_kernel's arguments
         cs = s.cube_map_size
         cube_rgb = wp.zeros(max(1, len(cube_list)) * 6 * cs * cs, dtype=wp.vec3)
         # the faces' visibility buffers in one piece: the mirror requests clear the texels they
@@ -238,7 +250,7 @@ class WarpRasterizer(Renderer):
                 o = (ci * 6 + fi) * cs * cs
                 p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv, f64=f64,
                           vis=(cube_zbuf[o:o + cs * cs], cube_tbuf[o:o + cs * cs]))
-                p.raster_k, p.shade_k = kr, shade_aux
+                p.raster_k, p.shade_spec = kr, shade_aux
                 p.rgb = cube_rgb[o:o + cs * cs]
                 p.mask0 = o
                 cube_mats.append(m)
@@ -247,13 +259,13 @@ class WarpRasterizer(Renderer):
         npix = W * H * self.S
         planar_rgb = wp.zeros(max(1, len(planar_list)) * npix if planar_list else 1, dtype=wp.vec3)
         view_proj = cam.projection_matrix() @ cam.view_matrix()
-        shade_planar = shade_kernel(aux_feats, "planar", False, self.code, True)
+        shade_planar = (aux_feats, "planar", False, self.code, True)
         for pi, si in enumerate(planar_list):
             n, d = mirror_plane(scene.shapes[si])
             side = 1.0 if float(n @ np.asarray(cam.eye)) - d >= 0 else -1.0
             p = _Pass("planar", view_proj @ reflection(n, d), W, H, offs, cam.near, cam.far,
                       eye=cam.eye, plane=(n, d, side), nverts=nv, f64=f64)
-            p.raster_k, p.shade_k = kr, shade_planar
+            p.raster_k, p.shade_spec = kr, shade_planar
             p.rgb = wp.empty(W * H, dtype=wp.vec3)
             p.srgb = planar_rgb[pi * npix:(pi + 1) * npix]
             p.plane_eps = 1e-6 * extent
@@ -276,7 +288,7 @@ class WarpRasterizer(Renderer):
         # the main view
         main = _Pass("main", view_proj, W, H, offs, cam.near, cam.far, eye=cam.eye, nverts=nv, f64=f64)
         main.raster_k = kr
-        main.shade_k = shade_kernel(frozenset(feats), "main", affine, self.code, False)
+        main.shade_spec = (frozenset(feats), "main", affine, self.code, False)
         main.request_k = mirror_request_kernel(frozenset(feats))
         main.rgb = wp.empty(W * H, dtype=wp.vec3)
         self.depth = wp.empty(W * H, dtype=wp.float32)
@@ -300,6 +312,16 @@ class WarpRasterizer(Renderer):
             self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
         # (a margin >= shadow_map_size marks whole faces: the tests' full maps)
         self.request_k = shadow_request_kernel(frozenset(feats), bool(self.maps.texel_level))
+        # texel marks: the requests run each sample's lookups and keep them (per sample and
+        # light) for shading, which then only tests them (shadow_map.shadow_depth)
+        looked = bool(self.maps.texel_level) and bool(faces)
+        nl = max(1, len(scene.lights))
+        self.dummy_look = wp.zeros(1, dtype=wp.vec4)
+        for p in self.passes:
+            if p.kind != "shadow":
+                p.shade_k = shade_kernel(*p.shade_spec, looked=looked)
+                p.look = (wp.zeros(p.width * p.height * p.target.S * nl, dtype=wp.vec4) if looked
+                          else self.dummy_look)
         n2, t = sz * sz, self.maps.tiles
         if self.maps.texel_level:  # the marks exist only where they are used (as large as the maps)
             self.maps.texel_mark = wp.zeros(self.maps.sm_depth.shape[0], dtype=wp.int32)
@@ -313,23 +335,7 @@ class WarpRasterizer(Renderer):
         self.features = frozenset(feats)
 
         threads = s.num_threads
-        per = 2 if threads > 1 else 1  # bands per thread: balance vs the O(triangles) band skip
         self.pool = TilePool(H, threads)
-        nb = 0
-        for p in self.passes:
-            # cube-map faces (six of them) are jobs enough: one band each (a band re-walks its
-            # pass's triangles, so more bands than needed cost)
-            parts = 1 if p.kind == "aux" else threads * per
-            p.bands = [(nb + i, y0, y1) for i, (y0, y1) in enumerate(split_rows(p.height, parts))]
-            nb += len(p.bands)
-        # shadow faces are rasterised per frame in row bands of the texels shading reads
-        nf = sum(p.kind == "shadow" for p in self.passes)
-        self.nfaces = max(nf, 1)
-        self.shadow_parts = threads * per
-        self.shadow_band0 = nb
-        self.rects = wp.empty(max(1, nb * nf), dtype=wp.vec4i)  # per view band and face
-        self.face_rects = [None] * nf
-        self.stats_arr = wp.zeros(4 * (nb + nf * self.shadow_parts), dtype=wp.int32)
         for p in self.passes:
             p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
         self._cull_flags(scene)
@@ -337,10 +343,44 @@ class WarpRasterizer(Renderer):
         for p in self.passes:
             p.rows = wp.empty(T, dtype=wp.vec4i)
             p.ranges = self._visible_ranges(scene, p, s.clipping == "near")
-            # bin chunks: the visible ranges cut into about threads * per pieces
-            n = sum(b - a for a, b in p.ranges)
-            step = max(1, -(-n // (threads * per))) if threads > 1 else max(n, 1)
+            p.ntris = sum(b - a for a, b in p.ranges)
+        # bands of the main view (and of the planar passes, cut alike: a fused band job does
+        # the same rows of each): as many as the frame's work pays for (a band re-walks its
+        # pass's triangles, and each job costs launches and a share of a barrier), up to
+        # BANDS_PER_THREAD per thread, taken from the pool's queue (uneven bands balance out)
+        per = BANDS_PER_THREAD if threads > 1 else 1
+        if main.ntris > MANY_TRIS:
+            per = min(per, 2)
+        est_us = W * H * self.S * PX_US + main.ntris * TRI_US
+        view_parts = max(1, min(threads * per, round(est_us / BAND_US)))
+        nb = 0
+        for p in self.passes:
+            # cube-map faces (six of them) are jobs enough: one band each
+            parts = 1 if p.kind == "aux" else view_parts
+            p.bands = [(nb + i, y0, y1) for i, (y0, y1) in enumerate(split_rows(p.height, parts))]
+            nb += len(p.bands)
+        # shadow faces are rasterised per frame in row bands of the texels shading reads
+        nf = sum(p.kind == "shadow" for p in self.passes)
+        self.nfaces = max(nf, 1)
+        self.shadow_parts = threads * min(per, 2)
+        self.shadow_band0 = nb
+        self.rects = wp.empty(max(1, nb * nf), dtype=wp.vec4i)  # per view band and face
+        self.face_rects = [None] * nf
+        self.stats_arr = wp.zeros(4 * (nb + nf * self.shadow_parts), dtype=wp.int32)
+        for p in self.passes:
+            # bin chunks: the visible ranges cut into about threads * 2 pieces
+            n = p.ntris
+            step = max(1, -(-n // (threads * 2))) if threads > 1 else max(n, 1)
             p.chunks = [(c, min(c + step, b)) for a, b in p.ranges for c in range(a, b, step)]
+        # small geometry: vertex transforms and bins run on the calling thread (a pool stage
+        # costs a barrier, 40-120 us, more than its work)
+        views = [p for p in self.passes if p.kind != "shadow"]
+        self.serial_tf = self.nverts * len(self.passes) * (1 + f64) < SERIAL_VERTS
+        self.serial_bin = sum(p.ntris for p in views) < SERIAL_TRIS
+        # fused band jobs: the planar passes and the main view, band by band (a band's shading
+        # reads only its own rows of every view); cube maps read across bands (no fusion)
+        self.band_views = [p for p in views if p.kind == "planar"] + [main]
+        self.fused = FUSE and not cube_list
         self.dummy_f = wp.zeros(1, dtype=wp.float32)
         self.dummy_v = wp.zeros(1, dtype=wp.vec3)
         self.dummy_i = wp.zeros(1, dtype=wp.int32)
@@ -591,10 +631,11 @@ class WarpRasterizer(Renderer):
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
-        replay(self.cmds, ("req", id(p), band, self.sm_margin), self.request_k, (y1 - y0) * p.width, lambda: [
+        npix = (y1 - y0) * p.width
+        replay(self.cmds, ("req", id(p), band, self.sm_margin), self.request_k, -(-npix // SHADE_SPAN), lambda: [
             self.geo, self.mats, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
-            self.rects, self.mirrors.cube_mask, p.mask0])
+            self.rects, self.mirrors.cube_mask, p.mask0, p.look, SHADE_SPAN, npix])
 
     def _mirror_requests(self, band: int, y0: int, y1: int) -> None:
         p = self.main
@@ -623,13 +664,15 @@ class WarpRasterizer(Renderer):
             n, d, _ = p.plane
             plane = wp.vec4(float(n[0]), float(n[1]), float(n[2]), float(d))
         S = tgt.S
-        replay(self.cmds, ("shade", id(p), band), p.shade_k, (y1 - y0) * p.width, lambda: [
+        npix = (y1 - y0) * p.width
+        span = SHADE_SPAN
+        replay(self.cmds, ("shade", id(p), band), p.shade_k, -(-npix // span), lambda: [
             g, self.mats, self.lights, self.maps, self.mirrors, tgt.zbuf, tgt.tbuf, tgt.bbuf, p.clip,
             S, self.spp if p.kind != "aux" else 1, self.aov_slot if main else 0, p.width, y0,
             p.eye, plane, p.near, p.far, p.rgb,
             p.srgb if p.kind == "planar" else self.dummy_v,
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
-            self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0])
+            self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0, p.look, span, npix])
 
     def _tile_lists(self, p: _Pass) -> None:
         m = self.maps
@@ -654,15 +697,41 @@ class WarpRasterizer(Renderer):
         elif jobs:
             self.pool.map(lambda j: fn(*j), jobs)
 
+    def _band(self, i: int, raster: bool, requests: bool, shade: bool) -> None:
+        """Band i of every band view (planar passes, then the main view) in one job: raster
+        (clear included), shadow requests, shading, as asked; no barrier between them (a band
+        reads and writes only its own rows of each view)."""
+        for p in self.band_views:
+            b = p.bands[i]
+            if raster:
+                self._raster(p, *b)
+            if requests:
+                self._requests(p, *b)
+            if shade:
+                self._shade(p, *b)
+
     def render(self, serial: bool = False) -> None:
         """Views first (raster only; the main view before the cube-map faces, which draw only
         the texels its mirrors read), then each shadow-map face only inside the texels their
-        samples can look up, then shading: cube-map faces and planar passes, the main view."""
-        self._run(self._transform, [(p,) for p in self.passes], serial)
+        samples can look up, then shading: cube-map faces and planar passes, the main view.
+        Without cube maps the views go band by band (``_band``): without shadows too, a band
+        is rasterised and shaded in one job (one stage for the whole frame after the bins)."""
+        self._run(self._transform, [(p,) for p in self.passes], serial or self.serial_tf)
         self.stats_arr.zero_()
         views = [p for p in self.passes if p.kind != "shadow"]
-        self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial)
-        if self.cube_list:
+        shadows = [p for p in self.passes if p.kind == "shadow"]
+        self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial or self.serial_bin)
+        nbands = len(self.main.bands)
+        if self.fused and not shadows:
+            self._run(self._band, [(i, True, False, True) for i in range(nbands)], serial)
+            self._rendered = True
+            return
+        if shadows:
+            self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))
+            self.stamp_np[0] += 1  # this frame's marks (stamps: nothing to clear)
+        if self.fused:
+            self._run(self._band, [(i, True, True, False) for i in range(nbands)], serial)
+        elif self.cube_list:
             # the main view first: the cube-map texels its mirrors read are the only ones the
             # cube-map faces rasterise and shade
             first = [p for p in views if p.kind != "aux"]
@@ -673,11 +742,9 @@ class WarpRasterizer(Renderer):
             self._run(self._raster, [(p, *b) for p in aux for b in p.bands], serial)
         else:
             self._run(self._raster, [(p, *b) for p in views for b in p.bands], serial)
-        shadows = [p for p in self.passes if p.kind == "shadow"]
         if shadows:
-            self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))
-            self.stamp_np[0] += 1  # this frame's marks (stamps: nothing to clear)
-            self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
+            if not self.fused:
+                self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
             r = self.rects.numpy().reshape(-1, len(shadows), 4)
             lo, hi = r[..., :2].min(0), r[..., 2:].max(0)
             self.face_rects = [(int(lo[f, 0]), int(lo[f, 1]), int(hi[f, 0]), int(hi[f, 1]))
@@ -702,9 +769,12 @@ class WarpRasterizer(Renderer):
                     jobs.append((p, self.shadow_band0 + fi * self.shadow_parts + i, rc,
                                  rc[1] + a, rc[1] + b, full))
             self._run(self._shadow, jobs, serial)
-        aux = [p for p in views if p.kind != "main"]
-        self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)
-        self._run(self._shade, [(self.main, *b) for b in self.main.bands], serial)
+        if self.fused:
+            self._run(self._band, [(i, False, False, True) for i in range(nbands)], serial)
+        else:
+            aux = [p for p in views if p.kind != "main"]
+            self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)
+            self._run(self._shade, [(self.main, *b) for b in self.main.bands], serial)
         self._rendered = True
 
     def frame(self) -> Frame:

@@ -20,7 +20,7 @@ from rastray.impls.warp_common.materials import MIRROR, lights_struct, materials
 
 from .interpolate import decode_depth
 from .reflections import MIRROR_CUBE, MIRROR_PLANAR, Mirrors, cube_lookup, cube_request
-from .shadow_map import ShadowMaps, shadow_request, shadow_request_rect, shadow_visibility
+from .shadow_map import ShadowMaps, shadow_request, shadow_request_rect, shadow_test, shadow_visibility
 
 # the shared tables (rastray.impls.warp_common), in the rasterizer's precision (float32)
 Materials = materials_struct(F32)
@@ -79,8 +79,11 @@ def surface_func(UVS: bool, SMOOTH: bool, SPHERES: bool):
 
 
 @lru_cache(maxsize=None)
-def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, per_sample: bool):
-    """Shading kernel for a scene's features and a pass mode ('main', 'planar', 'aux')."""
+def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, per_sample: bool,
+                 looked: bool = False):
+    """Shading kernel for a scene's features and a pass mode ('main', 'planar', 'aux').
+    ``looked``: the shadow requests (texel marks) stored each sample's lookups in ``look``
+    (``shadow_map.shadow_depth``), so shading only tests them."""
     LIGHTS = "direct_light" in features
     SHADOWS = "shadow_map" in features          # the renderer adds it when maps are rendered
     PHONG = "phong" in features
@@ -93,6 +96,7 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
     UVS = CHECKER or IMAGE
     MAIN = mode == "main"
     PLANAR = mode == "planar"
+    LOOKED = looked and SHADOWS
 
     surface = surface_func(UVS, SMOOTH, SPHERES)
     albedo = shading.albedo(F32, CHECKER, IMAGE, VCOLOR)
@@ -102,7 +106,7 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
     @wp.func
     def radiance(geo: Geometry, mats: Materials, lights: Lights, maps: ShadowMaps, mirrors: Mirrors,
                  t: int, b: wp.vec2, idx: int, eye: wp.vec3, plane: wp.vec4, p: wp.vec3,
-                 n: wp.vec3, uv: wp.vec2, s: int) -> wp.vec3:
+                 n: wp.vec3, uv: wp.vec2, s: int, look: wp.array(dtype=wp.vec4)) -> wp.vec3:
         # (p, n, uv, s): surface(geo, t, b), computed by the caller (the AOVs reuse it)
         if t < 0:
             return wp.vec3(0.0)
@@ -142,7 +146,16 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
             V = float(1.0)
             if wp.static(SHADOWS):
                 if maps.face0[li] >= 0:
-                    V = shadow_visibility(lights, maps, li, p, n, c)
+                    if wp.static(LOOKED):
+                        # the request computed this lookup (same point, normal, light: the
+                        # same values); a sample it did not reach computes its own
+                        lk = look[idx * lights.count + li]
+                        if lk[1] >= 0.0:
+                            V = shadow_test(maps, lk)
+                        else:
+                            V = shadow_visibility(lights, maps, li, p, n, c)
+                    else:
+                        V = shadow_visibility(lights, maps, li, p, n, c)
             f = brdf(mats, m, alb, n, wi, wo)
             L = L + wp.cw_mul(f, E) * (c * V)
         return L
@@ -155,50 +168,52 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
               near: wp.float64, far: wp.float64,
               rgb: wp.array(dtype=wp.vec3), srgb: wp.array(dtype=wp.vec3),
               depth: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3),
-              prim: wp.array(dtype=wp.int32), mask: wp.array(dtype=wp.int32), mask0: int):
+              prim: wp.array(dtype=wp.int32), mask: wp.array(dtype=wp.int32), mask0: int,
+              look: wp.array(dtype=wp.vec4), span: int, npix: int):
         tid = wp.tid()
-        pix = y0 * width + tid
-        if wp.static(mode == "aux"):
-            if mask[mask0 + pix] == 0:
-                return  # a cube-map texel no lookup of this frame reads
-        acc = wp.vec3(0.0)
-        na = wp.vec3(0.0)  # the AOV sample's surface normal, when it is a shaded sample
-        for k in range(spp):
-            idx = pix * S + k
-            t = tbuf[idx]
-            b = bbuf[idx]
-            p = wp.vec3(0.0)
-            n = wp.vec3(0.0)
-            uv = wp.vec2(0.0)
-            s = int(0)
-            if t >= 0:
-                p, n, uv, s = surface(geo, t, b)
-            if k == aov_slot:
-                na = n
-            L = radiance(geo, mats, lights, maps, mirrors, t, b, idx, eye, plane, p, n, uv, s)
-            if wp.static(per_sample):
-                srgb[idx] = L
-            acc = acc + L
-        rgb[pix] = acc / float(spp)
-        if wp.static(MAIN):
-            idx = pix * S + aov_slot
-            t = tbuf[idx]
-            if t < 0:
-                depth[pix] = wp.inf
-                normal[pix] = wp.vec3(0.0)
-                prim[pix] = -1
-            else:
+        p_lo = tid * span
+        for pix in range(y0 * width + p_lo, y0 * width + wp.min(p_lo + span, npix)):
+            if wp.static(mode == "aux"):
+                if mask[mask0 + pix] == 0:
+                    continue  # a cube-map texel no lookup of this frame reads
+            acc = wp.vec3(0.0)
+            na = wp.vec3(0.0)  # the AOV sample's surface normal, when it is a shaded sample
+            for k in range(spp):
+                idx = pix * S + k
+                t = tbuf[idx]
                 b = bbuf[idx]
-                if aov_slot >= spp:  # the extra centre sample (spp > 1): not shaded above
+                p = wp.vec3(0.0)
+                n = wp.vec3(0.0)
+                uv = wp.vec2(0.0)
+                s = int(0)
+                if t >= 0:
                     p, n, uv, s = surface(geo, t, b)
+                if k == aov_slot:
                     na = n
-                normal[pix] = na
-                prim[pix] = geo.tri_prim[t]
-                if wp.static(affine):
-                    iv = geo.tri[t]
-                    depth[pix] = (1.0 - b[0] - b[1]) * clip[iv[0]][3] + b[0] * clip[iv[1]][3] + b[1] * clip[iv[2]][3]
+                L = radiance(geo, mats, lights, maps, mirrors, t, b, idx, eye, plane, p, n, uv, s, look)
+                if wp.static(per_sample):
+                    srgb[idx] = L
+                acc = acc + L
+            rgb[pix] = acc / float(spp)
+            if wp.static(MAIN):
+                idx = pix * S + aov_slot
+                t = tbuf[idx]
+                if t < 0:
+                    depth[pix] = wp.inf
+                    normal[pix] = wp.vec3(0.0)
+                    prim[pix] = -1
                 else:
-                    depth[pix] = wp.float32(decode_depth(depth_code, zbuf[idx], near, far))
+                    b = bbuf[idx]
+                    if aov_slot >= spp:  # the extra centre sample (spp > 1): not shaded above
+                        p, n, uv, s = surface(geo, t, b)
+                        na = n
+                    normal[pix] = na
+                    prim[pix] = geo.tri_prim[t]
+                    if wp.static(affine):
+                        iv = geo.tri[t]
+                        depth[pix] = (1.0 - b[0] - b[1]) * clip[iv[0]][3] + b[0] * clip[iv[1]][3] + b[1] * clip[iv[2]][3]
+                    else:
+                        depth[pix] = wp.float32(decode_depth(depth_code, zbuf[idx], near, far))
 
     return shade
 
@@ -244,7 +259,9 @@ def shadow_request_kernel(features: frozenset, texel_level: bool):
     looks up only when that n faces the light), so the viewer is not needed. Mirrors do no
     lookup; cube-map texels count only where ``mask`` is set (``mask0`` >= 0). Without
     ``texel_level`` only a rectangle per face grows (``shadow_map.shadow_request_rect``: no
-    normal needed, a margin covers it)."""
+    normal needed, a margin covers it). With it, each lookup's result
+    (``shadow_map.shadow_depth``) is kept in ``look`` (per sample and light; face -1: none),
+    and shading tests it instead of redoing the lookup (a third of a lit pixel's shading)."""
     surface = surface_func(False, "smooth_normals" in features, "spheres" in features)
     incidence = shading.incidence(F32, True)
 
@@ -252,39 +269,41 @@ def shadow_request_kernel(features: frozenset, texel_level: bool):
     def shadow_requests(geo: Geometry, mats: Materials, lights: Lights, maps: ShadowMaps,
                         tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
                         spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
-                        rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int):
+                        rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int,
+                        look: wp.array(dtype=wp.vec4), span: int, npix: int):
         tid = wp.tid()
-        pix = y0 * width + tid
-        if mask0 >= 0:
-            if mask[mask0 + pix] == 0:
-                return  # a cube-map texel that is not shaded this frame
-        for k in range(spp):
-            idx = pix * S + k
-            t = tbuf[idx]
-            if t < 0:
-                continue
-            if wp.static(not texel_level):
-                iv = geo.tri[t]
-                b = bbuf[idx]
-                p = (1.0 - b[0] - b[1]) * geo.pos[iv[0]] + b[0] * geo.pos[iv[1]] + b[1] * geo.pos[iv[2]]
+        p_lo = tid * span
+        for pix in range(y0 * width + p_lo, y0 * width + wp.min(p_lo + span, npix)):
+            if mask0 >= 0:
+                if mask[mask0 + pix] == 0:
+                    continue  # a cube-map texel that is not shaded this frame
+            for k in range(spp):
+                idx = pix * S + k
+                t = tbuf[idx]
+                if t < 0:
+                    continue
+                if wp.static(not texel_level):
+                    iv = geo.tri[t]
+                    b = bbuf[idx]
+                    p = (1.0 - b[0] - b[1]) * geo.pos[iv[0]] + b[0] * geo.pos[iv[1]] + b[1] * geo.pos[iv[2]]
+                    for li in range(lights.count):
+                        if maps.face0[li] >= 0:
+                            shadow_request_rect(lights, maps, li, p, margin, slot, nfaces, rects)
+                    continue
+                p, n, uv, s = surface(geo, t, bbuf[idx])
+                if mats.kind[geo.shape_mat[s]] == MIRROR:
+                    continue
                 for li in range(lights.count):
+                    lk = wp.vec4(0.0, -1.0, 0.0, 0.0)  # no lookup
                     if maps.face0[li] >= 0:
-                        shadow_request_rect(lights, maps, li, p, margin, slot, nfaces, rects)
-                continue
-            p, n, uv, s = surface(geo, t, bbuf[idx])
-            if mats.kind[geo.shape_mat[s]] == MIRROR:
-                continue
-            for li in range(lights.count):
-                if maps.face0[li] < 0:
-                    continue
-                wi, E = incidence(lights, li, p)
-                c = wp.dot(n, wi)
-                nl = n
-                if c < 0.0:
-                    nl = -n
-                    c = wp.dot(nl, wi)
-                if c <= 0.0:
-                    continue
-                shadow_request(lights, maps, li, p, nl, c, margin, slot, nfaces, rects)
+                        wi, E = incidence(lights, li, p)
+                        c = wp.dot(n, wi)
+                        nl = n
+                        if c < 0.0:
+                            nl = -n
+                            c = wp.dot(nl, wi)
+                        if c > 0.0:
+                            lk = shadow_request(lights, maps, li, p, nl, c, margin, slot, nfaces, rects)
+                    look[idx * lights.count + li] = lk
 
     return shadow_requests

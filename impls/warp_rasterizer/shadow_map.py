@@ -124,19 +124,32 @@ def shadow_lookup(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.
 
 
 @wp.func
-def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
-                      cos_theta: float) -> float:
-    face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
-    size = maps.sm_size
+def shadow_depth(lights: Lights, maps: ShadowMaps, li: int, face: int, p: wp.vec3, tx: float,
+                 ty: float, bias: float) -> wp.vec4:
+    """What a lookup tests, from shadow_lookup's output: (biased depth D - b, face, ix, iy),
+    (ix, iy) the first texel of its pcf x pcf footprint (before clamping). The requests store
+    it per sample and light, so shading does not redo the lookup (``shadow_test``)."""
     pcf = maps.pcf
     D = wp.dot(p - maps.sm_eye[face], maps.sm_fwd[face])
     if lights.kind[li] == POINT:
         D = wp.length(p - lights.position[li])
     ix = int(wp.floor(tx)) - pcf / 2
     iy = int(wp.floor(ty)) - pcf / 2
+    return wp.vec4(D - bias, float(face), float(ix), float(iy))
+
+
+@wp.func
+def shadow_test(maps: ShadowMaps, look: wp.vec4) -> float:
+    """The fraction of the pcf x pcf texels (clamped to the face) at which a lookup
+    (``shadow_depth``) is lit."""
+    size = maps.sm_size
+    pcf = maps.pcf
+    Db = look[0]
+    face = int(look[1])
+    ix = int(look[2])
+    iy = int(look[3])
     lit = float(0.0)
     base = face * size * size
-    Db = D - bias
     for dy in range(pcf):
         for dx in range(pcf):
             X = wp.clamp(ix + dx, 0, size - 1)
@@ -144,6 +157,13 @@ def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n:
             if Db <= maps.sm_depth[base + Y * size + X]:
                 lit += 1.0
     return lit / float(pcf * pcf)
+
+
+@wp.func
+def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
+                      cos_theta: float) -> float:
+    face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
+    return shadow_test(maps, shadow_depth(lights, maps, li, face, p, tx, ty, bias))
 
 
 @wp.func
@@ -160,15 +180,16 @@ def mark_rect(maps: ShadowMaps, face: int, r: wp.vec4i, slot: int, nfaces: int,
 @wp.func
 def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
                    cos_theta: float, margin: int, slot: int, nfaces: int,
-                   rects: wp.array(dtype=wp.vec4i)):
+                   rects: wp.array(dtype=wp.vec4i)) -> wp.vec4:
     """Texel marks (``texel_level``): mark the texels the lookup of (p0, n) reads (its pcf x
     pcf footprint grown by ``margin``, clamped as the lookup clamps) with this frame's stamp,
     clear their depth, mark their tile, grow the band's rectangle. A point
     whose texel is undefined (behind the face, non-finite) or a margin as large as the map
-    marks the whole face (``face_full``)."""
+    marks the whole face (``face_full``). Returns the lookup's ``shadow_depth``."""
     face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
     size = maps.sm_size
     stamp = maps.stamp[0]
+    look = shadow_depth(lights, maps, li, face, p, tx, ty, bias)
     r = wp.vec4i(0, 0, size - 1, size - 1)
     if c[3] > 0.0 and wp.abs(tx) < 1.0e8 and wp.abs(ty) < 1.0e8 and margin < size:
         pcf = maps.pcf
@@ -192,6 +213,7 @@ def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp
     else:
         maps.face_full[face] = stamp
     mark_rect(maps, face, r, slot, nfaces, rects)
+    return look
 
 
 @wp.func
@@ -201,7 +223,9 @@ def shadow_request_rect(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, 
     a ``margin`` that covers the normal offset and the PCF footprint (no normal needed); the
     face is then rasterised whole inside the rectangle. Per sample this is a third of the cost
     of texel marks, which at one sample per few texels no longer pay (measured: the marking
-    loop doubled this stage on the ant and box_room at 512^2)."""
+    loop doubled this stage on the ant and box_room at 512^2; and running the whole lookup
+    here, kept for shading as texel marks do, made this stage 1.9x slower for a shading 1.6x
+    faster: a loss on the ant, 2% on box_room)."""
     face = shadow_face(lights, maps, li, p0)
     size = maps.sm_size
     fs = float(size)

@@ -17,10 +17,15 @@ import argparse
 import os
 import statistics
 import sys
+import threading
 import time
 from collections import defaultdict
 
 os.environ.setdefault("WARP_QUIET", "1")
+
+
+# the renderer's per-band / per-pass steps, timed inside the stages (indented rows)
+STEPS = ("_transform", "_bin", "_raster", "_requests", "_mirror_requests", "_tile_lists", "_shadow", "_shade")
 
 
 def scenes(names=None):
@@ -32,6 +37,8 @@ def scenes(names=None):
     out["box_room_512_unlit"] = lambda: generators.make("box_room", width=512, height=512).replace(lights=())
     out["ant_512"] = lambda: generators.make("pyvista_mesh", width=512, height=512, name="ant")
     out["ant_512_unlit"] = lambda: generators.make("pyvista_mesh", width=512, height=512, name="ant").replace(lights=())
+    out["icosphere_1e5_512_unlit"] = lambda: generators.make("procedural_mesh", width=512, height=512,
+                                                            n_triangles=100_000).replace(lights=())
     out["spheres_checker_256"] = lambda: generators.make("spheres_checker", width=256, height=256)
     for sc in load_suite("smoke").scenes:
         out[f"smoke_{sc.scene.name}"] = (lambda s=sc.scene: s)
@@ -45,6 +52,8 @@ def _label(fn, jobs) -> str:
     if name == "call":  # jobs of several kinds in one stage: (fn, pass, ...)
         name = "+".join(sorted({j[0].__name__.lstrip("_") for j in jobs}))
         jobs = [j[1:] for j in jobs]
+    if name == "band" and jobs:  # fused band jobs: (band, raster, requests, shade)
+        return "band(" + "+".join(w for w, on in zip(("raster", "requests", "shade"), jobs[0][1:]) if on) + ")"
     kinds = sorted({j[0].kind for j in jobs if j and hasattr(j[0], "kind")})
     return f"{name}[{','.join(kinds)}]" if kinds else name
 
@@ -70,9 +79,29 @@ class Profiler:
             self.rec[_label(fn, jobs)] += clock() - t
 
         r._run = timed
+        # the steps inside stages (a fused band job runs several): thread CPU time per call,
+        # summed over the threads (so with 2 threads they add up to more than the wall time)
+        self.steps = defaultdict(float)
+        lock = threading.Lock()
+        for step in STEPS:
+            f = getattr(r, step, None)
+            if f is not None:
+                setattr(r, step, self._timed_step(step, f, lock))
+
+    def _timed_step(self, step, f, lock):
+        def run(*a):
+            t = time.thread_time()
+            f(*a)
+            dt = time.thread_time() - t
+            kind = getattr(a[0], "kind", None) if a else None
+            with lock:
+                self.steps[f"  {step.lstrip('_')}" + (f"[{kind}]" if kind else "")] += dt
+        run.__name__ = step
+        return run
 
     def frame(self):
         self.rec.clear()
+        self.steps.clear()
         t = self.clock()
         self.r.render()
         total = self.clock() - t
@@ -80,6 +109,8 @@ class Profiler:
         for k, v in self.rec.items():
             self.per_stage[k].append(v)
         self.per_stage["host (between stages)"].append(total - sum(self.rec.values()))
+        for k, v in self.steps.items():
+            self.per_stage[k].append(v)
 
     def result(self):
         st = self.r.stats()
@@ -128,8 +159,9 @@ def main(argv=None):
         print(f"\n{name}: {sc.camera.width}x{sc.camera.height}, {st['triangles']} triangles, "
               f"{st['passes']} passes ({st['shadow_faces']} shadow faces, {st['cube_faces']} cube faces, "
               f"{st['planar_passes']} planar); fragments " + ", ".join(f"{n} {r[2]['fragments']}" for n, r in zip(names, res)))
-        keys = sorted(set().union(*[r[1] for r in res]), key=lambda k: -res[-1][1].get(k, 0.0))
-        print(f"  {'stage':32s} " + " ".join(f"{n:>9s}" for n in names))
+        keys = sorted(set().union(*[r[1] for r in res]),
+                      key=lambda k: (k.startswith(" "), -res[-1][1].get(k, 0.0)))
+        print(f"  {'stage (indented: steps, thread CPU)':32s} " + " ".join(f"{n:>9s}" for n in names))
         print(f"  {'frame':32s} " + " ".join(f"{r[0] * 1e3:6.2f} ms" for r in res))
         for k in keys:
             print(f"  {k:32s} " + " ".join(f"{r[1].get(k, 0.0) * 1e3:6.2f} ms" for r in res))
