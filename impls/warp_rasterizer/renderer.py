@@ -47,6 +47,8 @@ MANY_TRIS = 50_000
 PX_US = 0.012
 TRI_US = 0.05
 BAND_US = 250.0
+COVERED_COST = 4.0  # a covered sample's cost / an empty one's (unlit; lit frames: _LIT)
+COVERED_COST_LIT = 12.0
 SERIAL_VERTS = 65536  # below (vertices x passes): transforms on the calling thread
 SERIAL_TRIS = 16384  # below (visible triangles of the views): bins on the calling thread
 FUSE = True  # band jobs that run several stages (False: stage by stage, the tests' reference)
@@ -390,9 +392,38 @@ class WarpRasterizer(Renderer):
         # is final only after the first launch, and loading from one thread avoids a race)
         t1 = time.perf_counter()
         self.render(serial=True)
+        if self._balance_bands():
+            self.render(serial=True)  # records the launches of the new bands
         compile_s = time.perf_counter() - t1
         self._rendered = False
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
+
+    def _balance_bands(self) -> bool:
+        """Bands by work, not rows: the scene (camera included) is fixed at setup, so the
+        warm-up frame's coverage per row says where the work is (a covered sample costs its
+        raster and shading, COVERED_COST times an empty one's clear and shading). The main
+        view's and the planar passes' bands are cut into equal shares of it (their count is
+        kept). Returns whether any band changed (then recorded launches are dropped)."""
+        main = self.main
+        n = len(main.bands)
+        if n < 2:
+            return False
+        W, H, S = main.width, main.height, main.target.S
+        covered = (main.target.tbuf.numpy()[:W * H * S].reshape(H, W * S) >= 0).sum(1)
+        k = COVERED_COST_LIT if "direct_light" in self.features else COVERED_COST
+        cum = np.cumsum(W * S + k * covered.astype(np.float64))
+        edges = [0] + [int(np.searchsorted(cum, cum[-1] * i / n)) + 1 for i in range(1, n)] + [H]
+        for i in range(1, n + 1):  # at least one row each
+            edges[i] = min(max(edges[i], edges[i - 1] + 1), H - (n - i))
+        rows = [(edges[i], edges[i + 1]) for i in range(n)]
+        if rows == [(b[1], b[2]) for b in main.bands]:
+            return False
+        for p in self.band_views:
+            p.bands = [(b[0], y0, y1) for b, (y0, y1) in zip(p.bands, rows)]
+        self.cmds.clear()
+        for p in self.band_views:
+            p.target.cmds.clear()
+        return True
 
     def _visible_ranges(self, scene, p: _Pass, clip_near: bool) -> list[tuple[int, int]]:
         """Triangle ranges (per cluster, merged) of the clusters that may show in pass p: a

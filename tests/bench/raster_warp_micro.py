@@ -6,8 +6,12 @@ pipeline is built around.
 * a launch: ``wp.launch`` (argument packing, with the GIL) vs a recorded command replayed;
 * a stage barrier: ``ThreadPoolExecutor.map`` over four empty jobs;
 * per kernel thread: an empty body, a float64 multiply-add chain, a float64 division chain;
-* two threads vs one: a compute-bound and a memory-bound kernel split in two launches on a pool
-  (one CPU launch runs on one thread; native calls release the GIL).
+* two threads vs one: a latency-bound (one multiply-add chain), a throughput-bound (eight
+  independent chains) and a memory-bound kernel split in two launches on a pool (one CPU launch
+  runs on one thread; native calls release the GIL). Two vCPUs that are one core's hyper-
+  threads scale the first, not the second;
+* kernel-thread entry: a pixel per thread vs a span of pixels per thread, with the shading
+  kernel's struct arguments.
 Medians of ``--reps``; on a shared machine quote the ratios.
 """
 from __future__ import annotations
@@ -40,6 +44,22 @@ def k_fma(out: wp.array(dtype=wp.float64), start: int, n: int):
     out[tid] = x
 
 
+vec8d = wp.types.vector(length=8, dtype=wp.float64)
+
+
+@wp.kernel(enable_backward=False)
+def k_fma8(out: wp.array(dtype=wp.float64), start: int, n: int):
+    # eight independent chains: throughput-bound (the core's FMA ports), not latency-bound
+    tid = start + wp.tid()
+    x = vec8d()
+    for j in range(8):
+        x[j] = wp.float64(tid + j) * wp.float64(1.0e-6)
+    for i in range(n):
+        for j in range(8):
+            x[j] = x[j] * wp.float64(0.999999) + wp.float64(1.0e-7)
+    out[tid] = x[0] + x[7]
+
+
 @wp.kernel(enable_backward=False)
 def k_div(out: wp.array(dtype=wp.float64), start: int, n: int):
     tid = start + wp.tid()
@@ -53,6 +73,115 @@ def k_div(out: wp.array(dtype=wp.float64), start: int, n: int):
 def k_copy(src: wp.array(dtype=wp.float32), dst: wp.array(dtype=wp.float32), start: int):
     tid = start + wp.tid()
     dst[tid] = src[tid] * 2.0
+
+
+@wp.struct
+class Tables:
+    """Shading-sized struct arguments (the shade kernel passes five structs of 4-13 arrays)."""
+    pos: wp.array(dtype=wp.vec3)
+    nrm: wp.array(dtype=wp.vec3)
+    tri: wp.array(dtype=wp.vec3i)
+    shape: wp.array(dtype=wp.int32)
+    kind: wp.array(dtype=wp.int32)
+    albedo: wp.array(dtype=wp.vec3)
+    a6: wp.array(dtype=wp.vec3)
+    a7: wp.array(dtype=wp.vec3)
+    a8: wp.array(dtype=wp.int32)
+    a9: wp.array(dtype=wp.int32)
+    a10: wp.array(dtype=wp.int32)
+    a11: wp.array(dtype=wp.vec3)
+    a12: wp.array(dtype=wp.int32)
+
+
+@wp.func
+def shade_px(g: Tables, tb: wp.array(dtype=wp.int32), bb: wp.array(dtype=wp.vec2), pix: int,
+             rgb: wp.array(dtype=wp.vec3), nout: wp.array(dtype=wp.vec3), prim: wp.array(dtype=wp.int32)):
+    t = tb[pix]
+    if t < 0:
+        rgb[pix] = wp.vec3(0.0)
+        nout[pix] = wp.vec3(0.0)
+        prim[pix] = -1
+        return
+    b = bb[pix]
+    iv = g.tri[t]
+    w0 = 1.0 - b[0] - b[1]
+    n = wp.normalize(w0 * g.nrm[iv[0]] + b[0] * g.nrm[iv[1]] + b[1] * g.nrm[iv[2]])
+    p = w0 * g.pos[iv[0]] + b[0] * g.pos[iv[1]] + b[1] * g.pos[iv[2]]
+    s = g.shape[t]
+    rgb[pix] = g.albedo[s] * wp.max(wp.dot(n, wp.normalize(wp.vec3(1.0, 2.0, 3.0) - p)), 0.0)
+    nout[pix] = n
+    prim[pix] = t
+
+
+@wp.kernel(enable_backward=False)
+def k_shade_pixel(g: Tables, h: Tables, tb: wp.array(dtype=wp.int32), bb: wp.array(dtype=wp.vec2),
+                  rgb: wp.array(dtype=wp.vec3), nout: wp.array(dtype=wp.vec3), prim: wp.array(dtype=wp.int32)):
+    shade_px(g, tb, bb, wp.tid(), rgb, nout, prim)
+
+
+@wp.kernel(enable_backward=False)
+def k_shade_span(g: Tables, h: Tables, tb: wp.array(dtype=wp.int32), bb: wp.array(dtype=wp.vec2),
+                 rgb: wp.array(dtype=wp.vec3), nout: wp.array(dtype=wp.vec3), prim: wp.array(dtype=wp.int32),
+                 span: int, n: int):
+    p0 = wp.tid() * span
+    for pix in range(p0, wp.min(p0 + span, n)):
+        shade_px(g, tb, bb, pix, rgb, nout, prim)
+
+
+@wp.kernel(enable_backward=False)
+def k_copy_span(src: wp.array(dtype=wp.float32), dst: wp.array(dtype=wp.float32), span: int):
+    p0 = wp.tid() * span
+    for i in range(p0, p0 + span):
+        dst[i] = src[i] * 2.0
+
+
+def thread_entry(R):
+    """A pixel per kernel thread vs a span of pixels per thread (thread CPU time)."""
+    import numpy as np
+
+    rng = np.random.default_rng(1)
+    N = 1 << 18
+    T = 1000
+
+    def tables():
+        g = Tables()
+        for name, var in Tables.vars.items():
+            dt = var.type.dtype
+            n = T if name in ("tri", "shape") else 3 * T
+            if dt == wp.vec3i:
+                setattr(g, name, wp.array(rng.integers(0, 3 * T, (n, 3)).astype(np.int32), dtype=dt))
+            elif dt == wp.int32:
+                setattr(g, name, wp.array(rng.integers(0, 4, n).astype(np.int32), dtype=dt))
+            else:
+                setattr(g, name, wp.array(rng.random((n, 3)).astype(np.float32), dtype=dt))
+        return g
+
+    g, h = tables(), tables()
+    tb = wp.array(np.where(rng.random(N) < 0.8, rng.integers(0, T, N), -1).astype(np.int32), dtype=wp.int32)
+    bb = wp.array((rng.random((N, 2)) * 0.5).astype(np.float32), dtype=wp.vec2)
+    out = [wp.zeros(N, dtype=wp.vec3), wp.zeros(N, dtype=wp.vec3), wp.zeros(N, dtype=wp.int32)]
+
+    def cpu(cmd):
+        cmd.launch()
+        ts = []
+        for _ in range(R):
+            t = time.thread_time()
+            cmd.launch()
+            ts.append(time.thread_time() - t)
+        return statistics.median(ts) / N * 1e9
+
+    one = cpu(wp.launch(k_shade_pixel, dim=N, inputs=[g, h, tb, bb, *out], record_cmd=True))
+    row = "shading-like kernel (two structs of 13 arrays, 80% covered): a pixel per thread " \
+          f"{one:.2f} ns a pixel"
+    for span in (8, 64, 512):
+        t = cpu(wp.launch(k_shade_span, dim=N // span, inputs=[g, h, tb, bb, *out, span, N], record_cmd=True))
+        row += f", a span of {span} {t:.2f}"
+    print(row)
+    src, dst = wp.zeros(N, dtype=wp.float32), wp.zeros(N, dtype=wp.float32)
+    one = cpu(wp.launch(k_copy, dim=N, inputs=[src, dst, 0], record_cmd=True))
+    sp = cpu(wp.launch(k_copy_span, dim=N // 64, inputs=[src, dst, 64], record_cmd=True))
+    print(f"trivial kernel (dst = 2 src): a pixel per thread {one:.2f} ns, a span of 64 {sp:.2f} ns "
+          "(the thread loop is vectorised across threads; the span loop's stores may alias, so not)")
 
 
 def med(fn, reps):
@@ -103,6 +232,10 @@ def main(argv=None):
     two = med(split(k_fma, lambda s: [big, s, steps], M, 2), R)
     print(f"compute-bound ({M} threads x {steps} multiply-adds): 1 thread {one * 1e3:.2f} ms, "
           f"2 threads {two * 1e3:.2f} ms: {one / two:.2f}x")
+    one = med(split(k_fma8, lambda s: [big, s, steps], M // 8, 1), R)
+    two = med(split(k_fma8, lambda s: [big, s, steps], M // 8, 2), R)
+    print(f"throughput-bound ({M // 8} threads x 8 independent chains x {steps} multiply-adds): "
+          f"1 thread {one * 1e3:.2f} ms, 2 threads {two * 1e3:.2f} ms: {one / two:.2f}x")
     K = 1 << 23
     src = wp.zeros(K, dtype=wp.float32)
     dst = wp.zeros(K, dtype=wp.float32)
@@ -111,6 +244,7 @@ def main(argv=None):
     print(f"memory-bound (copy {K * 8 >> 20} MB): 1 thread {one * 1e3:.2f} ms, 2 threads "
           f"{two * 1e3:.2f} ms: {one / two:.2f}x")
     pool.shutdown()
+    thread_entry(R)
     return 0
 
 
