@@ -81,6 +81,7 @@ def inside(e: Any, tl: int) -> int:
 
 
 vec8d = wp.types.vector(length=8, dtype=wp.float64)
+vec8f = wp.types.vector(length=8, dtype=wp.float32)
 VEC_MIN = wp.constant(4)  # fragments in a span from which the raster's vec8 path pays
 SPAN_SOLVE = wp.constant(8)  # box widths (pixels) above which a row's span is solved, not walked
 LANES8 = vec8d(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
@@ -258,6 +259,21 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     INV_SCALE = 1.0 / SCALE
     # the vec8 span path: perspective weights, exact (snapped) spans, a visibility buffer
     VEC = (not affine) and subpixel_bits > 0 and depth_code != DEPTH_CODES["linear"]
+
+    @wp.func
+    def encode_depth8(zw8: vec8d, W8: vec8d, near: wp.float64, far: wp.float64):
+        """encode_depth of eight lanes (the same operations per lane)."""
+        if wp.static(depth_code == 0):
+            return vec8d(vec8f(zw8))
+        if wp.static(depth_code == 1):
+            zr8 = wp.cw_div((bc8(far) - W8) * near, W8 * (far - near))
+            return -vec8d(vec8f(zr8))
+        if wp.static(depth_code == 3):
+            return zw8
+        q8 = vec8d()
+        for kk in range(8):
+            q8[kk] = encode_depth(depth_code, zw8[kk], W8[kk], near, far)
+        return q8
 
     @wp.func
     def frag_weights(minv: wp.mat33d, nx: wp.float64, ny: wp.float64, Ws: wp.vec3d, Zs: wp.vec3d,
@@ -466,6 +482,14 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             iW8 = wp.cw_div(bc8(wp.float64(1.0)), W8)
                             zn8 = wp.cw_mul(g0 * Zs[0] + g1 * Zs[1] + g2 * Zs[2], iW8)
                             zf8 = bc8(zA) - iW8 * zK
+                            # the stored depth of the eight lanes, as vec8 too (the lane loop
+                            # below then only tests and writes): the same operations as the
+                            # scalar path, lane by lane (clamp = min(max())), so the same values
+                            zs8 = zn8
+                            if zfromw == 1:
+                                zs8 = zf8
+                            q8 = encode_depth8(wp.min(wp.max(bc8(wp.float64(0.5)) + zs8 * wp.float64(0.5), bc8(wp.float64(0.0))), bc8(wp.float64(1.0))), W8, near, far)
+                            lo8 = wp.min(wp.min(g0, g1), g2)
                             for kk in range(wp.min(8, hi + 1 - base)):
                                 px = ix0 + base + kk
                                 if mask0 >= 0:
@@ -474,26 +498,31 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 idx = (py * width + px) * S + k
                                 if wp.static(count):
                                     cnt[idx] = cnt[idx] + 1
-                                beta = wp.vec3d(g0[kk], g1[kk], g2[kk])
-                                Wq = W8[kk]
+                                lw0 = g0[kk]
+                                lw1 = g1[kk]
+                                lw2 = g2[kk]
+                                q = q8[kk]
                                 zq = zn8[kk]
-                                zr = zf8[kk]
                                 slow = int(s8[kk] == wp.float64(0.0))
                                 if wp.static(clip_near):
-                                    if g0[kk] < wp.float64(0.0) or g1[kk] < wp.float64(0.0) or g2[kk] < wp.float64(0.0):
+                                    if lo8[kk] < wp.float64(0.0):
                                         slow = 1
                                 if slow == 1:  # clamped or degenerate: frag_weights decides
                                     ok, beta, Wq, zq, zr = frag_weights(minv, nx8[kk], ny, Ws, Zs, zA, zK)
                                     if ok == 0:
                                         continue
+                                    zd = zq
+                                    if zfromw == 1:
+                                        zd = zr
+                                    zw = wp.clamp(wp.float64(0.5) * zd + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+                                    q = encode_depth(depth_code, zw, Wq, near, far)
+                                    lw0 = beta[0]
+                                    lw1 = beta[1]
+                                    lw2 = beta[2]
                                 if not (zq >= wp.float64(-1.000001) and zq <= wp.float64(1.000001)):
                                     continue  # depth clip (far plane; near with clipping='none')
-                                if zfromw == 1:
-                                    zq = zr
-                                zw = wp.clamp(wp.float64(0.5) * zq + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
-                                q = encode_depth(depth_code, zw, Wq, near, far)
                                 if use_plane == 1:
-                                    pw = wp.vec3(float(beta[0]), float(beta[1]), float(beta[2]))
+                                    pw = wp.vec3(float(lw0), float(lw1), float(lw2))
                                     pp = pw[0] * p0 + pw[1] * p1 + pw[2] * p2
                                     sd = wp.dot(wp.vec3(plane[0], plane[1], plane[2]), pp) - plane[3]
                                     if sd * plane_side <= plane_eps:
@@ -502,7 +531,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 if q < zbuf[idx]:
                                     zbuf[idx] = q
                                     tbuf[idx] = t
-                                    bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
+                                    bbuf[idx] = wp.vec2(float(lw1), float(lw2))
                         continue
                     for mm in range(lo, hi + 1):
                         px = ix0 + mm
