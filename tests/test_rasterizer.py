@@ -499,7 +499,7 @@ def test_supersampling_matches_reference_and_threads_agree():
 def test_fused_band_jobs_keep_the_frame_stage_by_stage(monkeypatch):
     """Without cube maps a band job runs raster, shadow requests and shading of its rows for
     every view (planar passes, then the main view) without a barrier between them: frames equal
-    the stage-by-stage pipeline's, with 8 bands (their count forced up) against one, for unlit
+    the stage-by-stage pipeline's, with 4 bands (their count forced up) against one, for unlit
     and lit frames, dense (rectangle) and sparse (texel marks: lookups kept for shading)
     shadow requests, a planar mirror, supersampling."""
     from rastray.impls.warp_rasterizer import renderer
@@ -516,7 +516,7 @@ def test_fused_band_jobs_keep_the_frame_stage_by_stage(monkeypatch):
             monkeypatch.setattr(renderer, "BAND_US", 1e-3)  # as many bands as allowed
             r = WarpRasterizer(RS(threads=threads, **st))
             r.setup(sc)
-            assert r.fused == fuse and len(r.main.bands) == (8 if fuse else 1), (sc.name, st)
+            assert r.fused == fuse and len(r.main.bands) == (2 * renderer.BANDS_PER_THREAD if fuse else 1)
             assert r.maps.texel_level == texel_level, (sc.name, st)
             assert sum(p.kind == "planar" for p in r.passes) == (sc.name == "planar_mirror")
             r.render()

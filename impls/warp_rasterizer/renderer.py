@@ -41,9 +41,9 @@ MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a R
 SHADE_SPAN = 64  # pixels per shading / request thread (kernel-thread entry: package docstring)
 # row bands of the main view (and planar passes) per frame: est_us = samples * PX_US +
 # visible triangles * TRI_US, one band per BAND_US of it, at most BANDS_PER_THREAD per thread
-# (2 beyond MANY_TRIS triangles: each band re-walks them)
-BANDS_PER_THREAD = 4
-MANY_TRIS = 50_000
+# (measured at 512^2, 2 threads: 1, 2 and 4 within 10% of each other, 2 the best on lit frames;
+# each band re-walks its triangles and costs launches: 8 bands cost 3-4% more CPU than 2)
+BANDS_PER_THREAD = 2
 PX_US = 0.012
 TRI_US = 0.05
 BAND_US = 250.0
@@ -351,8 +351,6 @@ class WarpRasterizer(Renderer):
         # pass's triangles, and each job costs launches and a share of a barrier), up to
         # BANDS_PER_THREAD per thread, taken from the pool's queue (uneven bands balance out)
         per = BANDS_PER_THREAD if threads > 1 else 1
-        if main.ntris > MANY_TRIS:
-            per = min(per, 2)
         est_us = W * H * self.S * PX_US + main.ntris * TRI_US
         view_parts = max(1, min(threads * per, round(est_us / BAND_US)))
         nb = 0
@@ -364,7 +362,7 @@ class WarpRasterizer(Renderer):
         # shadow faces are rasterised per frame in row bands of the texels shading reads
         nf = sum(p.kind == "shadow" for p in self.passes)
         self.nfaces = max(nf, 1)
-        self.shadow_parts = threads * min(per, 2)
+        self.shadow_parts = threads * per
         self.shadow_band0 = nb
         self.rects = wp.empty(max(1, nb * nf), dtype=wp.vec4i)  # per view band and face
         self.face_rects = [None] * nf
