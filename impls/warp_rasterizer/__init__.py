@@ -10,9 +10,16 @@ textures and the uv rule, the BRDFs and light incidence are the shared ones
 (``rastray.impls.warp_common``), so its shading differs from the raytracer's only in visibility
 (shadow maps, planar reflections / cube maps, tessellated spheres).
 
-Threads: each pass bins its triangles to row ranges (triangle chunks on the pool), then row bands
-(``rastray.impls.tiles.split_rows``, 2 per thread) clear, rasterise and shade on the pool; a band only
-writes its own rows, and one CPU launch runs serially, so the z-buffer has no write races.
+Threads: each pass bins its triangles to row ranges (triangle chunks on the pool; on the calling
+thread when the views hold few triangles), then row bands clear, rasterise and shade on the pool;
+a band only writes its own rows, and one CPU launch runs serially, so the z-buffer has no write
+races. Without cube maps (whose texels the main view's mirrors read across bands) one job per
+band runs raster, shadow requests and shading of its rows for every view (planar passes, then
+the main view) with no barrier between them: an unlit frame is one pool stage after the bins, a
+lit one three (band raster + requests, shadow faces, band shading). The band count follows the
+frame's work (``renderer.BAND_US``: a 32^2 frame is one band, run on the calling thread; at most 2
+per thread), and bands are cut by work, not rows: the scene is fixed at setup, so the warm-up
+frame's coverage per row places the cuts (the ant covers rows 67-511 of its 512^2 frame).
 
 Per frame (renderer.py): the views (cube-map faces, planar passes, main) are rasterised first;
 then the main view marks the cube-map texels its mirrors read and every view's shaded samples
@@ -36,8 +43,9 @@ maps) hold small coordinates and a scene 1e6 from the origin renders as at the o
 
 What Warp's CPU backend can do (``tests/bench/raster_simd_micro.py``, 512^2, one thread):
 it compiles kernels with clang for the host (AVX2 / AVX-512VL), and a fixed-length
-``wp.types.vector(length=8, ...)`` becomes packed ymm code, but a scalar kernel is never
-vectorised across threads. Measured: three edge functions x 16 triangles per pixel 10.9 ns
+``wp.types.vector(length=8, ...)`` becomes packed ymm code; a kernel body small enough to be
+inlined into Warp's task loop is vectorised across threads (``dst = 2 src``: 0.8 ns a thread,
+1.7 ns as a loop inside one thread, whose stores may alias), a real one is not. Measured: three edge functions x 16 triangles per pixel 10.9 ns
 scalar float64, 11.2 float32, 6.3 vec8 float64, 5.5 vec8 float32; a fragment's perspective
 setup 4.3 ns with nine float64 divides, 1.8 with two (``raster.frag_weights``), 2.4 in scalar
 float32, 4.3 / 2.2 as vec8 float64 / float32; a shadow texel's depth (sqrt, divide) 1.5 ns
@@ -48,8 +56,29 @@ computed M^-1, branches, nine divides: ~20 ns a fragment). There, two divides, M
 loop and vec8 lanes for spans of >= 4 fragments made the raster stage 1.5x faster with
 bit-identical frames; float32 setup (2x) would change depth and weights, so it is not used.
 Edge functions cost nothing inside a span (solved once per row, then exact integer steps).
-Other limits measured: a launch replayed ~8 us, a stage barrier 40-120 us; the per-triangle
-prologue (clipping polygons of 9 vertices, zero-initialised) ~100-200 ns; box_room's lit
+Kernel-thread entry (``tests/bench/raster_warp_micro.py``; issue 14's suspect): each CPU
+kernel thread copies its argument struct (``wp_contiguous_args = *_wp_args``) and binds every
+argument to a local (``var_geo = _wp_args->geo``: the shade kernel's five structs are ~40
+arrays), and vec/mat locals are zero-initialised. Measured, it costs little (clang drops what the body
+never reads): a shading-like kernel with two structs of 13 arrays ran 12.6 ns a pixel with a
+pixel per thread, 15.4 with a span of 64 per thread. The real shading kernel still gains from
+spans of 64 pixels (``renderer.SHADE_SPAN``; A/B in one process, thread CPU time: unlit ant
+frame -9%, box_room -5%, lit -3%; the request kernel: no change), the raster from 16 triangles
+per thread (-2-3% on the 1e5 icosphere, 0 on the ant). The per-triangle cost is the triangle's
+own work (``raster_warp_micro``: a 512^2 grid of 2-pixel triangles, 195 ns each; cutting the
+kernel short after each part: entry + prologue 30, setup 25, row walk -- edge functions, span
+trim, M^-1 at the first covered sample -- 110, fragments 30). Per fragment, the lane loop after the vec8 setup was a third of the raster stage; the
+stored depth as vec8 too (zfromw select, clamp, encode) left it testing and writing only
+(raster stage -20% on box_room and the ant, bit-identical). Lit pixels: a shadow lookup
+(face, matrix, divides, bias) is ~30 ns, a third of a lit pixel; texel-mark requests already
+run it, so they keep it per sample and light (``shadow_map.shadow_depth``) and shading only
+tests it; rectangle requests (dense reads: the ant and box_room at 512^2) do not, as running
+the lookup there cost more than shading saved. Two threads: on this 2-vCPU machine a
+throughput-bound kernel (eight independent multiply-add chains) scales 1.60x, a latency-bound
+chain 1.81-1.86x, a 64 MB copy 1.46-1.71x, when the other vCPU is idle; when another job holds
+it, a render's two threads run at 1.0x and its thread CPU time itself grows (up to 2x: shared
+core resources), so 2-thread ratios are quoted only from quiet runs.
+Other limits measured: a launch replayed ~1.5-8 us, a stage barrier 30-120 us; box_room's lit
 shading runs 2x faster when every shadow-map read hits one texel (memory-bound on 4 MB
 faces), but an 8 x 8-tiled texel layout made shading and the shadow raster 1.45x slower.
 

@@ -21,7 +21,9 @@ different threads, each triangle touching only the rows of its band. Per triangl
    (``frag_weights``: weights, w, z_ndc, z from w) costs two float64 divides; spans of at
    least ``VEC_MIN`` fragments compute it eight at a time as ``vec8d`` (the same operations
    per lane, so the same values: packed AVX code whose lanes overlap the divides' latency),
-   then test and write lane by lane. The shadow raster does the same for its depth planes.
+   the stored depth too (``encode_depth8``), then test and write lane by lane. The shadow
+   raster does the same for its depth planes. A kernel thread takes ``TRI_CHUNK_N``
+   triangles.
 
 Why (``tests/bench/raster_simd_micro.py``, issue 14): a fragment's cost was a dependency
 chain -- nine float64 divides and a matrix carried from fragment to fragment -- not the edge

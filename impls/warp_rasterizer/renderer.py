@@ -11,6 +11,12 @@ passes, the main view. Passes exist only when the scene requires them (no shadow
 lights and occluders, no reflection pass without mirrors), and the kernels are specialised on
 ``scene.requires``. The per-frame work is decided on the device except the face rectangles,
 which are merged on the host (a few ints) to split each face's rows over the threads.
+
+Stages and barriers: without cube maps, one job per band (``_band``) runs the band's raster,
+shadow requests and shading for every view, so an unlit frame is transforms, bins (both on the
+calling thread for small geometry) and one stage of band jobs; with shadows, the faces' stages
+sit between a band stage of raster + requests and one of shading. Bands: their number from the
+frame's work (``BAND_US``), their rows from the warm-up frame's coverage (``_balance_bands``).
 """
 from __future__ import annotations
 

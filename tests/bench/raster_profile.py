@@ -4,7 +4,9 @@
 
 Each ``render()`` is a sequence of stages, each stage one ``_run`` (a batch of launches on the
 thread pool, ending in a barrier). The renderer's ``_run`` is wrapped to time each stage (wall
-time, barrier included); what is left of the frame is host work between stages. Medians over
+time, barrier included); what is left of the frame is host work between stages. The steps
+inside stages (a fused band job runs raster, requests and shading) are timed too, in thread
+CPU time summed over the threads: the indented rows. Medians over
 ``--reps`` warm frames. ``--baseline PKG``: a copy of an older package profiled alongside
 (frames interleaved, so the load of a shared machine falls on both alike). Scenes: box_room and the pyvista ant at 512^2 (lit and unlit) and the
 smoke suite's scenes at their own size. ``--cpu`` (with ``--threads 1``: every launch then runs

@@ -11,7 +11,8 @@ pipeline is built around.
   runs on one thread; native calls release the GIL). Two vCPUs that are one core's hyper-
   threads scale the first, not the second;
 * kernel-thread entry: a pixel per thread vs a span of pixels per thread, with the shading
-  kernel's struct arguments.
+  kernel's struct arguments;
+* the raster kernel's cost per triangle on grids of 2-, 8- and 32-pixel triangles.
 Medians of ``--reps``; on a shared machine quote the ratios.
 """
 from __future__ import annotations
@@ -184,6 +185,47 @@ def thread_entry(R):
           "(the thread loop is vectorised across threads; the span loop's stores may alias, so not)")
 
 
+def triangle_cost(R):
+    """The raster kernel on a 512^2 grid of quads of cell x cell pixels (two triangles each):
+    thread CPU time per triangle, clear excluded."""
+    import numpy as np
+
+    from rastray.impls.warp_rasterizer.raster import RasterTarget, bin_kernel, raster_kernel
+
+    W = H = 512
+    for cell in (2, 4, 8):
+        n = W // cell
+        xs = np.arange(n + 1) * cell + 0.37  # no vertex on a pixel centre
+        X, Y = np.meshgrid(xs, xs)
+        P = np.stack([X.ravel() / W * 2 - 1, 1 - Y.ravel() / H * 2, np.full(X.size, 0.5),
+                      np.ones(X.size)], 1).astype(np.float32)
+        i = (np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]).ravel()
+        T = np.concatenate([np.stack([i, i + 1, i + n + 1], 1), np.stack([i + 1, i + n + 2, i + n + 1], 1)])
+        tgt = RasterTarget(W, H, np.array([[0.5, 0.5]]))
+        kern = raster_kernel(0, False, 8, True, False, False)
+        clip, tri = wp.array(P, dtype=wp.vec4), wp.array(T.astype(np.int32), dtype=wp.vec3i)
+        rows, stats = wp.empty(len(T), dtype=wp.vec4i), wp.zeros(4, dtype=wp.int32)
+        world = wp.zeros(len(P), dtype=wp.vec3)
+        wp.launch(bin_kernel(True, False), dim=len(T), inputs=[
+            clip, tri, wp.zeros(len(T), dtype=wp.int32), -2, W, H, 0, 0, W - 1, H - 1, world,
+            wp.zeros(1, dtype=wp.int32), wp.vec3(), 0, wp.vec3(), 1, 0, rows])
+
+        def cpu(fn):
+            fn()
+            ts = []
+            for _ in range(R):
+                t = time.thread_time()
+                fn()
+                ts.append(time.thread_time() - t)
+            return statistics.median(ts)
+
+        clear = cpu(lambda: tgt.clear(0, H))
+        both = cpu(lambda: (tgt.clear(0, H), tgt.raster(kern, clip, tri, rows, world, 0, H, near=0.1,
+                                                         far=100.0, stats=stats, band=0)))
+        print(f"raster, {len(T)} triangles of {cell * cell // 2} pixels: "
+              f"{(both - clear) / len(T) * 1e9:.0f} ns a triangle")
+
+
 def med(fn, reps):
     fn()
     ts = []
@@ -245,6 +287,7 @@ def main(argv=None):
           f"{two * 1e3:.2f} ms: {one / two:.2f}x")
     pool.shutdown()
     thread_entry(R)
+    triangle_cost(R)
     return 0
 
 
