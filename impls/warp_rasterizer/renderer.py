@@ -57,6 +57,7 @@ COVERED_COST = 4.0  # a covered sample's cost / an empty one's (unlit; lit frame
 COVERED_COST_LIT = 12.0
 SERIAL_VERTS = 65536  # below (vertices x passes): transforms on the calling thread
 SERIAL_TRIS = 16384  # below (visible triangles of the views): bins on the calling thread
+TEXEL_MARKS = 4.0  # texel marks while lookups x this <= texels of the maps, else rectangles
 FUSE = True  # band jobs that run several stages (False: stage by stage, the tests' reference)
 CLUSTER = 256  # triangles per cluster culled on the host per pass (shapes of >= 8 clusters)
 
@@ -308,12 +309,14 @@ class WarpRasterizer(Renderer):
         # the maps, else per tile (cost per tile; each marked tile then rasterised whole)
         # (a cube map shades only the texels its mirrors read: at most 16 per main sample)
         views = W * H * spp * (1 + len(planar_list))
+        # (measured: texel marks at 512^2, the ant and box_room, made requests 2.4-2.9x and the
+        # frame 1.05-1.2x slower; the texel-mark raster walks every texel of a marked tile)
         looks = (views + len(cube_list) * min(6 * cs * cs, 16 * W * H * spp)) * (s.pcf + 2) ** 2
-        self.maps.texel_level = int(4 * looks <= len(faces) * sz * sz)
+        self.maps.texel_level = int(TEXEL_MARKS * looks <= len(faces) * sz * sz)
         if self.maps.texel_level:
-            # texels marked around each lookup's own footprint (requests run the lookup's code;
-            # one texel against rounding)
-            self.sm_margin = 1
+            # texels marked: exactly each lookup's own footprint (the requests run the lookup
+            # and shading reuses its result, so both read the same texels)
+            self.sm_margin = 0
         else:
             # around a point's own texel: the normal offset (bias * (pcf + 1) / 2 texel
             # footprints; x4 for the foreshortening at a face's edge and rounding) + PCF
