@@ -386,6 +386,9 @@ class WarpRasterizer(Renderer):
         views = [p for p in self.passes if p.kind != "shadow"]
         self.serial_tf = self.nverts * len(self.passes) * (1 + f64) < SERIAL_VERTS
         self.serial_bin = sum(p.ntris for p in views) < SERIAL_TRIS
+        # (the faces' tile lists cost a pass over each face's tiles: those stay on the pool)
+        self.serial_shadow_bin = (sum(p.ntris for p in self.passes if p.kind == "shadow") < SERIAL_TRIS
+                                  and not self.maps.texel_level)
         # fused band jobs: the planar passes and the main view, band by band (a band's shading
         # reads only its own rows of every view); cube maps read across bands (no fusion)
         self.band_views = [p for p in views if p.kind == "planar"] + [main]
@@ -792,7 +795,7 @@ class WarpRasterizer(Renderer):
             jobs = [(self._bin, p, *c, rc) for p, rc in live for c in p.chunks]
             if self.maps.texel_level:
                 jobs += [(self._tile_lists, p) for p, _ in live]
-            self._run(self._call, jobs, serial)
+            self._run(self._call, jobs, serial or self.serial_shadow_bin)
             jobs = []
             total = sum(rc[3] + 1 - rc[1] for _, rc in live)
             stamp = int(self.stamp_np[0])
