@@ -697,6 +697,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                    x0: int, x1: int, y0: int, y1: int, near: wp.float64, far: wp.float64,
                    ortho: int, zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32),
                    band: int, noclip: int, texel_mark: wp.array(dtype=wp.int32),
+                   row_mark: wp.array(dtype=wp.int32),
                    tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32),
                    stamp: int, full: int, tiles: int):
         ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
@@ -769,6 +770,8 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                         ma = wp.max(0, tc * TILE - ix0)
                         mb = wp.min(nspan, tc * TILE + TILE - 1 - ix0)
                         for py in range(wp.max(iy0, ty * TILE), wp.min(iy1, ty * TILE + TILE - 1) + 1):
+                            if row_mark[py * tiles + tc] != stamp:
+                                continue  # no marked texel in this row of the tile
                             qy = snap(float(py) + 0.5)
                             f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
                             f1 = edge_fn(a2, b2, a0, b0, qx0, qy)
@@ -883,7 +886,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                       rows: wp.array(dtype=wp.vec4i), width: int, height: int, x0: int, x1: int,
                       y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
                       zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int,
-                      start: int, texel_mark: wp.array(dtype=wp.int32),
+                      start: int, texel_mark: wp.array(dtype=wp.int32), row_mark: wp.array(dtype=wp.int32),
                       tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32),
                       stamp: wp.array(dtype=wp.int32), full: int, tiles: int):
         t = start + wp.tid()
@@ -905,7 +908,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                 return
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
-                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark,
+                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark, row_mark,
                    tile_list, tile_count, stamp[0], full, tiles)
 
     return shadow_raster

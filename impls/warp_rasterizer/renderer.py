@@ -336,10 +336,12 @@ class WarpRasterizer(Renderer):
         n2, t = sz * sz, self.maps.tiles
         if self.maps.texel_level:  # the marks exist only where they are used (as large as the maps)
             self.maps.texel_mark = wp.zeros(self.maps.sm_depth.shape[0], dtype=wp.int32)
+            self.maps.row_mark = wp.zeros(max(1, len(faces)) * sz * t, dtype=wp.int32)
         for p in self.passes:
             if p.kind == "shadow":  # this face's slices of the marks
                 i = p.face
                 p.texel_mark = self.maps.texel_mark[i * n2:(i + 1) * n2] if self.maps.texel_level else self.maps.texel_mark
+                p.row_mark = self.maps.row_mark[i * sz * t:(i + 1) * sz * t] if self.maps.texel_level else self.maps.row_mark
                 p.tile_mark = self.maps.tile_mark[i * t * t:(i + 1) * t * t]
                 p.tile_list = self.tile_list[i * t * t:(i + 1) * t * t]
                 p.tile_count = self.tile_count[i * t:(i + 1) * t]
@@ -638,6 +640,7 @@ class WarpRasterizer(Renderer):
         sm.tiles = tiles = -(-s.shadow_map_size // TILE)
         sm.stamp = wp.zeros(1, dtype=wp.int32)
         sm.texel_mark = wp.zeros(1, dtype=wp.int32)  # allocated once texel marks are chosen
+        sm.row_mark = wp.zeros(1, dtype=wp.int32)
         sm.tile_mark = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
         self.tile_list = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
         self.tile_count = wp.zeros(nf * tiles, dtype=wp.int32)
@@ -693,7 +696,7 @@ class WarpRasterizer(Renderer):
         for t0, t1 in p.ranges:
             replay(self.cmds, ("shadow", id(p), band, rect, y0, y1, t0, full), p.raster_k, t1 - t0, lambda: [
                 p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
-                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0), p.texel_mark,
+                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0), p.texel_mark, p.row_mark,
                 p.tile_list, p.tile_count, m.stamp, int(full), m.tiles])
 
     def _shade(self, p: _Pass, band: int, y0: int, y1: int) -> None:

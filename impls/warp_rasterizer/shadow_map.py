@@ -54,6 +54,7 @@ class ShadowMaps:
     stamp: wp.array(dtype=wp.int32)       # [0]: this frame's stamp (the host counts frames)
     texel_mark: wp.array(dtype=wp.int32)  # per texel: read this frame (its depth then cleared)
     tile_mark: wp.array(dtype=wp.int32)   # per TILE x TILE tile of a face: holds a marked texel
+    row_mark: wp.array(dtype=wp.int32)    # per texel row and tile column: holds a marked texel
     face_full: wp.array(dtype=wp.int32)   # per face: every texel may be read (the host clears it)
     tiles: int                            # tiles per face side: ceil(sm_size / TILE)
     texel_level: int                      # 1: texel marks; 0: a rectangle per face (dense reads)
@@ -183,7 +184,7 @@ def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp
                    rects: wp.array(dtype=wp.vec4i)) -> wp.vec4:
     """Texel marks (``texel_level``): mark the texels the lookup of (p0, n) reads (its pcf x
     pcf footprint grown by ``margin``, clamped as the lookup clamps) with this frame's stamp,
-    clear their depth, mark their tile, grow the band's rectangle. A point
+    clear their depth, mark their tile and their row of it, grow the band's rectangle. A point
     whose texel is undefined (behind the face, non-finite) or a margin as large as the map
     marks the whole face (``face_full``). Returns the lookup's ``shadow_depth``."""
     face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
@@ -209,6 +210,7 @@ def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp
                     maps.texel_mark[i] = stamp
                     maps.sm_depth[i] = wp.inf
                     maps.tile_mark[(face * tiles + Y / TILE) * tiles + X / TILE] = stamp
+                    maps.row_mark[(face * size + Y) * tiles + X / TILE] = stamp
         r = wp.vec4i(xa, ya, xb, yb)
     else:
         maps.face_full[face] = stamp
