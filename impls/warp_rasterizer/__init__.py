@@ -72,7 +72,8 @@ stored depth as vec8 too (zfromw select, clamp, encode) left it testing and writ
 (raster stage -20% on box_room and the ant, bit-identical). Lit pixels: a shadow lookup
 (face, matrix, divides, bias) is ~30 ns, a third of a lit pixel; texel-mark requests already
 run it, so they keep it per sample and light (``shadow_map.shadow_depth``) and shading only
-tests it; rectangle requests (dense reads: the ant and box_room at 512^2) do not, as running
+tests it (so the marks need no margin: one texel per lookup, not nine; with a mark per texel
+row of a tile, the smoke room's shadow faces went 2.1 -> 0.6 ms); rectangle requests (dense reads: the ant and box_room at 512^2) do not, as running
 the lookup there cost more than shading saved. Two threads: on this 2-vCPU machine a
 throughput-bound kernel (eight independent multiply-add chains) scales 1.60x, a latency-bound
 chain 1.81-1.86x, a 64 MB copy 1.46-1.71x, when the other vCPU is idle; when another job holds

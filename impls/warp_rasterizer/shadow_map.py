@@ -17,9 +17,11 @@ Storage: float32 (the format of the stored distance; nothing is lost against the
 was kept in before). Per frame only the texels a lookup reads are rasterised, so a map costs in
 proportion to the texels read, whatever its resolution: the request kernel
 (``shade.shadow_request_kernel``) runs :func:`shadow_lookup` -- the lookup's own arithmetic --
-for every sample that will be shaded and marks its ``pcf x pcf`` texels (plus one texel of
-margin against rounding) with the frame's stamp, clearing their depth; ``raster.shadow_kernel``
-then skips rows of tiles, tiles and texels without this frame's stamp. Stamps instead of flags:
+for every sample that will be shaded, keeps its result (:func:`shadow_depth`: shading then
+only tests it, :func:`shadow_test`, so both read the same texels and no margin is needed) and
+marks its ``pcf x pcf`` texels with the frame's stamp, clearing their depth;
+``raster.shadow_kernel`` then skips rows of tiles, tiles, texel rows of a tile (``row_mark``)
+and texels without this frame's stamp. Stamps instead of flags:
 nothing has to be cleared per frame. The renderer also keeps one rectangle per face around the
 marked texels for binning and row bands (a face nobody reads is skipped), and a point whose
 texel is undefined marks its whole face. The result equals a full map.
