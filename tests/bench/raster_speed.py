@@ -5,7 +5,8 @@
 Rows: visibility (unlit) of the pyvista ant, box_room and displaced icospheres (1e5, ``--big``
 adds 1e6) at 512^2 against Mesa llvmpipe (moderngl, EGL: a minimal depth-test + primitive-id
 pass and its readback, which is what the rasterizer's visibility frame also delivers); lit ant
-and box_room at 512^2 and spheres_checker at 256^2 against ``warp_raytracer``; 2 threads vs 1.
+and box_room at 512^2 and spheres_checker at 256^2 against ``warp_raytracer``; 2 threads vs 1
+(before and after with ``--baseline``); the smoke suite's tiny frames (fixed costs per frame).
 ``--baseline PKG`` adds the rasterizer from a copy of an older package (a folder whose last part
 is the package name, e.g. ``/tmp/old/warp_rasterizer_old``): before/after in one process.
 Renders are interleaved (one frame of each contender per round) and medians are reported, so
@@ -170,13 +171,24 @@ def main(argv=None):
             row(f"lit, {label}", t, "raytracer")
         else:
             print(f"| lit, {label} | " + " | ".join(f"{t[c]:.1f} ms" for c in cols) + " | | |")
-    for label, mk in (("visibility, ant", vis[0][1]), ("lit, box_room", lit[1][1])):
+    for label, mk in (("visibility, ant", vis[0][1]), ("visibility, box_room", vis[1][1]),
+                      ("lit, ant", lit[0][1]), ("lit, box_room", lit[1][1])):
         sc = mk()
-        c1 = Ours(WarpRasterizer, "1 thread", threads=1)
-        c2 = Ours(WarpRasterizer, "2 threads", threads=2)
-        t = race(sc, [c1, c2], a.reps)
+        cs = [Ours(WarpRasterizer, "1 thread", threads=1), Ours(WarpRasterizer, "2 threads", threads=2)]
+        if old is not None:
+            cs += [Ours(old, "before 1", threads=1), Ours(old, "before 2", threads=2)]
+        t = race(sc, cs, a.reps)
+        extra = f" before: {t['before 1'] / t['before 2']:.2f}x |" if old is not None else ""
         print(f"| 2 threads vs 1, {label} | 1: {t['1 thread']:.1f} ms | 2: {t['2 threads']:.1f} ms | "
-              f"{t['1 thread'] / t['2 threads']:.2f}x |")
+              f"{t['1 thread'] / t['2 threads']:.2f}x |{extra}", flush=True)
+    # fixed costs: the smoke suite's tiny frames (the issue: 42-57 ms a frame at 32-64 px)
+    from rastray.scenes.suite import load_suite
+
+    for sc in [s.scene for s in load_suite("smoke").scenes]:
+        t = race(sc, ours(), a.reps)
+        cells = " | ".join(f"{t[c]:.2f} ms" for c in cols)
+        extra = f" {t['before'] / t['after']:.2f}x |" if old else ""
+        print(f"| smoke {sc.name} {sc.camera.width}x{sc.camera.height} | {cells} | | |{extra}", flush=True)
     return 0
 
 
