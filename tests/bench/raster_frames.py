@@ -1,8 +1,8 @@
 """Frames of ``warp_rasterizer`` on the smoke suite and a few sweeps, saved or compared: the
 check that a speed change leaves the output identical (issue 14).
 
-    python tests/bench/raster_frames.py save DIR [--package PATH]   # e.g. a copy of the old package
-    python tests/bench/raster_frames.py compare DIR                 # this checkout against DIR
+    python tests/bench/raster_frames.py save DIR [--package PATH] [--big]  # e.g. a copy of the old package
+    python tests/bench/raster_frames.py compare DIR [--big]                # this checkout against DIR
 
 ``--package`` imports ``WarpRasterizer`` from a copy of the package (a folder holding a package
 whose name is the folder's last part), so frames of the code before a change can be kept.
@@ -23,6 +23,20 @@ SWEEPS = [{}, {"threads": 1}, {"pcf": 3}, {"shadow_map_size": 64}, {"shadow_bias
           {"depth_format": "reversed_float32"}, {"depth_format": "float64"},
           {"reflections": "cube_map", "cube_map_size": 32}, {"reflections": "planar"},
           {"tessellation": 2}, {"subpixel_bits": 0}]
+
+
+def big_cases():
+    """512^2 / 256^2 frames (several bands per view, both shadow-request modes)."""
+    from rastray.scenes import generators
+
+    scenes = [generators.make("pyvista_mesh", width=512, height=512, name="ant"),
+              generators.make("box_room", width=512, height=512),
+              generators.make("planar_mirror", width=256, height=256),
+              generators.make("spheres_checker", width=256, height=256)]
+    scenes += [sc.replace(lights=()) for sc in scenes[:2]]
+    for i, sc in enumerate(scenes):
+        for j, st in enumerate(({}, {"threads": 1}, {"spp": 4, "shadow_map_size": 256})):
+            yield f"big{i:02d}_{sc.name}{'' if sc.lights else '_unlit'}_{j:02d}", sc, st
 
 
 def cases():
@@ -58,6 +72,7 @@ def main(argv=None):
     ap.add_argument("mode", choices=("save", "compare"))
     ap.add_argument("dir")
     ap.add_argument("--package", default=None)
+    ap.add_argument("--big", action="store_true", help="also 512^2 / 256^2 frames (slower)")
     a = ap.parse_args(argv)
     from rastray.harness import env
 
@@ -70,7 +85,9 @@ def main(argv=None):
     os.makedirs(a.dir, exist_ok=True)
     bad = 0
     n = 0
-    for name, sc, st in cases():
+    import itertools
+
+    for name, sc, st in itertools.chain(cases(), big_cases() if a.big else ()):
         f = render(cls, sc, st)
         path = os.path.join(a.dir, name + ".npz")
         if a.mode == "save":
