@@ -41,11 +41,15 @@ def scenes(names=None):
     out["ant_512_unlit"] = lambda: generators.make("pyvista_mesh", width=512, height=512, name="ant").replace(lights=())
     out["icosphere_1e5_512_unlit"] = lambda: generators.make("procedural_mesh", width=512, height=512,
                                                             n_triangles=100_000).replace(lights=())
+    out["icosphere_1e6_512_unlit"] = lambda: generators.make("procedural_mesh", width=512, height=512,
+                                                            n_triangles=1_000_000).replace(lights=())
     out["spheres_checker_256"] = lambda: generators.make("spheres_checker", width=256, height=256)
     for sc in load_suite("smoke").scenes:
         out[f"smoke_{sc.scene.name}"] = (lambda s=sc.scene: s)
     if names:
         out = {k: v for k, v in out.items() if any(n in k for n in names)}
+    else:
+        out.pop("icosphere_1e6_512_unlit")  # (its setup takes a while: name it to profile it)
     return out
 
 
