@@ -58,6 +58,7 @@ COVERED_COST_LIT = 12.0
 SERIAL_VERTS = 65536  # below (vertices x passes): transforms on the calling thread
 SERIAL_TRIS = 16384  # below (visible triangles of the views): bins on the calling thread
 TEXEL_MARKS = 4.0  # texel marks while lookups x this <= texels of the maps, else rectangles
+SHADE_SPLIT = 2  # lit frames: each band is shaded in this many parts (jobs from the queue)
 FUSE = True  # band jobs that run several stages (False: stage by stage, the tests' reference)
 CLUSTER = 256  # triangles per cluster culled on the host per pass (shapes of >= 8 clusters)
 
@@ -395,6 +396,7 @@ class WarpRasterizer(Renderer):
         # reads only its own rows of every view); cube maps read across bands (no fusion)
         self.band_views = [p for p in views if p.kind == "planar"] + [main]
         self.fused = FUSE and not cube_list
+        self.shade_split = SHADE_SPLIT if threads > 1 else 1
         self.dummy_f = wp.zeros(1, dtype=wp.float32)
         self.dummy_v = wp.zeros(1, dtype=wp.vec3)
         self.dummy_i = wp.zeros(1, dtype=wp.int32)
@@ -754,6 +756,14 @@ class WarpRasterizer(Renderer):
             if shade:
                 self._shade(p, *b)
 
+    def _shade_rows(self, i: int, h: int) -> None:
+        """Part h of ``shade_split`` of band i, shaded for every band view (planar passes first)."""
+        for p in self.band_views:
+            b, y0, y1 = p.bands[i]
+            rows = split_rows(y1 - y0, self.shade_split)
+            if h < len(rows):
+                self._shade(p, (b, h), y0 + rows[h][0], y0 + rows[h][1])
+
     def render(self, serial: bool = False) -> None:
         """Views first (raster only; the main view before the cube-map faces, which draw only
         the texels its mirrors read), then each shadow-map face only inside the texels their
@@ -814,7 +824,8 @@ class WarpRasterizer(Renderer):
                                  rc[1] + a, rc[1] + b, full))
             self._run(self._shadow, jobs, serial)
         if self.fused:
-            self._run(self._band, [(i, False, False, True) for i in range(nbands)], serial)
+            # shading alone: finer bands from the queue (no per-band triangle walk here)
+            self._run(self._shade_rows, [(i, h) for i in range(nbands) for h in range(self.shade_split)], serial)
         else:
             aux = [p for p in views if p.kind != "main"]
             self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)
