@@ -16,7 +16,8 @@ a band only writes its own rows, and one CPU launch runs serially, so the z-buff
 races. Without cube maps (whose texels the main view's mirrors read across bands) one job per
 band runs raster, shadow requests and shading of its rows for every view (planar passes, then
 the main view) with no barrier between them: an unlit frame is one pool stage after the bins, a
-lit one three (band raster + requests, shadow faces, band shading). The band count follows the
+lit one three (band raster + requests, shadow faces, band shading, where each band is shaded
+in ``renderer.SHADE_SPLIT`` parts from the queue). The band count follows the
 frame's work (``renderer.BAND_US``: a 32^2 frame is one band, run on the calling thread; at most 2
 per thread), and bands are cut by work, not rows: the scene is fixed at setup, so the warm-up
 frame's coverage per row places the cuts (the ant covers rows 67-511 of its 512^2 frame).
