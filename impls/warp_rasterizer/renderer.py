@@ -44,7 +44,6 @@ from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
-SHADE_SPAN = 64  # pixels per shading / request thread (kernel-thread entry: package docstring)
 # row bands of the main view (and planar passes) per frame: est_us = samples * PX_US +
 # visible triangles * TRI_US, one band per BAND_US of it, at most BANDS_PER_THREAD per thread
 # (measured at 512^2, 2 threads: 1, 2 and 4 within 10% of each other, 2 the best on lit frames;
@@ -677,11 +676,10 @@ class WarpRasterizer(Renderer):
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
-        npix = (y1 - y0) * p.width
-        replay(self.cmds, ("req", id(p), band, self.sm_margin), self.request_k, -(-npix // SHADE_SPAN), lambda: [
+        replay(self.cmds, ("req", id(p), band, self.sm_margin), self.request_k, (y1 - y0) * p.width, lambda: [
             self.geo, self.mats, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
-            self.rects, self.mirrors.cube_mask, p.mask0, p.look, SHADE_SPAN, npix])
+            self.rects, self.mirrors.cube_mask, p.mask0, p.look])
 
     def _mirror_requests(self, band: int, y0: int, y1: int) -> None:
         p = self.main
@@ -710,15 +708,13 @@ class WarpRasterizer(Renderer):
             n, d, _ = p.plane
             plane = wp.vec4(float(n[0]), float(n[1]), float(n[2]), float(d))
         S = tgt.S
-        npix = (y1 - y0) * p.width
-        span = SHADE_SPAN
-        replay(self.cmds, ("shade", id(p), band), p.shade_k, -(-npix // span), lambda: [
+        replay(self.cmds, ("shade", id(p), band), p.shade_k, (y1 - y0) * p.width, lambda: [
             g, self.mats, self.lights, self.maps, self.mirrors, tgt.zbuf, tgt.tbuf, tgt.bbuf, p.clip,
             S, self.spp if p.kind != "aux" else 1, self.aov_slot if main else 0, p.width, y0,
             p.eye, plane, p.near, p.far, p.rgb,
             p.srgb if p.kind == "planar" else self.dummy_v,
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
-            self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0, p.look, span, npix])
+            self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0, p.look])
 
     def _tile_lists(self, p: _Pass) -> None:
         m = self.maps

@@ -169,51 +169,50 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
               rgb: wp.array(dtype=wp.vec3), srgb: wp.array(dtype=wp.vec3),
               depth: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3),
               prim: wp.array(dtype=wp.int32), mask: wp.array(dtype=wp.int32), mask0: int,
-              look: wp.array(dtype=wp.vec4), span: int, npix: int):
+              look: wp.array(dtype=wp.vec4)):
         tid = wp.tid()
-        p_lo = tid * span
-        for pix in range(y0 * width + p_lo, y0 * width + wp.min(p_lo + span, npix)):
-            if wp.static(mode == "aux"):
-                if mask[mask0 + pix] == 0:
-                    continue  # a cube-map texel no lookup of this frame reads
-            acc = wp.vec3(0.0)
-            na = wp.vec3(0.0)  # the AOV sample's surface normal, when it is a shaded sample
-            for k in range(spp):
-                idx = pix * S + k
-                t = tbuf[idx]
+        pix = y0 * width + tid
+        if wp.static(mode == "aux"):
+            if mask[mask0 + pix] == 0:
+                return  # a cube-map texel no lookup of this frame reads
+        acc = wp.vec3(0.0)
+        na = wp.vec3(0.0)  # the AOV sample's surface normal, when it is a shaded sample
+        for k in range(spp):
+            idx = pix * S + k
+            t = tbuf[idx]
+            b = bbuf[idx]
+            p = wp.vec3(0.0)
+            n = wp.vec3(0.0)
+            uv = wp.vec2(0.0)
+            s = int(0)
+            if t >= 0:
+                p, n, uv, s = surface(geo, t, b)
+            if k == aov_slot:
+                na = n
+            L = radiance(geo, mats, lights, maps, mirrors, t, b, idx, eye, plane, p, n, uv, s, look)
+            if wp.static(per_sample):
+                srgb[idx] = L
+            acc = acc + L
+        rgb[pix] = acc / float(spp)
+        if wp.static(MAIN):
+            idx = pix * S + aov_slot
+            t = tbuf[idx]
+            if t < 0:
+                depth[pix] = wp.inf
+                normal[pix] = wp.vec3(0.0)
+                prim[pix] = -1
+            else:
                 b = bbuf[idx]
-                p = wp.vec3(0.0)
-                n = wp.vec3(0.0)
-                uv = wp.vec2(0.0)
-                s = int(0)
-                if t >= 0:
+                if aov_slot >= spp:  # the extra centre sample (spp > 1): not shaded above
                     p, n, uv, s = surface(geo, t, b)
-                if k == aov_slot:
                     na = n
-                L = radiance(geo, mats, lights, maps, mirrors, t, b, idx, eye, plane, p, n, uv, s, look)
-                if wp.static(per_sample):
-                    srgb[idx] = L
-                acc = acc + L
-            rgb[pix] = acc / float(spp)
-            if wp.static(MAIN):
-                idx = pix * S + aov_slot
-                t = tbuf[idx]
-                if t < 0:
-                    depth[pix] = wp.inf
-                    normal[pix] = wp.vec3(0.0)
-                    prim[pix] = -1
+                normal[pix] = na
+                prim[pix] = geo.tri_prim[t]
+                if wp.static(affine):
+                    iv = geo.tri[t]
+                    depth[pix] = (1.0 - b[0] - b[1]) * clip[iv[0]][3] + b[0] * clip[iv[1]][3] + b[1] * clip[iv[2]][3]
                 else:
-                    b = bbuf[idx]
-                    if aov_slot >= spp:  # the extra centre sample (spp > 1): not shaded above
-                        p, n, uv, s = surface(geo, t, b)
-                        na = n
-                    normal[pix] = na
-                    prim[pix] = geo.tri_prim[t]
-                    if wp.static(affine):
-                        iv = geo.tri[t]
-                        depth[pix] = (1.0 - b[0] - b[1]) * clip[iv[0]][3] + b[0] * clip[iv[1]][3] + b[1] * clip[iv[2]][3]
-                    else:
-                        depth[pix] = wp.float32(decode_depth(depth_code, zbuf[idx], near, far))
+                    depth[pix] = wp.float32(decode_depth(depth_code, zbuf[idx], near, far))
 
     return shade
 
@@ -270,40 +269,39 @@ def shadow_request_kernel(features: frozenset, texel_level: bool):
                         tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
                         spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
                         rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int,
-                        look: wp.array(dtype=wp.vec4), span: int, npix: int):
+                        look: wp.array(dtype=wp.vec4)):
         tid = wp.tid()
-        p_lo = tid * span
-        for pix in range(y0 * width + p_lo, y0 * width + wp.min(p_lo + span, npix)):
-            if mask0 >= 0:
-                if mask[mask0 + pix] == 0:
-                    continue  # a cube-map texel that is not shaded this frame
-            for k in range(spp):
-                idx = pix * S + k
-                t = tbuf[idx]
-                if t < 0:
-                    continue
-                if wp.static(not texel_level):
-                    iv = geo.tri[t]
-                    b = bbuf[idx]
-                    p = (1.0 - b[0] - b[1]) * geo.pos[iv[0]] + b[0] * geo.pos[iv[1]] + b[1] * geo.pos[iv[2]]
-                    for li in range(lights.count):
-                        if maps.face0[li] >= 0:
-                            shadow_request_rect(lights, maps, li, p, margin, slot, nfaces, rects)
-                    continue
-                p, n, uv, s = surface(geo, t, bbuf[idx])
-                if mats.kind[geo.shape_mat[s]] == MIRROR:
-                    continue
+        pix = y0 * width + tid
+        if mask0 >= 0:
+            if mask[mask0 + pix] == 0:
+                return  # a cube-map texel that is not shaded this frame
+        for k in range(spp):
+            idx = pix * S + k
+            t = tbuf[idx]
+            if t < 0:
+                continue
+            if wp.static(not texel_level):
+                iv = geo.tri[t]
+                b = bbuf[idx]
+                p = (1.0 - b[0] - b[1]) * geo.pos[iv[0]] + b[0] * geo.pos[iv[1]] + b[1] * geo.pos[iv[2]]
                 for li in range(lights.count):
-                    lk = wp.vec4(0.0, -1.0, 0.0, 0.0)  # no lookup
                     if maps.face0[li] >= 0:
-                        wi, E = incidence(lights, li, p)
-                        c = wp.dot(n, wi)
-                        nl = n
-                        if c < 0.0:
-                            nl = -n
-                            c = wp.dot(nl, wi)
-                        if c > 0.0:
-                            lk = shadow_request(lights, maps, li, p, nl, c, margin, slot, nfaces, rects)
-                    look[idx * lights.count + li] = lk
+                        shadow_request_rect(lights, maps, li, p, margin, slot, nfaces, rects)
+                continue
+            p, n, uv, s = surface(geo, t, bbuf[idx])
+            if mats.kind[geo.shape_mat[s]] == MIRROR:
+                continue
+            for li in range(lights.count):
+                lk = wp.vec4(0.0, -1.0, 0.0, 0.0)  # no lookup
+                if maps.face0[li] >= 0:
+                    wi, E = incidence(lights, li, p)
+                    c = wp.dot(n, wi)
+                    nl = n
+                    if c < 0.0:
+                        nl = -n
+                        c = wp.dot(nl, wi)
+                    if c > 0.0:
+                        lk = shadow_request(lights, maps, li, p, nl, c, margin, slot, nfaces, rects)
+                look[idx * lights.count + li] = lk
 
     return shadow_requests
