@@ -62,10 +62,12 @@ kernel thread copies its argument struct (``wp_contiguous_args = *_wp_args``) an
 argument to a local (``var_geo = _wp_args->geo``: the shade kernel's five structs are ~40
 arrays), and vec/mat locals are zero-initialised. Measured, it costs little (clang drops what the body
 never reads): a shading-like kernel with two structs of 13 arrays ran 12.6 ns a pixel with a
-pixel per thread, 15.4 with a span of 64 per thread. The real shading kernel still gains from
-spans of 64 pixels (``renderer.SHADE_SPAN``; A/B in one process, thread CPU time: unlit ant
-frame -9%, box_room -5%, lit -3%; the request kernel: no change), the raster from 16 triangles
-per thread (-2-3% on the 1e5 icosphere, 0 on the ant). The per-triangle cost is the triangle's
+pixel per thread, 15.4 with a span of 64 per thread. The real shading kernel looped over
+spans of 64 pixels ran as fast as a pixel per thread (and 3-9% faster than the same loop over
+spans of one: the loop costs, not the thread), so shading and requests keep a pixel per
+thread; the raster takes 16 triangles per thread (-2-3% on the 1e5 icosphere, 0 on the ant).
+What did cost: splitting a ``wp.func`` in two that pass the big structs and a vec4 between
+them (``shadow_visibility`` as ``shadow_test(shadow_depth())``: +8% on a lit pixel). The per-triangle cost is the triangle's
 own work (``raster_warp_micro``: a 512^2 grid of 2-pixel triangles, 195 ns each; cutting the
 kernel short after each part: entry + prologue 30, setup 25, row walk -- edge functions, span
 trim, M^-1 at the first covered sample -- 110, fragments 30). Per fragment, the lane loop after the vec8 setup was a third of the raster stage; the
