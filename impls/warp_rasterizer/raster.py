@@ -21,7 +21,9 @@ different threads, each triangle touching only the rows of its band. Per triangl
    (``frag_weights``: weights, w, z_ndc, z from w) costs two float64 divides; spans of at
    least ``VEC_MIN`` fragments compute it eight at a time as ``vec8d`` (the same operations
    per lane, so the same values: packed AVX code whose lanes overlap the divides' latency),
-   then test and write lane by lane. The shadow raster does the same for its depth planes.
+   the stored depth too (``encode_depth8``), then test and write lane by lane. The shadow
+   raster does the same for its depth planes. A kernel thread takes ``TRI_CHUNK_N``
+   triangles.
 
 Why (``tests/bench/raster_simd_micro.py``, issue 14): a fragment's cost was a dependency
 chain -- nine float64 divides and a matrix carried from fragment to fragment -- not the edge
@@ -49,6 +51,7 @@ from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
 from .shadow_map import TILE
 
 FAR = 1.0e300  # the cleared z-buffer value
+TRI_CHUNK_N = 16  # triangles per raster thread (kernel-thread entry costs: package docstring)
 
 
 @wp.func
@@ -80,6 +83,7 @@ def inside(e: Any, tl: int) -> int:
 
 
 vec8d = wp.types.vector(length=8, dtype=wp.float64)
+vec8f = wp.types.vector(length=8, dtype=wp.float32)
 VEC_MIN = wp.constant(4)  # fragments in a span from which the raster's vec8 path pays
 SPAN_SOLVE = wp.constant(8)  # box widths (pixels) above which a row's span is solved, not walked
 LANES8 = vec8d(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
@@ -257,6 +261,21 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     INV_SCALE = 1.0 / SCALE
     # the vec8 span path: perspective weights, exact (snapped) spans, a visibility buffer
     VEC = (not affine) and subpixel_bits > 0 and depth_code != DEPTH_CODES["linear"]
+
+    @wp.func
+    def encode_depth8(zw8: vec8d, W8: vec8d, near: wp.float64, far: wp.float64):
+        """encode_depth of eight lanes (the same operations per lane)."""
+        if wp.static(depth_code == 0):
+            return vec8d(vec8f(zw8))
+        if wp.static(depth_code == 1):
+            zr8 = wp.cw_div((bc8(far) - W8) * near, W8 * (far - near))
+            return -vec8d(vec8f(zr8))
+        if wp.static(depth_code == 3):
+            return zw8
+        q8 = vec8d()
+        for kk in range(8):
+            q8[kk] = encode_depth(depth_code, zw8[kk], W8[kk], near, far)
+        return q8
 
     @wp.func
     def frag_weights(minv: wp.mat33d, nx: wp.float64, ny: wp.float64, Ws: wp.vec3d, Zs: wp.vec3d,
@@ -465,6 +484,14 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             iW8 = wp.cw_div(bc8(wp.float64(1.0)), W8)
                             zn8 = wp.cw_mul(g0 * Zs[0] + g1 * Zs[1] + g2 * Zs[2], iW8)
                             zf8 = bc8(zA) - iW8 * zK
+                            # the stored depth of the eight lanes, as vec8 too (the lane loop
+                            # below then only tests and writes): the same operations as the
+                            # scalar path, lane by lane (clamp = min(max())), so the same values
+                            zs8 = zn8
+                            if zfromw == 1:
+                                zs8 = zf8
+                            q8 = encode_depth8(wp.min(wp.max(bc8(wp.float64(0.5)) + zs8 * wp.float64(0.5), bc8(wp.float64(0.0))), bc8(wp.float64(1.0))), W8, near, far)
+                            lo8 = wp.min(wp.min(g0, g1), g2)
                             for kk in range(wp.min(8, hi + 1 - base)):
                                 px = ix0 + base + kk
                                 if mask0 >= 0:
@@ -473,26 +500,31 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 idx = (py * width + px) * S + k
                                 if wp.static(count):
                                     cnt[idx] = cnt[idx] + 1
-                                beta = wp.vec3d(g0[kk], g1[kk], g2[kk])
-                                Wq = W8[kk]
+                                lw0 = g0[kk]
+                                lw1 = g1[kk]
+                                lw2 = g2[kk]
+                                q = q8[kk]
                                 zq = zn8[kk]
-                                zr = zf8[kk]
                                 slow = int(s8[kk] == wp.float64(0.0))
                                 if wp.static(clip_near):
-                                    if g0[kk] < wp.float64(0.0) or g1[kk] < wp.float64(0.0) or g2[kk] < wp.float64(0.0):
+                                    if lo8[kk] < wp.float64(0.0):
                                         slow = 1
                                 if slow == 1:  # clamped or degenerate: frag_weights decides
                                     ok, beta, Wq, zq, zr = frag_weights(minv, nx8[kk], ny, Ws, Zs, zA, zK)
                                     if ok == 0:
                                         continue
+                                    zd = zq
+                                    if zfromw == 1:
+                                        zd = zr
+                                    zw = wp.clamp(wp.float64(0.5) * zd + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
+                                    q = encode_depth(depth_code, zw, Wq, near, far)
+                                    lw0 = beta[0]
+                                    lw1 = beta[1]
+                                    lw2 = beta[2]
                                 if not (zq >= wp.float64(-1.000001) and zq <= wp.float64(1.000001)):
                                     continue  # depth clip (far plane; near with clipping='none')
-                                if zfromw == 1:
-                                    zq = zr
-                                zw = wp.clamp(wp.float64(0.5) * zq + wp.float64(0.5), wp.float64(0.0), wp.float64(1.0))
-                                q = encode_depth(depth_code, zw, Wq, near, far)
                                 if use_plane == 1:
-                                    pw = wp.vec3(float(beta[0]), float(beta[1]), float(beta[2]))
+                                    pw = wp.vec3(float(lw0), float(lw1), float(lw2))
                                     pp = pw[0] * p0 + pw[1] * p1 + pw[2] * p2
                                     sd = wp.dot(wp.vec3(plane[0], plane[1], plane[2]), pp) - plane[3]
                                     if sd * plane_side <= plane_eps:
@@ -501,7 +533,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 if q < zbuf[idx]:
                                     zbuf[idx] = q
                                     tbuf[idx] = t
-                                    bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
+                                    bbuf[idx] = wp.vec2(float(lw1), float(lw2))
                         continue
                     for mm in range(lo, hi + 1):
                         px = ix0 + mm
@@ -573,13 +605,16 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     @wp.kernel(enable_backward=False, module="unique")
     def raster(clip: wp.array(dtype=V4), tri: wp.array(dtype=wp.vec3i),
                rows: wp.array(dtype=wp.vec4i), world: wp.array(dtype=wp.vec3), view: View,
-               y0: int, y1: int, stats: wp.array(dtype=wp.int32), band: int, start: int):
-        t = start + wp.tid()
-        r = rows[t]  # from bin_kernel: the rows this triangle may touch
-        if r[1] < y0 or r[0] >= y1:
-            return
-        iv = tri[t]
-        raster_tri(t, iv, clip[iv[0]], clip[iv[1]], clip[iv[2]], world, view, y0, y1, stats, band, r[2])
+               y0: int, y1: int, stats: wp.array(dtype=wp.int32), band: int, start: int,
+               end: int, chunk: int):
+        # a thread per `chunk` triangles (kernel-thread entry costs: package docstring)
+        t0 = start + wp.tid() * chunk
+        for t in range(t0, wp.min(t0 + chunk, end)):
+            r = rows[t]  # from bin_kernel: the rows this triangle may touch
+            if r[1] < y0 or r[0] >= y1:
+                continue
+            iv = tri[t]
+            raster_tri(t, iv, clip[iv[0]], clip[iv[1]], clip[iv[2]], world, view, y0, y1, stats, band, r[2])
 
     return raster
 
@@ -662,6 +697,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                    x0: int, x1: int, y0: int, y1: int, near: wp.float64, far: wp.float64,
                    ortho: int, zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32),
                    band: int, noclip: int, texel_mark: wp.array(dtype=wp.int32),
+                   row_mark: wp.array(dtype=wp.int32),
                    tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32),
                    stamp: int, full: int, tiles: int):
         ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
@@ -734,6 +770,8 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                         ma = wp.max(0, tc * TILE - ix0)
                         mb = wp.min(nspan, tc * TILE + TILE - 1 - ix0)
                         for py in range(wp.max(iy0, ty * TILE), wp.min(iy1, ty * TILE + TILE - 1) + 1):
+                            if row_mark[py * tiles + tc] != stamp:
+                                continue  # no marked texel in this row of the tile
                             qy = snap(float(py) + 0.5)
                             f0 = edge_fn(a1, b1, a2, b2, qx0, qy)
                             f1 = edge_fn(a2, b2, a0, b0, qx0, qy)
@@ -848,7 +886,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                       rows: wp.array(dtype=wp.vec4i), width: int, height: int, x0: int, x1: int,
                       y0: int, y1: int, near: wp.float64, far: wp.float64, ortho: int,
                       zbuf: wp.array(dtype=wp.float32), stats: wp.array(dtype=wp.int32), band: int,
-                      start: int, texel_mark: wp.array(dtype=wp.int32),
+                      start: int, texel_mark: wp.array(dtype=wp.int32), row_mark: wp.array(dtype=wp.int32),
                       tile_list: wp.array(dtype=wp.int32), tile_count: wp.array(dtype=wp.int32),
                       stamp: wp.array(dtype=wp.int32), full: int, tiles: int):
         t = start + wp.tid()
@@ -870,7 +908,7 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                 return
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
-                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark,
+                   x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark, row_mark,
                    tile_list, tile_count, stamp[0], full, tiles)
 
     return shadow_raster
@@ -1031,8 +1069,8 @@ class RasterTarget:
 
         for t0, t1 in ranges if ranges is not None else [(0, tri.shape[0])]:
             # a target belongs to one view: the key is what varies between its launches
-            replay(self.cmds, ("raster", id(kernel), y0, y1, band, t0, t1), kernel, t1 - t0, lambda: [
-                clip, tri, rows, world, view(), int(y0), int(y1), stats, int(band), int(t0)])
+            replay(self.cmds, ("raster", id(kernel), y0, y1, band, t0, t1), kernel, -(-(t1 - t0) // TRI_CHUNK_N), lambda: [
+                clip, tri, rows, world, view(), int(y0), int(y1), stats, int(band), int(t0), int(t1), TRI_CHUNK_N])
 
 
 @dataclass

@@ -11,6 +11,12 @@ passes, the main view. Passes exist only when the scene requires them (no shadow
 lights and occluders, no reflection pass without mirrors), and the kernels are specialised on
 ``scene.requires``. The per-frame work is decided on the device except the face rectangles,
 which are merged on the host (a few ints) to split each face's rows over the threads.
+
+Stages and barriers: without cube maps, one job per band (``_band``) runs the band's raster,
+shadow requests and shading for every view, so an unlit frame is transforms, bins (both on the
+calling thread for small geometry) and one stage of band jobs; with shadows, the faces' stages
+sit between a band stage of raster + requests and one of shading. Bands: their number from the
+frame's work (``BAND_US``), their rows from the warm-up frame's coverage (``_balance_bands``).
 """
 from __future__ import annotations
 
@@ -38,6 +44,21 @@ from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
 from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
+# row bands of the main view (and planar passes) per frame: est_us = samples * PX_US +
+# visible triangles * TRI_US, one band per BAND_US of it, at most BANDS_PER_THREAD per thread
+# (measured at 512^2, 2 threads: 1, 2 and 4 within 10% of each other, 2 the best on lit frames;
+# each band re-walks its triangles and costs launches: 8 bands cost 3-4% more CPU than 2)
+BANDS_PER_THREAD = 2
+PX_US = 0.012
+TRI_US = 0.05
+BAND_US = 250.0
+COVERED_COST = 4.0  # a covered sample's cost / an empty one's (unlit; lit frames: _LIT)
+COVERED_COST_LIT = 12.0
+SERIAL_VERTS = 65536  # below (vertices x passes): transforms on the calling thread
+SERIAL_TRIS = 16384  # below (visible triangles of the views): bins on the calling thread
+TEXEL_MARKS = 4.0  # texel marks while lookups x this <= texels of the maps, else rectangles
+SHADE_SPLIT = 2  # lit frames: each band is shaded in this many parts (jobs from the queue)
+FUSE = True  # band jobs that run several stages (False: stage by stage, the tests' reference)
 CLUSTER = 256  # triangles per cluster culled on the host per pass (shapes of >= 8 clusters)
 
 
@@ -221,7 +242,7 @@ class WarpRasterizer(Renderer):
         if planar_list or cube_list:
             feats.add("mirror_lookup")
         aux_feats = frozenset(feats)
-        shade_aux = shade_kernel(aux_feats, "aux", False, self.code, False)
+        shade_aux = (aux_feats, "aux", False, self.code, False)  # shade_kernel's arguments
         cs = s.cube_map_size
         cube_rgb = wp.zeros(max(1, len(cube_list)) * 6 * cs * cs, dtype=wp.vec3)
         # the faces' visibility buffers in one piece: the mirror requests clear the texels they
@@ -238,7 +259,7 @@ class WarpRasterizer(Renderer):
                 o = (ci * 6 + fi) * cs * cs
                 p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv, f64=f64,
                           vis=(cube_zbuf[o:o + cs * cs], cube_tbuf[o:o + cs * cs]))
-                p.raster_k, p.shade_k = kr, shade_aux
+                p.raster_k, p.shade_spec = kr, shade_aux
                 p.rgb = cube_rgb[o:o + cs * cs]
                 p.mask0 = o
                 cube_mats.append(m)
@@ -247,13 +268,13 @@ class WarpRasterizer(Renderer):
         npix = W * H * self.S
         planar_rgb = wp.zeros(max(1, len(planar_list)) * npix if planar_list else 1, dtype=wp.vec3)
         view_proj = cam.projection_matrix() @ cam.view_matrix()
-        shade_planar = shade_kernel(aux_feats, "planar", False, self.code, True)
+        shade_planar = (aux_feats, "planar", False, self.code, True)
         for pi, si in enumerate(planar_list):
             n, d = mirror_plane(scene.shapes[si])
             side = 1.0 if float(n @ np.asarray(cam.eye)) - d >= 0 else -1.0
             p = _Pass("planar", view_proj @ reflection(n, d), W, H, offs, cam.near, cam.far,
                       eye=cam.eye, plane=(n, d, side), nverts=nv, f64=f64)
-            p.raster_k, p.shade_k = kr, shade_planar
+            p.raster_k, p.shade_spec = kr, shade_planar
             p.rgb = wp.empty(W * H, dtype=wp.vec3)
             p.srgb = planar_rgb[pi * npix:(pi + 1) * npix]
             p.plane_eps = 1e-6 * extent
@@ -276,7 +297,7 @@ class WarpRasterizer(Renderer):
         # the main view
         main = _Pass("main", view_proj, W, H, offs, cam.near, cam.far, eye=cam.eye, nverts=nv, f64=f64)
         main.raster_k = kr
-        main.shade_k = shade_kernel(frozenset(feats), "main", affine, self.code, False)
+        main.shade_spec = (frozenset(feats), "main", affine, self.code, False)
         main.request_k = mirror_request_kernel(frozenset(feats))
         main.rgb = wp.empty(W * H, dtype=wp.vec3)
         self.depth = wp.empty(W * H, dtype=wp.float32)
@@ -288,38 +309,65 @@ class WarpRasterizer(Renderer):
         # the maps, else per tile (cost per tile; each marked tile then rasterised whole)
         # (a cube map shades only the texels its mirrors read: at most 16 per main sample)
         views = W * H * spp * (1 + len(planar_list))
+        # (measured: texel marks at 512^2, the ant and box_room, made requests 2.4-2.9x and the
+        # frame 1.05-1.2x slower; the texel-mark raster walks every texel of a marked tile)
         looks = (views + len(cube_list) * min(6 * cs * cs, 16 * W * H * spp)) * (s.pcf + 2) ** 2
-        self.maps.texel_level = int(4 * looks <= len(faces) * sz * sz)
+        self.maps.texel_level = int(TEXEL_MARKS * looks <= len(faces) * sz * sz)
         if self.maps.texel_level:
-            # texels marked around each lookup's own footprint (requests run the lookup's code;
-            # one texel against rounding)
-            self.sm_margin = 1
+            # texels marked: exactly each lookup's own footprint (the requests run the lookup
+            # and shading reuses its result, so both read the same texels)
+            self.sm_margin = 0
         else:
             # around a point's own texel: the normal offset (bias * (pcf + 1) / 2 texel
             # footprints; x4 for the foreshortening at a face's edge and rounding) + PCF
             self.sm_margin = 4 * int(np.ceil(s.shadow_bias * (s.pcf + 1) / 2)) + s.pcf + 4
         # (a margin >= shadow_map_size marks whole faces: the tests' full maps)
         self.request_k = shadow_request_kernel(frozenset(feats), bool(self.maps.texel_level))
+        # texel marks: the requests run each sample's lookups and keep them (per sample and
+        # light) for shading, which then only tests them (shadow_map.shadow_depth)
+        looked = bool(self.maps.texel_level) and bool(faces)
+        nl = max(1, len(scene.lights))
+        self.dummy_look = wp.zeros(1, dtype=wp.vec4)
+        for p in self.passes:
+            if p.kind != "shadow":
+                p.shade_k = shade_kernel(*p.shade_spec, looked=looked)
+                p.look = (wp.zeros(p.width * p.height * p.target.S * nl, dtype=wp.vec4) if looked
+                          else self.dummy_look)
         n2, t = sz * sz, self.maps.tiles
         if self.maps.texel_level:  # the marks exist only where they are used (as large as the maps)
             self.maps.texel_mark = wp.zeros(self.maps.sm_depth.shape[0], dtype=wp.int32)
+            self.maps.row_mark = wp.zeros(max(1, len(faces)) * sz * t, dtype=wp.int32)
         for p in self.passes:
             if p.kind == "shadow":  # this face's slices of the marks
                 i = p.face
                 p.texel_mark = self.maps.texel_mark[i * n2:(i + 1) * n2] if self.maps.texel_level else self.maps.texel_mark
+                p.row_mark = self.maps.row_mark[i * sz * t:(i + 1) * sz * t] if self.maps.texel_level else self.maps.row_mark
                 p.tile_mark = self.maps.tile_mark[i * t * t:(i + 1) * t * t]
                 p.tile_list = self.tile_list[i * t * t:(i + 1) * t * t]
                 p.tile_count = self.tile_count[i * t:(i + 1) * t]
         self.features = frozenset(feats)
 
         threads = s.num_threads
-        per = 2 if threads > 1 else 1  # bands per thread: balance vs the O(triangles) band skip
         self.pool = TilePool(H, threads)
+        for p in self.passes:
+            p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
+        self._cull_flags(scene)
+        T = self.ntris
+        for p in self.passes:
+            p.rows = wp.empty(T, dtype=wp.vec4i)
+            p.ranges = self._visible_ranges(scene, p, s.clipping == "near")
+            p.ntris = sum(b - a for a, b in p.ranges)
+        # bands of the main view (and of the planar passes, cut alike: a fused band job does
+        # the same rows of each): as many as the frame's work pays for (a band re-walks its
+        # pass's triangles, and each job costs launches and a share of a barrier), up to
+        # BANDS_PER_THREAD per thread, taken from the pool's queue (uneven bands balance out)
+        per = BANDS_PER_THREAD if threads > 1 else 1
+        est_us = W * H * self.S * PX_US + main.ntris * TRI_US
+        view_parts = max(1, min(threads * per, round(est_us / BAND_US)))
         nb = 0
         for p in self.passes:
-            # cube-map faces (six of them) are jobs enough: one band each (a band re-walks its
-            # pass's triangles, so more bands than needed cost)
-            parts = 1 if p.kind == "aux" else threads * per
+            # cube-map faces (six of them) are jobs enough: one band each
+            parts = 1 if p.kind == "aux" else view_parts
             p.bands = [(nb + i, y0, y1) for i, (y0, y1) in enumerate(split_rows(p.height, parts))]
             nb += len(p.bands)
         # shadow faces are rasterised per frame in row bands of the texels shading reads
@@ -331,16 +379,23 @@ class WarpRasterizer(Renderer):
         self.face_rects = [None] * nf
         self.stats_arr = wp.zeros(4 * (nb + nf * self.shadow_parts), dtype=wp.int32)
         for p in self.passes:
-            p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
-        self._cull_flags(scene)
-        T = self.ntris
-        for p in self.passes:
-            p.rows = wp.empty(T, dtype=wp.vec4i)
-            p.ranges = self._visible_ranges(scene, p, s.clipping == "near")
-            # bin chunks: the visible ranges cut into about threads * per pieces
-            n = sum(b - a for a, b in p.ranges)
-            step = max(1, -(-n // (threads * per))) if threads > 1 else max(n, 1)
+            # bin chunks: the visible ranges cut into about threads * 2 pieces
+            n = p.ntris
+            step = max(1, -(-n // (threads * 2))) if threads > 1 else max(n, 1)
             p.chunks = [(c, min(c + step, b)) for a, b in p.ranges for c in range(a, b, step)]
+        # small geometry: vertex transforms and bins run on the calling thread (a pool stage
+        # costs a barrier, 40-120 us, more than its work)
+        views = [p for p in self.passes if p.kind != "shadow"]
+        self.serial_tf = self.nverts * len(self.passes) * (1 + f64) < SERIAL_VERTS
+        self.serial_bin = sum(p.ntris for p in views) < SERIAL_TRIS
+        # (the faces' tile lists cost a pass over each face's tiles: those stay on the pool)
+        self.serial_shadow_bin = (sum(p.ntris for p in self.passes if p.kind == "shadow") < SERIAL_TRIS
+                                  and not self.maps.texel_level)
+        # fused band jobs: the planar passes and the main view, band by band (a band's shading
+        # reads only its own rows of every view); cube maps read across bands (no fusion)
+        self.band_views = [p for p in views if p.kind == "planar"] + [main]
+        self.fused = FUSE and not cube_list
+        self.shade_split = SHADE_SPLIT if threads > 1 else 1
         self.dummy_f = wp.zeros(1, dtype=wp.float32)
         self.dummy_v = wp.zeros(1, dtype=wp.vec3)
         self.dummy_i = wp.zeros(1, dtype=wp.int32)
@@ -350,9 +405,38 @@ class WarpRasterizer(Renderer):
         # is final only after the first launch, and loading from one thread avoids a race)
         t1 = time.perf_counter()
         self.render(serial=True)
+        if self._balance_bands():
+            self.render(serial=True)  # records the launches of the new bands
         compile_s = time.perf_counter() - t1
         self._rendered = False
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
+
+    def _balance_bands(self) -> bool:
+        """Bands by work, not rows: the scene (camera included) is fixed at setup, so the
+        warm-up frame's coverage per row says where the work is (a covered sample costs its
+        raster and shading, COVERED_COST times an empty one's clear and shading). The main
+        view's and the planar passes' bands are cut into equal shares of it (their count is
+        kept). Returns whether any band changed (then recorded launches are dropped)."""
+        main = self.main
+        n = len(main.bands)
+        if n < 2:
+            return False
+        W, H, S = main.width, main.height, main.target.S
+        covered = (main.target.tbuf.numpy()[:W * H * S].reshape(H, W * S) >= 0).sum(1)
+        k = COVERED_COST_LIT if "direct_light" in self.features else COVERED_COST
+        cum = np.cumsum(W * S + k * covered.astype(np.float64))
+        edges = [0] + [int(np.searchsorted(cum, cum[-1] * i / n)) + 1 for i in range(1, n)] + [H]
+        for i in range(1, n + 1):  # at least one row each
+            edges[i] = min(max(edges[i], edges[i - 1] + 1), H - (n - i))
+        rows = [(edges[i], edges[i + 1]) for i in range(n)]
+        if rows == [(b[1], b[2]) for b in main.bands]:
+            return False
+        for p in self.band_views:
+            p.bands = [(b[0], y0, y1) for b, (y0, y1) in zip(p.bands, rows)]
+        self.cmds.clear()
+        for p in self.band_views:
+            p.target.cmds.clear()
+        return True
 
     def _visible_ranges(self, scene, p: _Pass, clip_near: bool) -> list[tuple[int, int]]:
         """Triangle ranges (per cluster, merged) of the clusters that may show in pass p: a
@@ -557,6 +641,7 @@ class WarpRasterizer(Renderer):
         sm.tiles = tiles = -(-s.shadow_map_size // TILE)
         sm.stamp = wp.zeros(1, dtype=wp.int32)
         sm.texel_mark = wp.zeros(1, dtype=wp.int32)  # allocated once texel marks are chosen
+        sm.row_mark = wp.zeros(1, dtype=wp.int32)
         sm.tile_mark = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
         self.tile_list = wp.zeros(nf * tiles * tiles, dtype=wp.int32)
         self.tile_count = wp.zeros(nf * tiles, dtype=wp.int32)
@@ -594,7 +679,7 @@ class WarpRasterizer(Renderer):
         replay(self.cmds, ("req", id(p), band, self.sm_margin), self.request_k, (y1 - y0) * p.width, lambda: [
             self.geo, self.mats, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
-            self.rects, self.mirrors.cube_mask, p.mask0])
+            self.rects, self.mirrors.cube_mask, p.mask0, p.look])
 
     def _mirror_requests(self, band: int, y0: int, y1: int) -> None:
         p = self.main
@@ -611,7 +696,7 @@ class WarpRasterizer(Renderer):
         for t0, t1 in p.ranges:
             replay(self.cmds, ("shadow", id(p), band, rect, y0, y1, t0, full), p.raster_k, t1 - t0, lambda: [
                 p.clip, self.geo.tri, p.rows, w, p.height, int(rect[0]), int(rect[2]), y0, y1,
-                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0), p.texel_mark,
+                p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0), p.texel_mark, p.row_mark,
                 p.tile_list, p.tile_count, m.stamp, int(full), m.tiles])
 
     def _shade(self, p: _Pass, band: int, y0: int, y1: int) -> None:
@@ -629,7 +714,7 @@ class WarpRasterizer(Renderer):
             p.eye, plane, p.near, p.far, p.rgb,
             p.srgb if p.kind == "planar" else self.dummy_v,
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
-            self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0])
+            self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0, p.look])
 
     def _tile_lists(self, p: _Pass) -> None:
         m = self.maps
@@ -654,15 +739,49 @@ class WarpRasterizer(Renderer):
         elif jobs:
             self.pool.map(lambda j: fn(*j), jobs)
 
+    def _band(self, i: int, raster: bool, requests: bool, shade: bool) -> None:
+        """Band i of every band view (planar passes, then the main view) in one job: raster
+        (clear included), shadow requests, shading, as asked; no barrier between them (a band
+        reads and writes only its own rows of each view)."""
+        for p in self.band_views:
+            b = p.bands[i]
+            if raster:
+                self._raster(p, *b)
+            if requests:
+                self._requests(p, *b)
+            if shade:
+                self._shade(p, *b)
+
+    def _shade_rows(self, i: int, h: int) -> None:
+        """Part h of ``shade_split`` of band i, shaded for every band view (planar passes first)."""
+        for p in self.band_views:
+            b, y0, y1 = p.bands[i]
+            rows = split_rows(y1 - y0, self.shade_split)
+            if h < len(rows):
+                self._shade(p, (b, h), y0 + rows[h][0], y0 + rows[h][1])
+
     def render(self, serial: bool = False) -> None:
         """Views first (raster only; the main view before the cube-map faces, which draw only
         the texels its mirrors read), then each shadow-map face only inside the texels their
-        samples can look up, then shading: cube-map faces and planar passes, the main view."""
-        self._run(self._transform, [(p,) for p in self.passes], serial)
+        samples can look up, then shading: cube-map faces and planar passes, the main view.
+        Without cube maps the views go band by band (``_band``): without shadows too, a band
+        is rasterised and shaded in one job (one stage for the whole frame after the bins)."""
+        self._run(self._transform, [(p,) for p in self.passes], serial or self.serial_tf)
         self.stats_arr.zero_()
         views = [p for p in self.passes if p.kind != "shadow"]
-        self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial)
-        if self.cube_list:
+        shadows = [p for p in self.passes if p.kind == "shadow"]
+        self._run(self._bin, [(p, *c) for p in views for c in p.chunks], serial or self.serial_bin)
+        nbands = len(self.main.bands)
+        if self.fused and not shadows:
+            self._run(self._band, [(i, True, False, True) for i in range(nbands)], serial)
+            self._rendered = True
+            return
+        if shadows:
+            self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))
+            self.stamp_np[0] += 1  # this frame's marks (stamps: nothing to clear)
+        if self.fused:
+            self._run(self._band, [(i, True, True, False) for i in range(nbands)], serial)
+        elif self.cube_list:
             # the main view first: the cube-map texels its mirrors read are the only ones the
             # cube-map faces rasterise and shade
             first = [p for p in views if p.kind != "aux"]
@@ -673,11 +792,9 @@ class WarpRasterizer(Renderer):
             self._run(self._raster, [(p, *b) for p in aux for b in p.bands], serial)
         else:
             self._run(self._raster, [(p, *b) for p in views for b in p.bands], serial)
-        shadows = [p for p in self.passes if p.kind == "shadow"]
         if shadows:
-            self.rects.fill_(wp.vec4i(1 << 30, 1 << 30, -1, -1))
-            self.stamp_np[0] += 1  # this frame's marks (stamps: nothing to clear)
-            self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
+            if not self.fused:
+                self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
             r = self.rects.numpy().reshape(-1, len(shadows), 4)
             lo, hi = r[..., :2].min(0), r[..., 2:].max(0)
             self.face_rects = [(int(lo[f, 0]), int(lo[f, 1]), int(hi[f, 0]), int(hi[f, 1]))
@@ -687,7 +804,7 @@ class WarpRasterizer(Renderer):
             jobs = [(self._bin, p, *c, rc) for p, rc in live for c in p.chunks]
             if self.maps.texel_level:
                 jobs += [(self._tile_lists, p) for p, _ in live]
-            self._run(self._call, jobs, serial)
+            self._run(self._call, jobs, serial or self.serial_shadow_bin)
             jobs = []
             total = sum(rc[3] + 1 - rc[1] for _, rc in live)
             stamp = int(self.stamp_np[0])
@@ -702,9 +819,13 @@ class WarpRasterizer(Renderer):
                     jobs.append((p, self.shadow_band0 + fi * self.shadow_parts + i, rc,
                                  rc[1] + a, rc[1] + b, full))
             self._run(self._shadow, jobs, serial)
-        aux = [p for p in views if p.kind != "main"]
-        self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)
-        self._run(self._shade, [(self.main, *b) for b in self.main.bands], serial)
+        if self.fused:
+            # shading alone: finer bands from the queue (no per-band triangle walk here)
+            self._run(self._shade_rows, [(i, h) for i in range(nbands) for h in range(self.shade_split)], serial)
+        else:
+            aux = [p for p in views if p.kind != "main"]
+            self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)
+            self._run(self._shade, [(self.main, *b) for b in self.main.bands], serial)
         self._rendered = True
 
     def frame(self) -> Frame:

@@ -17,9 +17,11 @@ Storage: float32 (the format of the stored distance; nothing is lost against the
 was kept in before). Per frame only the texels a lookup reads are rasterised, so a map costs in
 proportion to the texels read, whatever its resolution: the request kernel
 (``shade.shadow_request_kernel``) runs :func:`shadow_lookup` -- the lookup's own arithmetic --
-for every sample that will be shaded and marks its ``pcf x pcf`` texels (plus one texel of
-margin against rounding) with the frame's stamp, clearing their depth; ``raster.shadow_kernel``
-then skips rows of tiles, tiles and texels without this frame's stamp. Stamps instead of flags:
+for every sample that will be shaded, keeps its result (:func:`shadow_depth`: shading then
+only tests it, :func:`shadow_test`, so both read the same texels and no margin is needed) and
+marks its ``pcf x pcf`` texels with the frame's stamp, clearing their depth;
+``raster.shadow_kernel`` then skips rows of tiles, tiles, texel rows of a tile (``row_mark``)
+and texels without this frame's stamp. Stamps instead of flags:
 nothing has to be cleared per frame. The renderer also keeps one rectangle per face around the
 marked texels for binning and row bands (a face nobody reads is skipped), and a point whose
 texel is undefined marks its whole face. The result equals a full map.
@@ -54,6 +56,7 @@ class ShadowMaps:
     stamp: wp.array(dtype=wp.int32)       # [0]: this frame's stamp (the host counts frames)
     texel_mark: wp.array(dtype=wp.int32)  # per texel: read this frame (its depth then cleared)
     tile_mark: wp.array(dtype=wp.int32)   # per TILE x TILE tile of a face: holds a marked texel
+    row_mark: wp.array(dtype=wp.int32)    # per texel row and tile column: holds a marked texel
     face_full: wp.array(dtype=wp.int32)   # per face: every texel may be read (the host clears it)
     tiles: int                            # tiles per face side: ceil(sm_size / TILE)
     texel_level: int                      # 1: texel marks; 0: a rectangle per face (dense reads)
@@ -124,8 +127,46 @@ def shadow_lookup(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.
 
 
 @wp.func
+def shadow_depth(lights: Lights, maps: ShadowMaps, li: int, face: int, p: wp.vec3, tx: float,
+                 ty: float, bias: float) -> wp.vec4:
+    """What a lookup tests, from shadow_lookup's output: (biased depth D - b, face, ix, iy),
+    (ix, iy) the first texel of its pcf x pcf footprint (before clamping). The requests store
+    it per sample and light, so shading does not redo the lookup (``shadow_test``)."""
+    pcf = maps.pcf
+    D = wp.dot(p - maps.sm_eye[face], maps.sm_fwd[face])
+    if lights.kind[li] == POINT:
+        D = wp.length(p - lights.position[li])
+    ix = int(wp.floor(tx)) - pcf / 2
+    iy = int(wp.floor(ty)) - pcf / 2
+    return wp.vec4(D - bias, float(face), float(ix), float(iy))
+
+
+@wp.func
+def shadow_test(maps: ShadowMaps, look: wp.vec4) -> float:
+    """The fraction of the pcf x pcf texels (clamped to the face) at which a lookup
+    (``shadow_depth``) is lit."""
+    size = maps.sm_size
+    pcf = maps.pcf
+    Db = look[0]
+    face = int(look[1])
+    ix = int(look[2])
+    iy = int(look[3])
+    lit = float(0.0)
+    base = face * size * size
+    for dy in range(pcf):
+        for dx in range(pcf):
+            X = wp.clamp(ix + dx, 0, size - 1)
+            Y = wp.clamp(iy + dy, 0, size - 1)
+            if Db <= maps.sm_depth[base + Y * size + X]:
+                lit += 1.0
+    return lit / float(pcf * pcf)
+
+
+@wp.func
 def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
                       cos_theta: float) -> float:
+    # shadow_test(shadow_depth(...)) written out: as two calls (a vec4 round trip, the maps
+    # struct passed twice) a lit pixel's shading took 8% longer (the ant at 512^2)
     face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
     size = maps.sm_size
     pcf = maps.pcf
@@ -160,15 +201,16 @@ def mark_rect(maps: ShadowMaps, face: int, r: wp.vec4i, slot: int, nfaces: int,
 @wp.func
 def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
                    cos_theta: float, margin: int, slot: int, nfaces: int,
-                   rects: wp.array(dtype=wp.vec4i)):
+                   rects: wp.array(dtype=wp.vec4i)) -> wp.vec4:
     """Texel marks (``texel_level``): mark the texels the lookup of (p0, n) reads (its pcf x
     pcf footprint grown by ``margin``, clamped as the lookup clamps) with this frame's stamp,
-    clear their depth, mark their tile, grow the band's rectangle. A point
+    clear their depth, mark their tile and their row of it, grow the band's rectangle. A point
     whose texel is undefined (behind the face, non-finite) or a margin as large as the map
-    marks the whole face (``face_full``)."""
+    marks the whole face (``face_full``). Returns the lookup's ``shadow_depth``."""
     face, p, c, tx, ty, bias = shadow_lookup(lights, maps, li, p0, n, cos_theta)
     size = maps.sm_size
     stamp = maps.stamp[0]
+    look = shadow_depth(lights, maps, li, face, p, tx, ty, bias)
     r = wp.vec4i(0, 0, size - 1, size - 1)
     if c[3] > 0.0 and wp.abs(tx) < 1.0e8 and wp.abs(ty) < 1.0e8 and margin < size:
         pcf = maps.pcf
@@ -188,10 +230,12 @@ def shadow_request(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp
                     maps.texel_mark[i] = stamp
                     maps.sm_depth[i] = wp.inf
                     maps.tile_mark[(face * tiles + Y / TILE) * tiles + X / TILE] = stamp
+                    maps.row_mark[(face * size + Y) * tiles + X / TILE] = stamp
         r = wp.vec4i(xa, ya, xb, yb)
     else:
         maps.face_full[face] = stamp
     mark_rect(maps, face, r, slot, nfaces, rects)
+    return look
 
 
 @wp.func
@@ -201,7 +245,9 @@ def shadow_request_rect(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, 
     a ``margin`` that covers the normal offset and the PCF footprint (no normal needed); the
     face is then rasterised whole inside the rectangle. Per sample this is a third of the cost
     of texel marks, which at one sample per few texels no longer pay (measured: the marking
-    loop doubled this stage on the ant and box_room at 512^2)."""
+    loop doubled this stage on the ant and box_room at 512^2; and running the whole lookup
+    here, kept for shading as texel marks do, made this stage 1.9x slower for a shading 1.6x
+    faster: a loss on the ant, 2% on box_room)."""
     face = shadow_face(lights, maps, li, p0)
     size = maps.sm_size
     fs = float(size)
