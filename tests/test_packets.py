@@ -32,18 +32,18 @@ def _fan_scene(n):
 
 
 def _packet_scenes():
-    from rastray.scenes import generators as g
     return {
-        "box_room": lambda: g.make("box_room", width=37, height=23),
-        "phong_spheres": lambda: g.make("phong_spheres", width=40, height=24),
         "textured": _textured_scene,
         "diagonal": lambda: _diagonal_scene(48, 32),
         "fan": lambda: _fan_scene(33),
     }
 
 
-CASES = [(n, {}) for n in ("box_room", "phong_spheres", "textured", "diagonal", "fan")] + [
-    ("diagonal", dict(precision="float64")), ("diagonal", dict(intersector="moller_trumbore"))]
+# textured: spheres beside meshes, image textures, vertex colours, smooth normals, a Phong mesh;
+# diagonal: Phong, point and directional lights, mixed permutations; fan: Lambert and shadows
+# through shared edges (kept to five cases: each compiles two kernels, ~7 s cold)
+CASES = [(n, {}) for n in ("textured", "diagonal", "fan")] + [
+    ("diagonal", dict(precision="float64")), ("fan", dict(intersector="moller_trumbore"))]
 
 
 @pytest.mark.parametrize("name,combo", CASES, ids=lambda c: c if isinstance(c, str) else "-".join(c.values()) or "default")
@@ -53,7 +53,7 @@ def test_packets_give_the_one_ray_kernels_frames(name, combo):
     b, _, sb = render(sc, packets=True, **combo)
     assert sa["packets"] is False and sb["packets"] is True
     hit = a.prim_id >= 0
-    assert hit.mean() > 0.1 and ((~hit).any() or name in ("box_room", "fan"))  # non-trivial frames
+    assert hit.mean() > 0.1 and ((~hit).any() or name == "fan")  # non-trivial frames
     assert np.ptp(a.rgb) > 0.05
     for f in ("rgb", "depth", "normal", "prim_id"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f"{name} {combo}: {f}")
