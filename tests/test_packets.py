@@ -89,12 +89,22 @@ def test_packets_leave_no_hole_through_shared_edges_and_vertices():
 
 
 def test_packets_are_used_only_where_they_apply():
+    """The default frame takes packets (stats say so); bvh, several samples per pixel, mirrors and
+    scenes without triangles keep one ray per thread (decided from the kernel's Spec: no compile)."""
+    from rastray.impls.warp_raytracer._types import types_for
+    from rastray.impls.warp_raytracer.renderer import packet_ok
+    from rastray.impls.warp_raytracer.shade import Spec
     from rastray.scenes import generators as g
+
+    assert render(_fan_scene(16))[2]["packets"] is True                      # the default
+    T = types_for("float32")
+    spec = lambda sc, mode="bvh8", spp=1: Spec.of(sc, T, "watertight", mode, "scale_aware", spp)  # noqa: E731
     box = g.make("box_room", width=16, height=16)
-    assert render(box)[2]["packets"] is True                      # the default
-    assert render(box, accel="bvh")[2]["packets"] is False
-    assert render(box, spp=4)[2]["packets"] is False
-    assert render(_mirror_box())[2]["packets"] is False
+    assert packet_ok(spec(box))
+    assert not packet_ok(spec(box, mode="bvh")) and not packet_ok(spec(box, mode="none"))
+    assert not packet_ok(spec(box, spp=4))
+    assert not packet_ok(spec(_mirror_box()))
+    assert not packet_ok(spec(g.make("earth_sphere", width=16, height=16)))  # spheres only
 
 
 @pytest.mark.parametrize("real", [wp.float32, wp.float64], ids=["float32", "float64"])
