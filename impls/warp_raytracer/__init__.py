@@ -63,10 +63,14 @@ ant (914 triangles)            36.9 -> 23.8           96.8 -> 27.0         92.0 
 icosphere 1e6                  36.4 -> 23.8           259.5 -> 136.9       175.8 -> 105.1
 =============================  =====================  ===================  =====================
 
-What is left: shading runs lane by lane (scalar: the BRDF, the light's incidence, the shadow
-ray's offset; ~40 ns per pixel on box_room); on the icosphere 1e6 neighbouring pixels meet
-different leaves, so packets split early (a node or leaf entered by at most 2 rays is tested
-ray by ray). Against the field: ``raytracer_speed.py`` (the issue's table).
+Against the field (``raytracer_speed.py``, 512^2, one process, quiet machine, wall time, ours on
+2 threads): visibility 2.2x Embree's speed on the ant, 2.6x on box_room, 1.5x on the icosphere
+1e6 (embreex traces on one thread; per core, in CPU time, 1.3x / 1.5x / 0.8x); lit frames 0.40-
+0.51x the speed of Mitsuba's ``direct`` integrator drawing rgb only (0.54-0.71x per core), and
+0.95-1.06x ``mitsuba_native`` (the same Frame with AOVs) in the standard run. What is left:
+the lit pixel's shading after the packet's vector part (the surface, albedo and AOVs of each
+lane, ~25 ns per pixel on box_room); on the icosphere 1e6 neighbouring pixels meet different
+leaves, so packets split early (a node or leaf entered by at most 2 rays is tested ray by ray).
 
 Low-level API (stable, used by the stability suite)::
 
