@@ -45,7 +45,7 @@ class RaytracerSettings(Settings):
     ray_epsilon  float  1e-4          the fixed offset of ``ray_offset="epsilon"`` (world units)
     packets      bool   True          trace 4 x 2-pixel blocks as packets of 8 rays, SIMD across
                                       the rays (``packet.py``; primary and shadow rays): the same
-                                      frame to the bit, 1.3-2.7x faster on one core; used with
+                                      frame to the bit, 1.7-2.7x faster on one core; used with
                                       "bvh8" at spp 1 without mirrors (other frames trace one ray
                                       per Warp thread; ``stats()["packets"]`` says which)
     ===========  =====  ============  ==============================================================
