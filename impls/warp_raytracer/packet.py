@@ -14,7 +14,7 @@ What makes it pay in Warp (``rastray.impls.warp_common.simd``): the lane decisio
 enter a box, which hit a triangle) are taken by vector compares into a bit mask, and min/max are
 one vector op, through ``wp.func_native`` snippets. Written in Warp's language (a lane mask built
 lane by lane, NaN-aware ``wp.min``), clang keeps the whole test scalar: the packet kernel was then
-0.82-1.09x the one-ray kernel; with the lane operations it is 1.9-2.6x (unlit) and 1.8-2.2x
+0.82-1.09x the one-ray kernel; with the lane operations it is 1.7-2.6x (unlit) and 1.8-2.4x
 (lit) on one thread (CPU time, 512^2; ``tests/bench/raytracer_speed.py``).
 
 Exactness: every lane's box planes are the single-ray code's arithmetic (the same widened slab
