@@ -19,11 +19,10 @@ from .types import Types, named
 
 
 @functools.lru_cache(maxsize=None)
-def watertight_ray(T: Types):
-    """The per-ray half of the watertight test: ``(d) -> (kx, ky, kz, sx, sy, sz)``, the axis
-    permutation that makes the ray +z and the shear. A traversal computes it once per ray and
-    passes it to :func:`watertight_pre` for every triangle (the same arithmetic as
-    :func:`watertight`, so the same bits: only the three divisions per triangle are saved)."""
+def watertight_axes(T: Types):
+    """``(d) -> (kx, ky, kz)``: the axis permutation of :func:`watertight_ray` (kz the dominant
+    axis of d, kx and ky swapped where d[kz] < 0 to keep the winding); ray packets use it alone
+    and compute the shear on their lanes at once."""
     real, vec3 = T.real, T.vec3
 
     def fn(d: vec3):
@@ -45,6 +44,22 @@ def watertight_ray(T: Types):
             tmp = kx
             kx = ky
             ky = tmp
+        return kx, ky, kz
+
+    return wp.func(named(fn, f"wc_watertight_axes_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
+def watertight_ray(T: Types):
+    """The per-ray half of the watertight test: ``(d) -> (kx, ky, kz, sx, sy, sz)``, the axis
+    permutation that makes the ray +z and the shear. A traversal computes it once per ray and
+    passes it to :func:`watertight_pre` for every triangle (the same arithmetic as
+    :func:`watertight`, so the same bits: only the three divisions per triangle are saved)."""
+    real, vec3 = T.real, T.vec3
+    axes = watertight_axes(T)
+
+    def fn(d: vec3):
+        kx, ky, kz = axes(d)
         sx = d[kx] / d[kz]
         sy = d[ky] / d[kz]
         sz = real(1.0) / d[kz]

@@ -42,6 +42,7 @@ import functools
 import warp as wp
 
 from rastray.impls.warp_common import simd
+from rastray.impls.warp_common.triangle import watertight_axes
 
 from ._types import Types, named
 from .bvh import safe_tiny
@@ -55,36 +56,6 @@ LANES = 8  # rays per packet (vec8 lanes: AVX2 ymm registers at float32)
 def lane_types(T: Types):
     """(vector of LANES reals, vector of LANES int32): one value per ray of a packet."""
     return (wp.types.vector(length=LANES, dtype=T.real), wp.types.vector(length=LANES, dtype=wp.int32))
-
-
-@functools.lru_cache(maxsize=None)
-def permutation(T: Types):
-    """perm(d) -> (kx, ky, kz): the axis permutation of ``warp_common.triangle.watertight_ray``
-    (its integer half; the packet computes the shear itself, on the lanes at once)."""
-    real, vec3 = T.real, T.vec3
-
-    def fn(d: vec3):
-        ax = wp.abs(d[0])
-        ay = wp.abs(d[1])
-        az = wp.abs(d[2])
-        kz = int(2)
-        if ax > ay and ax > az:
-            kz = 0
-        elif ay > az:
-            kz = 1
-        kx = kz + 1
-        if kx == 3:
-            kx = 0
-        ky = kx + 1
-        if ky == 3:
-            ky = 0
-        if d[kz] < real(0.0):
-            tmp = kx
-            kx = ky
-            ky = tmp
-        return kx, ky, kz
-
-    return wp.func(named(fn, f"rt_packet_permutation_{T.sfx}"))
 
 
 @functools.lru_cache(maxsize=None)
@@ -123,7 +94,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
     F32 = T.name == "float32"
     TINY = safe_tiny(T)
     _vsqrt, select = simd.lane_math(T.real)
-    perm = permutation(T)
+    perm = watertight_axes(T)
 
     def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
            nodes: wp.array(dtype=Node), root: int, order: wp.array(dtype=wp.int32),
