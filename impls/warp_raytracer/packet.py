@@ -59,6 +59,19 @@ def lane_types(T: Types):
 
 
 @functools.lru_cache(maxsize=None)
+def lane_permute(T: Types):
+    """permute(x, y, z, kx, ky, kz) -> the lane vectors of axes kx, ky, kz (one permutation for
+    the whole packet)."""
+    vl, _ = lane_types(T)
+
+    def fn(x: vl, y: vl, z: vl, kx: int, ky: int, kz: int):
+        return wp.where(kx == 0, x, wp.where(kx == 1, y, z)), wp.where(ky == 0, x, wp.where(ky == 1, y, z)), \
+            wp.where(kz == 0, x, wp.where(kz == 1, y, z))
+
+    return wp.func(named(fn, f"rt_packet_permute_{T.sfx}"))
+
+
+@functools.lru_cache(maxsize=None)
 def packet_traverse(T: Types, intersector: str, any_hit: bool):
     """packet(v0, v1, v2, nodes, root, order, ox, oy, oz, dx, dy, dz, tmin, tmax)
     -> (found, t, u, v): the wide BVH's (``bvh_wide.pack``) closest hits of 8 rays, lane by
@@ -95,6 +108,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
     TINY = safe_tiny(T)
     _vsqrt, select = simd.lane_math(T.real)
     perm = watertight_axes(T)
+    permute = lane_permute(T)
 
     def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
            nodes: wp.array(dtype=Node), root: int, order: wp.array(dtype=wp.int32),
@@ -137,21 +151,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
                         if lkx[l] != kx0 or lky[l] != ky0:
                             shared = 0
             if shared != 0:
-                dkx = dx
-                dky = dy
-                dkz = dz
-                if kx0 == 1:
-                    dkx = dy
-                elif kx0 == 2:
-                    dkx = dz
-                if ky0 == 0:
-                    dky = dx
-                elif ky0 == 2:
-                    dky = dz
-                if kz0 == 0:
-                    dkz = dx
-                elif kz0 == 1:
-                    dkz = dy
+                dkx, dky, dkz = permute(dx, dy, dz, kx0, ky0, kz0)
                 lsx = wp.cw_div(dkx, dkz)
                 lsy = wp.cw_div(dky, dkz)
                 lsz = wp.cw_div(one, dkz)
@@ -161,21 +161,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool):
                     lsx[l] = d[lkx[l]] / d[lkz[l]]
                     lsy[l] = d[lky[l]] / d[lkz[l]]
                     lsz[l] = real(1.0) / d[lkz[l]]
-        okx = ox
-        oky = oy
-        okz = oz
-        if kx0 == 1:
-            okx = oy
-        elif kx0 == 2:
-            okx = oz
-        if ky0 == 0:
-            oky = ox
-        elif ky0 == 2:
-            oky = oz
-        if kz0 == 0:
-            okz = ox
-        elif kz0 == 1:
-            okz = oy
+        okx, oky, okz = permute(ox, oy, oz, kx0, ky0, kz0)
         vz = vl(real(0.0))
         best = tmax
         found = vli()
