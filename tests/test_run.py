@@ -586,7 +586,8 @@ def test_smoke_exr_frames_open_in_openexr(smoke_run):
 
 def test_smoke_frames_carry_their_metric_maps(smoke_run):
     """Metrics once per frame: the FLIP and SSIM maps the worker computed are stored with the
-    frame and reproduce the row's whole-image and per-region columns exactly."""
+    frame and reproduce the row's per-region columns exactly and its whole-image FLIP (the
+    library's own float32 mean) to float32 summation error."""
     from rastray.harness.store import RunDir
 
     rd = RunDir(smoke_run.path)
@@ -597,7 +598,10 @@ def test_smoke_frames_carry_their_metric_maps(smoke_run):
         maps = rd.frame_maps(row)
         assert set(maps) == {"flip", "ssim"}, row["cell_id"]
         assert maps["flip"].shape == (row["height"], row["width"]) and maps["flip"].dtype == np.float32
-        assert float(maps["flip"].mean()) == pytest.approx(row["flip"], rel=1e-6, abs=1e-9)
+        # the whole-image value is flip-evaluator's own mean, which it sums in float32: it agrees
+        # with the map's float64 mean to float32 summation error (measured 1.2e-6 relative on a
+        # smoke frame, 3.1e-6 at 512^2), so not to the bit
+        assert float(maps["flip"].mean(dtype=np.float64)) == pytest.approx(row["flip"], rel=2e-5, abs=1e-9)
         # (the whole-image SSIM is scikit-image's mean without the border, so only regions here)
         masks = rd.masks(row, maps["flip"].shape)
         for name, m in masks.items():
