@@ -143,8 +143,10 @@ def packet_kernel(spec: Spec):
           normal: wp.array2d(dtype=wp.vec3f), prim: wp.array2d(dtype=wp.int32),
           rays: wp.array2d(dtype=wp.int32)):
         i, jj = wp.tid()
-        # the light loops' lane loops stay loops (unrolled they were 2-3% faster but took 1-1.5 s
-        # more to compile per specialisation); the camera and first-hit lane loops are unrolled
+        # the first-hit lane loop (surface, albedo, AOVs) and the light loops' lane loops stay
+        # loops: unrolled, the first-hit one compiled 1-1.5 s (~20%) slower per specialisation at
+        # the same speed, the light loops' were 2-3% faster for 1-1.5 s more compile; the camera
+        # loop is unrolled (as a loop it compiled no faster)
         nld = int(wp.static(NL))
         yb = y0 + i * wp.static(PH)
         x0 = jj * wp.static(PW)
@@ -183,7 +185,7 @@ def packet_kernel(spec: Spec):
         lr = vl()
         lg = vl()
         lb = vl()
-        for l in range(wp.static(NL)):
+        for l in range(nld):
             x = x0 + l % wp.static(PW)
             y = yb + l / wp.static(PW)
             if x < cam.width and y < y0 + nrow:
