@@ -23,6 +23,8 @@ import time
 
 import numpy as np
 
+from settle import settle
+
 os.environ.setdefault("WARP_QUIET", "1")
 
 
@@ -115,6 +117,7 @@ def race(scene, contenders, reps):
     times = {c.name: [] for c in contenders}
     for _ in range(reps):
         for c in contenders:
+            settle()  # an idle process for each contender (see settle.py)
             t = time.perf_counter()
             c.render()
             times[c.name].append(time.perf_counter() - t)

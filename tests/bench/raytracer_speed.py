@@ -41,6 +41,8 @@ import time
 
 import numpy as np
 
+from settle import settle
+
 RES = 512
 
 
@@ -63,13 +65,16 @@ PEER_CLOCK = {}  # --cpu: name -> clock for the peers that run threads of their 
 
 
 def median_ms(fns: dict, reps: int) -> dict:
-    """Round-robin: each rep times every fn once (after one warm-up each)."""
+    """Round-robin: each rep times every fn once (after one warm-up each), each on an idle
+    process (``settle``: Mitsuba's pool spins after its render and took a core from whoever
+    ran next)."""
     for f in fns.values():
         f()
     ts = {k: [] for k in fns}
     for _ in range(reps):
         for k, f in fns.items():
             clock = PEER_CLOCK.get(k, CLOCK)
+            settle()
             t0 = clock()
             f()
             ts[k].append(clock() - t0)
