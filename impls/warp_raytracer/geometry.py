@@ -16,7 +16,7 @@ import warp as wp
 
 from . import bvh as bvh_mod
 from . import bvh_build, bvh_wide
-from ._types import Types, named
+from ._types import NO_ADJOINT, Types, named
 from .intersect import sphere_test
 
 
@@ -40,6 +40,7 @@ def geom_struct(T: Types):
         pos: wp.array(dtype=vec3)
         tri: wp.array(dtype=wp.vec3i)
         tri_prim: wp.array(dtype=wp.int32)
+        tri_ng: wp.array(dtype=vec3)         # per triangle: its unit geometric normal (tri_normals)
         ntri: int
         mesh: wp.uint64
         root_lo: vec3                        # the BVH's root box
@@ -59,6 +60,27 @@ def geom_struct(T: Types):
 
     named(Geom, f"RtGeom_{T.sfx}")
     return wp.struct(Geom)
+
+
+@functools.lru_cache(maxsize=None)
+def tri_normals_kernel(T: Types):
+    """out[i] = the unit geometric normal of triangle i: the expression the hit shading used per
+    pixel (``normalize(cross(b - a, c - a))``), once per triangle at upload. Warp's CPU kernels
+    emit no FMA, so it is the same bits; per pixel it was a cross product and, for float32, a
+    double-precision sqrt and three divisions (``wp.normalize``), 7-8 ns of the 30 ns of a
+    visibility pixel on one thread."""
+    vec3 = T.vec3
+
+    def k(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), out: wp.array(dtype=vec3)):
+        i = wp.tid()
+        f = tri[i]
+        pa = pos[f[0]]
+        pb = pos[f[1]]
+        pc = pos[f[2]]
+        out[i] = wp.normalize(wp.cross(pb - pa, pc - pa))
+
+    named(k, f"rt_tri_normals_{T.sfx}")
+    return wp.kernel(k, module="unique", module_options=NO_ADJOINT)
 
 
 @dataclass
@@ -99,6 +121,14 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
     G.pos = _arr(pos, T.vec3)
     G.tri = _arr(tri, wp.vec3i)
     G.tri_prim = _arr(prim, wp.int32)
+    G.tri_ng = wp.empty(len(tri), dtype=T.vec3, device="cpu")
+    nk = tri_normals_kernel(T)
+    t0 = time.perf_counter()
+    wp.load_module(nk.module, device="cpu")
+    normals_compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    wp.launch(nk, dim=len(tri), inputs=[G.pos, G.tri, G.tri_ng], device="cpu")
+    normals_s = time.perf_counter() - t0
     G.ntri = ntri
     G.mesh = wp.uint64(0)
     t0 = time.perf_counter()
@@ -106,7 +136,7 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
         bvh_build.prepare()  # the build kernels' compile counts as compile_s, not build_s
     if ntri and mode == "bvh8":
         bvh_wide.prepare()
-    compile_s = time.perf_counter() - t0
+    compile_s = time.perf_counter() - t0 + normals_compile_s
     t0 = time.perf_counter()
     depth = 0
     host = None
@@ -122,7 +152,7 @@ def upload(T: Types, intersector: str, accel: str, positions=None, triangles=Non
         wide = bvh_wide.pack(host, T, bvh_wide.leaf_size(ntri))
         if wide[2] + bvh_wide.WIDTH > bvh_wide.STACK:  # too deep for the wide traversal's stack
             mode, wide = "bvh", None
-    build_s = time.perf_counter() - t0
+    build_s = time.perf_counter() - t0 + normals_s
     if host is None:
         host = bvh_mod.HostBVH(lo=np.zeros((1, 3)), hi=np.zeros((1, 3)), a=np.zeros(1, np.int32),
                                b=np.zeros(1, np.int32), n=np.ones(1, np.int32),

@@ -340,8 +340,8 @@ def packet_kernel(spec: Spec):
             x = x0 + l % wp.static(PW)
             y = yb + l / wp.static(PW)
             if x < cam.width and y < y0 + nrow:
-                acc = vec3(lr[l], lg[l], lb[l]) / real(spp)
-                rgb[y, x] = wp.vec3f(wp.float32(acc[0]), wp.float32(acc[1]), wp.float32(acc[2]))
+                # one sample (packet_ok): the one-ray kernel's "/ spp" divides by 1, which is exact
+                rgb[y, x] = wp.vec3f(wp.float32(lr[l]), wp.float32(lg[l]), wp.float32(lb[l]))
                 rays[y, x] = nr[l] + 1
 
     named(k, f"rt_render_packet{PW}x{PH}_{spec.tag}")

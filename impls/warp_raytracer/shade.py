@@ -187,7 +187,7 @@ def surface_func(spec: Spec):
                 w = real(1.0) - u - v
                 # on the triangle's plane (more precise than o + t d far from the origin)
                 p = w * pa + u * pb + v * pc
-                ng = wp.normalize(wp.cross(pb - pa, pc - pa))
+                ng = g.tri_ng[idx]  # normalize(cross(pb - pa, pc - pa)), per triangle at upload
                 ns = ng
                 shape = a.tri_shape[idx]
                 if wp.static(SMOOTH):
