@@ -66,9 +66,9 @@ def geom_struct(T: Types):
 def tri_normals_kernel(T: Types):
     """out[i] = the unit geometric normal of triangle i: the expression the hit shading used per
     pixel (``normalize(cross(b - a, c - a))``), once per triangle at upload. Warp's CPU kernels
-    emit no FMA, so it is the same bits; per pixel it was a cross product and, for float32, a
-    double-precision sqrt and three divisions (``wp.normalize``), 7-8 ns of the 30 ns of a
-    visibility pixel on one thread."""
+    emit no FMA, so it is the same bits; per pixel it was a cross product, a square root and
+    three divisions (``wp.normalize``) after the three vertex loads: 7-8 ns of the 30 ns of a
+    box_room visibility pixel on one thread (lit 120.6 -> 108.3 ns)."""
     vec3 = T.vec3
 
     def k(pos: wp.array(dtype=vec3), tri: wp.array(dtype=wp.vec3i), out: wp.array(dtype=vec3)):
