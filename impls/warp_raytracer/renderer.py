@@ -118,7 +118,6 @@ def packet_kernel(spec: Spec):
     real, vec3 = T.real, T.vec3
     vl, vli = lane_types(T)
     G, M, A, LS, C = geom_struct(T), materials_struct(T), attributes_struct(T), lights_struct(T), cam_struct(T)
-    ray = primary_ray(T)
     surface = surface_func(spec)
     pclosest = packet_traverse(T, spec.intersector, False)
     pany = packet_traverse(T, spec.intersector, True)
@@ -154,17 +153,27 @@ def packet_kernel(spec: Spec):
         ox = vl(cam.eye[0])
         oy = vl(cam.eye[1])
         oz = vl(cam.eye[2])
-        dx = vl()
-        dy = vl()
-        dz = vl()
+        spx = vl()
+        spy = vl()
         tmx = vl()
         for l in range(wp.static(NL)):
-            d = ray(cam, real(x0 + l % wp.static(PW)) + off[0], real(yb + l / wp.static(PW)) + off[1])
-            dx[l] = d[0]
-            dy[l] = d[1]
-            dz[l] = d[2]
+            spx[l] = real(x0 + l % wp.static(PW)) + off[0]
+            spy[l] = real(yb + l / wp.static(PW)) + off[1]
             ok = x0 + l % wp.static(PW) < cam.width and yb + l / wp.static(PW) < y0 + nrow
             tmx[l] = wp.where(ok, real(1.0e30), real(-1.0))
+        # camera.primary_ray on the 8 lanes at once, operation for operation (the same bits;
+        # wp.normalize: the length's square summed x, y, z, one sqrt, three divisions, 0 where
+        # the length is not > 0)
+        cnx = (real(2.0) * spx / real(cam.width) - vl(real(1.0))) * cam.sx
+        cny = (vl(real(1.0)) - real(2.0) * spy / real(cam.height)) * cam.sy
+        vx = vl(cam.fwd[0]) + cnx * cam.right[0] + cny * cam.up[0]
+        vy = vl(cam.fwd[1]) + cnx * cam.right[1] + cny * cam.up[1]
+        vz0 = vl(cam.fwd[2]) + cnx * cam.right[2] + cny * cam.up[2]
+        vlen = vsqrt(wp.cw_mul(vx, vx) + wp.cw_mul(vy, vy) + wp.cw_mul(vz0, vz0))
+        pos_len = lanes_lt(vl(real(0.0)), vlen)
+        dx = select(pos_len, wp.cw_div(vx, vlen), vl(real(0.0)))
+        dy = select(pos_len, wp.cw_div(vy, vlen), vl(real(0.0)))
+        dz = select(pos_len, wp.cw_div(vz0, vlen), vl(real(0.0)))
         found, tt, tu, tv = pclosest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
                                      ox, oy, oz, dx, dy, dz, real(0.0), tmx)
         # per lane: the hit's surface (stashed for the lights), the AOVs
