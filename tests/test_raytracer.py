@@ -719,3 +719,29 @@ def test_max_depth_cuts_mirror_paths_to_black():
     assert np.all(f0.rgb[mirror] == 0) and f3.rgb[mirror].max() > 0.05
     assert s3["rays"] > s0["rays"]
 
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_per_triangle_normals_are_the_hit_shading_normal(precision):
+    """geometry.upload stores each triangle's unit normal (tri_normals_kernel) for the hit
+    shading: it is normalize(cross(b - a, c - a)) of the triangle as uploaded (numpy in float64
+    agrees to the precision's rounding), for every triangle of a non-trivial mesh, degenerate
+    ones (zero area: the zero vector, as wp.normalize gives) included."""
+    from rastray.impls.warp_raytracer._types import types_for
+    from rastray.impls.warp_raytracer.geometry import upload
+
+    rng = np.random.default_rng(7)
+    pos = rng.normal(size=(60, 3)) * 10
+    tri = rng.integers(0, 60, size=(200, 3))
+    tri[0] = (3, 3, 5)  # degenerate
+    T = types_for(precision)
+    g = upload(T, "watertight", "bvh8", pos, tri)
+    ng = g.struct.tri_ng.numpy().astype(np.float64)
+    p = pos.astype(T.np).astype(np.float64)
+    c = np.cross(p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 0]])
+    n = np.linalg.norm(c, axis=1)
+    ok = n > 0
+    assert ok.sum() >= 190 and not ok[0]
+    tol = 2e-6 if precision == "float32" else 1e-14
+    np.testing.assert_allclose(ng[ok], c[ok] / n[ok, None], atol=tol)
+    np.testing.assert_array_equal(ng[0], 0.0)
