@@ -459,6 +459,64 @@ def test_planar_mirror_is_nearly_exact_and_cube_maps_approximate():
     assert abs(errs["auto", 128] - errs["auto", 16]) < 0.5 * errs["auto", 16], errs
 
 
+def test_recursive_planar_mirrors_match_the_raytracer_bounce_by_bounce():
+    """max_depth counts bounces as the raytracer counts them (a path that needs more is black):
+    two facing mirrors, where each bounce adds a smaller reflection of the other mirror inside
+    the last one. At every depth the rasterizer matches the raytracer at the same depth, also
+    on exactly the pixels the last bounce changed (which the previous depth gets wrong), and
+    each planar pass draws only what its parent shows of its mirror (the stencil)."""
+    from rastray.impls.warp_raytracer import RaytracerSettings, WarpRaytracer
+
+    sc = make("planar_mirror", width=N, height=N, facing=True)
+    ra, rt, px = {}, {}, {}
+    for k in range(4):
+        ra[k], st = _render(sc, max_depth=k, shadow_map_size=512)
+        assert st["planar_passes"] == 2 * k  # one per mirror and level (a mirror never sees itself)
+        px[k] = st["planar_pixels"]
+        r = WarpRaytracer(RaytracerSettings(max_depth=k))
+        r.setup(sc)
+        r.render()
+        rt[k] = r.frame()
+        r.close()
+    front = np.isin(ra[0].prim_id, sc.prim_offsets[1] + np.arange(2))  # the mirror the camera sees
+    assert front.sum() > 1000
+    assert np.all(ra[0].rgb[front] == 0) and np.all(rt[0].rgb[front] == 0)  # max_depth 0: black
+    # the first level draws exactly the main view's mirror pixels; each deeper one a part of it
+    assert px[1] == front.sum() and 0 < px[3] - px[2] < px[2] - px[1] < px[1]
+    for k, least in ((1, 200), (2, 100), (3, 10)):
+        assert psnr(rt[k].rgb, ra[k].rgb) > 45, k
+        bounce = np.abs(rt[k].rgb - rt[k - 1].rgb).max(-1) > 0.02  # what bounce k adds
+        assert bounce.sum() >= least, (k, bounce.sum())
+        agree = np.abs(ra[k].rgb - rt[k].rgb).max(-1)[bounce] <= 0.02
+        missing = np.abs(ra[k - 1].rgb - rt[k].rgb).max(-1)[bounce] <= 0.02
+        assert agree.mean() > 0.98 and missing.mean() < 0.05, (k, agree.mean(), missing.mean())
+
+
+def test_recursive_planar_mirrors_beside_a_cube_mapped_ball(monkeypatch):
+    """With a curved mirror too (cube maps: the stage-by-stage pipeline), deeper planar bounces
+    change only planar-mirror pixels: the ball keeps its one cube-map level (it is black where
+    a planar pass sees it), and frames do not depend on the band count."""
+    from rastray.impls.warp_rasterizer import renderer
+    from rastray.scenes import Mirror, Sphere
+
+    sc = make("planar_mirror", width=48, height=48, facing=True)
+    sc = sc.replace(shapes=(*sc.shapes, Sphere(center=(0.9, 1.3, 0.9), radius=0.3, material=Mirror((1.0, 1.0, 1.0)))))
+    ball = sc.prim_offsets[-1]
+    f1, _ = _render(sc, max_depth=1, cube_map_size=32, shadow_map_size=256)
+    monkeypatch.setattr(renderer, "BAND_US", 1e-3)  # as many bands as allowed
+    frames = [_render(sc, max_depth=3, cube_map_size=32, shadow_map_size=256, threads=t) for t in (1, 2)]
+    (f3, st), (f3b, _) = frames
+    assert st["cube_faces"] == 6 and st["planar_passes"] == 6
+    for aov in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f3, aov), getattr(f3b, aov), err_msg=aov)
+    on_ball = f1.prim_id == ball
+    assert on_ball.sum() > 20
+    np.testing.assert_array_equal(f3.rgb[on_ball], f1.rgb[on_ball])
+    changed = np.abs(f3.rgb - f1.rgb).max(-1) > 0
+    assert changed.sum() > 50
+    assert np.isin(f3.prim_id[changed], sc.prim_offsets[1] + np.arange(2)).all()  # the front mirror
+
+
 def _mirror_ball_in_box():
     from rastray.scenes import Mirror, Sphere
 
@@ -501,15 +559,17 @@ def test_fused_band_jobs_keep_the_frame_stage_by_stage(monkeypatch):
     every view (planar passes, then the main view) without a barrier between them: frames equal
     the stage-by-stage pipeline's, with 4 bands (their count forced up) against one, for unlit
     and lit frames, dense (rectangle) and sparse (texel marks: lookups kept for shading)
-    shadow requests, a planar mirror, supersampling."""
+    shadow requests, a planar mirror, supersampling, and facing mirrors three bounces deep
+    (stencils made band by band from the pass before)."""
     from rastray.impls.warp_rasterizer import renderer
 
     room = make("box_room", width=48, height=40)
-    cases = [(room.replace(lights=()), {}, 0), (room, {"shadow_map_size": 16}, 0),
-             (room, {"shadow_map_size": 256, "pcf": 3}, 1),
-             (make("planar_mirror", width=40, height=48), {"spp": 4}, 1),
-             (make("pyvista_mesh", width=48, height=48, name="ant"), {}, 1)]
-    for sc, st, texel_level in cases:
+    cases = [(room.replace(lights=()), {}, 0, 0), (room, {"shadow_map_size": 16}, 0, 0),
+             (room, {"shadow_map_size": 256, "pcf": 3}, 1, 0),
+             (make("planar_mirror", width=40, height=48), {"spp": 4}, 1, 1),
+             (make("planar_mirror", width=48, height=40, facing=True), {"spp": 4, "max_depth": 3}, 1, 6),
+             (make("pyvista_mesh", width=48, height=48, name="ant"), {}, 1, 0)]
+    for sc, st, texel_level, planar in cases:
         frames = []
         for fuse, threads in ((False, 1), (True, 2)):
             monkeypatch.setattr(renderer, "FUSE", fuse)
@@ -518,7 +578,7 @@ def test_fused_band_jobs_keep_the_frame_stage_by_stage(monkeypatch):
             r.setup(sc)
             assert r.fused == fuse and len(r.main.bands) == (2 * renderer.BANDS_PER_THREAD if fuse else 1)
             assert r.maps.texel_level == texel_level, (sc.name, st)
-            assert sum(p.kind == "planar" for p in r.passes) == (sc.name == "planar_mirror")
+            assert sum(p.kind == "planar" for p in r.passes) == planar
             r.render()
             r.render()
             frames.append(r.frame())
@@ -550,8 +610,8 @@ def test_settings_validation():
     from rastray.impls import base
     assert base.get("warp_rasterizer") is WarpRasterizer
     with pytest.raises(ValueError, match="max_depth"):
-        RS(max_depth=2)  # only one reflection level is rasterized: 2 would claim what is not drawn
-    assert RS().max_depth == 1 and RS(max_depth=0).max_depth == 0
+        RS(max_depth=-1)
+    assert RS().max_depth == 1 and RS(max_depth=0).max_depth == 0 and RS(max_depth=5).max_depth == 5
 
 
 # ---------------------------------------------------------------- the texture-coordinate rule

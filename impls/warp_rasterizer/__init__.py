@@ -40,7 +40,10 @@ raytracer); shapes whose bounding sphere is outside a view's planes are not binn
 clip positions (clipping, divide, setup) and renders camera-relative: the scene is shifted by
 -eye in float64 on the host, so the float32 shading stages (world positions, lights, shadow
 maps) hold small coordinates and a scene 1e6 from the origin renders as at the origin.
-``max_depth`` is 0 (mirrors black) or 1 (one reflection pass): only one level is rasterized.
+``max_depth`` counts mirror bounces as the raytracer does (a path that needs more is black):
+planar mirrors get a reflected pass per path of mirrors up to that length (``reflections``),
+each drawn inside a stencil of its parent's samples on its mirror, so a level costs the pixels
+it shows; curved mirrors keep one cube-map level, seen from the main view only.
 
 What Warp's CPU backend can do (``tests/bench/raster_simd_micro.py``, 512^2, one thread):
 it compiles kernels with clang for the host (AVX2 / AVX-512VL), and a fixed-length

@@ -142,7 +142,8 @@ def row_span(f0: wp.float64, f1: wp.float64, f2: wp.float64, d0: wp.float64, d1:
 class View:
     """What the raster kernel writes and how: one view's visibility buffer (per sample: stored
     depth, triangle, weights, write count), its sample pattern, depth decoding, and the
-    optional user clip plane (planar reflections) and texel mask (cube-map faces)."""
+    optional user clip plane (planar reflections), texel / pixel mask (cube-map faces, the
+    planar passes' stencil) and column scissor."""
     offsets: wp.array(dtype=wp.vec2)    # the S sample offsets within a pixel
     S: int
     width: int
@@ -159,8 +160,10 @@ class View:
     tbuf: wp.array(dtype=wp.int32)
     bbuf: wp.array(dtype=wp.vec2)
     cnt: wp.array(dtype=wp.int32)
-    mask: wp.array(dtype=wp.int32)      # cube-map texels read this frame (mask0 >= 0)
+    mask: wp.array(dtype=wp.int32)      # cube-map texels read this frame / the stencil (mask0 >= 0)
     mask0: int
+    x0: int                             # the columns drawn: [x0, x1] (the scissor; rows: the launch's)
+    x1: int
 
 
 @lru_cache(maxsize=None)
@@ -335,6 +338,8 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         cnt = view.cnt
         mask = view.mask
         mask0 = view.mask0
+        cx0 = view.x0
+        cx1 = view.x1
         ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
         if ok == 0:
             return
@@ -404,8 +409,8 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
             ymax = float(wp.max(wp.max(b0, b1), b2)) * inv_scale
             # a sample x + o (0 < o < 1) inside [xmin, xmax] needs floor(xmin) <= x <= floor(xmax)
             # (snapped values / 2^bits are exact in float32: < 2^24 sub-pixel units)
-            ix0 = wp.max(int(wp.floor(xmin)), 0)
-            ix1 = wp.min(int(wp.floor(xmax)), width - 1)
+            ix0 = wp.max(int(wp.floor(xmin)), cx0)
+            ix1 = wp.min(int(wp.floor(xmax)), cx1)
             iy0 = wp.max(int(wp.floor(ymin)), y0)
             iy1 = wp.min(int(wp.floor(ymax)), y1 - 1)
             B0 = wp.vec3d()
@@ -1053,9 +1058,10 @@ class RasterTarget:
     def raster(self, kernel, clip, tri, rows, world, y0: int, y1: int, *, near: float,
                far: float, stats, band: int, ortho: int = 0, zfromw: int = 0,
                plane=(0.0, 0.0, 0.0, 0.0), plane_side: float = 0.0, plane_eps: float = 0.0,
-               ranges=None, mask=None, mask0: int = -1) -> None:
+               ranges=None, mask=None, mask0: int = -1, cols=None) -> None:
         if mask is None:
             mask = self.cnt  # unused when mask0 < 0
+        x0, x1 = cols if cols is not None else (0, self.width - 1)
 
         def view():
             v = View()
@@ -1065,11 +1071,12 @@ class RasterTarget:
             v.plane = wp.vec4(*[float(x) for x in plane])
             v.plane_side, v.plane_eps = float(plane_side), float(plane_eps)
             v.zbuf, v.tbuf, v.bbuf, v.cnt, v.mask, v.mask0 = self.zbuf, self.tbuf, self.bbuf, self.cnt, mask, int(mask0)
+            v.x0, v.x1 = int(x0), int(x1)
             return v
 
         for t0, t1 in ranges if ranges is not None else [(0, tri.shape[0])]:
             # a target belongs to one view: the key is what varies between its launches
-            replay(self.cmds, ("raster", id(kernel), y0, y1, band, t0, t1), kernel, -(-(t1 - t0) // TRI_CHUNK_N), lambda: [
+            replay(self.cmds, ("raster", id(kernel), y0, y1, x0, x1, band, t0, t1), kernel, -(-(t1 - t0) // TRI_CHUNK_N), lambda: [
                 clip, tri, rows, world, view(), int(y0), int(y1), stats, int(band), int(t0), int(t1), TRI_CHUNK_N])
 
 

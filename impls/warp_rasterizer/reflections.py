@@ -5,18 +5,38 @@
   the plane (a user clip plane). The reflected ray of a primary sample on the mirror passes
   through the same sample of that render, so the result is exact up to resolution and sampling;
   the shading of those fragments uses the un-reflected point and the mirrored view direction.
+  Recursively, to ``max_depth`` bounces (the raytracer's count: a path needing more is black):
+  a pass for the path of mirrors a, b, ... renders the scene moved by R_a R_b ... (each R a
+  reflection), clipped by the last mirror's plane alone (a straight line crosses it once, so
+  everything nearer than that mirror on the virtual ray is on the other side), seen from the
+  virtual eye (R_b R_a)(eye) for culling and shading; a mirror seen in a pass of depth k reads
+  the pass of its path extended by itself at the same sample (``Mirrors.child``). Each pass is
+  drawn only where its parent's samples hit its mirror: ``stencil`` marks those pixels per
+  row band (the pass's per-pixel mask, the stencil, and its bounding box, the scissor), the
+  raster writes only masked pixels inside the box, shading and shadow requests run on the
+  box's rows and skip unmasked pixels, and a band whose box is empty does nothing for the
+  pass or its children. So a level costs what the mirrors before it show of it.
 * curved mirror (a sphere or a non-planar mesh): an environment cube map (6 x cube_map_size^2,
   1 sample per texel) rendered from the mirror's centre without the mirror itself, looked up
   bilinearly (per face, clamped) in the reflected direction. It ignores parallax: the error
   grows with the mirror's size relative to the distance of what it reflects. That is the point.
-
-Only one level is rasterized: a mirror seen inside a reflection renders black.
+  Only one level, from the main view: a mirror seen in a cube map, and a curved mirror seen in
+  a planar reflection, render black (a cube map per reflected view is not done).
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
+from rastray.impls.base import RenderError
+
+from .vertex import reflection
+
+# planar passes (paths of mirrors) one frame may need: each holds a full visibility buffer, so
+# beyond this (mirrors that see each other, a large max_depth) setup fails rather than swap
+MAX_PLANAR_PASSES = 64
 
 MIRROR_BLACK, MIRROR_PLANAR, MIRROR_CUBE = 0, 1, 2  # Mirrors.kind: how a mirror is drawn
 
@@ -24,7 +44,11 @@ MIRROR_BLACK, MIRROR_PLANAR, MIRROR_CUBE = 0, 1, 2  # Mirrors.kind: how a mirror
 @wp.struct
 class Mirrors:
     kind: wp.array(dtype=wp.int32)        # per mirror: MIRROR_BLACK | MIRROR_PLANAR | MIRROR_CUBE
-    slot: wp.array(dtype=wp.int32)        # planar buffer or cube-map index
+    slot: wp.array(dtype=wp.int32)        # cube-map index (MIRROR_CUBE)
+    count: int                            # mirrors in the scene
+    child: wp.array(dtype=wp.int32)       # [node * count + mirror]: the planar buffer a sample of
+                                          # view node (0 main, 1 + k planar pass k) on that
+                                          # mirror reads, -1: black (depth exhausted)
     npix: int                             # samples per planar buffer (H * W * S)
     planar_rgb: wp.array(dtype=wp.vec3)   # planar buffers, per sample of the main view
     cube_rgb: wp.array(dtype=wp.vec3)     # cube maps, 6 faces of size * size each
@@ -49,6 +73,62 @@ def mirror_centre(shape) -> tuple[np.ndarray, float]:
         return np.asarray(shape.center, np.float64), float(shape.radius)
     lo, hi = shape.bounds()
     return 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))
+
+
+@dataclass(frozen=True)
+class PlanarPath:
+    """One planar pass: the path of mirrors (shape indices) a ray takes to reach what it draws."""
+    path: tuple          # mirror shapes, in the order the ray meets them
+    parent: int          # the view whose samples on path[-1] read this pass: 0 main, k: pass k - 1
+    matrix: np.ndarray   # world -> the pass's world: R_path[0] ... R_path[-1] (4 x 4)
+    eye: np.ndarray      # the parent's virtual eye (the camera seen through path[:-1])
+    veye: np.ndarray     # this pass's virtual eye: eye reflected across path[-1]
+    plane: tuple         # (n, d, side): path[-1]'s plane and the side fragments are kept on
+
+    @property
+    def level(self) -> int:
+        return len(self.path)
+
+    @property
+    def shape(self) -> int:
+        return self.path[-1]
+
+
+def planar_paths(scene, planar: list, max_depth: int) -> list:
+    """The planar passes for ``max_depth`` bounces, breadth first (the first level in the order
+    of ``planar``, the mirrors drawn as planar): each pass's path extended by every other planar
+    mirror that has a point on its kept side (one a pass clips away entirely is never seen in
+    it; a plane never sees itself). Kept side: the virtual eye's (the reflected ray arrives from
+    it: it lies on the ray's line before the mirror, which the line crosses once)."""
+    if max_depth < 1 or not planar:
+        return []
+    eye = np.asarray(scene.camera.eye, np.float64)
+    planes = {si: mirror_plane(scene.shapes[si]) for si in planar}
+
+    def path(prefix, parent, matrix, e, si):
+        n, d = planes[si]
+        side = 1.0 if float(n @ e) - d >= 0 else -1.0
+        r = reflection(n, d)
+        return PlanarPath(prefix + (si,), parent, matrix @ r, e, r[:3, :3] @ e + r[:3, 3], (n, d, side))
+
+    out = [path((), 0, np.eye(4), eye, si) for si in planar]
+    level = list(range(len(out)))
+    for _ in range(1, max_depth):
+        nxt = []
+        for q in level:
+            a = out[q]
+            n, d, side = a.plane
+            for si in planar:
+                if si == a.shape or float(((scene.shapes[si].positions @ n - d) * side).max()) <= 0.0:
+                    continue
+                out.append(path(a.path, q + 1, a.matrix, a.veye, si))
+                nxt.append(len(out) - 1)
+                if len(out) > MAX_PLANAR_PASSES:
+                    raise RenderError(
+                        f"max_depth={max_depth}: the planar mirrors need more than {MAX_PLANAR_PASSES} "
+                        f"reflection passes (paths of up to {a.level + 1} mirrors): lower max_depth")
+        level = nxt
+    return out
 
 
 @wp.func
@@ -105,3 +185,53 @@ def cube_request(m: Mirrors, slot: int, r: wp.vec3):
                 m.cube_mask[i] = 1
                 m.cube_zbuf[i] = wp.float64(1.0e300)  # raster.FAR
                 m.cube_tbuf[i] = -1
+
+
+@wp.kernel(enable_backward=False, module="unique")
+def stencil(ptbuf: wp.array(dtype=wp.int32), pmask: wp.array(dtype=wp.int32),
+            boxes: wp.array(dtype=wp.vec4i), pslot: int, tri_shape: wp.array(dtype=wp.int32),
+            shape: int, S: int, spp: int, width: int, y0: int, y1: int,
+            mask: wp.array(dtype=wp.int32), zbuf: wp.array(dtype=wp.float64),
+            tbuf: wp.array(dtype=wp.int32), slot: int):
+    """One row band of a planar pass's stencil (launched with dim 1: a CPU launch is serial).
+    A pixel is marked where a shaded sample of the parent view (ptbuf) lies on the pass's mirror
+    ``shape``; the parent is the main view (pslot < 0: every pixel valid) or a planar pass
+    (valid only in its box ``boxes[pslot]`` and mask ``pmask``). Writes the mask on every row
+    of the parent's box in the band (the rows the pass's later launches may cover), clears the
+    marked pixels' visibility samples (nothing else of the pass is read) and stores the marked
+    pixels' bounding box (y_lo, y_hi, x_lo, x_hi; empty: y_lo > y_hi) in boxes[slot]."""
+    ya = y0
+    yb = y1 - 1
+    xa = int(0)
+    xb = width - 1
+    if pslot >= 0:
+        pb = boxes[pslot]
+        ya = wp.max(ya, pb[0])
+        yb = wp.min(yb, pb[1])
+        xa = pb[2]
+        xb = pb[3]
+    by0 = int(1 << 30)
+    by1 = int(-1)
+    bx0 = int(1 << 30)
+    bx1 = int(-1)
+    for y in range(ya, yb + 1):
+        for x in range(width):
+            pix = y * width + x
+            hit = int(0)
+            if x >= xa and x <= xb:
+                if pslot < 0 or pmask[pix] == 1:
+                    for k in range(spp):
+                        t = ptbuf[pix * S + k]
+                        if t >= 0:
+                            if tri_shape[t] == shape:
+                                hit = 1
+            mask[pix] = hit
+            if hit == 1:
+                by0 = wp.min(by0, y)
+                by1 = wp.max(by1, y)
+                bx0 = wp.min(bx0, x)
+                bx1 = wp.max(bx1, x)
+                for k in range(S):
+                    zbuf[pix * S + k] = wp.float64(1.0e300)  # raster.FAR
+                    tbuf[pix * S + k] = -1
+    boxes[slot] = wp.vec4i(by0, by1, bx0, bx1)

@@ -2,12 +2,12 @@
 
 Per frame, ``render()`` only launches (each pass = vertex stage; binning, i.e. each triangle's row
 range, in triangle chunks on the thread pool; then row bands on the pool; bands never share a
-pixel, so there are no write races), in this order: raster of the views (cube maps of curved
-mirrors, planar-reflection passes, the main view); requests (the cube-map texels the main view's
+pixel, so there are no write races), in this order: raster of the views (the main view, the
+planar-reflection passes inside their stencils, cube maps of curved mirrors); requests (the cube-map texels the main view's
 mirrors read; the shadow-map texels the shaded samples read (stamped marks, tiles, lists of
 marked tiles per row of tiles) or, with dense lookups, a texel rectangle per face); shadow maps
 (depth only, only there); shading of the cube maps (marked texels only), the planar
-passes, the main view. Passes exist only when the scene requires them (no shadow pass without
+passes (deepest first), the main view. Passes exist only when the scene requires them (no shadow pass without
 lights and occluders, no reflection pass without mirrors), and the kernels are specialised on
 ``scene.requires``. The per-frame work is decided on the device except the face rectangles,
 which are merged on the host (a few ints) to split each face's rows over the threads.
@@ -15,7 +15,10 @@ which are merged on the host (a few ints) to split each face's rows over the thr
 Stages and barriers: without cube maps, one job per band (``_band``) runs the band's raster,
 shadow requests and shading for every view, so an unlit frame is transforms, bins (both on the
 calling thread for small geometry) and one stage of band jobs; with shadows, the faces' stages
-sit between a band stage of raster + requests and one of shading. Bands: their number from the
+sit between a band stage of raster + requests and one of shading. Planar passes (one per path
+of mirrors, ``reflections.planar_paths``) use the main view's bands: a band's raster runs the
+main view, then each pass's stencil (from its parent's samples of the same rows) and raster
+inside it; its shading runs the deepest passes first (a mirror's sample reads its pass's). Bands: their number from the
 frame's work (``BAND_US``), their rows from the warm-up frame's coverage (``_balance_bands``).
 """
 from __future__ import annotations
@@ -36,12 +39,13 @@ from rastray.scenes.mesh import Mesh
 
 from .interpolate import DEPTH_CODES
 from .raster import RasterTarget, bin_kernel, raster_kernel, replay, shadow_kernel
-from .reflections import MIRROR_BLACK, MIRROR_CUBE, MIRROR_PLANAR, Mirrors, mirror_centre, mirror_plane
+from .reflections import (MIRROR_BLACK, MIRROR_CUBE, MIRROR_PLANAR, Mirrors, mirror_centre, planar_paths,
+                          stencil)
 from .settings import RasterizerSettings
 from .shade import (FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel,
                     shadow_request_kernel)
 from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
-from .vertex import cube_face_matrices, icosphere, reflection, transform_vertices, transform_vertices64
+from .vertex import cube_face_matrices, icosphere, transform_vertices, transform_vertices64
 
 MAX_SAMPLES = 1 << 26  # samples in one visibility buffer (~1.3 GB): beyond, a RenderError
 # row bands of the main view (and planar passes) per frame: est_us = samples * PX_US +
@@ -113,7 +117,9 @@ class _Pass:
         self.ortho = ortho
         self.exclude_shape = exclude_shape
         self.plane = plane  # (n, d, side) for planar passes
-        self.mask0 = -1  # cube-map faces: offset in Mirrors.cube_mask
+        self.mask0 = -1  # cube-map faces: offset in Mirrors.cube_mask (planar passes: 0 in mask)
+        self.node = 0  # Mirrors.child's view node (planar pass k: k + 1)
+        self.level = 0  # planar passes: mirrors on the path
         self.centred = int(np.array_equal(offsets, [[0.5, 0.5]]))  # one sample, at the centre
         self.clip = wp.empty(nverts, dtype=wp.vec4)
         # depth_format='float64': the views rasterise float64 clip positions (rclip)
@@ -266,22 +272,35 @@ class WarpRasterizer(Renderer):
                 cube_centres.append(c)
                 self.passes.append(p)
         npix = W * H * self.S
-        planar_rgb = wp.zeros(max(1, len(planar_list)) * npix if planar_list else 1, dtype=wp.vec3)
+        nodes = planar_paths(scene, planar_list, s.max_depth)
+        planar_rgb = wp.zeros(max(1, len(nodes)) * npix if nodes else 1, dtype=wp.vec3)
         view_proj = cam.projection_matrix() @ cam.view_matrix()
         shade_planar = (aux_feats, "planar", False, self.code, True)
-        for pi, si in enumerate(planar_list):
-            n, d = mirror_plane(scene.shapes[si])
-            side = 1.0 if float(n @ np.asarray(cam.eye)) - d >= 0 else -1.0
-            p = _Pass("planar", view_proj @ reflection(n, d), W, H, offs, cam.near, cam.far,
-                      eye=cam.eye, plane=(n, d, side), nverts=nv, f64=f64)
+        mirror_index = {si: k for k, si in enumerate(
+            [si for si, shp in enumerate(scene.shapes) if isinstance(shp.material, Mirror)])}
+        child = np.full((1 + len(nodes), max(1, len(mirror_kind))), -1, np.int32)
+        planar = []
+        for pi, nd in enumerate(nodes):
+            p = _Pass("planar", view_proj @ nd.matrix, W, H, offs, cam.near, cam.far,
+                      eye=nd.eye, plane=nd.plane, nverts=nv, f64=f64)
             p.raster_k, p.shade_spec = kr, shade_planar
             p.rgb = wp.empty(W * H, dtype=wp.vec3)
             p.srgb = planar_rgb[pi * npix:(pi + 1) * npix]
             p.plane_eps = 1e-6 * extent
+            p.node, p.level, p.mirror_shape = pi + 1, nd.level, nd.shape
+            p.mask = wp.empty(W * H, dtype=wp.int32)  # the stencil (reflections.stencil)
+            p.mask0 = 0
+            p.live = {}  # per band: the stencil's box (y0, y1, x0, x1) this frame, None: empty
+            p.parent = nd.parent
+            child[nd.parent, mirror_index[nd.shape]] = pi
+            planar.append(p)
             self.passes.append(p)
+        self.levels = max([nd.level for nd in nodes], default=0)
         m = Mirrors()
         m.kind = _arr(np.array(mirror_kind, np.int32), wp.int32)
         m.slot = _arr(np.array(mirror_slot, np.int32), wp.int32)
+        m.count = child.shape[1]
+        m.child = _arr(child.reshape(-1), wp.int32)
         m.npix = npix
         m.planar_rgb = planar_rgb
         m.cube_rgb = cube_rgb
@@ -305,10 +324,15 @@ class WarpRasterizer(Renderer):
         self.prim = wp.empty(W * H, dtype=wp.int32)
         self.passes.append(main)
         self.main = main
+        main.node = 0
+        for p in planar:
+            p.parent = main if p.parent == 0 else planar[p.parent - 1]
         # shadow marks per texel (cost per texel marked) while the lookups touch a small part of
         # the maps, else per tile (cost per tile; each marked tile then rasterised whole)
         # (a cube map shades only the texels its mirrors read: at most 16 per main sample)
-        views = W * H * spp * (1 + len(planar_list))
+        # (each level of planar passes draws at most the main view's samples: their stencils
+        # split the samples on mirrors among the paths)
+        views = W * H * spp * (1 + self.levels)
         # (measured: texel marks at 512^2, the ant and box_room, made requests 2.4-2.9x and the
         # frame 1.05-1.2x slower; the texel-mark raster walks every texel of a marked tile)
         looks = (views + len(cube_list) * min(6 * cs * cs, 16 * W * H * spp)) * (s.pcf + 2) ** 2
@@ -391,9 +415,12 @@ class WarpRasterizer(Renderer):
         # (the faces' tile lists cost a pass over each face's tiles: those stay on the pool)
         self.serial_shadow_bin = (sum(p.ntris for p in self.passes if p.kind == "shadow") < SERIAL_TRIS
                                   and not self.maps.texel_level)
-        # fused band jobs: the planar passes and the main view, band by band (a band's shading
-        # reads only its own rows of every view); cube maps read across bands (no fusion)
-        self.band_views = [p for p in views if p.kind == "planar"] + [main]
+        # fused band jobs: the main view and the planar passes (parents before children), band
+        # by band (a band's stencils and shading read only its own rows of every view); cube
+        # maps read across bands (no fusion)
+        self.band_views = [main] + planar
+        self.sbox = wp.zeros(max(1, nb), dtype=wp.vec4i)  # per pass band: its stencil's box
+        self.sbox_np = self.sbox.numpy()  # a view on the CPU: the host reads the boxes here
         self.fused = FUSE and not cube_list
         self.shade_split = SHADE_SPLIT if threads > 1 else 1
         self.dummy_f = wp.zeros(1, dtype=wp.float32)
@@ -442,7 +469,8 @@ class WarpRasterizer(Renderer):
         """Triangle ranges (per cluster, merged) of the clusters that may show in pass p: a
         cluster (a whole shape, or CLUSTER consecutive triangles of a large one) whose bounding
         sphere is outside one of the view's x, y or near planes has every vertex outside it, so
-        the bin would drop each of its triangles anyway (its outcode test). Per pass on the
+        the bin would drop each of its triangles anyway (its outcode test); in a planar pass, one
+        wholly behind the mirror's plane would lose every fragment to the clip plane. Per pass on the
         host, once: a 90-degree cube-map or shadow-map face bins about a sixth of a sphere."""
         M = p.matrix_np
         planes = np.array([M[3] + M[0], M[3] - M[0], M[3] + M[1], M[3] - M[1], M[3] + M[2]], np.float64)
@@ -460,10 +488,14 @@ class WarpRasterizer(Renderer):
             bf = self._back_facing_all(p)
             front = np.concatenate([[0], np.cumsum(~bf)])  # front-or-edge-on triangles so far
             hidden |= cull & (front[t1s] - front[t0s] == 0)
+        C = np.array([k[3] for k in cl], np.float64).reshape(-1, 3)
+        R = np.array([k[4] for k in cl], np.float64)
+        slack = R * 1.001 + 1e-6 * (1 + np.abs(C).max(axis=1))
+        if p.plane is not None:
+            # a planar pass keeps fragments on one side of its mirror's plane only
+            n, d, side = p.plane
+            hidden |= (C @ np.asarray(n, np.float64) - d) * side < -slack
         if clip_near:
-            C = np.array([k[3] for k in cl], np.float64).reshape(-1, 3)
-            R = np.array([k[4] for k in cl], np.float64)
-            slack = R * 1.001 + 1e-6 * (1 + np.abs(C).max(axis=1))
             for pl in planes:
                 nrm = float(np.linalg.norm(pl[:3]))
                 if nrm > 0:
@@ -659,27 +691,63 @@ class WarpRasterizer(Renderer):
             int(x1), int(y1), g.pos, p.cull, p.cull_eye, p.ortho, p.cull_fwd, p.centred, int(t0),
             p.rows])
 
+    def _stencil(self, p: _Pass, i: int) -> None:
+        """Band i of planar pass p's stencil (``reflections.stencil``): the pixels where its
+        parent's samples lie on its mirror, and their box (``p.live``; None: nothing of p, nor
+        of its children, shows in the band)."""
+        q = p.parent
+        b, y0, y1 = p.bands[i]
+        qb = q.bands[i][0]
+        if q.kind == "planar" and q.live.get(qb) is None:
+            p.live[b] = None
+            return
+        replay(self.cmds, ("stencil", id(p), b), stencil, 1, lambda: [
+            q.target.tbuf, q.mask if q.kind == "planar" else self.dummy_i, self.sbox,
+            qb if q.kind == "planar" else -1, self.geo.tri_shape, int(p.mirror_shape), p.target.S,
+            self.spp, p.width, y0, y1, p.mask, p.target.zbuf, p.target.tbuf, b])
+        by0, by1, bx0, bx1 = (int(v) for v in self.sbox_np[b])
+        p.live[b] = (by0, by1 + 1, bx0, bx1) if by0 <= by1 else None
+
+    def _live_rows(self, p: _Pass, band, y0: int, y1: int):
+        """Rows [y0, y1) of a band of p that its later launches cover: all for the main view and
+        cube-map faces; for a planar pass those inside its stencil's box (None: no row)."""
+        if p.kind != "planar":
+            return y0, y1
+        box = p.live.get(band if isinstance(band, int) else band[0])
+        if box is None or max(y0, box[0]) >= min(y1, box[1]):
+            return None
+        return max(y0, box[0]), min(y1, box[1])
+
     def _raster(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         g = self.geo
         tgt = p.target
+        if p.plane is not None:
+            # the stencil cleared the pixels it marked (the only ones drawn and read)
+            box = p.live.get(band)
+            if box is None:
+                return
+            n, d, side = p.plane
+            tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, box[0], box[1], near=p.near,
+                       far=p.far, stats=self.stats_arr, band=band, zfromw=1, plane=(*n, d),
+                       plane_side=side, plane_eps=p.plane_eps, ranges=p.ranges, mask=p.mask,
+                       mask0=0, cols=box[2:])
+            return
         if p.kind != "aux":  # cube-map texels: cleared by the mirror requests that mark them
             tgt.clear(y0, y1)
-        if p.plane is not None:
-            n, d, side = p.plane
-            tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
-                       stats=self.stats_arr, band=band, zfromw=1, plane=(*n, d), plane_side=side,
-                       plane_eps=p.plane_eps, ranges=p.ranges)
-        else:
-            tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
-                       stats=self.stats_arr, band=band, zfromw=1, ranges=p.ranges,
-                       mask=self.mirrors.cube_mask, mask0=p.mask0)
+        tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
+                   stats=self.stats_arr, band=band, zfromw=1, ranges=p.ranges,
+                   mask=self.mirrors.cube_mask, mask0=p.mask0)
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target
-        replay(self.cmds, ("req", id(p), band, self.sm_margin), self.request_k, (y1 - y0) * p.width, lambda: [
+        rows = self._live_rows(p, band, y0, y1)
+        if rows is None:
+            return
+        y0, y1 = rows
+        replay(self.cmds, ("req", id(p), band, self.sm_margin, y0, y1), self.request_k, (y1 - y0) * p.width, lambda: [
             self.geo, self.mats, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
-            self.rects, self.mirrors.cube_mask, p.mask0, p.look])
+            self.rects, p.mask if p.kind == "planar" else self.mirrors.cube_mask, p.mask0, p.look])
 
     def _mirror_requests(self, band: int, y0: int, y1: int) -> None:
         p = self.main
@@ -699,22 +767,27 @@ class WarpRasterizer(Renderer):
                 p.near, p.far, p.ortho, p.zbuf, self.stats_arr, band, int(t0), p.texel_mark, p.row_mark,
                 p.tile_list, p.tile_count, m.stamp, int(full), m.tiles])
 
-    def _shade(self, p: _Pass, band: int, y0: int, y1: int) -> None:
+    def _shade(self, p: _Pass, band, y0: int, y1: int) -> None:
         g = self.geo
         tgt = p.target
+        rows = self._live_rows(p, band, y0, y1)
+        if rows is None:
+            return
+        y0, y1 = rows
         main = p.kind == "main"
         plane = wp.vec4(0.0, 0.0, 0.0, 0.0)
         if p.plane is not None:
             n, d, _ = p.plane
             plane = wp.vec4(float(n[0]), float(n[1]), float(n[2]), float(d))
         S = tgt.S
-        replay(self.cmds, ("shade", id(p), band), p.shade_k, (y1 - y0) * p.width, lambda: [
+        replay(self.cmds, ("shade", id(p), band, y0, y1), p.shade_k, (y1 - y0) * p.width, lambda: [
             g, self.mats, self.lights, self.maps, self.mirrors, tgt.zbuf, tgt.tbuf, tgt.bbuf, p.clip,
             S, self.spp if p.kind != "aux" else 1, self.aov_slot if main else 0, p.width, y0,
             p.eye, plane, p.near, p.far, p.rgb,
             p.srgb if p.kind == "planar" else self.dummy_v,
             self.depth if main else self.dummy_f, self.normal if main else self.dummy_v,
-            self.prim if main else self.dummy_i, self.mirrors.cube_mask, p.mask0, p.look])
+            self.prim if main else self.dummy_i,
+            p.mask if p.kind == "planar" else self.mirrors.cube_mask, p.mask0, p.look, p.node])
 
     def _tile_lists(self, p: _Pass) -> None:
         m = self.maps
@@ -739,22 +812,31 @@ class WarpRasterizer(Renderer):
         elif jobs:
             self.pool.map(lambda j: fn(*j), jobs)
 
-    def _band(self, i: int, raster: bool, requests: bool, shade: bool) -> None:
-        """Band i of every band view (planar passes, then the main view) in one job: raster
-        (clear included), shadow requests, shading, as asked; no barrier between them (a band
-        reads and writes only its own rows of each view)."""
+    def _raster_views(self, i: int) -> None:
+        """Band i of every band view, rasterised: the main view, then each planar pass inside
+        its stencil (made from its parent's samples of the same rows: parents come first)."""
         for p in self.band_views:
-            b = p.bands[i]
-            if raster:
-                self._raster(p, *b)
-            if requests:
-                self._requests(p, *b)
-            if shade:
-                self._shade(p, *b)
+            if p.kind == "planar":
+                self._stencil(p, i)
+            self._raster(p, *p.bands[i])
+
+    def _band(self, i: int, raster: bool, requests: bool, shade: bool) -> None:
+        """Band i of every band view (the main view and the planar passes) in one job: raster
+        (clear and stencils included), shadow requests, shading (deepest planar passes first,
+        the main view last: a mirror's sample reads its pass's), as asked; no barrier between
+        them (a band reads and writes only its own rows of each view)."""
+        if raster:
+            self._raster_views(i)
+        if requests:
+            for p in self.band_views:
+                self._requests(p, *p.bands[i])
+        if shade:
+            for p in reversed(self.band_views):
+                self._shade(p, *p.bands[i])
 
     def _shade_rows(self, i: int, h: int) -> None:
-        """Part h of ``shade_split`` of band i, shaded for every band view (planar passes first)."""
-        for p in self.band_views:
+        """Part h of ``shade_split`` of band i, shaded for every band view (deepest first)."""
+        for p in reversed(self.band_views):
             b, y0, y1 = p.bands[i]
             rows = split_rows(y1 - y0, self.shade_split)
             if h < len(rows):
@@ -784,14 +866,13 @@ class WarpRasterizer(Renderer):
         elif self.cube_list:
             # the main view first: the cube-map texels its mirrors read are the only ones the
             # cube-map faces rasterise and shade
-            first = [p for p in views if p.kind != "aux"]
-            self._run(self._raster, [(p, *b) for p in first for b in p.bands], serial)
+            self._run(self._raster_views, [(i,) for i in range(nbands)], serial)
             self.mirrors.cube_mask.zero_()
             self._run(self._mirror_requests, self.main.bands, serial)
             aux = [p for p in views if p.kind == "aux"]
             self._run(self._raster, [(p, *b) for p in aux for b in p.bands], serial)
         else:
-            self._run(self._raster, [(p, *b) for p in views for b in p.bands], serial)
+            self._run(self._raster_views, [(i,) for i in range(nbands)], serial)
         if shadows:
             if not self.fused:
                 self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
@@ -823,9 +904,14 @@ class WarpRasterizer(Renderer):
             # shading alone: finer bands from the queue (no per-band triangle walk here)
             self._run(self._shade_rows, [(i, h) for i in range(nbands) for h in range(self.shade_split)], serial)
         else:
-            aux = [p for p in views if p.kind != "main"]
-            self._run(self._shade, [(p, *b) for p in aux for b in p.bands], serial)
-            self._run(self._shade, [(self.main, *b) for b in self.main.bands], serial)
+            # cube-map faces with the deepest planar passes, then each shallower level (a
+            # level's mirrors read the next level's passes), then the main view
+            jobs = [(p, *b) for p in views if p.kind == "aux" for b in p.bands]
+            for level in range(self.levels, 0, -1):
+                jobs += [(p, *b) for p in self.band_views if p.level == level for b in p.bands]
+                self._run(self._shade, jobs, serial)
+                jobs = []
+            self._run(self._shade, jobs + [(self.main, *b) for b in self.main.bands], serial)
         self._rendered = True
 
     def frame(self) -> Frame:
@@ -844,8 +930,17 @@ class WarpRasterizer(Renderer):
                 "shadow_faces": sum(p.kind == "shadow" for p in self.passes),
                 "cube_faces": sum(p.kind == "aux" for p in self.passes),
                 "planar_passes": sum(p.kind == "planar" for p in self.passes),
+                "planar_pixels": self._planar_pixels() if self._rendered else 0,
                 "triangles_clipped": int(st[0]), "triangles_dropped": int(st[1]),
                 "fragments": int(st[2]), "features": sorted(self.features)}
+
+    def _planar_pixels(self) -> int:
+        """Pixels the planar passes drew in the last frame: their stencils' marks."""
+        n = 0
+        for p in self.band_views[1:]:
+            m = p.mask.numpy()
+            n += sum(int(m[box[0] * p.width:box[1] * p.width].sum()) for box in p.live.values() if box)
+        return n
 
     def close(self) -> None:
         pool = getattr(self, "pool", None)

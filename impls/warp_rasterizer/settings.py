@@ -47,10 +47,16 @@ class RasterizerSettings(Settings):
                                          ``cube_map`` (every mirror by a cube map from its
                                          centre), ``auto`` (planar for planar, cube for curved)
     cube_map_size    int    256          texels per cube-map face side
-    max_depth        int    1            mirror bounces rasterized: 0 (mirrors black) or 1
-                                         (one reflection pass; a mirror seen inside a
-                                         reflection is black). Only these two are accepted:
-                                         a deeper value would claim bounces that are not drawn
+    max_depth        int    1            mirror bounces followed, counted as the raytracer
+                                         counts them: a path that needs more is black (0:
+                                         mirrors black). Planar mirrors: a reflected pass per
+                                         path of mirrors up to this length, each drawn only
+                                         inside its mirror's samples of the pass before (a
+                                         stencil), so a level costs what it shows; at most
+                                         ``reflections.MAX_PLANAR_PASSES`` passes. Curved
+                                         mirrors: one cube-map level from the main view
+                                         (>= 1); a curved mirror seen in any reflection is
+                                         black
     ===============  =====  ===========  ===================================================
     """
 
@@ -65,7 +71,7 @@ class RasterizerSettings(Settings):
     pcf: int = 1
     reflections: str = choice("auto", ("none", "planar", "cube_map", "auto"))
     cube_map_size: int = 256
-    max_depth: int = choice(1, (0, 1))
+    max_depth: int = 1
 
     def validate(self) -> None:
         super().validate()
@@ -80,5 +86,7 @@ class RasterizerSettings(Settings):
             raise ValueError(f"{name}.cube_map_size: must be in 4..8192, got {self.cube_map_size}")
         if self.shadow_bias < 0:
             raise ValueError(f"{name}.shadow_bias: must be >= 0, got {self.shadow_bias}")
+        if self.max_depth < 0:
+            raise ValueError(f"{name}.max_depth: must be >= 0, got {self.max_depth}")
         if not 1 <= self.pcf <= 15:
             raise ValueError(f"{name}.pcf: must be in 1..15, got {self.pcf}")

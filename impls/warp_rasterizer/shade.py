@@ -7,7 +7,9 @@ maps as visibility, mirrors from planar reflections or cube maps, albedo in unli
 Spheres are tessellated, but their normal (and uv) are the analytic ones at the direction of the
 interpolated point from the centre. The kernel is specialised (``wp.static``) on the scene's
 features and on the pass: ``main`` (writes the AOVs, looks mirrors up), ``planar`` (a reflected
-pass: the view direction is mirrored back), ``aux`` (cube-map faces: mirrors are black).
+pass: the view direction is mirrored back; its planar mirrors read the next level's pass, its
+curved ones are black; only the stencil's pixels are shaded), ``aux`` (cube-map faces: mirrors
+are black).
 """
 from __future__ import annotations
 
@@ -87,7 +89,7 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
     LIGHTS = "direct_light" in features
     SHADOWS = "shadow_map" in features          # the renderer adds it when maps are rendered
     PHONG = "phong" in features
-    MIRRORS = "mirror" in features and mode == "main" and "mirror_lookup" in features
+    MIRRORS = "mirror" in features and mode in ("main", "planar") and "mirror_lookup" in features
     CHECKER = "checker" in features
     IMAGE = "image_texture" in features
     VCOLOR = "vertex_colors" in features
@@ -106,7 +108,7 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
     @wp.func
     def radiance(geo: Geometry, mats: Materials, lights: Lights, maps: ShadowMaps, mirrors: Mirrors,
                  t: int, b: wp.vec2, idx: int, eye: wp.vec3, plane: wp.vec4, p: wp.vec3,
-                 n: wp.vec3, uv: wp.vec2, s: int, look: wp.array(dtype=wp.vec4)) -> wp.vec3:
+                 n: wp.vec3, uv: wp.vec2, s: int, look: wp.array(dtype=wp.vec4), node: int) -> wp.vec3:
         # (p, n, uv, s): surface(geo, t, b), computed by the caller (the AOVs reuse it)
         if t < 0:
             return wp.vec3(0.0)
@@ -126,9 +128,13 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
                 mi = geo.shape_mirror[s]
                 kind = mirrors.kind[mi]
                 if kind == MIRROR_PLANAR:
-                    out = wp.cw_mul(mats.tint[m], mirrors.planar_rgb[mirrors.slot[mi] * mirrors.npix + idx])
-                if kind == MIRROR_CUBE:
-                    out = wp.cw_mul(mats.tint[m], cube_lookup(mirrors, mirrors.slot[mi], reflect(-wo, n)))
+                    # the pass of this view's path extended by this mirror, at the same sample
+                    pass_k = mirrors.child[node * mirrors.count + mi]
+                    if pass_k >= 0:
+                        out = wp.cw_mul(mats.tint[m], mirrors.planar_rgb[pass_k * mirrors.npix + idx])
+                if wp.static(MAIN):
+                    if kind == MIRROR_CUBE:
+                        out = wp.cw_mul(mats.tint[m], cube_lookup(mirrors, mirrors.slot[mi], reflect(-wo, n)))
             return out
         vcol = wp.vec3(0.0)
         if wp.static(VCOLOR):
@@ -169,12 +175,12 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
               rgb: wp.array(dtype=wp.vec3), srgb: wp.array(dtype=wp.vec3),
               depth: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3),
               prim: wp.array(dtype=wp.int32), mask: wp.array(dtype=wp.int32), mask0: int,
-              look: wp.array(dtype=wp.vec4)):
+              look: wp.array(dtype=wp.vec4), node: int):
         tid = wp.tid()
         pix = y0 * width + tid
-        if wp.static(mode == "aux"):
+        if wp.static(mode == "aux" or mode == "planar"):
             if mask[mask0 + pix] == 0:
-                return  # a cube-map texel no lookup of this frame reads
+                return  # a cube-map texel no lookup reads / a pixel outside the pass's stencil
         acc = wp.vec3(0.0)
         na = wp.vec3(0.0)  # the AOV sample's surface normal, when it is a shaded sample
         for k in range(spp):
@@ -189,7 +195,7 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
                 p, n, uv, s = surface(geo, t, b)
             if k == aov_slot:
                 na = n
-            L = radiance(geo, mats, lights, maps, mirrors, t, b, idx, eye, plane, p, n, uv, s, look)
+            L = radiance(geo, mats, lights, maps, mirrors, t, b, idx, eye, plane, p, n, uv, s, look, node)
             if wp.static(per_sample):
                 srgb[idx] = L
             acc = acc + L
