@@ -44,6 +44,7 @@ def scenes(names=None):
     out["icosphere_1e6_512_unlit"] = lambda: generators.make("procedural_mesh", width=512, height=512,
                                                             n_triangles=1_000_000).replace(lights=())
     out["spheres_checker_256"] = lambda: generators.make("spheres_checker", width=256, height=256)
+    out["planar_mirror_256"] = lambda: generators.make("planar_mirror", width=256, height=256)
     for sc in load_suite("smoke").scenes:
         out[f"smoke_{sc.scene.name}"] = (lambda s=sc.scene: s)
     if names:
