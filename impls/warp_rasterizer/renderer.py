@@ -568,7 +568,7 @@ class WarpRasterizer(Renderer):
     def _build_geometry(self, scene) -> None:
         s = self.settings
         pos, nrm, uv, col, tri, tshape, tprim, tfn = [], [], [], [], [], [], [], []
-        kind, has_uv, mat, centre, mirror_of = [], [], [], [], []
+        kind, has_uv, centre, mirror_of = [], [], [], []
         bounds, ntri = [], []  # per shape: bounding sphere, triangle count
         clusters = []  # (shape, t0, t1, centre, radius) in triangle order
         base = 0
@@ -619,7 +619,6 @@ class WarpRasterizer(Renderer):
                 clusters.append((si, t_at, t_at + len(f), cen, bounds[-1][1]))
             ntri.append(len(f))
             base += nv
-            mat.append(si)  # one material slot per shape
             if isinstance(shp.material, Mirror):
                 mirror_of.append(mirror_i)
                 mirror_i += 1
@@ -637,7 +636,6 @@ class WarpRasterizer(Renderer):
         g.tri_fn = _arr(np.concatenate(tfn).astype(np.float32), wp.vec3)
         g.shape_kind = _arr(np.array(kind, np.int32), wp.int32)
         g.shape_has_uv = _arr(np.array(has_uv, np.int32), wp.int32)
-        g.shape_mat = _arr(np.array(mat, np.int32), wp.int32)
         g.shape_center = _arr(np.array(centre, np.float32), wp.vec3)
         g.shape_mirror = _arr(np.array(mirror_of, np.int32), wp.int32)
         self.geo = g

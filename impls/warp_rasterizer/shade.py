@@ -44,7 +44,6 @@ class Geometry:
     tri_fn: wp.array(dtype=wp.vec3)
     shape_kind: wp.array(dtype=wp.int32)    # FLAT_MESH | SMOOTH_MESH | SPHERE
     shape_has_uv: wp.array(dtype=wp.int32)  # 1: the mesh has vertex uvs (else uv = barycentrics)
-    shape_mat: wp.array(dtype=wp.int32)
     shape_center: wp.array(dtype=wp.vec3)
     shape_mirror: wp.array(dtype=wp.int32)  # mirror index, -1 if not a mirror
 
@@ -90,6 +89,7 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
     SHADOWS = "shadow_map" in features          # the renderer adds it when maps are rendered
     PHONG = "phong" in features
     MIRRORS = "mirror" in features and mode in ("main", "planar") and "mirror_lookup" in features
+    ANY_MIRROR = "mirror" in features
     CHECKER = "checker" in features
     IMAGE = "image_texture" in features
     VCOLOR = "vertex_colors" in features
@@ -121,21 +121,22 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
             wo = wm - 2.0 * wp.dot(wm, pn) * pn
         if wp.dot(n, wo) < 0.0:
             n = -n
-        m = geo.shape_mat[s]
-        if mats.kind[m] == MIRROR:
-            out = wp.vec3(0.0)
-            if wp.static(MIRRORS):
-                mi = geo.shape_mirror[s]
-                kind = mirrors.kind[mi]
-                if kind == MIRROR_PLANAR:
-                    # the pass of this view's path extended by this mirror, at the same sample
-                    pass_k = mirrors.child[node * mirrors.count + mi]
-                    if pass_k >= 0:
-                        out = wp.cw_mul(mats.tint[m], mirrors.planar_rgb[pass_k * mirrors.npix + idx])
-                if wp.static(MAIN):
-                    if kind == MIRROR_CUBE:
-                        out = wp.cw_mul(mats.tint[m], cube_lookup(mirrors, mirrors.slot[mi], reflect(-wo, n)))
-            return out
+        m = s  # the shared material table's row i is shape i (warp_common.materials)
+        if wp.static(ANY_MIRROR):  # (a scene without mirrors skips the material-kind load)
+            if mats.kind[m] == MIRROR:
+                out = wp.vec3(0.0)
+                if wp.static(MIRRORS):
+                    mi = geo.shape_mirror[s]
+                    kind = mirrors.kind[mi]
+                    if kind == MIRROR_PLANAR:
+                        # the pass of this view's path extended by this mirror, at the same sample
+                        pass_k = mirrors.child[node * mirrors.count + mi]
+                        if pass_k >= 0:
+                            out = wp.cw_mul(mats.tint[m], mirrors.planar_rgb[pass_k * mirrors.npix + idx])
+                    if wp.static(MAIN):
+                        if kind == MIRROR_CUBE:
+                            out = wp.cw_mul(mats.tint[m], cube_lookup(mirrors, mirrors.slot[mi], reflect(-wo, n)))
+                return out
         vcol = wp.vec3(0.0)
         if wp.static(VCOLOR):
             iv = geo.tri[t]
@@ -181,6 +182,16 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
         if wp.static(mode == "aux" or mode == "planar"):
             if mask[mask0 + pix] == 0:
                 return  # a cube-map texel no lookup reads / a pixel outside the pass's stencil
+        if wp.static(MAIN):
+            if spp == 1:
+                if tbuf[pix * S] < 0:
+                    # an empty pixel: what the loop below gives (radiance 0, the AOVs' miss)
+                    # without it (its set-up was most of an empty pixel's 6 ns)
+                    rgb[pix] = wp.vec3(0.0)
+                    depth[pix] = wp.inf
+                    normal[pix] = wp.vec3(0.0)
+                    prim[pix] = -1
+                    return
         acc = wp.vec3(0.0)
         na = wp.vec3(0.0)  # the AOV sample's surface normal, when it is a shaded sample
         for k in range(spp):
@@ -199,7 +210,10 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
             if wp.static(per_sample):
                 srgb[idx] = L
             acc = acc + L
-        rgb[pix] = acc / float(spp)
+        if spp == 1:
+            rgb[pix] = acc  # (acc / 1 exactly, without three divides)
+        else:
+            rgb[pix] = acc / float(spp)
         if wp.static(MAIN):
             idx = pix * S + aov_slot
             t = tbuf[idx]
@@ -243,7 +257,7 @@ def mirror_request_kernel(features: frozenset):
             if t < 0:
                 continue
             p, n, uv, s = surface(geo, t, bbuf[idx])
-            if mats.kind[geo.shape_mat[s]] != MIRROR:
+            if mats.kind[s] != MIRROR:
                 continue
             mi = geo.shape_mirror[s]
             if mirrors.kind[mi] != MIRROR_CUBE:
@@ -295,8 +309,9 @@ def shadow_request_kernel(features: frozenset, texel_level: bool):
                         shadow_request_rect(lights, maps, li, p, margin, slot, nfaces, rects)
                 continue
             p, n, uv, s = surface(geo, t, bbuf[idx])
-            if mats.kind[geo.shape_mat[s]] == MIRROR:
-                continue
+            if wp.static("mirror" in features):
+                if mats.kind[s] == MIRROR:
+                    continue
             for li in range(lights.count):
                 lk = wp.vec4(0.0, -1.0, 0.0, 0.0)  # no lookup
                 if maps.face0[li] >= 0:
