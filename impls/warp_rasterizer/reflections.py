@@ -189,15 +189,17 @@ def cube_request(m: Mirrors, slot: int, r: wp.vec3):
 
 @wp.kernel(enable_backward=False, module="unique")
 def stencil(ptbuf: wp.array(dtype=wp.int32), pmask: wp.array(dtype=wp.int32),
-            boxes: wp.array(dtype=wp.vec4i), pslot: int, tri_shape: wp.array(dtype=wp.int32),
+            boxes: wp.array(dtype=wp.vec4i), pslot: int, prows: wp.array(dtype=wp.vec4i),
+            tris: wp.array(dtype=wp.int32), tri_shape: wp.array(dtype=wp.int32),
             shape: int, S: int, spp: int, width: int, y0: int, y1: int,
             mask: wp.array(dtype=wp.int32), zbuf: wp.array(dtype=wp.float64),
             tbuf: wp.array(dtype=wp.int32), slot: int):
     """One row band of a planar pass's stencil (launched with dim 1: a CPU launch is serial).
     A pixel is marked where a shaded sample of the parent view (ptbuf) lies on the pass's mirror
     ``shape``; the parent is the main view (pslot < 0: every pixel valid) or a planar pass
-    (valid only in its box ``boxes[pslot]`` and mask ``pmask``). Writes the mask on every row
-    of the parent's box in the band (the rows the pass's later launches may cover), clears the
+    (valid only in its box ``boxes[pslot]`` and mask ``pmask``); only where the parent's bins
+    (``prows``) put the mirror's triangles ``tris`` is scanned. Writes the mask on every row
+    scanned (the rows the pass's later launches may cover), clears the
     marked pixels' visibility samples (nothing else of the pass is read) and stores the marked
     pixels' bounding box (y_lo, y_hi, x_lo, x_hi; empty: y_lo > y_hi) in boxes[slot]."""
     ya = y0
@@ -210,6 +212,22 @@ def stencil(ptbuf: wp.array(dtype=wp.int32), pmask: wp.array(dtype=wp.int32),
         yb = wp.min(yb, pb[1])
         xa = pb[2]
         xb = pb[3]
+    # where the parent may show the mirror: its triangles' rows and columns from the bin
+    ry0 = int(1 << 30)
+    ry1 = int(-1)
+    rx0 = int(1 << 30)
+    rx1 = int(-1)
+    for i in range(tris.shape[0]):
+        r = prows[tris[i]]
+        if r[1] >= r[0]:
+            ry0 = wp.min(ry0, r[0])
+            ry1 = wp.max(ry1, r[1])
+            rx0 = wp.min(rx0, r[3] & 65535)
+            rx1 = wp.max(rx1, r[3] >> 16)
+    ya = wp.max(ya, ry0)
+    yb = wp.min(yb, ry1)
+    xa = wp.max(xa, rx0)
+    xb = wp.min(xb, rx1)
     by0 = int(1 << 30)
     by1 = int(-1)
     bx0 = int(1 << 30)

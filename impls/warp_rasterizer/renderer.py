@@ -381,6 +381,7 @@ class WarpRasterizer(Renderer):
             p.rows = wp.empty(T, dtype=wp.vec4i)
             p.ranges = self._visible_ranges(scene, p, s.clipping == "near")
             p.ntris = sum(b - a for a, b in p.ranges)
+        self._prune_planar(planar, child)
         # bands of the main view (and of the planar passes, cut alike: a fused band job does
         # the same rows of each): as many as the frame's work pays for (a band re-walks its
         # pass's triangles, and each job costs launches and a share of a barrier), up to
@@ -418,7 +419,7 @@ class WarpRasterizer(Renderer):
         # fused band jobs: the main view and the planar passes (parents before children), band
         # by band (a band's stencils and shading read only its own rows of every view); cube
         # maps read across bands (no fusion)
-        self.band_views = [main] + planar
+        self.band_views = [main] + [p for p in self.passes if p.kind == "planar"]
         self.sbox = wp.zeros(max(1, nb), dtype=wp.vec4i)  # per pass band: its stencil's box
         self.sbox_np = self.sbox.numpy()  # a view on the CPU: the host reads the boxes here
         self.fused = FUSE and not cube_list
@@ -437,6 +438,25 @@ class WarpRasterizer(Renderer):
         compile_s = time.perf_counter() - t1
         self._rendered = False
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
+
+    def _prune_planar(self, planar: list, child: np.ndarray) -> None:
+        """Planar passes whose mirror no triangle of the parent view can show (none of them is
+        binned there: outside its frustum, behind its clip plane) are dropped with their
+        children, their readers black (they never read them); the others keep the list of
+        their mirror's triangles the parent bins (``reflections.stencil`` scans only where
+        the parent's bins put them)."""
+        dead = set()
+        for p in planar:  # parents first
+            a, b = self.shape_tris[p.mirror_shape]
+            tris = [t for t0, t1 in p.parent.ranges for t in range(max(a, t0), min(b, t1))]
+            if id(p.parent) in dead or not tris:
+                dead.add(id(p))
+                child[p.parent.node, child[p.parent.node] == p.node - 1] = -1
+                continue
+            p.mirror_tris = wp.array(np.array(tris, np.int32), dtype=wp.int32)
+        if dead:
+            self.mirrors.child = _arr(child.reshape(-1), wp.int32)
+            self.passes = [p for p in self.passes if id(p) not in dead]
 
     def _balance_bands(self) -> bool:
         """Bands by work, not rows: the scene (camera included) is fixed at setup, so the
@@ -701,8 +721,9 @@ class WarpRasterizer(Renderer):
             return
         replay(self.cmds, ("stencil", id(p), b), stencil, 1, lambda: [
             q.target.tbuf, q.mask if q.kind == "planar" else self.dummy_i, self.sbox,
-            qb if q.kind == "planar" else -1, self.geo.tri_shape, int(p.mirror_shape), p.target.S,
-            self.spp, p.width, y0, y1, p.mask, p.target.zbuf, p.target.tbuf, b])
+            qb if q.kind == "planar" else -1, q.rows, p.mirror_tris, self.geo.tri_shape,
+            int(p.mirror_shape), p.target.S, self.spp, p.width, y0, y1, p.mask, p.target.zbuf,
+            p.target.tbuf, b])
         by0, by1, bx0, bx1 = (int(v) for v in self.sbox_np[b])
         p.live[b] = (by0, by1 + 1, bx0, bx1) if by0 <= by1 else None
 
