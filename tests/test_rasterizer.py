@@ -471,9 +471,9 @@ def test_recursive_planar_mirrors_match_the_raytracer_bounce_by_bounce():
     ra, rt, px = {}, {}, {}
     for k in range(4):
         ra[k], st = _render(sc, max_depth=k, shadow_map_size=512)
-        # front, back (behind the camera: set up, never drawn), then one more per bounce:
-        # a plane never sees itself, and the back mirror's child is culled at setup
-        assert st["planar_passes"] == (k + 1 if k else 0)
+        # one per bounce: a plane never sees itself, and passes whose mirror their parent view
+        # cannot show are dropped at setup (the back mirror, behind the camera, at level 1)
+        assert st["planar_passes"] == k
         px[k] = st["planar_pixels"]
         r = WarpRaytracer(RaytracerSettings(max_depth=k))
         r.setup(sc)
@@ -508,7 +508,7 @@ def test_recursive_planar_mirrors_beside_a_cube_mapped_ball(monkeypatch):
     monkeypatch.setattr(renderer, "BAND_US", 1e-3)  # as many bands as allowed
     frames = [_render(sc, max_depth=3, cube_map_size=32, shadow_map_size=256, threads=t) for t in (1, 2)]
     (f3, st), (f3b, _) = frames
-    assert st["cube_faces"] == 6 and st["planar_passes"] == 4
+    assert st["cube_faces"] == 6 and st["planar_passes"] == 3
     for aov in ("rgb", "depth", "normal", "prim_id"):
         np.testing.assert_array_equal(getattr(f3, aov), getattr(f3b, aov), err_msg=aov)
     on_ball = f1.prim_id == ball
@@ -569,7 +569,7 @@ def test_fused_band_jobs_keep_the_frame_stage_by_stage(monkeypatch):
     cases = [(room.replace(lights=()), {}, 0, 0), (room, {"shadow_map_size": 16}, 0, 0),
              (room, {"shadow_map_size": 256, "pcf": 3}, 1, 0),
              (make("planar_mirror", width=40, height=48), {"spp": 4}, 1, 1),
-             (make("planar_mirror", width=48, height=40, facing=True), {"spp": 4, "max_depth": 3}, 1, 4),
+             (make("planar_mirror", width=48, height=40, facing=True), {"spp": 4, "max_depth": 3}, 1, 3),
              (make("pyvista_mesh", width=48, height=48, name="ant"), {}, 1, 0)]
     for sc, st, texel_level, planar in cases:
         frames = []

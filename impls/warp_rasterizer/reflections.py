@@ -15,7 +15,10 @@
   row band (the pass's per-pixel mask, the stencil, and its bounding box, the scissor), the
   raster writes only masked pixels inside the box, shading and shadow requests run on the
   box's rows and skip unmasked pixels, and a band whose box is empty does nothing for the
-  pass or its children. So a level costs what the mirrors before it show of it.
+  pass or its children. At setup each pass gets a static scissor, its mirror's projected box
+  in the parent's (``renderer._mirror_rect``): clusters and bins outside it are culled, and a
+  pass whose mirror the parent cannot show is dropped with its children. So a level costs
+  the pixels and triangles the mirrors before it show of it.
 * curved mirror (a sphere or a non-planar mesh): an environment cube map (6 x cube_map_size^2,
   1 sample per texel) rendered from the mirror's centre without the mirror itself, looked up
   bilinearly (per face, clamped) in the reflected direction. It ignores parallax: the error

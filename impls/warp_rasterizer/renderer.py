@@ -120,6 +120,7 @@ class _Pass:
         self.mask0 = -1  # cube-map faces: offset in Mirrors.cube_mask (planar passes: 0 in mask)
         self.node = 0  # Mirrors.child's view node (planar pass k: k + 1)
         self.level = 0  # planar passes: mirrors on the path
+        self.scissor = None  # planar passes: the pixels (x0, y0, x1, y1) its mirror may cover
         self.centred = int(np.array_equal(offsets, [[0.5, 0.5]]))  # one sample, at the centre
         self.clip = wp.empty(nverts, dtype=wp.vec4)
         # depth_format='float64': the views rasterise float64 clip positions (rclip)
@@ -376,6 +377,8 @@ class WarpRasterizer(Renderer):
         for p in self.passes:
             p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
         self._cull_flags(scene)
+        for p in planar:  # parents first
+            p.scissor = self._mirror_rect(p) if s.clipping == "near" else p.parent.scissor
         T = self.ntris
         for p in self.passes:
             p.rows = wp.empty(T, dtype=wp.vec4i)
@@ -439,9 +442,38 @@ class WarpRasterizer(Renderer):
         self._rendered = False
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
 
+    def _mirror_rect(self, p: _Pass):
+        """A planar pass's scissor: the pixels where its parent view can show its mirror
+        (the mirror's triangles projected by the parent, clipped to its near plane, their box
+        with a margin, inside the parent's scissor), so its bins and clusters are culled to it.
+        None: the whole view; an empty box (x0 > x1) when nothing of the mirror is in front."""
+        q = p.parent
+        W, H = p.width, p.height
+        a, b = self.shape_tris[p.mirror_shape]
+        c = np.concatenate([self.pos_np, np.ones((len(self.pos_np), 1))], 1)[self.tri_np[a:b]] @ q.matrix_np.T
+        pts = []
+        for tri in c:  # (3, 4) clip-space corners: Sutherland-Hodgman on z + w >= 0
+            d = tri[:, 2] + tri[:, 3]
+            for i in range(3):
+                j = (i + 1) % 3
+                if d[i] >= 0:
+                    pts.append(tri[i])
+                if (d[i] >= 0) != (d[j] >= 0):
+                    pts.append(tri[i] + (tri[j] - tri[i]) * (d[i] / (d[i] - d[j])))
+        pts = np.array([v for v in pts if v[3] > 0])
+        if not len(pts):
+            return (1, 1, 0, 0)
+        x = (pts[:, 0] / pts[:, 3] * 0.5 + 0.5) * W
+        y = (0.5 - 0.5 * pts[:, 1] / pts[:, 3]) * H
+        box = [int(np.floor(np.clip(x.min(), -4, W + 4))) - 2, int(np.floor(np.clip(y.min(), -4, H + 4))) - 2,
+               int(np.floor(np.clip(x.max(), -4, W + 4))) + 2, int(np.floor(np.clip(y.max(), -4, H + 4))) + 2]
+        lim = q.scissor if q.scissor is not None else (0, 0, W - 1, H - 1)
+        return (max(box[0], lim[0]), max(box[1], lim[1]), min(box[2], lim[2]), min(box[3], lim[3]))
+
     def _prune_planar(self, planar: list, child: np.ndarray) -> None:
         """Planar passes whose mirror no triangle of the parent view can show (none of them is
-        binned there: outside its frustum, behind its clip plane) are dropped with their
+        binned there: outside its frustum or scissor, behind its clip plane; or the mirror is
+        wholly behind the parent's near plane: an empty scissor) are dropped with their
         children, their readers black (they never read them); the others keep the list of
         their mirror's triangles the parent bins (``reflections.stencil`` scans only where
         the parent's bins put them)."""
@@ -449,7 +481,8 @@ class WarpRasterizer(Renderer):
         for p in planar:  # parents first
             a, b = self.shape_tris[p.mirror_shape]
             tris = [t for t0, t1 in p.parent.ranges for t in range(max(a, t0), min(b, t1))]
-            if id(p.parent) in dead or not tris:
+            empty = p.scissor is not None and (p.scissor[0] > p.scissor[2] or p.scissor[1] > p.scissor[3])
+            if id(p.parent) in dead or not tris or empty:
                 dead.add(id(p))
                 child[p.parent.node, child[p.parent.node] == p.node - 1] = -1
                 continue
@@ -494,6 +527,16 @@ class WarpRasterizer(Renderer):
         host, once: a 90-degree cube-map or shadow-map face bins about a sixth of a sphere."""
         M = p.matrix_np
         planes = np.array([M[3] + M[0], M[3] - M[0], M[3] + M[1], M[3] - M[1], M[3] + M[2]], np.float64)
+        if p.scissor is not None:
+            # a planar pass draws inside its scissor only: its edges as the x and y planes
+            x0, y0, x1, y1 = p.scissor
+            if x0 > x1 or y0 > y1:
+                return []
+            W, H = p.width, p.height
+            nx0, nx1 = 2.0 * x0 / W - 1.0, 2.0 * (x1 + 1) / W - 1.0
+            ny0, ny1 = 1.0 - 2.0 * (y1 + 1) / H, 1.0 - 2.0 * y0 / H
+            planes = np.array([M[0] - nx0 * M[3], nx1 * M[3] - M[0], M[1] - ny0 * M[3], ny1 * M[3] - M[1],
+                               M[3] + M[2]], np.float64)
         cl = [k for k in self.clusters if k[2] > k[1] and k[0] != p.exclude_shape]
         if not cl:
             return []
@@ -703,6 +746,7 @@ class WarpRasterizer(Renderer):
     # ------------------------------------------------------------------ render
     def _bin(self, p: _Pass, t0: int, t1: int, rect=None) -> None:
         g = self.geo
+        rect = rect if rect is not None else p.scissor
         x0, y0, x1, y1 = rect if rect is not None else (0, 0, p.width - 1, p.height - 1)
         replay(self.cmds, ("bin", id(p), t0, t1, x0, y0, x1, y1), p.bin_k, t1 - t0, lambda: [
             p.rclip, g.tri, g.tri_shape, int(p.exclude_shape), p.width, p.height, int(x0), int(y0),
