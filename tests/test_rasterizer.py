@@ -519,6 +519,24 @@ def test_recursive_planar_mirrors_beside_a_cube_mapped_ball(monkeypatch):
     assert np.isin(f3.prim_id[changed], sc.prim_offsets[1] + np.arange(2)).all()  # the front mirror
 
 
+def test_planar_scissors_change_nothing_but_the_work(monkeypatch):
+    """Each planar pass is culled to its mirror's projected box in its parent view: frames are
+    those of whole-view passes, with a mirror floor that crosses the near plane and three
+    mirrors that see each other (eleven passes at three bounces), and fewer passes are kept."""
+    from rastray.impls.warp_rasterizer import renderer
+    from rastray.scenes import Mirror
+
+    sc = make("planar_mirror", width=48, height=40, facing=True)
+    sc = sc.replace(shapes=(sc.shapes[0].replace(material=Mirror((0.7, 0.7, 0.7))), *sc.shapes[1:]))
+    f, st = _render(sc, max_depth=3, shadow_map_size=64)
+    monkeypatch.setattr(renderer.WarpRasterizer, "_mirror_rect", lambda self, p: None)
+    g, sg = _render(sc, max_depth=3, shadow_map_size=64)
+    assert st["planar_passes"] == 11 < sg["planar_passes"]
+    assert st["planar_pixels"] == sg["planar_pixels"] > (f.prim_id >= 0).sum()
+    for aov in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f, aov), getattr(g, aov), err_msg=aov)
+
+
 def _mirror_ball_in_box():
     from rastray.scenes import Mirror, Sphere
 
