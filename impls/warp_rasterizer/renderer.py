@@ -969,12 +969,14 @@ class WarpRasterizer(Renderer):
         else:
             # cube-map faces with the deepest planar passes, then each shallower level (a
             # level's mirrors read the next level's passes), then the main view
+            # (never the main view with them: its mirrors read what they write)
             jobs = [(p, *b) for p in views if p.kind == "aux" for b in p.bands]
             for level in range(self.levels, 0, -1):
                 jobs += [(p, *b) for p in self.band_views if p.level == level for b in p.bands]
                 self._run(self._shade, jobs, serial)
                 jobs = []
-            self._run(self._shade, jobs + [(self.main, *b) for b in self.main.bands], serial)
+            self._run(self._shade, jobs, serial)
+            self._run(self._shade, [(self.main, *b) for b in self.main.bands], serial)
         self._rendered = True
 
     def frame(self) -> Frame:
