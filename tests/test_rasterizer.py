@@ -529,7 +529,9 @@ def test_planar_scissors_change_nothing_but_the_work(monkeypatch):
     sc = make("planar_mirror", width=48, height=40, facing=True)
     sc = sc.replace(shapes=(sc.shapes[0].replace(material=Mirror((0.7, 0.7, 0.7))), *sc.shapes[1:]))
     f, st = _render(sc, max_depth=3, shadow_map_size=64)
-    monkeypatch.setattr(renderer.WarpRasterizer, "_mirror_rect", lambda self, p: None)
+    from rastray.impls.warp_rasterizer import reflections
+    monkeypatch.setattr(renderer, "planar_paths", lambda sc, planar, depth, view_proj=None:
+                        reflections.planar_paths(sc, planar, depth))  # no scissors
     g, sg = _render(sc, max_depth=3, shadow_map_size=64)
     assert st["planar_passes"] == 11 < sg["planar_passes"]
     assert st["planar_pixels"] == sg["planar_pixels"] > (f.prim_id >= 0).sum()

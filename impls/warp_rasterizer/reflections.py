@@ -16,7 +16,7 @@
   raster writes only masked pixels inside the box, shading and shadow requests run on the
   box's rows and skip unmasked pixels, and a band whose box is empty does nothing for the
   pass or its children. At setup each pass gets a static scissor, its mirror's projected box
-  in the parent's (``renderer._mirror_rect``): clusters and bins outside it are culled, and a
+  in the parent's (``mirror_rect``): clusters and bins outside it are culled, and a
   pass whose mirror the parent cannot show is dropped with its children. So a level costs
   the pixels and triangles the mirrors before it show of it.
 * curved mirror (a sphere or a non-planar mesh): an environment cube map (6 x cube_map_size^2,
@@ -87,6 +87,7 @@ class PlanarPath:
     eye: np.ndarray      # the parent's virtual eye (the camera seen through path[:-1])
     veye: np.ndarray     # this pass's virtual eye: eye reflected across path[-1]
     plane: tuple         # (n, d, side): path[-1]'s plane and the side fragments are kept on
+    scissor: tuple       # pixels (x0, y0, x1, y1) the parent can show path[-1] in; None: all
 
     @property
     def level(self) -> int:
@@ -97,24 +98,63 @@ class PlanarPath:
         return self.path[-1]
 
 
-def planar_paths(scene, planar: list, max_depth: int) -> list:
+def mirror_rect(corners, clip_matrix, width: int, height: int, limit):
+    """The pixels (x0, y0, x1, y1) where a view (world -> clip ``clip_matrix``) can show the
+    triangles ``corners`` (T, 3, 3): their clip-space corners clipped to the near plane
+    (z + w >= 0, Sutherland-Hodgman), projected, boxed with a 2-pixel margin, inside ``limit``
+    (None: the view). Empty (x0 > x1) when nothing is in front of the near plane."""
+    c = np.concatenate([corners, np.ones(corners.shape[:2] + (1,))], -1) @ np.asarray(clip_matrix).T
+    pts = []
+    for tri in c:
+        d = tri[:, 2] + tri[:, 3]
+        for i in range(3):
+            j = (i + 1) % 3
+            if d[i] >= 0:
+                pts.append(tri[i])
+            if (d[i] >= 0) != (d[j] >= 0):
+                pts.append(tri[i] + (tri[j] - tri[i]) * (d[i] / (d[i] - d[j])))
+    pts = np.array([v for v in pts if v[3] > 0])
+    if not len(pts):
+        return (1, 1, 0, 0)
+    W, H = width, height
+    x = np.clip((pts[:, 0] / pts[:, 3] * 0.5 + 0.5) * W, -4, W + 4)
+    y = np.clip((0.5 - 0.5 * pts[:, 1] / pts[:, 3]) * H, -4, H + 4)
+    lim = limit if limit is not None else (0, 0, W - 1, H - 1)
+    return (max(int(np.floor(x.min())) - 2, lim[0]), max(int(np.floor(y.min())) - 2, lim[1]),
+            min(int(np.floor(x.max())) + 2, lim[2]), min(int(np.floor(y.max())) + 2, lim[3]))
+
+
+def planar_paths(scene, planar: list, max_depth: int, view_proj=None) -> list:
     """The planar passes for ``max_depth`` bounces, breadth first (the first level in the order
     of ``planar``, the mirrors drawn as planar): each pass's path extended by every other planar
     mirror that has a point on its kept side (one a pass clips away entirely is never seen in
     it; a plane never sees itself). Kept side: the virtual eye's (the reflected ray arrives from
-    it: it lies on the ray's line before the mirror, which the line crosses once)."""
+    it: it lies on the ray's line before the mirror, which the line crosses once). With the
+    camera's ``view_proj`` (near-plane clipping), each pass gets its scissor (``mirror_rect``
+    of its mirror in the parent pass, inside the parent's), and a mirror the parent cannot show
+    (empty scissor) gets no pass, nor its children."""
     if max_depth < 1 or not planar:
         return []
-    eye = np.asarray(scene.camera.eye, np.float64)
+    cam = scene.camera
+    eye = np.asarray(cam.eye, np.float64)
     planes = {si: mirror_plane(scene.shapes[si]) for si in planar}
+    # as the device holds them (float32)
+    corners = {si: np.asarray(scene.shapes[si].positions, np.float32).astype(np.float64)[
+        np.asarray(scene.shapes[si].indices)] for si in planar}
 
-    def path(prefix, parent, matrix, e, si):
+    def path(prefix, parent, matrix, e, si, limit):
+        rect = None
+        if view_proj is not None:
+            rect = mirror_rect(corners[si], view_proj @ matrix, cam.width, cam.height, limit)
+            if rect[0] > rect[2] or rect[1] > rect[3]:
+                return None
         n, d = planes[si]
         side = 1.0 if float(n @ e) - d >= 0 else -1.0
         r = reflection(n, d)
-        return PlanarPath(prefix + (si,), parent, matrix @ r, e, r[:3, :3] @ e + r[:3, 3], (n, d, side))
+        return PlanarPath(prefix + (si,), parent, matrix @ r, e, r[:3, :3] @ e + r[:3, 3], (n, d, side),
+                          rect)
 
-    out = [path((), 0, np.eye(4), eye, si) for si in planar]
+    out = [nd for nd in (path((), 0, np.eye(4), eye, si, None) for si in planar) if nd is not None]
     level = list(range(len(out)))
     for _ in range(1, max_depth):
         nxt = []
@@ -124,7 +164,10 @@ def planar_paths(scene, planar: list, max_depth: int) -> list:
             for si in planar:
                 if si == a.shape or float(((scene.shapes[si].positions @ n - d) * side).max()) <= 0.0:
                     continue
-                out.append(path(a.path, q + 1, a.matrix, a.veye, si))
+                nd = path(a.path, q + 1, a.matrix, a.veye, si, a.scissor)
+                if nd is None:
+                    continue
+                out.append(nd)
                 nxt.append(len(out) - 1)
                 if len(out) > MAX_PLANAR_PASSES:
                     raise RenderError(

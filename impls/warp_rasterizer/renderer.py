@@ -273,9 +273,9 @@ class WarpRasterizer(Renderer):
                 cube_centres.append(c)
                 self.passes.append(p)
         npix = W * H * self.S
-        nodes = planar_paths(scene, planar_list, s.max_depth)
-        planar_rgb = wp.zeros(max(1, len(nodes)) * npix if nodes else 1, dtype=wp.vec3)
         view_proj = cam.projection_matrix() @ cam.view_matrix()
+        nodes = planar_paths(scene, planar_list, s.max_depth, view_proj if s.clipping == "near" else None)
+        planar_rgb = wp.zeros(max(1, len(nodes)) * npix if nodes else 1, dtype=wp.vec3)
         shade_planar = (aux_feats, "planar", False, self.code, True)
         mirror_index = {si: k for k, si in enumerate(
             [si for si, shp in enumerate(scene.shapes) if isinstance(shp.material, Mirror)])}
@@ -293,6 +293,7 @@ class WarpRasterizer(Renderer):
             p.mask0 = 0
             p.live = {}  # per band: the stencil's box (y0, y1, x0, x1) this frame, None: empty
             p.parent = nd.parent
+            p.scissor = nd.scissor
             child[nd.parent, mirror_index[nd.shape]] = pi
             planar.append(p)
             self.passes.append(p)
@@ -377,8 +378,6 @@ class WarpRasterizer(Renderer):
         for p in self.passes:
             p.bin_k = bin_kernel(s.clipping == "near", p.clip64 is not None)
         self._cull_flags(scene)
-        for p in planar:  # parents first
-            p.scissor = self._mirror_rect(p) if s.clipping == "near" else p.parent.scissor
         T = self.ntris
         for p in self.passes:
             p.rows = wp.empty(T, dtype=wp.vec4i)
@@ -442,38 +441,9 @@ class WarpRasterizer(Renderer):
         self._rendered = False
         return {"build_s": build_s, "compile_s": compile_s}  # compile_s: incl. one frame
 
-    def _mirror_rect(self, p: _Pass):
-        """A planar pass's scissor: the pixels where its parent view can show its mirror
-        (the mirror's triangles projected by the parent, clipped to its near plane, their box
-        with a margin, inside the parent's scissor), so its bins and clusters are culled to it.
-        None: the whole view; an empty box (x0 > x1) when nothing of the mirror is in front."""
-        q = p.parent
-        W, H = p.width, p.height
-        a, b = self.shape_tris[p.mirror_shape]
-        c = np.concatenate([self.pos_np, np.ones((len(self.pos_np), 1))], 1)[self.tri_np[a:b]] @ q.matrix_np.T
-        pts = []
-        for tri in c:  # (3, 4) clip-space corners: Sutherland-Hodgman on z + w >= 0
-            d = tri[:, 2] + tri[:, 3]
-            for i in range(3):
-                j = (i + 1) % 3
-                if d[i] >= 0:
-                    pts.append(tri[i])
-                if (d[i] >= 0) != (d[j] >= 0):
-                    pts.append(tri[i] + (tri[j] - tri[i]) * (d[i] / (d[i] - d[j])))
-        pts = np.array([v for v in pts if v[3] > 0])
-        if not len(pts):
-            return (1, 1, 0, 0)
-        x = (pts[:, 0] / pts[:, 3] * 0.5 + 0.5) * W
-        y = (0.5 - 0.5 * pts[:, 1] / pts[:, 3]) * H
-        box = [int(np.floor(np.clip(x.min(), -4, W + 4))) - 2, int(np.floor(np.clip(y.min(), -4, H + 4))) - 2,
-               int(np.floor(np.clip(x.max(), -4, W + 4))) + 2, int(np.floor(np.clip(y.max(), -4, H + 4))) + 2]
-        lim = q.scissor if q.scissor is not None else (0, 0, W - 1, H - 1)
-        return (max(box[0], lim[0]), max(box[1], lim[1]), min(box[2], lim[2]), min(box[3], lim[3]))
-
     def _prune_planar(self, planar: list, child: np.ndarray) -> None:
         """Planar passes whose mirror no triangle of the parent view can show (none of them is
-        binned there: outside its frustum or scissor, behind its clip plane; or the mirror is
-        wholly behind the parent's near plane: an empty scissor) are dropped with their
+        binned there: outside its frustum or scissor, behind its clip plane) are dropped with their
         children, their readers black (they never read them); the others keep the list of
         their mirror's triangles the parent bins (``reflections.stencil`` scans only where
         the parent's bins put them)."""
@@ -481,8 +451,7 @@ class WarpRasterizer(Renderer):
         for p in planar:  # parents first
             a, b = self.shape_tris[p.mirror_shape]
             tris = [t for t0, t1 in p.parent.ranges for t in range(max(a, t0), min(b, t1))]
-            empty = p.scissor is not None and (p.scissor[0] > p.scissor[2] or p.scissor[1] > p.scissor[3])
-            if id(p.parent) in dead or not tris or empty:
+            if id(p.parent) in dead or not tris:
                 dead.add(id(p))
                 child[p.parent.node, child[p.parent.node] == p.node - 1] = -1
                 continue
