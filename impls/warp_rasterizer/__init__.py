@@ -14,17 +14,18 @@ Threads: each pass bins its triangles to row ranges (triangle chunks on the pool
 thread when the views hold few triangles), then row bands clear, rasterise and shade on the pool;
 a band only writes its own rows, and one CPU launch runs serially, so the z-buffer has no write
 races. Without cube maps (whose texels the main view's mirrors read across bands) one job per
-band runs raster, shadow requests and shading of its rows for every view (planar passes, then
-the main view) with no barrier between them: an unlit frame is one pool stage after the bins, a
+band runs raster, shadow requests and shading of its rows for every view (raster: the main
+view, then the planar passes; shading: the deepest planar passes first, the main view last)
+with no barrier between them: an unlit frame is one pool stage after the bins, a
 lit one three (band raster + requests, shadow faces, band shading, where each band is shaded
 in ``renderer.SHADE_SPLIT`` parts from the queue). The band count follows the
 frame's work (``renderer.BAND_US``: a 32^2 frame is one band, run on the calling thread; at most 2
 per thread), and bands are cut by work, not rows: the scene is fixed at setup, so the warm-up
 frame's coverage per row places the cuts (the ant covers rows 67-511 of its 512^2 frame).
 
-Per frame (renderer.py): the views (cube-map faces, planar passes, main) are rasterised first;
-then the main view marks the cube-map texels its mirrors read and every view's shaded samples
-mark the shadow-map texels their lookups read (texel marks, stamped per frame so nothing is
+Per frame (renderer.py): the views (main, planar passes inside their stencils, cube-map faces)
+are rasterised first; the main view marks the cube-map texels its mirrors read and every view's
+shaded samples mark the shadow-map texels their lookups read (texel marks, stamped per frame so nothing is
 cleared, when the lookups touch a small part of the maps; else a rectangle per face); shadow
 faces are rasterised only there (tiles and triangles that meet no marked texel are skipped, a
 face no lookup reads is not drawn), so a map costs what is read, not its resolution; then

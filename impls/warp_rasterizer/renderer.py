@@ -3,14 +3,15 @@
 Per frame, ``render()`` only launches (each pass = vertex stage; binning, i.e. each triangle's row
 range, in triangle chunks on the thread pool; then row bands on the pool; bands never share a
 pixel, so there are no write races), in this order: raster of the views (the main view, the
-planar-reflection passes inside their stencils, cube maps of curved mirrors); requests (the cube-map texels the main view's
-mirrors read; the shadow-map texels the shaded samples read (stamped marks, tiles, lists of
-marked tiles per row of tiles) or, with dense lookups, a texel rectangle per face); shadow maps
-(depth only, only there); shading of the cube maps (marked texels only), the planar
-passes (deepest first), the main view. Passes exist only when the scene requires them (no shadow pass without
-lights and occluders, no reflection pass without mirrors), and the kernels are specialised on
-``scene.requires``. The per-frame work is decided on the device except the face rectangles,
-which are merged on the host (a few ints) to split each face's rows over the threads.
+planar-reflection passes inside their stencils, cube maps of curved mirrors); requests (the
+cube-map texels the main view's mirrors read; the shadow-map texels the shaded samples read
+(stamped marks, tiles, lists of marked tiles per row of tiles) or, with dense lookups, a texel
+rectangle per face); shadow maps (depth only, only there); shading of the cube maps (marked
+texels only), the planar passes (deepest first), the main view. Passes exist only when the
+scene requires them (no shadow pass without lights and occluders, no reflection pass without
+mirrors), and the kernels are specialised on ``scene.requires``. The per-frame work is decided
+on the device except the face rectangles, which are merged on the host (a few ints) to split
+each face's rows over the threads, and the planar stencils' boxes (read from host memory).
 
 Stages and barriers: without cube maps, one job per band (``_band``) runs the band's raster,
 shadow requests and shading for every view, so an unlit frame is transforms, bins (both on the
@@ -18,8 +19,9 @@ calling thread for small geometry) and one stage of band jobs; with shadows, the
 sit between a band stage of raster + requests and one of shading. Planar passes (one per path
 of mirrors, ``reflections.planar_paths``) use the main view's bands: a band's raster runs the
 main view, then each pass's stencil (from its parent's samples of the same rows) and raster
-inside it; its shading runs the deepest passes first (a mirror's sample reads its pass's). Bands: their number from the
-frame's work (``BAND_US``), their rows from the warm-up frame's coverage (``_balance_bands``).
+inside it; its shading runs the deepest passes first (a mirror's sample reads its pass's).
+Bands: their number from the frame's work (``BAND_US``), their rows from the warm-up frame's
+coverage (``_balance_bands``).
 """
 from __future__ import annotations
 
