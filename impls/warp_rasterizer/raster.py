@@ -103,13 +103,6 @@ def sqrt8(v: vec8d):
     return r
 
 
-@wp.kernel
-def clear_band(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32), start: int):
-    tid = wp.tid()
-    zbuf[start + tid] = wp.float64(FAR)
-    tbuf[start + tid] = -1
-
-
 @wp.func
 def span_lo(f: wp.float64, d: wp.float64, lo: int) -> int:
     if d > wp.float64(0.0) and f < wp.float64(0.0):
@@ -1046,14 +1039,19 @@ class RasterTarget:
         self.cnt = wp.zeros(n if count else 1, dtype=wp.int32)
         self.depth_only = depth_only
         self.cmds = None  # a dict: launches recorded and replayed (``replay``)
+        self._clears = {}  # (y0, y1) -> the buffers' views of those rows
 
     def clear(self, y0: int, y1: int) -> None:
-        per_row = self.width * self.S
-        if self.depth_only:
-            self.zbuf[y0 * per_row:y1 * per_row].fill_(FAR)
-            return
-        replay(self.cmds, ("clear", y0, y1), clear_band, (y1 - y0) * per_row,
-               lambda: [self.zbuf, self.tbuf, y0 * per_row])
+        # Warp's native fill (a C loop, the GIL released): 0.11 ms for both buffers at 512^2,
+        # a kernel with a thread per sample took 0.29 ms
+        views = self._clears.get((y0, y1))
+        if views is None:
+            per_row = self.width * self.S
+            a, b = y0 * per_row, y1 * per_row
+            views = self._clears[(y0, y1)] = (self.zbuf[a:b], None if self.depth_only else self.tbuf[a:b])
+        views[0].fill_(FAR)
+        if views[1] is not None:
+            views[1].fill_(-1)
 
     def raster(self, kernel, clip, tri, rows, world, y0: int, y1: int, *, near: float,
                far: float, stats, band: int, ortho: int = 0, zfromw: int = 0,
