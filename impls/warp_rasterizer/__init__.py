@@ -14,17 +14,18 @@ Threads: each pass bins its triangles to row ranges (triangle chunks on the pool
 thread when the views hold few triangles), then row bands clear, rasterise and shade on the pool;
 a band only writes its own rows, and one CPU launch runs serially, so the z-buffer has no write
 races. Without cube maps (whose texels the main view's mirrors read across bands) one job per
-band runs raster, shadow requests and shading of its rows for every view (planar passes, then
-the main view) with no barrier between them: an unlit frame is one pool stage after the bins, a
+band runs raster, shadow requests and shading of its rows for every view (raster: the main
+view, then the planar passes; shading: the deepest planar passes first, the main view last)
+with no barrier between them: an unlit frame is one pool stage after the bins, a
 lit one three (band raster + requests, shadow faces, band shading, where each band is shaded
 in ``renderer.SHADE_SPLIT`` parts from the queue). The band count follows the
 frame's work (``renderer.BAND_US``: a 32^2 frame is one band, run on the calling thread; at most 2
 per thread), and bands are cut by work, not rows: the scene is fixed at setup, so the warm-up
 frame's coverage per row places the cuts (the ant covers rows 67-511 of its 512^2 frame).
 
-Per frame (renderer.py): the views (cube-map faces, planar passes, main) are rasterised first;
-then the main view marks the cube-map texels its mirrors read and every view's shaded samples
-mark the shadow-map texels their lookups read (texel marks, stamped per frame so nothing is
+Per frame (renderer.py): the views (main, planar passes inside their stencils, cube-map faces)
+are rasterised first; the main view marks the cube-map texels its mirrors read and every view's
+shaded samples mark the shadow-map texels their lookups read (texel marks, stamped per frame so nothing is
 cleared, when the lookups touch a small part of the maps; else a rectangle per face); shadow
 faces are rasterised only there (tiles and triangles that meet no marked texel are skipped, a
 face no lookup reads is not drawn), so a map costs what is read, not its resolution; then
@@ -40,7 +41,10 @@ raytracer); shapes whose bounding sphere is outside a view's planes are not binn
 clip positions (clipping, divide, setup) and renders camera-relative: the scene is shifted by
 -eye in float64 on the host, so the float32 shading stages (world positions, lights, shadow
 maps) hold small coordinates and a scene 1e6 from the origin renders as at the origin.
-``max_depth`` is 0 (mirrors black) or 1 (one reflection pass): only one level is rasterized.
+``max_depth`` counts mirror bounces as the raytracer does (a path that needs more is black):
+planar mirrors get a reflected pass per path of mirrors up to that length (``reflections``),
+each drawn inside a stencil of its parent's samples on its mirror, so a level costs the pixels
+it shows; curved mirrors keep one cube-map level, seen from the main view only.
 
 What Warp's CPU backend can do (``tests/bench/raster_simd_micro.py``, 512^2, one thread):
 it compiles kernels with clang for the host (AVX2 / AVX-512VL), and a fixed-length
