@@ -15,8 +15,8 @@ Speed (issue 15; ``tests/bench/raytracer_speed.py`` for the issue's table,
 ``raytracer_profile.py`` stage by stage, ``raytracer_simd_micro.py`` for SIMD; Warp 1.20.1,
 2 shared cores). What Warp's CPU backend does and does not do, measured:
 
-- it compiles a kernel with the host's CPU features (clang, ``-march=native``: AVX2 /
-  AVX-512VL here), one thread = one ray, scalar C++ per ray; but the component loops of
+- it compiles a kernel with the host's CPU features (clang, ``-march=native``: AVX2, and
+  AVX-512VL on the Intel machine of the earlier figures), one thread = one ray, scalar C++ per ray; but the component loops of
   fixed-length vector types are vectorised: a slab test of one ray against 8 boxes held as SoA
   ``wp.types.vector(length=8, dtype=float32)`` (lo_x ... hi_z) compiles to ``vsubps``/
   ``vmulps``/``vminps`` on ymm registers and costs 0.86 ns per box against 6.7 ns for the
@@ -63,14 +63,26 @@ ant (914 triangles)            36.9 -> 23.8           96.8 -> 27.0         92.0 
 icosphere 1e6                  36.4 -> 23.8           259.5 -> 136.9       175.8 -> 105.1
 =============================  =====================  ===================  =====================
 
+Since then (the latest machine: AMD EPYC Zen 3, AVX2 only, 2 cores; same measurement, box_room
+/ ant / icosphere 1e6): the camera rays are computed as lane vectors (camera + miss + AOVs 38.7 ->
+32.1 ns; on the earlier Intel machine that measured no faster) and each triangle's unit normal is
+computed once at upload (``geometry.tri_normals_kernel``, the same bits: primary traversal +
+hit surface 30.7 -> 23.4 ns on box_room); total lit 116.3 -> 104.1, 120.1 -> 108.3 and 290.0 ->
+283.8 ns. Left per lit pixel on box_room: ~32 ns camera, miss test and AOV writes (the hit AOV
+stores alone ~6 ns: write-allocate misses on five frame arrays), ~23 ns primary traversal, ~22 ns
+the shadow packet (its ray setup ~8 ns) and ~25 ns the per-lane surface, albedo and Lambert sum.
+
 Against the field (``raytracer_speed.py``, 512^2, one process, quiet machine, wall time, ours on
-2 threads): visibility 2.2x Embree's speed on the ant, 2.6x on box_room, 1.5x on the icosphere
-1e6 (embreex traces on one thread; per core, in CPU time, 1.3x / 1.5x / 0.8x); lit frames 0.40-
-0.51x the speed of Mitsuba's ``direct`` integrator drawing rgb only (0.54-0.71x per core), and
-0.95-1.06x ``mitsuba_native`` (the same Frame with AOVs) in the standard run. What is left:
-the lit pixel's shading after the packet's vector part (the surface, albedo and AOVs of each
-lane, ~25 ns per pixel on box_room); on the icosphere 1e6 neighbouring pixels meet different
-leaves, so packets split early (a node or leaf entered by at most 2 rays is tested ray by ray).
+2 threads; every timed call starts on an idle process, ``tests/bench/settle.py``): lit frames
+0.80x / 1.07x / 0.91x the speed of Mitsuba's ``direct`` integrator drawing rgb only (ant,
+box_room, icosphere 1e5; per core, CPU time: 0.76x / 1.16x / 0.93x); visibility 2.4x / 2.7x /
+1.6x Embree's speed (ant, box_room, icosphere 1e6; embreex traces on one thread; per core 1.5x /
+1.8x / 0.84x); the bvh8 build of 1e6 triangles 0.78 s against Mitsuba's scene build 0.61 s
+(1.28x). Earlier tables (0.40-0.51x lit) timed ours right after Mitsuba, whose Dr.Jit pool keeps
+spinning 15-20 ms of CPU after ``mi.render`` returns: ours then ran on one free core. On the ant
+the gap is the per-pixel fixed cost (18% of its pixels miss, which costs Mitsuba little); on the
+icosphere 1e6 neighbouring pixels meet different leaves, so packets split early (a node or leaf
+entered by at most 2 rays is tested ray by ray).
 
 Low-level API (stable, used by the stability suite)::
 

@@ -12,8 +12,9 @@ against Mitsuba's scene build (``mi.load_dict``); 2 threads against 1 (lit box_r
 ``--old DIR``: DIR holds a copy of an older ``warp_raytracer`` package as ``warp_raytracer_old``
 (``cp -r impls/warp_raytracer DIR/warp_raytracer_old`` before a change, then drop the
 ``register(...)`` line of its ``__init__``); it is timed in the same loop, round-robin with the
-current one and the peer, so load on the machine hits all of them alike. Not a test: speed is
-never asserted.
+current one and the peer, so load on the machine hits all of them alike. Each timed call starts
+on an idle process (``settle.py``: Mitsuba's pool spins for 15-20 ms of CPU after a render, and
+the contender timed next lost a core to it). Not a test: speed is never asserted.
 
 ``--cpu``: CPU time instead of wall time, our renderers on one thread: CPU-seconds per frame,
 which other jobs on a shared machine disturb far less than wall time (a loaded second core
