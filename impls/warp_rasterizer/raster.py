@@ -611,11 +611,41 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
             r = rows[t]  # from bin_kernel: the rows this triangle may touch
             if r[1] < y0 or r[0] >= y1:
                 continue
+            if view.mask0 >= 0:
+                # masked views (cube-map texels read this frame, a planar pass's stencil): a
+                # triangle whose box (bin_kernel's rows and columns) holds no masked pixel
+                # would write nothing; skip it before its setup
+                if masked_box(view.mask, view.mask0, view.width, wp.max(r[0], y0), wp.min(r[1], y1 - 1),
+                              wp.max(r[3] & 0xFFFF, view.x0), wp.min(r[3] >> 16, view.x1), 0) == 0:
+                    continue
             iv = tri[t]
             raster_tri(t, iv, clip[iv[0]], clip[iv[1]], clip[iv[2]], world, view, y0, y1, stats, band, r[2])
 
     return raster
 
+
+
+COARSE_MAX = wp.constant(64)  # box sizes (pixels) up to which the coarse test reads each mark
+
+
+@wp.func
+def masked_box(mask: wp.array(dtype=wp.int32), mask0: int, width: int, ya: int, yb: int, xa: int,
+               xb: int, stamp: int) -> int:
+    """1 when a pixel of rows [ya, yb] x columns [xa, xb] is marked (mask[mask0 + y * width + x]
+    != 0, or == stamp when stamp != 0), or when the box is larger than COARSE_MAX (not tested:
+    the per-fragment tests decide); 0 when none is (the triangle there can write nothing)."""
+    if (yb - ya + 1) * (xb - xa + 1) > COARSE_MAX:
+        return 1
+    for py in range(ya, yb + 1):
+        row = mask0 + py * width
+        for px in range(xa, xb + 1):
+            m = mask[row + px]
+            if stamp == 0:
+                if m != 0:
+                    return 1
+            elif m == stamp:
+                return 1
+    return 0
 
 
 @wp.func
@@ -892,18 +922,28 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
         if r[1] < y0 or r[0] >= y1:
             return
         if full == 0:
-            # coarse rejection: no marked tile in the triangle's box (bin_kernel's rows and columns)
-            ca = (r[3] & 0xFFFF) / TILE
-            cb = (r[3] >> 16) / TILE
-            hit = int(0)
-            for ty in range(wp.max(r[0], y0) / TILE, wp.min(r[1], y1 - 1) / TILE + 1):
-                k = first_tile(tile_list, ty * tiles, tile_count[ty], ca)
-                if k < tile_count[ty]:
-                    if tile_list[ty * tiles + k] <= cb:
-                        hit = 1
-                        break
-            if hit == 0:
-                return
+            # coarse rejection: no marked texel in the triangle's box (bin_kernel's rows and
+            # columns): a small box tests its texels' marks, a large one the marked tiles
+            ya = wp.max(r[0], y0)
+            yb = wp.min(r[1], y1 - 1)
+            xa = wp.max(r[3] & 0xFFFF, x0)
+            xb = wp.min(r[3] >> 16, x1)
+            st = stamp[0]
+            if (yb - ya + 1) * (xb - xa + 1) <= COARSE_MAX:
+                if masked_box(texel_mark, 0, width, ya, yb, xa, xb, st) == 0:
+                    return
+            else:
+                ca = (r[3] & 0xFFFF) / TILE
+                cb = (r[3] >> 16) / TILE
+                hit = int(0)
+                for ty in range(ya / TILE, yb / TILE + 1):
+                    k = first_tile(tile_list, ty * tiles, tile_count[ty], ca)
+                    if k < tile_count[ty]:
+                        if tile_list[ty * tiles + k] <= cb:
+                            hit = 1
+                            break
+                if hit == 0:
+                    return
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
                    x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark, row_mark,
