@@ -2,6 +2,7 @@
 the GIL, so independent tiles use every core. Renderers share this; no renderer logic here."""
 from __future__ import annotations
 
+import itertools
 from concurrent.futures import ThreadPoolExecutor
 
 
@@ -34,9 +35,33 @@ class TilePool:
             fut.result()
 
     def map(self, fn, items) -> list:
-        if self._pool is None:
+        """``[fn(i) for i in items]``, the items taken in order from one shared counter by the
+        calling thread and ``threads - 1`` pool threads. The caller works instead of waiting:
+        with every thread woken from the pool, Linux placed both workers on the vCPU the caller
+        had not been busy on (measured on the 2-vCPU machine: a 2-thread frame right after
+        6 ms of other work on the calling thread ran its two bands one after the other on one
+        vCPU, 1.0x instead of 1.6x); a running caller keeps its vCPU and the one woken thread
+        takes the other."""
+        items = list(items)
+        if self._pool is None or len(items) < 2:
             return [fn(i) for i in items]
-        return list(self._pool.map(fn, items))
+        out = [None] * len(items)
+        counter = itertools.count()  # next() on it is atomic under the GIL
+
+        def drain():
+            while True:
+                i = next(counter)
+                if i >= len(items):
+                    return
+                out[i] = fn(items[i])
+
+        helpers = [self._pool.submit(drain) for _ in range(min(self.threads, len(items)) - 1)]
+        try:
+            drain()
+        finally:
+            for h in helpers:
+                h.result()
+        return out
 
     def close(self) -> None:
         if self._pool is not None:

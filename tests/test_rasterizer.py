@@ -611,6 +611,74 @@ def test_fused_band_jobs_keep_the_frame_stage_by_stage(monkeypatch):
                                           err_msg=(sc.name, st, aov))
 
 
+def test_cube_maps_drawn_only_where_read_equal_full_faces(monkeypatch):
+    """Cube-map faces rasterise and shade only the texels the main view's mirrors read, and the
+    raster skips a triangle whose box holds no such texel before its setup (the coarse mask
+    test): the frame, and every texel it reads, equal those of faces drawn whole (every texel
+    marked, so the coarse test rejects nothing), over two frames."""
+    from rastray.impls.warp_rasterizer.renderer import WarpRasterizer as R
+
+    sc = make("spheres_checker", width=40, height=40)
+    orig = R._mirror_requests
+    out = []
+    for full in (False, True):
+        if full:
+            def every_texel(self, band, y0, y1):
+                orig(self, band, y0, y1)
+                m = self.mirrors  # (threads=1: no other band is marking now)
+                m.cube_mask.fill_(1)
+                m.cube_zbuf.fill_(1.0e300)
+                m.cube_tbuf.fill_(-1)
+            monkeypatch.setattr(R, "_mirror_requests", every_texel)
+        r = WarpRasterizer(RS(cube_map_size=64, shadow_map_size=256, tessellation=4, threads=1))
+        r.setup(sc)
+        assert r.stats()["cube_faces"] == 6
+        r.render()
+        r.render()
+        read = r.mirrors.cube_mask.numpy() != 0
+        out.append((r.frame(), read, r.mirrors.cube_rgb.numpy().copy(), r.stats()["fragments"]))
+        r.close()
+    (f0, read, rgb0, frags0), (f1, read1, rgb1, frags1) = out
+    assert read1.all() and 0 < read.mean() < 0.5, read.mean()  # non-trivial: most texels unread
+    assert frags0 < frags1
+    np.testing.assert_array_equal(rgb0[read], rgb1[read])
+    for aov in ("rgb", "depth", "normal", "prim_id"):
+        np.testing.assert_array_equal(getattr(f0, aov), getattr(f1, aov), err_msg=aov)
+
+
+def test_tile_pool_map_runs_every_item_once_in_order_on_the_caller_too():
+    """``TilePool.map``: results in item order, each item run once, by the calling thread and
+    the pool's threads together (the caller takes items instead of waiting); errors propagate."""
+    import threading
+    import time
+
+    from rastray.impls.tiles import TilePool
+
+    pool = TilePool(8, 2)
+    seen = []
+
+    def job(i):
+        time.sleep(0.002)  # (the GIL released: both threads take items)
+        seen.append((i, threading.get_ident()))
+        return i * i
+
+    assert pool.map(job, range(12)) == [i * i for i in range(12)]
+    assert sorted(i for i, _ in seen) == list(range(12))
+    who = {t for _, t in seen}
+    assert threading.get_ident() in who and len(who) == 2
+    assert pool.map(job, []) == [] and pool.map(job, [3]) == [9]
+
+    def bad(i):
+        if i == 5:
+            raise ValueError("job 5")
+        return i
+
+    with pytest.raises(ValueError, match="job 5"):
+        pool.map(bad, range(8))
+    pool.close()
+    assert TilePool(8, 1).map(job, range(3)) == [0, 1, 4]
+
+
 def test_sphere_tessellation_error_shrinks_with_level():
     sc = make("spheres_checker", width=N, height=N, n_spheres=3)
     vis = _ref(sc, "visibility").frame
