@@ -439,6 +439,15 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             lo += 1
                         while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
                             hi -= 1
+                    if mask0 >= 0:
+                        # masked views: the span's ends moved in to its first and last masked
+                        # pixels (a large triangle of a cube-map face that few lookups read
+                        # computed every fragment of its spans for the mask to drop)
+                        mrow = mask0 + py * width + ix0
+                        while lo <= hi and mask[mrow + lo] == 0:
+                            lo += 1
+                        while hi > lo and mask[mrow + hi] == 0:
+                            hi -= 1
                     if ready == 0 and lo <= hi:
                         # M^-1 once per triangle, out of the fragment loop (no loop-carried
                         # matrix: the loop's iterations overlap)
