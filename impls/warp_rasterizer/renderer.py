@@ -386,6 +386,19 @@ class WarpRasterizer(Renderer):
             p.ranges = self._visible_ranges(scene, p, s.clipping == "near")
             p.ntris = sum(b - a for a, b in p.ranges)
         self._prune_planar(planar, child)
+        for p in self.passes:
+            # the vertices a pass transforms: those of the shapes its binned triangles belong to
+            # (nothing else reads its clip positions; a shadow face that sees only the floor
+            # transformed every sphere's 10^4 vertices)
+            used = [si for si, (a, b) in enumerate(self.shape_tris)
+                    if any(t0 < b and a < t1 for t0, t1 in p.ranges)]
+            p.vranges = []
+            for si in used:
+                v0, v1 = self.shape_verts[si]
+                if p.vranges and p.vranges[-1][1] == v0:
+                    p.vranges[-1] = (p.vranges[-1][0], v1)
+                elif v1 > v0:
+                    p.vranges.append((v0, v1))
         # bands of the main view (and of the planar passes, cut alike: a fused band job does
         # the same rows of each): as many as the frame's work pays for (a band re-walks its
         # pass's triangles, and each job costs launches and a share of a barrier), up to
@@ -415,7 +428,7 @@ class WarpRasterizer(Renderer):
         # small geometry: vertex transforms and bins run on the calling thread (a pool stage
         # costs a barrier, 40-120 us, more than its work)
         views = [p for p in self.passes if p.kind != "shadow"]
-        self.serial_tf = self.nverts * len(self.passes) * (1 + f64) < SERIAL_VERTS
+        self.serial_tf = sum(v1 - v0 for p in self.passes for v0, v1 in p.vranges) * (1 + f64) < SERIAL_VERTS
         self.serial_bin = sum(p.ntris for p in views) < SERIAL_TRIS
         # (the faces' tile lists cost a pass over each face's tiles: those stay on the pool)
         self.serial_shadow_bin = (sum(p.ntris for p in self.passes if p.kind == "shadow") < SERIAL_TRIS
@@ -605,6 +618,7 @@ class WarpRasterizer(Renderer):
         kind, has_uv, centre, mirror_of = [], [], [], []
         bounds, ntri = [], []  # per shape: bounding sphere, triangle count
         clusters = []  # (shape, t0, t1, centre, radius) in triangle order
+        shape_verts = []  # per shape: its vertex range (v0, v1)
         base = 0
         mirror_i = 0
         self._materials = []
@@ -652,6 +666,7 @@ class WarpRasterizer(Renderer):
             else:
                 clusters.append((si, t_at, t_at + len(f), cen, bounds[-1][1]))
             ntri.append(len(f))
+            shape_verts.append((base, base + nv))
             base += nv
             if isinstance(shp.material, Mirror):
                 mirror_of.append(mirror_i)
@@ -683,6 +698,7 @@ class WarpRasterizer(Renderer):
         ends = np.cumsum([0] + ntri)
         self.shape_tris = [(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
         self.nverts = base
+        self.shape_verts = shape_verts
         self.ntris = int(g.tri.shape[0])
 
     def _build_materials(self, scene) -> None:
@@ -833,11 +849,12 @@ class WarpRasterizer(Renderer):
         fn(*args)
 
     def _transform(self, p: _Pass) -> None:
-        replay(self.cmds, ("tf", id(p)), transform_vertices, self.nverts,
-               lambda: [self.geo.pos, p.matrix, p.clip])
-        if p.clip64 is not None:
-            replay(self.cmds, ("tf64", id(p)), transform_vertices64, self.nverts,
-                   lambda: [self.pos64, p.matrix64, p.clip64])
+        for v0, v1 in p.vranges:  # the vertices of the shapes its triangles use
+            replay(self.cmds, ("tf", id(p), v0), transform_vertices, v1 - v0,
+                   lambda: [self.geo.pos, p.matrix, p.clip, int(v0)])
+            if p.clip64 is not None:
+                replay(self.cmds, ("tf64", id(p), v0), transform_vertices64, v1 - v0,
+                       lambda: [self.pos64, p.matrix64, p.clip64, int(v0)])
 
     def _run(self, fn, jobs, serial: bool) -> None:
         if serial or len(jobs) == 1:
@@ -882,7 +899,7 @@ class WarpRasterizer(Renderer):
         samples can look up, then shading: cube-map faces and planar passes, the main view.
         Without cube maps the views go band by band (``_band``): without shadows too, a band
         is rasterised and shaded in one job (one stage for the whole frame after the bins)."""
-        self._run(self._transform, [(p,) for p in self.passes], serial or self.serial_tf)
+        self._run(self._transform, [(p,) for p in self.passes if p.vranges], serial or self.serial_tf)
         self.stats_arr.zero_()
         views = [p for p in self.passes if p.kind != "shadow"]
         shadows = [p for p in self.passes if p.kind == "shadow"]

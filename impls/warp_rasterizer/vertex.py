@@ -9,8 +9,9 @@ import warp as wp
 
 
 @wp.kernel
-def transform_vertices(pos: wp.array(dtype=wp.vec3), m: wp.mat44, out: wp.array(dtype=wp.vec4)):
-    tid = wp.tid()
+def transform_vertices(pos: wp.array(dtype=wp.vec3), m: wp.mat44, out: wp.array(dtype=wp.vec4), start: int):
+    """Vertices start, start + 1, ... (a pass transforms only the shapes its triangles use)."""
+    tid = start + wp.tid()
     p = pos[tid]
     out[tid] = wp.mul(m, wp.vec4(p[0], p[1], p[2], 1.0))
 
@@ -101,8 +102,9 @@ def icosphere(level: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @wp.kernel
-def transform_vertices64(pos: wp.array(dtype=wp.vec3d), m: wp.mat44d, out: wp.array(dtype=wp.vec4d)):
+def transform_vertices64(pos: wp.array(dtype=wp.vec3d), m: wp.mat44d, out: wp.array(dtype=wp.vec4d),
+                         start: int):
     """transform_vertices in float64 (depth_format='float64': nothing rounded to float32)."""
-    tid = wp.tid()
+    tid = start + wp.tid()
     p = pos[tid]
     out[tid] = wp.mul(m, wp.vec4d(p[0], p[1], p[2], wp.float64(1.0)))
