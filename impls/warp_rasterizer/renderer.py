@@ -477,15 +477,21 @@ class WarpRasterizer(Renderer):
 
     def _balance_bands(self) -> bool:
         """Bands by work, not rows: the scene (camera included) is fixed at setup, so the
-        warm-up frame's coverage per row says where the work is (a covered sample costs its
-        raster and shading, COVERED_COST times an empty one's clear and shading). The main
-        view's and the planar passes' bands are cut into equal shares of it (their count is
-        kept). Returns whether any band changed (then recorded launches are dropped)."""
+        warm-up frame says where the work is. Their count: setup estimated it from the triangles
+        binned, but each band re-walks them (~8 ns a triangle), so it is recounted from the
+        triangles the warm-up bins kept (a 48^2 frame of three tessellated spheres: 742 of
+        38146; four bands made its raster 3x the CPU time of one). Their rows: the coverage per
+        row (a covered sample costs its raster and shading, COVERED_COST times an empty one's
+        clear and shading) cut into equal shares. The main view's and the planar passes' bands
+        alike. Returns whether any band changed (then recorded launches are dropped)."""
         main = self.main
         n = len(main.bands)
         if n < 2:
             return False
         W, H, S = main.width, main.height, main.target.S
+        rows_np = main.rows.numpy()
+        live = sum(int((rows_np[a:b, 1] >= rows_np[a:b, 0]).sum()) for a, b in main.ranges)
+        n = max(1, min(n, round((W * H * S * PX_US + live * TRI_US) / BAND_US)))
         covered = (main.target.tbuf.numpy()[:W * H * S].reshape(H, W * S) >= 0).sum(1)
         k = COVERED_COST_LIT if "direct_light" in self.features else COVERED_COST
         cum = np.cumsum(W * S + k * covered.astype(np.float64))
