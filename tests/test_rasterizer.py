@@ -667,6 +667,10 @@ def test_tile_pool_map_runs_every_item_once_in_order_on_the_caller_too():
     who = {t for _, t in seen}
     assert threading.get_ident() in who and len(who) == 2
     assert pool.map(job, []) == [] and pool.map(job, [3]) == [9]
+    import os
+    if hasattr(os, "sched_getaffinity"):  # the helper, kept off the caller's CPU while it works, is free after
+        for tid in pool._helper_ids:
+            assert os.sched_getaffinity(tid) == os.sched_getaffinity(0)
 
     def bad(i):
         if i == 5:

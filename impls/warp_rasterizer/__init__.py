@@ -20,15 +20,22 @@ with no barrier between them: an unlit frame is one pool stage after the bins, a
 lit one three (band raster + requests, shadow faces, band shading, where each band is shaded
 in ``renderer.SHADE_SPLIT`` parts from the queue). The band count follows the
 frame's work (``renderer.BAND_US``: a 32^2 frame is one band, run on the calling thread; at most 2
-per thread), and bands are cut by work, not rows: the scene is fixed at setup, so the warm-up
-frame's coverage per row places the cuts (the ant covers rows 67-511 of its 512^2 frame).
+per thread), counted from the triangles the warm-up frame's bins kept (each band re-walks the
+binned triangles: the smoke spheres' 48^2 view bins 38146 and keeps 742, one band), and bands
+are cut by work, not rows: the scene is fixed at setup, so the warm-up frame's coverage per
+row places the cuts (the ant covers rows 67-511 of its 512^2 frame). The pool's stages
+(``tiles.TilePool.map``) run on the calling thread and ``threads - 1`` pool threads.
 
 Per frame (renderer.py): the views (main, planar passes inside their stencils, cube-map faces)
 are rasterised first; the main view marks the cube-map texels its mirrors read and every view's
 shaded samples mark the shadow-map texels their lookups read (texel marks, stamped per frame so nothing is
 cleared, when the lookups touch a small part of the maps; else a rectangle per face); shadow
 faces are rasterised only there (tiles and triangles that meet no marked texel are skipped, a
-face no lookup reads is not drawn), so a map costs what is read, not its resolution; then
+face no lookup reads is not drawn), so a map costs what is read, not its resolution; in every
+masked view (shadow faces with texel marks, cube-map faces, planar stencils) a triangle whose
+bin box holds no marked texel is skipped before its setup (``raster.masked_box``) and a span
+is trimmed to its first and last marked texel; a pass transforms only the vertices of the
+shapes its clusters bin; then
 cube-map texels (only the marked ones), planar passes and the main view are shaded. What is
 never read is never computed, so the image is the same as with full maps. Where the frame's
 time goes: ``python tests/bench/raster_profile.py`` (per stage). Shadow maps store float32
@@ -85,7 +92,15 @@ the lookup there cost more than shading saved. Two threads: on this 2-vCPU machi
 throughput-bound kernel (eight independent multiply-add chains) scales 1.60x, a latency-bound
 chain 1.81-1.86x, a 64 MB copy 1.46-1.71x, when the other vCPU is idle; when another job holds
 it, a render's two threads run at 1.0x and its thread CPU time itself grows (up to 2x: shared
-core resources), so 2-thread ratios are quoted only from quiet runs.
+core resources), so 2-thread ratios are quoted only from quiet runs. And where the threads
+run matters: this machine's scheduler wakes a thread on the waker's vCPU (40 of 40 wake-ups
+after the caller had been busy; ``sched_getcpu`` logged per band), so with the calling thread
+waiting on two pool threads both often ran on one vCPU, their bands one after the other: in
+``raster_speed``'s round-robin (``settle()`` before each frame) 2 vs 1 thread was bimodal,
+box_room 512^2 unlit 3.7 or 6.6 ms (1 thread 6.1), the ant 3.5 or 5.7 (1 thread 5.1). Now
+``TilePool.map`` runs jobs on the caller and ``threads - 1`` helpers whose affinity excludes
+the caller's vCPU while it works: box_room 3.5 ms (IQR 3.4-3.8; 1.62-1.75x), the ant 3.4 ms
+(1.41-1.55x); lit frames, already 1.75x when the machine is quiet, are unchanged.
 Other limits measured: a launch replayed ~1.5-8 us, a stage barrier 30-120 us; box_room's lit
 shading runs 2x faster when every shadow-map read hits one texel (memory-bound on 4 MB
 faces), but an 8 x 8-tiled texel layout made shading and the shadow raster 1.45x slower.

@@ -31,6 +31,13 @@ functions (already stepped per span, so free inside it). Fewer divides, M^-1 out
 and vec8 lanes made the raster stage 1.5x faster at 512^2 (box_room, the ant), frames
 bit-identical.
 
+Masked views (cube-map faces: the texels lookups read this frame; planar passes: the stencil)
+skip a triangle whose bin box (rows and columns, bin_kernel's ``r[3]``) holds no masked pixel
+before its setup (``masked_box``: each pixel's mark read, for boxes up to ``COARSE_MAX``) and
+trim each span to its first and last masked pixel; the shadow raster tests its texel marks the
+same way (tiles for larger boxes). Only triangles and fragments that would write nothing are
+skipped, so the frames are the same.
+
 ``bin_kernel`` does the per-pass culling first (outcodes, back faces of spheres and closed meshes, boxes that hold no
 pixel centre, the scissor) and flags triangles that need no clipping. ``shadow_kernel`` is the
 depth-only variant for shadow maps. With ``depth_format='float64'`` the kernels take float64
