@@ -946,6 +946,10 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
             xb = wp.min(r[3] >> 16, x1)
             st = stamp[0]
             if (yb - ya + 1) * (xb - xa + 1) <= COARSE_MAX:
+                # the rows' marks per tile column first (a load per row and tile: most boxes
+                # end there), then each texel's
+                if masked_box(row_mark, 0, tiles, ya, yb, xa / TILE, xb / TILE, st) == 0:
+                    return
                 if masked_box(texel_mark, 0, width, ya, yb, xa, xb, st) == 0:
                     return
             else:
