@@ -1068,18 +1068,26 @@ def bin_kernel(clip_near: bool, f64: bool = False):
     return bin_rows
 
 
-def replay(cmds, key, kernel, dim: int, inputs) -> None:
+def replay(cmds, key, kernel, dim: int, inputs, dim_varies: bool = False) -> None:
     """wp.launch, recorded once per key in ``cmds`` (a dict) and replayed after: packing the
     arguments of a launch costs tens of microseconds with the GIL held, a replay a few, which is
     what lets many small per-band launches run in parallel. ``inputs`` is a function returning
-    the argument list; the key must name everything that varies. ``cmds=None``: plain launch."""
+    the argument list; the key must name everything that varies but, with ``dim_varies``, the
+    launch's size (set on the recorded launch when it changes; 0: nothing is launched).
+    ``cmds=None``: plain launch."""
+    if dim_varies and dim <= 0:
+        return
     if cmds is None:
         wp.launch(kernel, dim=dim, inputs=inputs())
         return
     cmd = cmds.get(key)
     if cmd is None:
         cmd = wp.launch(kernel, dim=dim, inputs=inputs(), record_cmd=True)
+        cmd.rastray_dim = dim
         cmds[key] = cmd
+    elif dim_varies and cmd.rastray_dim != dim:
+        cmd.set_dim(dim)
+        cmd.rastray_dim = dim
     cmd.launch()
 
 
@@ -1088,14 +1096,14 @@ class RasterTarget:
     (and a write counter when ``count``). Allocated once; ``band`` clears and rasterises rows."""
 
     def __init__(self, width: int, height: int, offsets: np.ndarray, *, count: bool = False,
-                 depth_only: bool = False, zbuf=None, tbuf=None):
+                 depth_only: bool = False, zbuf=None, tbuf=None, bbuf=None):
         self.width, self.height = int(width), int(height)
         self.S = len(offsets)
         n = self.width * self.height * self.S
         self.offsets = wp.array(np.asarray(offsets, np.float32), dtype=wp.vec2)
         self.zbuf = zbuf if zbuf is not None else wp.empty(n, dtype=wp.float64)
         self.tbuf = tbuf if tbuf is not None else wp.empty(1 if depth_only else n, dtype=wp.int32)
-        self.bbuf = wp.empty(1 if depth_only else n, dtype=wp.vec2)
+        self.bbuf = bbuf if bbuf is not None else wp.empty(1 if depth_only else n, dtype=wp.vec2)
         self.cnt = wp.zeros(n if count else 1, dtype=wp.int32)
         self.depth_only = depth_only
         self.cmds = None  # a dict: launches recorded and replayed (``replay``)

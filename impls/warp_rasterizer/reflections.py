@@ -61,6 +61,11 @@ class Mirrors:
     cube_mask: wp.array(dtype=wp.int32)   # per texel: 1 when a lookup of this frame reads it
     cube_zbuf: wp.array(dtype=wp.float64) # the faces' visibility buffers (cleared where marked)
     cube_tbuf: wp.array(dtype=wp.int32)
+    # the texels marked this frame, listed per band of the mirror requests (cube_request): the
+    # cube maps' shadow requests and shading run a thread per listed texel, not per texel
+    cube_list: wp.array(dtype=wp.int32)   # band b's k-th mark: [b * list_cap + k] (texel index)
+    cube_count: wp.array(dtype=wp.int32)  # per band: its marks (the host zeroes them per frame)
+    list_cap: int                         # per band: >= its marks (16 per sample, or every texel)
 
 
 def mirror_plane(mesh) -> tuple[np.ndarray, float]:
@@ -217,8 +222,10 @@ def cube_lookup(m: Mirrors, slot: int, r: wp.vec3) -> wp.vec3:
 
 
 @wp.func
-def cube_request(m: Mirrors, slot: int, r: wp.vec3):
-    """Mark the texels cube_lookup(m, slot, r) reads (and one around, for safety) as needed."""
+def cube_request(m: Mirrors, slot: int, r: wp.vec3, band: int):
+    """Mark the texels cube_lookup(m, slot, r) reads (and one around, for safety) as needed, and
+    list each new mark in the band's list (a band's launch is serial: a texel is listed once
+    per band; two bands may both list it, and both then shade it alike)."""
     base, x0, y0, fx, fy = cube_texel(m, slot, r)
     size = m.cube_size
     for dy in range(-1, 3):
@@ -231,6 +238,10 @@ def cube_request(m: Mirrors, slot: int, r: wp.vec3):
                 m.cube_mask[i] = 1
                 m.cube_zbuf[i] = wp.float64(1.0e300)  # raster.FAR
                 m.cube_tbuf[i] = -1
+                k = m.cube_count[band]
+                if k < m.list_cap:
+                    m.cube_list[band * m.list_cap + k] = i
+                    m.cube_count[band] = k + 1
 
 
 @wp.kernel(enable_backward=False, module="unique")

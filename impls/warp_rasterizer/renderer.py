@@ -133,7 +133,7 @@ class _Pass:
         # shadow faces: a float32 depth map (a slice of the lights' maps), no visibility buffer
         self.zbuf = zbuf
         # vis: (zbuf, tbuf) slices the target uses (cube-map faces: the mirror requests clear them)
-        kw = {} if vis is None else {"zbuf": vis[0], "tbuf": vis[1]}
+        kw = {} if vis is None else {"zbuf": vis[0], "tbuf": vis[1], "bbuf": vis[2]}
         self.target = None if kind == "shadow" else RasterTarget(width, height, offsets, **kw)
         if self.target is not None:
             self.target.cmds = {}  # the renderer replays recorded launches
@@ -258,6 +258,7 @@ class WarpRasterizer(Renderer):
         # mark, so a cube map costs the texels read, not its resolution (no per-frame clear)
         cube_zbuf = wp.empty(cube_rgb.shape[0], dtype=wp.float64)
         cube_tbuf = wp.empty(cube_rgb.shape[0], dtype=wp.int32)
+        cube_bbuf = wp.empty(cube_rgb.shape[0], dtype=wp.vec2)  # (the listed texels' shading reads all three whole)
         cube_mats, cube_centres = [], []
         for ci, si in enumerate(cube_list):
             c, r = mirror_centre(scene.shapes[si])
@@ -267,7 +268,7 @@ class WarpRasterizer(Renderer):
             for fi, m in enumerate(cube_face_matrices(c, near, far)):
                 o = (ci * 6 + fi) * cs * cs
                 p = _Pass("aux", m, cs, cs, one, near, far, eye=c, exclude_shape=si, nverts=nv, f64=f64,
-                          vis=(cube_zbuf[o:o + cs * cs], cube_tbuf[o:o + cs * cs]))
+                          vis=(cube_zbuf[o:o + cs * cs], cube_tbuf[o:o + cs * cs], cube_bbuf[o:o + cs * cs]))
                 p.raster_k, p.shade_spec = kr, shade_aux
                 p.rgb = cube_rgb[o:o + cs * cs]
                 p.mask0 = o
@@ -314,6 +315,12 @@ class WarpRasterizer(Renderer):
         m.cube_mask = wp.zeros(cube_rgb.shape[0], dtype=wp.int32)
         m.cube_zbuf = cube_zbuf
         m.cube_tbuf = cube_tbuf
+        self.cube_bbuf = cube_bbuf
+        # the mirror requests' lists of marked texels, one per main-view band (set in setup once
+        # the bands are known: _cube_lists)
+        m.cube_list = wp.zeros(1, dtype=wp.int32)
+        m.cube_count = wp.zeros(1, dtype=wp.int32)
+        m.list_cap = 0
         self.cube_list = cube_list
         self.mirrors = m
 
@@ -356,11 +363,15 @@ class WarpRasterizer(Renderer):
         looked = bool(self.maps.texel_level) and bool(faces)
         nl = max(1, len(scene.lights))
         self.dummy_look = wp.zeros(1, dtype=wp.vec4)
+        # the cube maps' lookups in one piece (their listed texels are shaded all faces at once)
+        self.cube_look = wp.zeros(self.mirrors.cube_rgb.shape[0] * nl if looked else 1, dtype=wp.vec4)
         for p in self.passes:
             if p.kind != "shadow":
                 p.shade_k = shade_kernel(*p.shade_spec, looked=looked)
                 p.look = (wp.zeros(p.width * p.height * p.target.S * nl, dtype=wp.vec4) if looked
                           else self.dummy_look)
+                if p.kind == "aux" and looked:
+                    p.look = self.cube_look[p.mask0 * nl:(p.mask0 + p.width * p.height) * nl]
         n2, t = sz * sz, self.maps.tiles
         if self.maps.texel_level:  # the marks exist only where they are used (as large as the maps)
             self.maps.texel_mark = wp.zeros(self.maps.sm_depth.shape[0], dtype=wp.int32)
@@ -449,8 +460,10 @@ class WarpRasterizer(Renderer):
         # compile: one serial warm-up frame loads every kernel this scene uses (the module hash
         # is final only after the first launch, and loading from one thread avoids a race)
         t1 = time.perf_counter()
+        self._cube_lists()
         self.render(serial=True)
         if self._balance_bands():
+            self._cube_lists()
             self.render(serial=True)  # records the launches of the new bands
         compile_s = time.perf_counter() - t1
         self._rendered = False
@@ -503,6 +516,8 @@ class WarpRasterizer(Renderer):
             return False
         for p in self.band_views:
             p.bands = [(b[0], y0, y1) for b, (y0, y1) in zip(p.bands, rows)]
+            if p.kind == "planar":
+                p.live = {}  # (the stencil boxes of the bands before: a band dropped keeps none)
         self.cmds.clear()
         for p in self.band_views:
             p.target.cmds.clear()
@@ -803,14 +818,54 @@ class WarpRasterizer(Renderer):
         replay(self.cmds, ("req", id(p), band, self.sm_margin, y0, y1), self.request_k, (y1 - y0) * p.width, lambda: [
             self.geo, self.mats, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,
-            self.rects, p.mask if p.kind == "planar" else self.mirrors.cube_mask, p.mask0, p.look])
+            self.rects, p.mask if p.kind == "planar" else self.mirrors.cube_mask, p.mask0, p.look, 0])
 
     def _mirror_requests(self, band: int, y0: int, y1: int) -> None:
         p = self.main
         tgt = p.target
+        slot = [b[0] for b in p.bands].index(band)  # its list of marked texels
         replay(self.cmds, ("mreq", band), p.request_k, (y1 - y0) * p.width, lambda: [
             self.geo, self.mats, self.mirrors, tgt.tbuf, tgt.bbuf, tgt.S, self.spp, p.width, y0,
-            p.eye])
+            p.eye, slot])
+
+    def _cube_lists(self) -> None:
+        """One list of marked cube-map texels per main-view band (``Mirrors.cube_list``): a
+        band marks at most 16 texels per sample (``reflections.cube_request``) and each texel
+        once, so list_cap bounds it."""
+        m = self.mirrors
+        if not self.cube_list:
+            return
+        n = len(self.main.bands)
+        most = max(y1 - y0 for _, y0, y1 in self.main.bands) * self.main.width * self.spp
+        m.list_cap = int(min(m.cube_rgb.shape[0], 16 * most))
+        m.cube_list = wp.zeros(n * m.list_cap, dtype=wp.int32)
+        m.cube_count = wp.zeros(n, dtype=wp.int32)
+        self.cube_count_np = m.cube_count.numpy()  # a view on the CPU: the host reads counts
+        self.cmds.clear()  # (the recorded launches hold the Mirrors struct)
+        self.main.target.cmds.clear()
+        for p in self.passes:
+            if p.target is not None:
+                p.target.cmds.clear()
+
+    def _cube_requests(self, slot: int) -> None:
+        """The shadow requests of the cube maps' texels in list ``slot``: a thread each."""
+        m = self.mirrors
+        aux = [p for p in self.passes if p.kind == "aux"]
+        rect_slot = aux[slot % len(aux)].bands[0][0]  # (a face's band: its rectangle row)
+        replay(self.cmds, ("creq", slot, self.sm_margin), self.request_k, int(self.cube_count_np[slot]), lambda: [
+            self.geo, self.mats, self.lights, self.maps, m.cube_tbuf, self.cube_bbuf, 1, 1,
+            m.cube_size, 0, self.sm_margin, rect_slot, self.nfaces, self.rects, m.cube_list,
+            slot * m.list_cap, self.cube_look, 1], dim_varies=True)
+
+    def _cube_shade(self, slot: int) -> None:
+        """Shading of the cube maps' texels in list ``slot``, every face at once."""
+        m = self.mirrors
+        p = next(q for q in self.passes if q.kind == "aux")  # (one shading kernel for all faces)
+        replay(self.cmds, ("cshade", slot), p.shade_k, int(self.cube_count_np[slot]), lambda: [
+            self.geo, self.mats, self.lights, self.maps, m, m.cube_zbuf, m.cube_tbuf, self.cube_bbuf,
+            p.clip, 1, 1, 0, m.cube_size, 0, p.eye, wp.vec4(0.0, 0.0, 0.0, 0.0), p.near, p.far,
+            m.cube_rgb, self.dummy_v, self.dummy_f, self.dummy_v, self.dummy_i, m.cube_list,
+            slot * m.list_cap, self.cube_look, 0], dim_varies=True)
 
     def _shadow(self, p: _Pass, band: int, rect, y0: int, y1: int, full: int) -> None:
         w = p.width
@@ -925,6 +980,7 @@ class WarpRasterizer(Renderer):
             # cube-map faces rasterise and shade
             self._run(self._raster_views, [(i,) for i in range(nbands)], serial)
             self.mirrors.cube_mask.zero_()
+            self.mirrors.cube_count.zero_()
             self._run(self._mirror_requests, self.main.bands, serial)
             aux = [p for p in views if p.kind == "aux"]
             self._run(self._raster, [(p, *b) for p in aux for b in p.bands], serial)
@@ -932,7 +988,9 @@ class WarpRasterizer(Renderer):
             self._run(self._raster_views, [(i,) for i in range(nbands)], serial)
         if shadows:
             if not self.fused:
-                self._run(self._requests, [(p, *b) for p in views for b in p.bands], serial)
+                jobs = [(self._requests, p, *b) for p in views if p.kind != "aux" for b in p.bands]
+                jobs += [(self._cube_requests, i) for i in range(len(self.cube_count_np) if self.cube_list else 0)]
+                self._run(self._call, jobs, serial)
             r = self.rects.numpy().reshape(-1, len(shadows), 4)
             lo, hi = r[..., :2].min(0), r[..., 2:].max(0)
             self.face_rects = [(int(lo[f, 0]), int(lo[f, 1]), int(hi[f, 0]), int(hi[f, 1]))
@@ -964,12 +1022,12 @@ class WarpRasterizer(Renderer):
             # cube-map faces with the deepest planar passes, then each shallower level (a
             # level's mirrors read the next level's passes), then the main view
             # (never the main view with them: its mirrors read what they write)
-            jobs = [(p, *b) for p in views if p.kind == "aux" for b in p.bands]
+            jobs = [(self._cube_shade, i) for i in range(len(self.cube_count_np) if self.cube_list else 0)]
             for level in range(self.levels, 0, -1):
-                jobs += [(p, *b) for p in self.band_views if p.level == level for b in p.bands]
-                self._run(self._shade, jobs, serial)
+                jobs += [(self._shade, p, *b) for p in self.band_views if p.level == level for b in p.bands]
+                self._run(self._call, jobs, serial)
                 jobs = []
-            self._run(self._shade, jobs, serial)
+            self._run(self._call, jobs, serial)
             self._run(self._shade, [(self.main, *b) for b in self.main.bands], serial)
         self._rendered = True
 

@@ -9,7 +9,7 @@ interpolated point from the centre. The kernel is specialised (``wp.static``) on
 features and on the pass: ``main`` (writes the AOVs, looks mirrors up), ``planar`` (a reflected
 pass: the view direction is mirrored back; its planar mirrors read the next level's pass, its
 curved ones are black; only the stencil's pixels are shaded), ``aux`` (cube-map faces: mirrors
-are black).
+are black; a thread per texel listed as read this frame, for every face at once).
 """
 from __future__ import annotations
 
@@ -179,9 +179,14 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
               look: wp.array(dtype=wp.vec4), node: int):
         tid = wp.tid()
         pix = y0 * width + tid
-        if wp.static(mode == "aux" or mode == "planar"):
+        if wp.static(mode == "aux"):
+            # a listed cube-map texel (Mirrors.cube_list: every face of every cube map, the
+            # buffers whole), seen from its cube map's centre
+            pix = mask[mask0 + tid]
+            eye = mirrors.cube_center[pix / (mirrors.cube_size * mirrors.cube_size)]
+        if wp.static(mode == "planar"):
             if mask[mask0 + pix] == 0:
-                return  # a cube-map texel no lookup reads / a pixel outside the pass's stencil
+                return  # a pixel outside the pass's stencil
         if wp.static(MAIN):
             if spp == 1:
                 if tbuf[pix * S] < 0:
@@ -248,7 +253,7 @@ def mirror_request_kernel(features: frozenset):
     @wp.kernel(enable_backward=False, module="unique")
     def mirror_requests(geo: Geometry, mats: Materials, mirrors: Mirrors,
                         tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
-                        spp: int, width: int, y0: int, eye: wp.vec3):
+                        spp: int, width: int, y0: int, eye: wp.vec3, band: int):
         tid = wp.tid()
         pix = y0 * width + tid
         for k in range(spp):
@@ -265,7 +270,7 @@ def mirror_request_kernel(features: frozenset):
             wo = wp.normalize(eye - p)
             if wp.dot(n, wo) < 0.0:
                 n = -n
-            cube_request(mirrors, mirrors.slot[mi], reflect(-wo, n))
+            cube_request(mirrors, mirrors.slot[mi], reflect(-wo, n), band)
 
     return mirror_requests
 
@@ -276,7 +281,9 @@ def shadow_request_kernel(features: frozenset, texel_level: bool):
     (``shadow_map.shadow_request``): the surface point and normal are ``radiance``'s, and the
     normal a lookup uses is the one facing the light (``radiance`` flips n toward the viewer and
     looks up only when that n faces the light), so the viewer is not needed. Mirrors do no
-    lookup; cube-map texels count only where ``mask`` is set (``mask0`` >= 0). Without
+    lookup; a planar pass's pixels only where its stencil ``mask`` is set (``mask0`` >= 0), the
+    cube maps' texels only as listed (``listed``: thread k takes texel ``mask[mask0 + k]`` of
+    the cube maps' whole buffers, ``Mirrors.cube_list``). Without
     ``texel_level`` only a rectangle per face grows (``shadow_map.shadow_request_rect``: no
     normal needed, a margin covers it). With it, each lookup's result
     (``shadow_map.shadow_depth``) is kept in ``look`` (per sample and light; face -1: none),
@@ -289,12 +296,14 @@ def shadow_request_kernel(features: frozenset, texel_level: bool):
                         tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
                         spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
                         rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int,
-                        look: wp.array(dtype=wp.vec4)):
+                        look: wp.array(dtype=wp.vec4), listed: int):
         tid = wp.tid()
         pix = y0 * width + tid
-        if mask0 >= 0:
+        if listed == 1:
+            pix = mask[mask0 + tid]  # a listed cube-map texel (Mirrors.cube_list)
+        elif mask0 >= 0:
             if mask[mask0 + pix] == 0:
-                return  # a cube-map texel that is not shaded this frame
+                return  # a pixel outside a planar pass's stencil
         for k in range(spp):
             idx = pix * S + k
             t = tbuf[idx]
