@@ -34,8 +34,9 @@ faces are rasterised only there (tiles and triangles that meet no marked texel a
 face no lookup reads is not drawn), so a map costs what is read, not its resolution; in every
 masked view (shadow faces with texel marks, cube-map faces, planar stencils) a triangle whose
 bin box holds no marked texel is skipped before its setup (``raster.masked_box``) and a span
-is trimmed to its first and last marked texel; a pass transforms only the vertices of the
-shapes its clusters bin; then
+is trimmed to its first and last marked texel; the cube maps' shadow requests and shading
+run a thread per texel the mirror requests listed (``Mirrors.cube_list``), not per texel of
+every face; a pass transforms only the vertices of the shapes its clusters bin; then
 cube-map texels (only the marked ones), planar passes and the main view are shaded. What is
 never read is never computed, so the image is the same as with full maps. Where the frame's
 time goes: ``python tests/bench/raster_profile.py`` (per stage). Shadow maps store float32
