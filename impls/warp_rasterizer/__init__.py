@@ -102,6 +102,21 @@ box_room 512^2 unlit 3.7 or 6.6 ms (1 thread 6.1), the ant 3.5 or 5.7 (1 thread 
 ``TilePool.map`` runs jobs on the caller and ``threads - 1`` helpers whose affinity excludes
 the caller's vCPU while it works: box_room 3.5 ms (IQR 3.4-3.8; 1.62-1.75x), the ant 3.4 ms
 (1.41-1.55x); lit frames, already 1.75x when the machine is quiet, are unchanged.
+Tiny frames (the smoke suite; ``raster_profile.py --threads 1 --cpu``, this machine, thread
+CPU ms before -> after the texel lists, coarse mask tests, vertex ranges and band recount):
+spheres 48^2 (three spheres of 20480 triangles, 13 passes) 18.4 -> 12.9 (cube-map raster 4.28
+-> 1.52, their requests + shading 2.04 -> 0.71, shadow faces 3.53 -> 2.67, transforms 1.05 ->
+0.50), example 64^2 19.6 -> 14.6, phong 64x32 11.9 -> 11.0; in ``raster_speed.py`` (2
+threads) spheres 12.1 -> 8.6 ms, example 12.4 -> 9.1, phong 9.0 -> 7.8. What is left is per
+triangle, in every pass that bins it (about 100 triangles a pixel at 48^2): a bin 35-45 ns
+(thread entry and store 6, loads, outcodes and back face 15, projection, box and guard band
+11: 6.0 ms of spheres' 12.9), a band's walk past a triangle 8 ns, the shadow raster's coarse
+test of a triangle in its rows ~40 ns, the setup and texel walk of one that meets a marked
+texel ~280 ns (phong: 2.3 of its 5.0 ms of shadow faces). Tried and dropped: vertices
+renumbered in the faces' order (bins 3% faster), a branch-free ``masked_box`` (7% slower), a
+small box walked directly in ``shadow_tri`` (1.9x slower on phong: the kernel compiled worse),
+a serial scan listing each cube face's marked texels (1.8 ns a texel: as dear as a thread
+per texel; the mirror requests list them as they mark instead).
 Other limits measured: a launch replayed ~1.5-8 us, a stage barrier 30-120 us; box_room's lit
 shading runs 2x faster when every shadow-map read hits one texel (memory-bound on 4 MB
 faces), but an 8 x 8-tiled texel layout made shading and the shadow raster 1.45x slower.
