@@ -101,7 +101,9 @@ waiting on two pool threads both often ran on one vCPU, their bands one after th
 box_room 512^2 unlit 3.7 or 6.6 ms (1 thread 6.1), the ant 3.5 or 5.7 (1 thread 5.1). Now
 ``TilePool.map`` runs jobs on the caller and ``threads - 1`` helpers whose affinity excludes
 the caller's vCPU while it works: box_room 3.5 ms (IQR 3.4-3.8; 1.62-1.75x), the ant 3.4 ms
-(1.41-1.55x); lit frames, already 1.75x when the machine is quiet, are unchanged.
+(1.41-1.55x; before and after, 1 and 2 threads interleaved, 31 frames each, two runs); lit
+frames, 1.75x when the machine is quiet, are unchanged. On a loaded machine (another job on
+the other vCPU) every 2-thread figure falls toward 1.0x, before and after alike.
 Tiny frames (the smoke suite; ``raster_profile.py --threads 1 --cpu``, this machine, thread
 CPU ms before -> after the texel lists, coarse mask tests, vertex ranges and band recount):
 spheres 48^2 (three spheres of 20480 triangles, 13 passes) 18.4 -> 12.9 (cube-map raster 4.28
