@@ -27,7 +27,8 @@ os.environ.setdefault("WARP_QUIET", "1")
 
 
 # the renderer's per-band / per-pass steps, timed inside the stages (indented rows)
-STEPS = ("_transform", "_bin", "_stencil", "_raster", "_requests", "_mirror_requests", "_tile_lists", "_shadow", "_shade")
+STEPS = ("_transform", "_bin", "_stencil", "_raster", "_requests", "_mirror_requests", "_cube_requests", "_tile_lists",
+         "_shadow", "_shade", "_cube_shade")
 
 
 def scenes(names=None):
