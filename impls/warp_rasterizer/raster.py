@@ -31,6 +31,13 @@ functions (already stepped per span, so free inside it). Fewer divides, M^-1 out
 and vec8 lanes made the raster stage 1.5x faster at 512^2 (box_room, the ant), frames
 bit-identical.
 
+Masked views (cube-map faces: the texels lookups read this frame; planar passes: the stencil)
+skip a triangle whose bin box (rows and columns, bin_kernel's ``r[3]``) holds no masked pixel
+before its setup (``masked_box``: each pixel's mark read, for boxes up to ``COARSE_MAX``) and
+trim each span to its first and last masked pixel; the shadow raster tests its texel marks the
+same way (tiles for larger boxes). Only triangles and fragments that would write nothing are
+skipped, so the frames are the same.
+
 ``bin_kernel`` does the per-pass culling first (outcodes, back faces of spheres and closed meshes, boxes that hold no
 pixel centre, the scissor) and flags triangles that need no clipping. ``shadow_kernel`` is the
 depth-only variant for shadow maps. With ``depth_format='float64'`` the kernels take float64
@@ -439,6 +446,15 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                             lo += 1
                         while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
                             hi -= 1
+                    if mask0 >= 0:
+                        # masked views: the span's ends moved in to its first and last masked
+                        # pixels (a large triangle of a cube-map face that few lookups read
+                        # computed every fragment of its spans for the mask to drop)
+                        mrow = mask0 + py * width + ix0
+                        while lo <= hi and mask[mrow + lo] == 0:
+                            lo += 1
+                        while hi > lo and mask[mrow + hi] == 0:
+                            hi -= 1
                     if ready == 0 and lo <= hi:
                         # M^-1 once per triangle, out of the fragment loop (no loop-carried
                         # matrix: the loop's iterations overlap)
@@ -611,11 +627,41 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
             r = rows[t]  # from bin_kernel: the rows this triangle may touch
             if r[1] < y0 or r[0] >= y1:
                 continue
+            if view.mask0 >= 0:
+                # masked views (cube-map texels read this frame, a planar pass's stencil): a
+                # triangle whose box (bin_kernel's rows and columns) holds no masked pixel
+                # would write nothing; skip it before its setup
+                if masked_box(view.mask, view.mask0, view.width, wp.max(r[0], y0), wp.min(r[1], y1 - 1),
+                              wp.max(r[3] & 0xFFFF, view.x0), wp.min(r[3] >> 16, view.x1), 0) == 0:
+                    continue
             iv = tri[t]
             raster_tri(t, iv, clip[iv[0]], clip[iv[1]], clip[iv[2]], world, view, y0, y1, stats, band, r[2])
 
     return raster
 
+
+
+COARSE_MAX = wp.constant(64)  # box sizes (pixels) up to which the coarse test reads each mark
+
+
+@wp.func
+def masked_box(mask: wp.array(dtype=wp.int32), mask0: int, width: int, ya: int, yb: int, xa: int,
+               xb: int, stamp: int) -> int:
+    """1 when a pixel of rows [ya, yb] x columns [xa, xb] is marked (mask[mask0 + y * width + x]
+    != 0, or == stamp when stamp != 0), or when the box is larger than COARSE_MAX (not tested:
+    the per-fragment tests decide); 0 when none is (the triangle there can write nothing)."""
+    if (yb - ya + 1) * (xb - xa + 1) > COARSE_MAX:
+        return 1
+    for py in range(ya, yb + 1):
+        row = mask0 + py * width
+        for px in range(xa, xb + 1):
+            m = mask[row + px]
+            if stamp == 0:
+                if m != 0:
+                    return 1
+            elif m == stamp:
+                return 1
+    return 0
 
 
 @wp.func
@@ -892,18 +938,32 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
         if r[1] < y0 or r[0] >= y1:
             return
         if full == 0:
-            # coarse rejection: no marked tile in the triangle's box (bin_kernel's rows and columns)
-            ca = (r[3] & 0xFFFF) / TILE
-            cb = (r[3] >> 16) / TILE
-            hit = int(0)
-            for ty in range(wp.max(r[0], y0) / TILE, wp.min(r[1], y1 - 1) / TILE + 1):
-                k = first_tile(tile_list, ty * tiles, tile_count[ty], ca)
-                if k < tile_count[ty]:
-                    if tile_list[ty * tiles + k] <= cb:
-                        hit = 1
-                        break
-            if hit == 0:
-                return
+            # coarse rejection: no marked texel in the triangle's box (bin_kernel's rows and
+            # columns): a small box tests its texels' marks, a large one the marked tiles
+            ya = wp.max(r[0], y0)
+            yb = wp.min(r[1], y1 - 1)
+            xa = wp.max(r[3] & 0xFFFF, x0)
+            xb = wp.min(r[3] >> 16, x1)
+            st = stamp[0]
+            if (yb - ya + 1) * (xb - xa + 1) <= COARSE_MAX:
+                # the rows' marks per tile column first (a load per row and tile: most boxes
+                # end there), then each texel's
+                if masked_box(row_mark, 0, tiles, ya, yb, xa / TILE, xb / TILE, st) == 0:
+                    return
+                if masked_box(texel_mark, 0, width, ya, yb, xa, xb, st) == 0:
+                    return
+            else:
+                ca = (r[3] & 0xFFFF) / TILE
+                cb = (r[3] >> 16) / TILE
+                hit = int(0)
+                for ty in range(ya / TILE, yb / TILE + 1):
+                    k = first_tile(tile_list, ty * tiles, tile_count[ty], ca)
+                    if k < tile_count[ty]:
+                        if tile_list[ty * tiles + k] <= cb:
+                            hit = 1
+                            break
+                if hit == 0:
+                    return
         iv = tri[t]
         shadow_tri(clip[iv[0]], clip[iv[1]], clip[iv[2]], float(width), float(height), width,
                    x0, x1, y0, y1, near, far, ortho, zbuf, stats, band, r[2], texel_mark, row_mark,
@@ -1008,18 +1068,26 @@ def bin_kernel(clip_near: bool, f64: bool = False):
     return bin_rows
 
 
-def replay(cmds, key, kernel, dim: int, inputs) -> None:
+def replay(cmds, key, kernel, dim: int, inputs, dim_varies: bool = False) -> None:
     """wp.launch, recorded once per key in ``cmds`` (a dict) and replayed after: packing the
     arguments of a launch costs tens of microseconds with the GIL held, a replay a few, which is
     what lets many small per-band launches run in parallel. ``inputs`` is a function returning
-    the argument list; the key must name everything that varies. ``cmds=None``: plain launch."""
+    the argument list; the key must name everything that varies but, with ``dim_varies``, the
+    launch's size (set on the recorded launch when it changes; 0: nothing is launched).
+    ``cmds=None``: plain launch."""
+    if dim_varies and dim <= 0:
+        return
     if cmds is None:
         wp.launch(kernel, dim=dim, inputs=inputs())
         return
     cmd = cmds.get(key)
     if cmd is None:
         cmd = wp.launch(kernel, dim=dim, inputs=inputs(), record_cmd=True)
+        cmd.rastray_dim = dim
         cmds[key] = cmd
+    elif dim_varies and cmd.rastray_dim != dim:
+        cmd.set_dim(dim)
+        cmd.rastray_dim = dim
     cmd.launch()
 
 
@@ -1028,14 +1096,14 @@ class RasterTarget:
     (and a write counter when ``count``). Allocated once; ``band`` clears and rasterises rows."""
 
     def __init__(self, width: int, height: int, offsets: np.ndarray, *, count: bool = False,
-                 depth_only: bool = False, zbuf=None, tbuf=None):
+                 depth_only: bool = False, zbuf=None, tbuf=None, bbuf=None):
         self.width, self.height = int(width), int(height)
         self.S = len(offsets)
         n = self.width * self.height * self.S
         self.offsets = wp.array(np.asarray(offsets, np.float32), dtype=wp.vec2)
         self.zbuf = zbuf if zbuf is not None else wp.empty(n, dtype=wp.float64)
         self.tbuf = tbuf if tbuf is not None else wp.empty(1 if depth_only else n, dtype=wp.int32)
-        self.bbuf = wp.empty(1 if depth_only else n, dtype=wp.vec2)
+        self.bbuf = bbuf if bbuf is not None else wp.empty(1 if depth_only else n, dtype=wp.vec2)
         self.cnt = wp.zeros(n if count else 1, dtype=wp.int32)
         self.depth_only = depth_only
         self.cmds = None  # a dict: launches recorded and replayed (``replay``)
