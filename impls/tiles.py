@@ -44,13 +44,10 @@ class TilePool:
         self._cpus = set(os.sched_getaffinity(0)) if self._getcpu is not None else set()
 
     def run(self, fn) -> None:
-        if self._pool is None:
-            for y0, y1 in self.bands:
-                fn(y0, y1)
-            return
-        futures = [self._pool.submit(fn, y0, y1) for y0, y1 in self.bands]
-        for fut in futures:
-            fut.result()
+        """``fn(y0, y1)`` for every band, the way :meth:`map` runs items (the caller takes bands
+        too; the helpers are woken off its CPU). The raytracer's lit box_room 512^2, 2 vs 1
+        thread: 1.11-1.78x when the caller waited on two pool threads, 1.84-1.94x so."""
+        self.map(lambda band: fn(*band), self.bands)
 
     def _start_helpers(self) -> None:
         n = self.threads - 1

@@ -647,7 +647,7 @@ def test_cube_maps_drawn_only_where_read_equal_full_faces(monkeypatch):
 
 
 def test_tile_pool_map_runs_every_item_once_in_order_on_the_caller_too():
-    """``TilePool.map``: results in item order, each item run once, by the calling thread and
+    """``TilePool.map`` (and ``run``, over the bands): results in item order, each item run once, by the calling thread and
     the pool's threads together (the caller takes items instead of waiting); errors propagate."""
     import threading
     import time
@@ -679,6 +679,11 @@ def test_tile_pool_map_runs_every_item_once_in_order_on_the_caller_too():
 
     with pytest.raises(ValueError, match="job 5"):
         pool.map(bad, range(8))
+    # run (the raytracer's bands): every band once, the caller taking bands too
+    bands = []
+    pool.run(lambda y0, y1: (time.sleep(0.002), bands.append((y0, y1, threading.get_ident()))))
+    assert sorted((a, b) for a, b, _ in bands) == pool.bands and pool.bands[-1][1] == 8
+    assert threading.get_ident() in {t for _, _, t in bands}
     pool.close()
     assert TilePool(8, 1).map(job, range(3)) == [0, 1, 4]
 

@@ -78,7 +78,10 @@ Against the field (``raytracer_speed.py``, 512^2, one process, quiet machine, wa
 box_room, icosphere 1e5; per core, CPU time: 0.76x / 1.16x / 0.93x); visibility 2.4x / 2.7x /
 1.6x Embree's speed (ant, box_room, icosphere 1e6; embreex traces on one thread; per core 1.5x /
 1.8x / 0.84x); the bvh8 build of 1e6 triangles 0.78 s against Mitsuba's scene build 0.61 s
-(1.28x). Earlier tables (0.40-0.51x lit) timed ours right after Mitsuba, whose Dr.Jit pool keeps
+(1.28x); 2 threads against 1 (lit box_room) 1.92-1.95x, since the row bands run as
+``TilePool.map`` runs items (the calling thread takes bands too, the helper is woken off its CPU:
+with the caller waiting on two pool threads, Linux often put both on one vCPU, 1.1-1.8x).
+Earlier tables (0.40-0.51x lit) timed ours right after Mitsuba, whose Dr.Jit pool keeps
 spinning 15-20 ms of CPU after ``mi.render`` returns: ours then ran on one free core. On the ant
 the gap is the per-pixel fixed cost (18% of its pixels miss, which costs Mitsuba little); on the
 icosphere 1e6 neighbouring pixels meet different leaves, so packets split early (a node or leaf
