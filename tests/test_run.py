@@ -279,19 +279,22 @@ def test_timeout_counts_the_cells_work_not_the_worker_start_up(tmp_path):
 def test_resume_after_kill_loses_duplicates_and_reruns_nothing(tmp_path):
     body = TINY.format(name="resume").replace("sweep = [ {}, { value = 0.5 } ]",
                                                "grid = { value = [0.1, 0.2, 0.3, 0.4] }")
-    # cells of >= 120 rounds x 25 ms: the 6 left after the first two outlast the second process's
-    # start-up below, so the kill lands mid-run (the run's own overhead per cell is small now)
-    body = body.replace("repeats = 2", "repeats = 120")
+    # test_slow cells (the constant renderer, 1.5 s in setup()): 12 s for the run, so it is still
+    # running when the second process below has started up and been refused, however long that
+    # takes (in a cold fresh clone it once outlasted a whole run of fast cells); the kill then
+    # follows the second finished cell at once
+    body = body.replace("[renderers.test_constant]", "[renderers.test_slow]")
     suite = write_suite(tmp_path, body)
     out = tmp_path / "run"
-    args = ["run", "--suite", str(suite), "--out", str(out), "--impl", "test_constant", "--no-progress"]
-    p = popen_rastray(*args)
-    wait_for(lambda: sum(r["status"] == "ok" for r in records(out).values()) >= 2 if out.exists() else 0,
-             what="2 finished cells")
+    slow = {"RASTRAY_TEST_SLOW_S": "1.5"}
+    args = ["run", "--suite", str(suite), "--out", str(out), "--impl", "test_slow", "--no-progress"]
+    p = popen_rastray(*args, env=slow)
+    wait_for(lambda: records(out) if out.exists() else None, timeout=120, what="a cell record")
     # while it runs, a second process on the same run directory is refused with one line
     r = rastray(*args, "--resume", check=False)
     assert r.returncode == 2 and f"in use by pid {p.pid}" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 2  # the plan line, then the refusal
+    wait_for(lambda: sum(r["status"] == "ok" for r in records(out).values()) >= 2, what="2 finished cells")
     os.killpg(p.pid, signal.SIGKILL)  # the whole process group: parent and worker
     p.wait()
     before = {cid: r["status"] for cid, r in records(out).items()}
@@ -302,7 +305,7 @@ def test_resume_after_kill_loses_duplicates_and_reruns_nothing(tmp_path):
     for stray in (out / ".results.999999.tmp.parquet", out / "refs" / ".x-whitted-1spp.npz.999999.tmp",
                   out / "cells" / ".c.json.999999.tmp"):
         stray.write_bytes(b"partial")
-    rastray(*args, "--resume")
+    rastray(*args, "--resume", env=slow)
     df = pd.read_parquet(out / "results.parquet")
     assert len(df) == 8 and df.cell_id.is_unique and (df.status == "ok").all()
     ran_after = jobs_run(out)[len(ran_before):]
