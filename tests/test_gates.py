@@ -49,8 +49,8 @@ LOADS: list[float] = []  # load averages seen while the two runs were made
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Two real runs of the smoke suite with both Warp renderers (the second is the clean rerun).
-    The rasterizer's cells take long enough (~0.1 s) for a slowdown verdict; the raytracer's
-    sub-millisecond ones are skipped by the speed rule's min_time_s, and say so."""
+    The rasterizer's slower cells take long enough (5-15 ms) for a slowdown verdict; the
+    raytracer's sub-millisecond ones are skipped by the speed rule's min_time_s, and say so."""
     d = tmp_path_factory.mktemp("gate")
     out = []
     LOADS.append(os.getloadavg()[0])
@@ -339,8 +339,14 @@ def test_region_rule_computed_from_frames_matches_column(runs):
 def test_update_baseline_rewrites_only_failing_and_new(runs, tmp_path, capsys):
     base = _copy(runs[0], tmp_path / "base")
     cur = _copy(runs[0], tmp_path / "cur")
-    # one cell regresses (2x slower) ...
-    slow_id = _cell(cur, "phong", "warp_rasterizer")["cell_id"]  # ~0.1 s: long enough to judge
+    new_id = _cell(cur, "spheres")["cell_id"]
+    # one cell regresses (2x slower): the slowest other one, which must be long enough for the
+    # speed rule to judge (min_time_s, 5 ms; the rasterizer's smoke frames, once ~50 ms, now take
+    # 5-15 ms, and the phong cell this test used to pick was sometimes under 5 ms: skipped, exit 0)
+    df0 = pd.read_parquet(cur / "results.parquet")
+    cand = df0[(df0["status"] == "ok") & (df0["cell_id"] != new_id)].sort_values("render_s")
+    slow_id = cand.iloc[-1]["cell_id"]
+    assert cand.iloc[-1]["render_s"] >= 2 * 0.005, cand[["cell_id", "render_s"]]
     def slow_one(df):
         sel = df["cell_id"] == slow_id
         for c in ("render_s", "render_iqr_s", "render_min_s", "render_max_s"):
@@ -348,7 +354,6 @@ def test_update_baseline_rewrites_only_failing_and_new(runs, tmp_path, capsys):
         return df
     _edit_results(cur, slow_one)
     # ... and the baseline lacks the other one (a new entry)
-    new_id = _cell(cur, "spheres")["cell_id"]
     _edit_results(base, lambda df: df[df["cell_id"] != new_id].reset_index(drop=True))
     before = pd.read_parquet(base / "results.parquet")
     code = _rastray("gate", str(cur), "--baseline", str(base), "--update-baseline", "--no-append")
