@@ -78,8 +78,8 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     lane: found[l] the triangle (``order`` applied) or -1, t[l] its distance (tmax[l] on a miss),
     u, v its barycentrics. A lane with tmax[l] < tmin is idle (never enters a node). With
     ``any_hit`` (static): found[l] is 1 where some triangle lies in (tmin, tmax[l]), else -1.
-    ``one_origin`` (static): the caller guarantees every lane has the same origin (camera rays),
-    which the interval test of a node then uses as exact (lane 0's)."""
+    ``one_origin`` (static): the caller guarantees every lane has the same origin (camera rays):
+    a node's boxes are then first tested against the whole packet at once (an interval test)."""
     real, vec3 = T.real, T.vec3
     vl, vli = lane_types(T)
     _, vwi = vec_types(T)
@@ -114,26 +114,6 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     permute = lane_permute(T)
 
     BIG = 3.0e38 if F32 else 1.0e300  # beyond any plane distance (|1 / d| <= 1 / TINY)
-
-    def corners_fn(lo: vl, hi: vl, ol: real, oh: real, jl: vl, jh: vl):
-        # bounds of min((lo - o) i, (hi - o) i) and max(...) over o in [ol, oh], i in [jl, jh]
-        a0 = lo - vl(oh)
-        a1 = lo - vl(ol)
-        b0 = hi - vl(oh)
-        b1 = hi - vl(ol)
-        p0 = wp.cw_mul(a0, jl)
-        p1 = wp.cw_mul(a0, jh)
-        p2 = wp.cw_mul(a1, jl)
-        p3 = wp.cw_mul(a1, jh)
-        q0 = wp.cw_mul(b0, jl)
-        q1 = wp.cw_mul(b0, jh)
-        q2 = wp.cw_mul(b1, jl)
-        q3 = wp.cw_mul(b1, jh)
-        n = vmin(vmin(vmin(p0, p1), vmin(p2, p3)), vmin(vmin(q0, q1), vmin(q2, q3)))
-        f = vmax(vmax(vmax(p0, p1), vmax(p2, p3)), vmax(vmax(q0, q1), vmax(q2, q3)))
-        return n, f
-
-    corners = wp.func(named(corners_fn, f"rt_packet_corners_{T.sfx}"))
 
     def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
            nodes: wp.array(dtype=Node), root: int, order: wp.array(dtype=wp.int32),
@@ -197,34 +177,23 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
         if live == 0:
             return found, best, bu, bv
         vtmin = vl(tmin)
-        # the packet's bounds for the interval test of a node (below): the live lanes' smallest
-        # and largest origin and inverse direction per axis
-        vbig = vl(real(BIG))
-        nbig = vl(real(-BIG))
-        oxl = ox[0]
-        oxh = ox[0]
-        oyl = oy[0]
-        oyh = oy[0]
-        ozl = oz[0]
-        ozh = oz[0]
-        if wp.static(not ONE_O):
-            oxl = hmin(select(live, ox, vbig))
-            oxh = hmax(select(live, ox, nbig))
-            oyl = hmin(select(live, oy, vbig))
-            oyh = hmax(select(live, oy, nbig))
-            ozl = hmin(select(live, oz, vbig))
-            ozh = hmax(select(live, oz, nbig))
-        jxl = vl(hmin(select(live, ix, vbig)))
-        jxh = vl(hmax(select(live, ix, nbig)))
-        jyl = vl(hmin(select(live, iy, vbig)))
-        jyh = vl(hmax(select(live, iy, nbig)))
-        jzl = vl(hmin(select(live, iz, vbig)))
-        jzh = vl(hmax(select(live, iz, nbig)))
-        one_o = int(0)
+        # camera rays (one origin): the live lanes' smallest and largest inverse direction per
+        # axis, for the interval test of a node (below)
+        jxl = vl(real(0.0))
+        jxh = vl(real(0.0))
+        jyl = vl(real(0.0))
+        jyh = vl(real(0.0))
+        jzl = vl(real(0.0))
+        jzh = vl(real(0.0))
         if wp.static(ONE_O):
-            one_o = 1  # one origin (camera rays): the planes' distances need no interval
-        elif oxl == oxh and oyl == oyh and ozl == ozh:
-            one_o = 1
+            vbig = vl(real(BIG))
+            nbig = vl(real(-BIG))
+            jxl = vl(hmin(select(live, ix, vbig)))
+            jxh = vl(hmax(select(live, ix, nbig)))
+            jyl = vl(hmin(select(live, iy, vbig)))
+            jyh = vl(hmax(select(live, iy, nbig)))
+            jzl = vl(hmin(select(live, iz, vbig)))
+            jzh = vl(hmax(select(live, iz, nbig)))
         st_r = stack_i()
         st_m = stack_m()
         st_t = stack_f()
@@ -275,45 +244,46 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                         st_t[sp] = ct[c]
                         sp += wp.where(cm[c] != 0, 1, 0)
                 else:
-                    # first the interval test (Boulos et al. 2006, "Geometric and arithmetic
-                    # culling methods for entire ray packets"): the 8 boxes at once against
-                    # bounds of the packet's planes distances, SIMD over the children. IEEE
-                    # rounding is monotone, so (l - o) * i of every live lane lies between the
-                    # products of the bounds (4 corners; 2 with one origin): a box the test
-                    # rejects no live lane enters (a NaN never rejects), and the others get the
-                    # lanes' own test below, so the hits are the same to the bit
-                    if one_o != 0:
-                        a0 = lx - vl(oxl)
-                        a1 = hx - vl(oxl)
+                    # camera rays: first the interval test (Boulos et al. 2006, "Geometric and
+                    # arithmetic culling methods for entire ray packets"): the 8 boxes at once
+                    # against bounds of the packet's plane distances, SIMD over the children.
+                    # IEEE rounding is monotone, so (l - o) * i of every live lane lies between
+                    # the products with the bounds of i: a box the test rejects no live lane
+                    # enters (a NaN never rejects), and the others get the lanes' own test below,
+                    # so the hits are the same to the bit. (Shadow rays, whose origins differ,
+                    # measured 2% slower with it: bounds of the origins too, wider intervals.)
+                    cand = int(wp.static(ALL))
+                    if wp.static(ONE_O):
+                        o0x = vl(ox[0])
+                        o0y = vl(oy[0])
+                        o0z = vl(oz[0])
+                        a0 = lx - o0x
+                        a1 = hx - o0x
                         p0 = wp.cw_mul(a0, jxl)
                         q0 = wp.cw_mul(a0, jxh)
                         p1 = wp.cw_mul(a1, jxl)
                         q1 = wp.cw_mul(a1, jxh)
                         nx_ = vmin(vmin(p0, q0), vmin(p1, q1))
                         fx_ = vmax(vmax(p0, q0), vmax(p1, q1))
-                        a0 = ly - vl(oyl)
-                        a1 = hy - vl(oyl)
+                        a0 = ly - o0y
+                        a1 = hy - o0y
                         p0 = wp.cw_mul(a0, jyl)
                         q0 = wp.cw_mul(a0, jyh)
                         p1 = wp.cw_mul(a1, jyl)
                         q1 = wp.cw_mul(a1, jyh)
                         ny_ = vmin(vmin(p0, q0), vmin(p1, q1))
                         fy_ = vmax(vmax(p0, q0), vmax(p1, q1))
-                        a0 = lz - vl(ozl)
-                        a1 = hz - vl(ozl)
+                        a0 = lz - o0z
+                        a1 = hz - o0z
                         p0 = wp.cw_mul(a0, jzl)
                         q0 = wp.cw_mul(a0, jzh)
                         p1 = wp.cw_mul(a1, jzl)
                         q1 = wp.cw_mul(a1, jzh)
                         nz_ = vmin(vmin(p0, q0), vmin(p1, q1))
                         fz_ = vmax(vmax(p0, q0), vmax(p1, q1))
-                    else:
-                        nx_, fx_ = corners(lx, hx, oxl, oxh, jxl, jxh)
-                        ny_, fy_ = corners(ly, hy, oyl, oyh, jyl, jyh)
-                        nz_, fz_ = corners(lz, hz, ozl, ozh, jzl, jzh)
-                    tnb = vmax(vmax(nx_, ny_), nz_)
-                    tfb = vmin(vmin(fx_, fy_), fz_) * real(widen)
-                    cand = wp.static(ALL) ^ lanes_lt(vmin(tfb, vl(hmax(best))), vmax(tnb, vtmin))
+                        tnb = vmax(vmax(nx_, ny_), nz_)
+                        tfb = vmin(vmin(fx_, fy_), fz_) * real(widen)
+                        cand = wp.static(ALL) ^ lanes_lt(vmin(tfb, vl(hmax(best))), vmax(tnb, vtmin))
                     while cand != 0:
                         c = ctz(cand)
                         cand = cand & (cand - 1)
