@@ -117,6 +117,19 @@ def hmin_d(a: V8D) -> wp.float64: ...
 def hmax_d(a: V8D) -> wp.float64: ...
 
 
+V8I = wp.types.vector(length=LANES, dtype=wp.int32)
+
+
+@wp.func_native("typedef int vi __attribute__((vector_size(32)));\n"
+                "vi va, vb;\n__builtin_memcpy(&va, &a, 32);\n__builtin_memcpy(&vb, &b, 32);\n"
+                "vi bits = {" + ", ".join(str(1 << i) for i in range(LANES)) + "};\n"
+                "vi r = (bits & m) != 0 ? va : vb;\n"
+                "wp::vec_t<8, wp::int32> out;\n__builtin_memcpy(&out, &r, 32);\nreturn out;\n")
+def select_i(m: int, a: V8I, b: V8I) -> V8I:
+    """Lane l of a where bit l of m is set, else of b (vectors of LANES int32)."""
+    ...
+
+
 @wp.func_native("return __builtin_ctz((unsigned)m);")
 def lowest_bit(m: int) -> int: ...
 

@@ -72,14 +72,18 @@ def lane_permute(T: Types):
 
 
 @functools.lru_cache(maxsize=None)
-def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool = False):
+def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool = False,
+                    lane_updates: bool = False):
     """packet(v0, v1, v2, nodes, root, order, ox, oy, oz, dx, dy, dz, tmin, tmax)
     -> (found, t, u, v): the wide BVH's (``bvh_wide.pack``) closest hits of 8 rays, lane by
     lane: found[l] the triangle (``order`` applied) or -1, t[l] its distance (tmax[l] on a miss),
     u, v its barycentrics. A lane with tmax[l] < tmin is idle (never enters a node). With
     ``any_hit`` (static): found[l] is 1 where some triangle lies in (tmin, tmax[l]), else -1.
     ``one_origin`` (static): the caller guarantees every lane has the same origin (camera rays):
-    a node's boxes are then first tested against the whole packet at once (an interval test)."""
+    a node's boxes are then first tested against the whole packet at once (an interval test).
+    ``lane_updates`` (static, closest hit): a triangle's hit lanes update the closest hits lane by
+    lane instead of in vectors (the same bits; measured faster in the unlit kernel, slower in the
+    lit one: 1 thread, 512^2, the ant 52.0 vs 55.8 ns a pixel unlit, 100.1 vs 93.8 lit)."""
     real, vec3 = T.real, T.vec3
     vl, vli = lane_types(T)
     _, vwi = vec_types(T)
@@ -87,6 +91,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     setup, tri_fn = triangle_test_split(T, intersector)
     ANY = any_hit
     ONE_O = one_origin
+    LANE_UPD = lane_updates
     from .bvh import LEAF_BITS
     BITS = LEAF_BITS
     MASK = (1 << LEAF_BITS) - 1
@@ -110,6 +115,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     F32 = T.name == "float32"
     TINY = safe_tiny(T)
     _vsqrt, select = simd.lane_math(T.real)
+    select_i = simd.select_i
     perm = watertight_axes(T)
     permute = lane_permute(T)
 
@@ -361,23 +367,41 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                         hm = msk & (wp.static(ALL) ^ zero) & (wp.static(ALL) ^ (neg & pos))
                         hm = hm & (wp.static(ALL) ^ lanes_eq(det, vz)) & lanes_lt(vtmin, tt) & lanes_lt(tt, tmax)
                         rest = zero
-                        while hm != 0:
-                            l = ctz(hm)
-                            hm = hm & (hm - 1)
-                            t = tt[l]
+                        if hm != 0:
+                            # the hit lanes' updates in vectors (the lane-by-lane rule, the same bits)
                             if wp.static(ANY):
-                                found[l] = 1
-                                best[l] = real(-1.0)  # idle from now on
-                                live = live & (wp.static(ALL) ^ (1 << l))
-                                msk = msk & (wp.static(ALL) ^ (1 << l))
+                                found = select_i(hm, vli(1), found)
+                                best = select(hm, vl(real(-1.0)), best)  # idle from now on
+                                live = live & (wp.static(ALL) ^ hm)
+                                msk = msk & (wp.static(ALL) ^ hm)
+                            elif wp.static(LANE_UPD):
+                                rr = hm
+                                while rr != 0:
+                                    l = ctz(rr)
+                                    rr = rr & (rr - 1)
+                                    t = tt[l]
+                                    if t <= best[l]:
+                                        tri = order[k]
+                                        if t < best[l] or (found[l] >= 0 and tri < found[l]):
+                                            best[l] = t
+                                            found[l] = tri
+                                            bu[l] = ev[l] / det[l]
+                                            bv[l] = ew[l] / det[l]
                             else:
-                                if t <= best[l]:
-                                    tri = order[k]
-                                    if t < best[l] or (found[l] >= 0 and tri < found[l]):
-                                        best[l] = t
-                                        found[l] = tri
-                                        bu[l] = ev[l] / det[l]
-                                        bv[l] = ew[l] / det[l]
+                                # the new closest where nearer, or as near with a lower index
+                                tri = order[k]
+                                upd = hm & lanes_lt(tt, best)
+                                eqm = hm & lanes_eq(tt, best)
+                                while eqm != 0:
+                                    l = ctz(eqm)
+                                    eqm = eqm & (eqm - 1)
+                                    if found[l] >= 0 and tri < found[l]:
+                                        upd = upd | (1 << l)
+                                if upd != 0:
+                                    best = select(upd, tt, best)
+                                    found = select_i(upd, vli(tri), found)
+                                    bu = select(upd, wp.cw_div(ev, det), bu)
+                                    bv = select(upd, wp.cw_div(ew, det), bv)
                     while rest != 0:
                         l = ctz(rest)
                         rest = rest & (rest - 1)
@@ -421,4 +445,4 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
             ref = st_r[sp]
         return found, best, bu, bv
 
-    return wp.func(named(fn, f"rt_packet{L}_{'any' if any_hit else 'closest'}{'_o1' if one_origin else ''}_{intersector}_{T.sfx}"))
+    return wp.func(named(fn, f"rt_packet{L}_{'any' if any_hit else 'closest'}{'_o1' if one_origin else ''}{'_lu' if lane_updates else ''}_{intersector}_{T.sfx}"))
