@@ -49,9 +49,14 @@ def _snippets(real) -> dict:
     out = f"wp::vec_t<{LANES}, wp::{'float32' if size == 4 else 'float64'}> out;\n" \
           f"__builtin_memcpy(&out, &r, {nb});\nreturn out;\n"
     itype = "int" if size == 4 else "long long"
+    # the compare's lanes as a vector of bools, stored as LANES bits: clang lowers it to one
+    # movmsk (x86; the loop ``r |= (m[i] & 1) << i`` became shifts and an or-tree inside the
+    # render kernel: 17% of a lit frame's samples)
     mask = (f"typedef {itype} vm __attribute__((vector_size({nb})));\n"
-            "vm m = va OP vb;\nint r = 0;\n"
-            f"for (int i = 0; i < {LANES}; ++i) r |= (int)(m[i] & 1) << i;\nreturn r;\n")
+            f"typedef bool vbits __attribute__((ext_vector_type({LANES})));\n"
+            "vm m = va OP vb;\n"
+            "vbits bits = __builtin_convertvector(m, vbits);\n"
+            "unsigned char r;\n__builtin_memcpy(&r, &bits, 1);\nreturn (int)r;\n")
     shuf = []
     step = LANES // 2
     while step >= 1:
