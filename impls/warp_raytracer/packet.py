@@ -73,11 +73,13 @@ def lane_permute(T: Types):
 
 @functools.lru_cache(maxsize=None)
 def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool = False,
-                    lane_updates: bool = False):
+                    lane_updates: bool = False, slots: bool = False):
     """packet(v0, v1, v2, nodes, root, order, ox, oy, oz, dx, dy, dz, tmin, tmax)
-    -> (found, t, u, v): the wide BVH's (``bvh_wide.pack``) closest hits of 8 rays, lane by
+    -> (found, t, u, v, slot): the wide BVH's (``bvh_wide.pack``) closest hits of 8 rays, lane by
     lane: found[l] the triangle (``order`` applied) or -1, t[l] its distance (tmax[l] on a miss),
-    u, v its barycentrics. A lane with tmax[l] < tmin is idle (never enters a node). With
+    u, v its barycentrics, slot[l] its leaf slot (``v0[slot]`` ... are its vertices; kept with
+    ``slots``, static: an unlit frame, which needs no hit point, measured 7% slower keeping it).
+    A lane with tmax[l] < tmin is idle (never enters a node). With
     ``any_hit`` (static): found[l] is 1 where some triangle lies in (tmin, tmax[l]), else -1.
     ``one_origin`` (static): the caller guarantees every lane has the same origin (camera rays):
     a node's boxes are then first tested against the whole packet at once (an interval test).
@@ -92,6 +94,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     ANY = any_hit
     ONE_O = one_origin
     LANE_UPD = lane_updates
+    SLOTS = slots
     from .bvh import LEAF_BITS
     BITS = LEAF_BITS
     MASK = (1 << LEAF_BITS) - 1
@@ -180,8 +183,9 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
             found[l] = -1
         bu = vl()
         bv = vl()
+        slot = vli()  # closest hit: the hit triangle's leaf slot (its vertices' index in v0, v1, v2)
         if live == 0:
-            return found, best, bu, bv
+            return found, best, bu, bv, slot
         vtmin = vl(tmin)
         # camera rays (one origin): the live lanes' smallest and largest inverse direction per
         # axis, for the interval test of a node (below)
@@ -385,6 +389,8 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                                         if t < best[l] or (found[l] >= 0 and tri < found[l]):
                                             best[l] = t
                                             found[l] = tri
+                                            if wp.static(SLOTS):
+                                                slot[l] = k
                                             bu[l] = ev[l] / det[l]
                                             bv[l] = ew[l] / det[l]
                             else:
@@ -400,6 +406,8 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                                 if upd != 0:
                                     best = select(upd, tt, best)
                                     found = select_i(upd, vli(tri), found)
+                                    if wp.static(SLOTS):
+                                        slot = select_i(upd, vli(k), slot)
                                     bu = select(upd, wp.cw_div(ev, det), bu)
                                     bv = select(upd, wp.cw_div(ew, det), bv)
                     while rest != 0:
@@ -422,11 +430,13 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                                     if t < best[l] or (found[l] >= 0 and tri < found[l]):
                                         best[l] = t
                                         found[l] = tri
+                                        if wp.static(SLOTS):
+                                            slot[l] = k
                                         bu[l] = u
                                         bv[l] = v
                 if wp.static(ANY):
                     if live == 0:
-                        return found, best, bu, bv
+                        return found, best, bu, bv, slot
             # next: the top of the stack; its lanes that are still live (and, closest hit, the
             # entry is not beyond every lane's best hit)
             nxt = int(0)
@@ -443,6 +453,6 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
             if nxt == 0:
                 break
             ref = st_r[sp]
-        return found, best, bu, bv
+        return found, best, bu, bv, slot
 
-    return wp.func(named(fn, f"rt_packet{L}_{'any' if any_hit else 'closest'}{'_o1' if one_origin else ''}{'_lu' if lane_updates else ''}_{intersector}_{T.sfx}"))
+    return wp.func(named(fn, f"rt_packet{L}_{'any' if any_hit else 'closest'}{'_o1' if one_origin else ''}{'_lu' if lane_updates else ''}{'_sl' if slots else ''}_{intersector}_{T.sfx}"))

@@ -94,6 +94,10 @@ def render_kernel(spec: Spec):
 # a packet's pixels: a block of PACKET_W x (LANES / PACKET_W). 4 x 2 measured 1.05-1.13x faster
 # than 8 x 1 (a rounder block's rays stay together deeper in the tree: icosphere 1e6 unlit
 # 61.0 -> 53.3 ms, box_room lit 24.7 -> 22.4 ms; 1 thread, 512^2)
+# row bands per thread: the ant at 512^2 costs 0.25-1.45 ms a band of 16 rows (the sky is
+# cheap), so with the bands taken heaviest first (setup times them) 2 threads can end within
+# ~1% of each other (1 thread CPU per band; 8 bands in row order: 4% apart)
+BANDS_PER_THREAD = 16
 PACKET_W = 4
 
 
@@ -118,8 +122,8 @@ def packet_kernel(spec: Spec):
     real, vec3 = T.real, T.vec3
     vl, vli = lane_types(T)
     G, M, A, LS, C = geom_struct(T), materials_struct(T), attributes_struct(T), lights_struct(T), cam_struct(T)
-    surface = surface_func(spec)
-    pclosest = packet_traverse(T, spec.intersector, False, True, not spec.lit)  # camera rays: one origin
+    surface = surface_func(spec, spec.lit)  # lit: vertices from the hit's leaf slot
+    pclosest = packet_traverse(T, spec.intersector, False, True, not spec.lit, spec.lit)  # camera rays: one origin
     pany = packet_traverse(T, spec.intersector, True)
     sph = sphere_test(T)
     sp = spawn(T, spec.offset)
@@ -174,7 +178,7 @@ def packet_kernel(spec: Spec):
         dx = select(pos_len, wp.cw_div(vx, vlen), vl(real(0.0)))
         dy = select(pos_len, wp.cw_div(vy, vlen), vl(real(0.0)))
         dz = select(pos_len, wp.cw_div(vz0, vlen), vl(real(0.0)))
-        found, tt, tu, tv = pclosest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
+        found, tt, tu, tv, tslot = pclosest(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
                                      ox, oy, oz, dx, dy, dz, real(0.0), tmx)
         # per lane: the hit's surface (stashed for the lights), the AOVs
         px = vl()
@@ -216,7 +220,10 @@ def packet_kernel(spec: Spec):
                     normal[y, x] = wp.vec3f(0.0, 0.0, 0.0)
                     prim[y, x] = -1
                 else:
-                    p, ng, ns, uv, shape, vcol = surface(g, a, kind, idx, tu[l], tv[l], cam.eye, d, t)
+                    if wp.static(LIT):
+                        p, ng, ns, uv, shape, vcol = surface(g, a, kind, idx, tslot[l], tu[l], tv[l], cam.eye, d, t)
+                    else:
+                        p, ng, ns, uv, shape, vcol = surface(g, a, kind, idx, tu[l], tv[l], cam.eye, d, t)
                     depth[y, x] = wp.float32(t * wp.dot(d, cam.fwd))
                     normal[y, x] = wp.vec3f(wp.float32(ns[0]), wp.float32(ns[1]), wp.float32(ns[2]))
                     if kind == 0:
@@ -320,7 +327,7 @@ def packet_kernel(spec: Spec):
                                     if h:
                                         occm = occm | (1 << l)
                             smax = select(occm, vl(real(-1.0)), smax)
-                        tri_occ, _t, _u, _v = pany(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
+                        tri_occ, _t, _u, _v, _s = pany(g.leaf_v0, g.leaf_v1, g.leaf_v2, g.wnodes, g.wroot, g.leaf_tri,
                                                    sox, soy, soz, sdx, sdy, sdz, real(0.0), smax)
                         for l in range(wp.static(NL)):
                             occm = occm | wp.where(tri_occ[l] > 0, 1 << l, 0)
@@ -427,10 +434,22 @@ class WarpRaytracer(Renderer):
         wp.launch(self.kernel, dim=(1, 1), inputs=inputs(0), device=dev)  # compiles (or loads) it
         wp.synchronize_device(dev)
         compile_s = time.perf_counter() - t0 + self.geom.compile_s
-        self._pool = TilePool(H, s.num_threads)
+        self._pool = TilePool(H, s.num_threads, BANDS_PER_THREAD)
         self._cmds = {(y0, y1): wp.launch(self.kernel, dim=dim(y0, y1), inputs=inputs(y0, y1), device=dev,
                                           record_cmd=True)
                       for y0, y1 in self._pool.bands}
+        self._bands = list(self._pool.bands)
+        if self._pool.threads > 1:
+            # heaviest band first (the longest-processing-time rule): the threads take bands in
+            # this order, so the last ones taken are light and the threads finish together. A
+            # warm-up frame times each band (its thread's CPU time); the scene is fixed at setup.
+            def timed(band):
+                t = time.thread_time()
+                self._cmds[band].launch()
+                return time.thread_time() - t
+
+            cost = dict(zip(self._bands, self._pool.map(timed, self._bands)))
+            self._bands.sort(key=lambda b: -cost[b])
         self._ready = True
         self._rendered = False
         return {"compile_s": compile_s, "build_s": self.geom.build_s}
@@ -439,7 +458,7 @@ class WarpRaytracer(Renderer):
         if not self._ready:
             raise RenderError("warp_raytracer: render() before setup()")
         cmds = self._cmds
-        self._pool.run(lambda y0, y1: cmds[(y0, y1)].launch())
+        self._pool.map(lambda band: cmds[band].launch(), self._bands)
         wp.synchronize_device("cpu")
         self._rendered = True
 

@@ -160,18 +160,22 @@ def spawn(T: Types, offset: str):
 
 
 @functools.lru_cache(maxsize=None)
-def surface_func(spec: Spec):
+def surface_func(spec: Spec, slots: bool = False):
     """surface(g, a, kind, idx, u, v, o, d, t) -> (p, ng, ns, uv, shape, vcol): hit point,
     geometric and shading normals (unit, not flipped), texture uv (the shared uv rule), shape
-    index, vertex colour."""
+    index, vertex colour. ``slots`` (ray packets): ``surface(g, a, kind, idx, slot, u, v, o, d,
+    t)``, a triangle's vertices read from its leaf slot (``g.leaf_v0[slot]`` ..., the arrays the
+    traversal has just read: the same values as ``g.pos[g.tri[idx][i]]``, without the two
+    dependent loads)."""
     T = spec.T
     real, vec3, vec2 = T.real, T.vec3, T.vec2
     G, A = geom_struct(T), attributes_struct(T)
     SMOOTH, UV, VCOL = spec.smooth, spec.checker or spec.image, spec.vcol
     TRIS, SPH = spec.tris, spec.spheres
+    SLOTS = slots
     mesh_uv, sphere_uv = shading.mesh_uv(T), shading.sphere_uv(T)
 
-    def fn(g: G, a: A, kind: int, idx: int, u: real, v: real, o: vec3, d: vec3, t: real):
+    def body(g: G, a: A, kind: int, idx: int, slot: int, u: real, v: real, o: vec3, d: vec3, t: real):
         p = o + t * d
         ng = vec3(real(0.0), real(0.0), real(1.0))
         ns = ng
@@ -180,10 +184,18 @@ def surface_func(spec: Spec):
         shape = int(0)
         if wp.static(TRIS):
             if kind == 0:
-                f = g.tri[idx]
-                pa = g.pos[f[0]]
-                pb = g.pos[f[1]]
-                pc = g.pos[f[2]]
+                f = wp.vec3i(0, 0, 0)
+                if wp.static(SLOTS):
+                    pa = g.leaf_v0[slot]
+                    pb = g.leaf_v1[slot]
+                    pc = g.leaf_v2[slot]
+                    if wp.static(SMOOTH or UV or VCOL):
+                        f = g.tri[idx]
+                else:
+                    f = g.tri[idx]
+                    pa = g.pos[f[0]]
+                    pb = g.pos[f[1]]
+                    pc = g.pos[f[2]]
                 w = real(1.0) - u - v
                 # on the triangle's plane (more precise than o + t d far from the origin)
                 p = w * pa + u * pb + v * pc
@@ -212,7 +224,15 @@ def surface_func(spec: Spec):
                     uv = sphere_uv(ln)
         return p, ng, ns, uv, shape, vcol
 
-    return wp.func(named(fn, f"rt_surface_{spec.tag}"))
+    b = wp.func(named(body, f"rt_surface_body{'_slots' if slots else ''}_{spec.tag}"))
+    if slots:
+        def fn(g: G, a: A, kind: int, idx: int, slot: int, u: real, v: real, o: vec3, d: vec3, t: real):
+            return b(g, a, kind, idx, slot, u, v, o, d, t)
+    else:
+        def fn(g: G, a: A, kind: int, idx: int, u: real, v: real, o: vec3, d: vec3, t: real):
+            return b(g, a, kind, idx, 0, u, v, o, d, t)
+
+    return wp.func(named(fn, f"rt_surface{'_slots' if slots else ''}_{spec.tag}"))
 
 
 @functools.lru_cache(maxsize=None)
