@@ -81,8 +81,9 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     ``slots``, static: an unlit frame, which needs no hit point, measured 7% slower keeping it).
     A lane with tmax[l] < tmin is idle (never enters a node). With
     ``any_hit`` (static): found[l] is 1 where some triangle lies in (tmin, tmax[l]), else -1.
-    ``one_origin`` (static): the caller guarantees every lane has the same origin (camera rays):
-    a node's boxes are then first tested against the whole packet at once (an interval test).
+    ``one_origin`` (static): the caller guarantees every lane has the same origin (camera rays),
+    so the interval test of a node's boxes against the whole packet needs no bounds of the
+    origins.
     ``lane_updates`` (static, closest hit): a triangle's hit lanes update the closest hits lane by
     lane instead of in vectors (the same bits; measured faster in the unlit kernel, slower in the
     lit one: 1 thread, 512^2, the ant 52.0 vs 55.8 ns a pixel unlit, 100.1 vs 93.8 lit)."""
@@ -123,6 +124,27 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     permute = lane_permute(T)
 
     BIG = 3.0e38 if F32 else 1.0e300  # beyond any plane distance (|1 / d| <= 1 / TINY)
+
+    def corners_fn(lo: vl, hi: vl, ol: real, oh: real, jl: vl, jh: vl):
+        # bounds of min((lo - o) i, (hi - o) i) and of max(...) over o in [ol, oh], i in [jl, jh]
+        # (each a product's extremes at the corners: rounding is monotone in each factor)
+        a0 = lo - vl(oh)
+        a1 = lo - vl(ol)
+        b0 = hi - vl(oh)
+        b1 = hi - vl(ol)
+        p0 = wp.cw_mul(a0, jl)
+        p1 = wp.cw_mul(a0, jh)
+        p2 = wp.cw_mul(a1, jl)
+        p3 = wp.cw_mul(a1, jh)
+        q0 = wp.cw_mul(b0, jl)
+        q1 = wp.cw_mul(b0, jh)
+        q2 = wp.cw_mul(b1, jl)
+        q3 = wp.cw_mul(b1, jh)
+        n = vmin(vmin(vmin(p0, p1), vmin(p2, p3)), vmin(vmin(q0, q1), vmin(q2, q3)))
+        f = vmax(vmax(vmax(p0, p1), vmax(p2, p3)), vmax(vmax(q0, q1), vmax(q2, q3)))
+        return n, f
+
+    corners = wp.func(named(corners_fn, f"rt_packet_corners_{T.sfx}"))
 
     def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
            nodes: wp.array(dtype=Node), root: int, order: wp.array(dtype=wp.int32),
@@ -187,23 +209,29 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
         if live == 0:
             return found, best, bu, bv, slot
         vtmin = vl(tmin)
-        # camera rays (one origin): the live lanes' smallest and largest inverse direction per
-        # axis, for the interval test of a node (below)
-        jxl = vl(real(0.0))
-        jxh = vl(real(0.0))
-        jyl = vl(real(0.0))
-        jyh = vl(real(0.0))
-        jzl = vl(real(0.0))
-        jzh = vl(real(0.0))
-        if wp.static(ONE_O):
-            vbig = vl(real(BIG))
-            nbig = vl(real(-BIG))
-            jxl = vl(hmin(select(live, ix, vbig)))
-            jxh = vl(hmax(select(live, ix, nbig)))
-            jyl = vl(hmin(select(live, iy, vbig)))
-            jyh = vl(hmax(select(live, iy, nbig)))
-            jzl = vl(hmin(select(live, iz, vbig)))
-            jzh = vl(hmax(select(live, iz, nbig)))
+        # the packet's bounds for the interval test of a node (below): the live lanes' smallest
+        # and largest inverse direction and (several origins: shadow rays) origin per axis
+        oxl = real(0.0)
+        oxh = real(0.0)
+        oyl = real(0.0)
+        oyh = real(0.0)
+        ozl = real(0.0)
+        ozh = real(0.0)
+        vbig = vl(real(BIG))
+        nbig = vl(real(-BIG))
+        if wp.static(not ONE_O):
+            oxl = hmin(select(live, ox, vbig))
+            oxh = hmax(select(live, ox, nbig))
+            oyl = hmin(select(live, oy, vbig))
+            oyh = hmax(select(live, oy, nbig))
+            ozl = hmin(select(live, oz, vbig))
+            ozh = hmax(select(live, oz, nbig))
+        jxl = vl(hmin(select(live, ix, vbig)))
+        jxh = vl(hmax(select(live, ix, nbig)))
+        jyl = vl(hmin(select(live, iy, vbig)))
+        jyh = vl(hmax(select(live, iy, nbig)))
+        jzl = vl(hmin(select(live, iz, vbig)))
+        jzh = vl(hmax(select(live, iz, nbig)))
         st_r = stack_i()
         st_m = stack_m()
         st_t = stack_f()
@@ -254,14 +282,14 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                         st_t[sp] = ct[c]
                         sp += wp.where(cm[c] != 0, 1, 0)
                 else:
-                    # camera rays: first the interval test (Boulos et al. 2006, "Geometric and
-                    # arithmetic culling methods for entire ray packets"): the 8 boxes at once
-                    # against bounds of the packet's plane distances, SIMD over the children.
-                    # IEEE rounding is monotone, so (l - o) * i of every live lane lies between
-                    # the products with the bounds of i: a box the test rejects no live lane
-                    # enters (a NaN never rejects), and the others get the lanes' own test below,
-                    # so the hits are the same to the bit. (Shadow rays, whose origins differ,
-                    # measured 2% slower with it: bounds of the origins too, wider intervals.)
+                    # first the interval test (Boulos et al. 2006, "Geometric and arithmetic
+                    # culling methods for entire ray packets"): the 8 boxes at once against
+                    # bounds of the packet's plane distances, SIMD over the children. IEEE
+                    # rounding is monotone, so (l - o) * i of every live lane lies between the
+                    # products of the bounds of l - o and i (2 with one origin, 4 corners with
+                    # several): a box the test rejects no live lane enters (a NaN never
+                    # rejects), and the others get the lanes' own test below, so the hits are the
+                    # same to the bit
                     cand = int(wp.static(ALL))
                     if wp.static(ONE_O):
                         o0x = vl(ox[0])
@@ -291,6 +319,13 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                         q1 = wp.cw_mul(a1, jzh)
                         nz_ = vmin(vmin(p0, q0), vmin(p1, q1))
                         fz_ = vmax(vmax(p0, q0), vmax(p1, q1))
+                        tnb = vmax(vmax(nx_, ny_), nz_)
+                        tfb = vmin(vmin(fx_, fy_), fz_) * real(widen)
+                        cand = wp.static(ALL) ^ lanes_lt(vmin(tfb, vl(hmax(best))), vmax(tnb, vtmin))
+                    else:
+                        nx_, fx_ = corners(lx, hx, oxl, oxh, jxl, jxh)
+                        ny_, fy_ = corners(ly, hy, oyl, oyh, jyl, jyh)
+                        nz_, fz_ = corners(lz, hz, ozl, ozh, jzl, jzh)
                         tnb = vmax(vmax(nx_, ny_), nz_)
                         tfb = vmin(vmin(fx_, fy_), fz_) * real(widen)
                         cand = wp.static(ALL) ^ lanes_lt(vmin(tfb, vl(hmax(best))), vmax(tnb, vtmin))
