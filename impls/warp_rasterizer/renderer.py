@@ -45,7 +45,7 @@ from .reflections import (MIRROR_BLACK, MIRROR_CUBE, MIRROR_PLANAR, Mirrors, mir
                           stencil)
 from .settings import RasterizerSettings
 from .shade import (FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel,
-                    shadow_request_kernel)
+                    shadow_request_kernel, shadow_request_rows)
 from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
 from .vertex import cube_face_matrices, icosphere, transform_vertices, transform_vertices64
 
@@ -64,6 +64,7 @@ SERIAL_VERTS = 65536  # below (vertices x passes): transforms on the calling thr
 SERIAL_TRIS = 16384  # below (visible triangles of the views): bins on the calling thread
 TEXEL_MARKS = 4.0  # texel marks while lookups x this <= texels of the maps, else rectangles
 SHADE_SPLIT = 2  # lit frames: each band is shaded in this many parts (jobs from the queue)
+ROW_REQUESTS = True  # rectangle requests by runs along rows (False: a thread per sample)
 FUSE = True  # band jobs that run several stages (False: stage by stage, the tests' reference)
 CLUSTER = 256  # triangles per cluster culled on the host per pass (shapes of >= 8 clusters)
 
@@ -367,7 +368,7 @@ class WarpRasterizer(Renderer):
         self.cube_look = wp.zeros(self.mirrors.cube_rgb.shape[0] * nl if looked else 1, dtype=wp.vec4)
         for p in self.passes:
             if p.kind != "shadow":
-                p.shade_k = shade_kernel(*p.shade_spec, looked=looked)
+                p.shade_k = shade_kernel(*p.shade_spec, looked=looked, pcf=s.pcf)
                 p.look = (wp.zeros(p.width * p.height * p.target.S * nl, dtype=wp.vec4) if looked
                           else self.dummy_look)
                 if p.kind == "aux" and looked:
@@ -815,6 +816,13 @@ class WarpRasterizer(Renderer):
         if rows is None:
             return
         y0, y1 = rows
+        if not self.maps.texel_level and ROW_REQUESTS:  # rectangles: a thread per row, by runs
+            spp = self.spp if p.kind != "aux" else 1
+            replay(self.cmds, ("rreq", id(p), band, self.sm_margin, y0, y1), shadow_request_rows, (y1 - y0) * spp, lambda: [
+                self.geo, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S, spp, p.width, y0,
+                self.sm_margin, band, self.nfaces, self.rects,
+                p.mask if p.kind == "planar" else self.mirrors.cube_mask, p.mask0 if p.kind == "planar" else -1])
+            return
         replay(self.cmds, ("req", id(p), band, self.sm_margin, y0, y1), self.request_k, (y1 - y0) * p.width, lambda: [
             self.geo, self.mats, self.lights, self.maps, tgt.tbuf, tgt.bbuf, tgt.S,
             self.spp if p.kind != "aux" else 1, p.width, y0, self.sm_margin, band, self.nfaces,

@@ -22,7 +22,8 @@ from rastray.impls.warp_common.materials import MIRROR, lights_struct, materials
 
 from .interpolate import decode_depth
 from .reflections import MIRROR_CUBE, MIRROR_PLANAR, Mirrors, cube_lookup, cube_request
-from .shadow_map import ShadowMaps, shadow_request, shadow_request_rect, shadow_test, shadow_visibility
+from .shadow_map import (ShadowMaps, shadow_request, shadow_request_rect, shadow_request_run, shadow_test,
+                         visibility_func)
 
 # the shared tables (rastray.impls.warp_common), in the rasterizer's precision (float32)
 Materials = materials_struct(F32)
@@ -81,7 +82,7 @@ def surface_func(UVS: bool, SMOOTH: bool, SPHERES: bool):
 
 @lru_cache(maxsize=None)
 def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, per_sample: bool,
-                 looked: bool = False):
+                 looked: bool = False, pcf: int | None = None):
     """Shading kernel for a scene's features and a pass mode ('main', 'planar', 'aux').
     ``looked``: the shadow requests (texel marks) stored each sample's lookups in ``look``
     (``shadow_map.shadow_depth``), so shading only tests them."""
@@ -99,6 +100,10 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
     MAIN = mode == "main"
     PLANAR = mode == "planar"
     LOOKED = looked and SHADOWS
+    # the shadow lookup specialised on the light kinds and the PCF width (same arithmetic)
+    POINTS = "point_light" in features
+    DIRS = "directional_light" in features
+    visibility = visibility_func(None if POINTS == DIRS else POINTS, pcf)
 
     surface = surface_func(UVS, SMOOTH, SPHERES)
     albedo = shading.albedo(F32, CHECKER, IMAGE, VCOLOR)
@@ -160,9 +165,9 @@ def shade_kernel(features: frozenset, mode: str, affine: bool, depth_code: int, 
                         if lk[1] >= 0.0:
                             V = shadow_test(maps, lk)
                         else:
-                            V = shadow_visibility(lights, maps, li, p, n, c)
+                            V = visibility(lights, maps, li, p, n, c)
                     else:
-                        V = shadow_visibility(lights, maps, li, p, n, c)
+                        V = visibility(lights, maps, li, p, n, c)
             f = brdf(mats, m, alb, n, wi, wo)
             L = L + wp.cw_mul(f, E) * (c * V)
         return L
@@ -335,3 +340,74 @@ def shadow_request_kernel(features: frozenset, texel_level: bool):
                 look[idx * lights.count + li] = lk
 
     return shadow_requests
+
+
+RUN_PIECE = wp.constant(8)  # samples per piece of a run that its ends did not settle
+
+
+@wp.func
+def run_point(geo: Geometry, iv: wp.vec3i, b: wp.vec2) -> wp.vec3:
+    """A sample's surface point, as ``shadow_requests`` computes it (rectangle mode)."""
+    return (1.0 - b[0] - b[1]) * geo.pos[iv[0]] + b[0] * geo.pos[iv[1]] + b[1] * geo.pos[iv[2]]
+
+
+@wp.func
+def request_run(geo: Geometry, lights: Lights, maps: ShadowMaps, bbuf: wp.array(dtype=wp.vec2),
+                t: int, ia: int, ib: int, S: int, margin: int, slot: int, nfaces: int,
+                rects: wp.array(dtype=wp.vec4i)):
+    """The rectangles of one run (samples ia, ia + S, ..., ib of triangle t along a row):
+    from its ends (``shadow_map.shadow_request_run``) or, where that is not sure, per sample
+    (``shadow_request_rect``, as ``shadow_requests``)."""
+    iv = geo.tri[t]
+    pa = run_point(geo, iv, bbuf[ia])
+    pb = run_point(geo, iv, bbuf[ib])
+    for li in range(lights.count):
+        if maps.face0[li] >= 0:
+            done = int(0)
+            if ib > ia:
+                done = shadow_request_run(lights, maps, li, pa, pb, margin, slot, nfaces, rects)
+            if done == 0:
+                # (a run across faces: by pieces of RUN_PIECE samples, then per sample)
+                for c0 in range(ia, ib + 1, RUN_PIECE * S):
+                    c1 = wp.min(c0 + (RUN_PIECE - 1) * S, ib)
+                    done = 0
+                    if c1 > c0:
+                        done = shadow_request_run(lights, maps, li, run_point(geo, iv, bbuf[c0]),
+                                                  run_point(geo, iv, bbuf[c1]), margin, slot, nfaces, rects)
+                    if done == 0:
+                        for j in range(c0, c1 + 1, S):
+                            shadow_request_rect(lights, maps, li, run_point(geo, iv, bbuf[j]), margin,
+                                                slot, nfaces, rects)
+
+
+@wp.kernel(enable_backward=False)
+def shadow_request_rows(geo: Geometry, lights: Lights, maps: ShadowMaps,
+                        tbuf: wp.array(dtype=wp.int32), bbuf: wp.array(dtype=wp.vec2), S: int,
+                        spp: int, width: int, y0: int, margin: int, slot: int, nfaces: int,
+                        rects: wp.array(dtype=wp.vec4i), mask: wp.array(dtype=wp.int32), mask0: int):
+    """Rectangle requests (dense reads, ``shadow_request_kernel`` without texel marks) walked
+    along rows: a thread per row and sample slot (< spp) of a band splits its samples into
+    runs of one triangle (a planar pass's pixels outside its stencil end a run) and requests
+    each run from its ends (``request_run``): a sample costs a load and a compare, a run two
+    lookups' projections (the ant at 512^2: 215k samples, 4.6k runs)."""
+    tid = wp.tid()
+    row = tid / spp
+    k = tid - row * spp
+    base = (y0 + row) * width
+    cur = int(-1)
+    ia = int(0)
+    ib = int(0)
+    for x in range(width):
+        idx = (base + x) * S + k
+        t = tbuf[idx]
+        if mask0 >= 0:
+            if mask[mask0 + base + x] == 0:
+                t = -1
+        if t != cur:
+            if cur >= 0:
+                request_run(geo, lights, maps, bbuf, cur, ia, ib, S, margin, slot, nfaces, rects)
+            cur = t
+            ia = idx
+        ib = idx
+    if cur >= 0:
+        request_run(geo, lights, maps, bbuf, cur, ia, ib, S, margin, slot, nfaces, rects)

@@ -28,6 +28,8 @@ texel is undefined marks its whole face. The result equals a full map.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import warp as wp
 
@@ -187,6 +189,91 @@ def shadow_visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n:
     return lit / float(pcf * pcf)
 
 
+@lru_cache(maxsize=None)
+def visibility_func(point: bool | None, pcf: int | None):
+    """``shadow_visibility`` specialised (``wp.static``) on the scene's light kinds (``point``:
+    True only point lights, False only directional ones, None both) and the PCF width (None:
+    read ``maps.pcf``): the same arithmetic, less of it (the other light kind's branches and
+    depth, the PCF loop's bounds, the average over one texel: lit / 1 is lit)."""
+    PCF = pcf
+
+    @wp.func
+    def face_of(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3) -> int:
+        face = maps.face0[li]
+        is_point = True
+        if wp.static(point is None):
+            is_point = lights.kind[li] == POINT
+        if wp.static(point is not False):
+            if is_point:
+                d = p0 - lights.position[li]
+                ax = int(0)
+                if wp.abs(d[1]) > wp.abs(d[0]):
+                    ax = 1
+                if wp.abs(d[2]) > wp.abs(d[ax]):
+                    ax = 2
+                face = face + 2 * ax
+                if d[ax] < 0.0:
+                    face = face + 1
+        return face
+
+    @wp.func
+    def visibility(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, n: wp.vec3,
+                   cos_theta: float) -> float:
+        is_point = wp.static(point is True)
+        if wp.static(point is None):
+            is_point = lights.kind[li] == POINT
+        face = face_of(lights, maps, li, p0)
+        # shadow_lookup
+        texel = maps.sm_texel[face]
+        if wp.static(point is not False):
+            if is_point:
+                texel = texel * wp.dot(p0 - maps.sm_eye[face], maps.sm_fwd[face])
+        cs = wp.max(cos_theta, 1.0e-4)
+        tan_t = wp.min(wp.sqrt(wp.max(1.0 - cs * cs, 0.0)) / cs, 10.0)
+        pcf = maps.pcf
+        if wp.static(PCF is not None):
+            pcf = wp.static(PCF)
+        scale = maps.bias * texel * float(pcf + 1) * 0.5
+        p = p0 + n * scale
+        bias = scale * (1.0 + tan_t)
+        c = wp.mul(maps.sm_mat[face], wp.vec4(p[0], p[1], p[2], 1.0))
+        size = maps.sm_size
+        fs = float(size)
+        tx = (c[0] / c[3] * 0.5 + 0.5) * fs
+        ty = (0.5 - 0.5 * c[1] / c[3]) * fs
+        # the test (shadow_visibility)
+        D = float(0.0)
+        if wp.static(point is True):
+            D = wp.length(p - lights.position[li])
+        elif wp.static(point is False):
+            D = wp.dot(p - maps.sm_eye[face], maps.sm_fwd[face])
+        else:
+            D = wp.dot(p - maps.sm_eye[face], maps.sm_fwd[face])
+            if is_point:
+                D = wp.length(p - lights.position[li])
+        ix = int(wp.floor(tx)) - pcf / 2
+        iy = int(wp.floor(ty)) - pcf / 2
+        base = face * size * size
+        Db = D - bias
+        lit = float(0.0)
+        if wp.static(PCF == 1):
+            X = wp.clamp(ix, 0, size - 1)
+            Y = wp.clamp(iy, 0, size - 1)
+            if Db <= maps.sm_depth[base + Y * size + X]:
+                lit = 1.0
+        else:
+            for dy in range(pcf):
+                for dx in range(pcf):
+                    X = wp.clamp(ix + dx, 0, size - 1)
+                    Y = wp.clamp(iy + dy, 0, size - 1)
+                    if Db <= maps.sm_depth[base + Y * size + X]:
+                        lit += 1.0
+            lit = lit / float(pcf * pcf)
+        return lit
+
+    return visibility
+
+
 @wp.func
 def mark_rect(maps: ShadowMaps, face: int, r: wp.vec4i, slot: int, nfaces: int,
               rects: wp.array(dtype=wp.vec4i)):
@@ -261,6 +348,65 @@ def shadow_request_rect(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3, 
         r = wp.vec4i(wp.max(ix - margin, 0), wp.max(iy - margin, 0),
                      wp.min(ix + margin, size - 1), wp.min(iy + margin, size - 1))
     mark_rect(maps, face, r, slot, nfaces, rects)
+
+
+@wp.func
+def face_sure(lights: Lights, li: int, p0: wp.vec3) -> int:
+    """1 when p0's face (``shadow_face``) is sure: a directional light's one map, or a point
+    light's major axis of p0 - light unique by 1% (every point near p0 picks the same face)."""
+    if lights.kind[li] != POINT:
+        return 1
+    d = p0 - lights.position[li]
+    a0 = wp.abs(d[0])
+    a1 = wp.abs(d[1])
+    a2 = wp.abs(d[2])
+    m = wp.max(a0, wp.max(a1, a2)) * 0.99
+    k = int(0)
+    if a0 > m:
+        k += 1
+    if a1 > m:
+        k += 1
+    if a2 > m:
+        k += 1
+    return int(k == 1)
+
+
+@wp.func
+def shadow_request_run(lights: Lights, maps: ShadowMaps, li: int, pa: wp.vec3, pb: wp.vec3,
+                       margin: int, slot: int, nfaces: int, rects: wp.array(dtype=wp.vec4i)) -> int:
+    """Dense reads: the rectangle of a run of samples of one triangle along a row (points on
+    the segment pa-pb, its end samples) from its two ends: when both ends are surely on one
+    face (``face_sure``: a face's cone is convex, so is the segment) in front of it, the
+    segment's texels lie between the ends' (a perspective or orthographic map of a segment
+    is monotone in x and y), so the ends' box grown by ``margin`` + 1 (the rounding of the
+    samples between) holds every sample's ``shadow_request_rect``. Returns 0 (nothing done)
+    where that is not sure: the caller requests each sample."""
+    fa = shadow_face(lights, maps, li, pa)
+    if fa != shadow_face(lights, maps, li, pb):
+        return 0
+    if face_sure(lights, li, pa) == 0 or face_sure(lights, li, pb) == 0:
+        return 0
+    size = maps.sm_size
+    fs = float(size)
+    ca = wp.mul(maps.sm_mat[fa], wp.vec4(pa[0], pa[1], pa[2], 1.0))
+    cb = wp.mul(maps.sm_mat[fa], wp.vec4(pb[0], pb[1], pb[2], 1.0))
+    if ca[3] <= 0.0 or cb[3] <= 0.0:
+        return 0
+    txa = (ca[0] / ca[3] * 0.5 + 0.5) * fs
+    tya = (0.5 - 0.5 * ca[1] / ca[3]) * fs
+    txb = (cb[0] / cb[3] * 0.5 + 0.5) * fs
+    tyb = (0.5 - 0.5 * cb[1] / cb[3]) * fs
+    if wp.abs(txa) >= 1.0e7 or wp.abs(tya) >= 1.0e7 or wp.abs(txb) >= 1.0e7 or wp.abs(tyb) >= 1.0e7:
+        return 0
+    m = margin + 1
+    ixa = int(wp.floor(txa))
+    iya = int(wp.floor(tya))
+    ixb = int(wp.floor(txb))
+    iyb = int(wp.floor(tyb))
+    r = wp.vec4i(wp.max(wp.min(ixa, ixb) - m, 0), wp.max(wp.min(iya, iyb) - m, 0),
+                 wp.min(wp.max(ixa, ixb) + m, size - 1), wp.min(wp.max(iya, iyb) + m, size - 1))
+    mark_rect(maps, fa, r, slot, nfaces, rects)
+    return 1
 
 
 @wp.kernel(enable_backward=False)
