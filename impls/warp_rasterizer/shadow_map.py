@@ -87,19 +87,29 @@ def shadow_faces(scene, light, size: int) -> list[dict]:
 
 
 @wp.func
+def cube_face(d: wp.vec3) -> int:
+    """The cube face of direction d: 2 * its major axis (the first of equal ones), + 1 where
+    that component is negative. Written with selects, not branches (they mispredict along a
+    face's edge; with a fixed face the ant's shading was 20% faster) nor ``d[ax]`` (an indexed
+    vector goes through memory): the same face."""
+    a0 = wp.abs(d[0])
+    a1 = wp.abs(d[1])
+    c1 = a1 > a0
+    m = wp.where(c1, a1, a0)
+    dm = wp.where(c1, d[1], d[0])
+    ax = wp.where(c1, 2, 0)
+    c2 = wp.abs(d[2]) > m
+    ax = wp.where(c2, 4, ax)
+    dm = wp.where(c2, d[2], dm)
+    return ax + wp.where(dm < 0.0, 1, 0)
+
+
+@wp.func
 def shadow_face(lights: Lights, maps: ShadowMaps, li: int, p0: wp.vec3) -> int:
     """The map face a point is looked up in (point lights: the major axis of p - light)."""
     face = maps.face0[li]
     if lights.kind[li] == POINT:
-        d = p0 - lights.position[li]
-        ax = int(0)
-        if wp.abs(d[1]) > wp.abs(d[0]):
-            ax = 1
-        if wp.abs(d[2]) > wp.abs(d[ax]):
-            ax = 2
-        face = face + 2 * ax
-        if d[ax] < 0.0:
-            face = face + 1
+        face = face + cube_face(p0 - lights.position[li])
     return face
 
 
@@ -205,15 +215,7 @@ def visibility_func(point: bool | None, pcf: int | None):
             is_point = lights.kind[li] == POINT
         if wp.static(point is not False):
             if is_point:
-                d = p0 - lights.position[li]
-                ax = int(0)
-                if wp.abs(d[1]) > wp.abs(d[0]):
-                    ax = 1
-                if wp.abs(d[2]) > wp.abs(d[ax]):
-                    ax = 2
-                face = face + 2 * ax
-                if d[ax] < 0.0:
-                    face = face + 1
+                face = face + cube_face(p0 - lights.position[li])
         return face
 
     @wp.func
