@@ -348,6 +348,38 @@ def test_shadow_maps_drawn_only_where_read_equal_full_maps():
                 assert frags[0] * 3 < frags[1], (name, frags)
 
 
+def test_row_run_shadow_requests_cover_the_per_sample_rectangles(monkeypatch):
+    """Rectangle requests (dense reads) walk rows by runs of one triangle and project a run's
+    ends (``shade.shadow_request_rows``): every face's rectangle holds the one a request per
+    sample gives, and the frame is the same (point and directional lights, runs across cube
+    faces, spp 4, planar passes' stencils)."""
+    from rastray.impls.warp_rasterizer import renderer as R
+
+    from rastray.scenes import DirectionalLight
+
+    for name, settings in (("box_room", {}), ("phong_spheres", {"spp": 4}), ("planar_mirror", {})):
+        sc = make(name, width=64, height=64)
+        if name == "box_room":  # a point light and a directional one
+            sc = sc.replace(lights=sc.lights + (DirectionalLight((0.3, -1.0, 0.2), (0.5, 0.5, 0.5)),))
+        out = []
+        for rows in (False, True):
+            monkeypatch.setattr(R, "ROW_REQUESTS", rows)
+            r = WarpRasterizer(RS(shadow_map_size=128, threads=2, **settings))
+            r.setup(sc)
+            if not r.maps.texel_level and any(p.kind == "shadow" for p in r.passes):
+                r.render()
+                out.append((r.frame(), list(r.face_rects)))
+            r.close()
+        assert len(out) == 2, name  # (rectangle mode: a 64^2 frame, 128^2 maps)
+        (f0, rc0), (f1, rc1) = out
+        assert any(rc is not None for rc in rc0), name
+        for a, b in zip(rc0, rc1):
+            if a is not None:
+                assert b is not None and b[0] <= a[0] and b[1] <= a[1] and b[2] >= a[2] and b[3] >= a[3], (name, a, b)
+        for aov in ("rgb", "depth", "normal", "prim_id"):
+            np.testing.assert_array_equal(getattr(f0, aov), getattr(f1, aov), err_msg=(name, aov))
+
+
 def test_cluster_culling_and_sphere_order_keep_the_frame(monkeypatch):
     """Per-pass culling of triangle clusters on the host (outside a view plane, or all back
     faces) against binning every shape whole: the same frame, with far fewer triangles binned.
