@@ -89,7 +89,25 @@ stored depth as vec8 too (zfromw select, clamp, encode) left it testing and writ
 run it, so they keep it per sample and light (``shadow_map.shadow_depth``) and shading only
 tests it (so the marks need no margin: one texel per lookup, not nine; with a mark per texel
 row of a tile, the smoke room's shadow faces went 2.1 -> 0.6 ms); rectangle requests (dense reads: the ant and box_room at 512^2) do not, as running
-the lookup there cost more than shading saved. Two threads: on this 2-vCPU machine a
+the lookup there cost more than shading saved. Rectangle requests walk rows instead of a thread
+per sample (``shade.shadow_request_rows``): a run of one triangle along a row is a 3D segment,
+whose texels on a face lie between its ends' when both ends are surely on that face (a face's
+cone is convex; 1% off its edges), so only the ends are projected (the ant: 215k samples, 4.6k
+runs), by pieces of 8 samples or per sample where not sure; the ends' box grows by the margin
++ 1 (the samples between are rounded): requests 7.2 -> 1.2 ms on the ant, 8.4 -> 1.2 on
+box_room (1 thread CPU), rectangles one texel wider, frames identical. A lit pixel's shading
+on the ant (1 thread, before this round 69 ns): lighting without the lookup ~24 ns, the lookup
+~38, of which the cube face's branches (and ``d[ax]``, an indexed vector, through memory)
+~12: picked with selects (``shadow_map.cube_face``) shading went 16.7 -> 14.6 ms, and the
+lookup specialised on the scene's light kinds and the PCF width
+(``shadow_map.visibility_func``: the other kind's branch and depth, the PCF loop, lit / 1)
+17.7 -> 16.7. A fixed texel instead of the lookup's (no tx, ty, no scattered read) saves 3.7 ms
+of the ant's shading, 9 of box_room's (memory-bound there). Tried and dropped: shading in
+column-major strips of 4-16 rows for locality in the maps (ant 6-12% slower, box_room within
+noise), transparent huge pages for the faces' 24 MB (madvise: no change, not TLB-bound), and
+texel marks at 512^2 again against the cheaper rectangles (box_room 60.4 vs 53.8 ms, the ant
+35.2 vs 21.5: their requests, 23 and 16 ms, scatter four stores per marked texel; box_room's
+shadow faces would drop 29 -> 17 ms). Two threads: on this 2-vCPU machine a
 throughput-bound kernel (eight independent multiply-add chains) scales 1.60x, a latency-bound
 chain 1.81-1.86x, a 64 MB copy 1.46-1.71x, when the other vCPU is idle; when another job holds
 it, a render's two threads run at 1.0x and its thread CPU time itself grows (up to 2x: shared

@@ -6,7 +6,7 @@ pixel, so there are no write races), in this order: raster of the views (the mai
 planar-reflection passes inside their stencils, cube maps of curved mirrors); requests (the
 cube-map texels the main view's mirrors read; the shadow-map texels the shaded samples read
 (stamped marks, tiles, lists of marked tiles per row of tiles) or, with dense lookups, a texel
-rectangle per face); shadow maps (depth only, only there); shading of the cube maps (marked
+rectangle per face, from runs of one triangle along rows); shadow maps (depth only, only there); shading of the cube maps (marked
 texels only), the planar passes (deepest first), the main view. Passes exist only when the
 scene requires them (no shadow pass without lights and occluders, no reflection pass without
 mirrors), and the kernels are specialised on ``scene.requires``. The per-frame work is decided

@@ -290,7 +290,8 @@ def shadow_request_kernel(features: frozenset, texel_level: bool):
     cube maps' texels only as listed (``listed``: thread k takes texel ``mask[mask0 + k]`` of
     the cube maps' whole buffers, ``Mirrors.cube_list``). Without
     ``texel_level`` only a rectangle per face grows (``shadow_map.shadow_request_rect``: no
-    normal needed, a margin covers it). With it, each lookup's result
+    normal needed, a margin covers it; the renderer requests those by runs along rows,
+    ``shadow_request_rows``, unless ``renderer.ROW_REQUESTS`` is off). With it, each lookup's result
     (``shadow_map.shadow_depth``) is kept in ``look`` (per sample and light; face -1: none),
     and shading tests it instead of redoing the lookup (a third of a lit pixel's shading)."""
     surface = surface_func(False, "smooth_normals" in features, "spheres" in features)

@@ -24,7 +24,9 @@ marks its ``pcf x pcf`` texels with the frame's stamp, clearing their depth;
 and texels without this frame's stamp. Stamps instead of flags:
 nothing has to be cleared per frame. The renderer also keeps one rectangle per face around the
 marked texels for binning and row bands (a face nobody reads is skipped), and a point whose
-texel is undefined marks its whole face. The result equals a full map.
+texel is undefined marks its whole face. Dense reads (``texel_level`` 0) keep only the
+rectangles, requested by runs of one triangle along rows from the runs' ends
+(:func:`shadow_request_run`, ``shade.shadow_request_rows``). The result equals a full map.
 """
 from __future__ import annotations
 
