@@ -94,10 +94,11 @@ def render_kernel(spec: Spec):
 # a packet's pixels: a block of PACKET_W x (LANES / PACKET_W). 4 x 2 measured 1.05-1.13x faster
 # than 8 x 1 (a rounder block's rays stay together deeper in the tree: icosphere 1e6 unlit
 # 61.0 -> 53.3 ms, box_room lit 24.7 -> 22.4 ms; 1 thread, 512^2)
-# row bands per thread: the ant at 512^2 costs 0.25-1.45 ms a band of 16 rows (the sky is
-# cheap), so with the bands taken heaviest first (setup times them) 2 threads can end within
-# ~1% of each other (1 thread CPU per band; 8 bands in row order: 4% apart)
-BANDS_PER_THREAD = 16
+# row bands per thread, taken heaviest first (setup times them on a warm-up frame): the ant at
+# 512^2 costs 1.0-5.3 ms a band of 64 rows (the sky is cheap); 2 threads against 1, wall, one
+# quiet run of 31 frames each: 8 bands in row order / 16 heaviest first: ant 2.05 / 2.04x,
+# box_room 1.96 / 1.95x, icosphere 1e5 1.98 / 2.06x (within the noise but for the icosphere)
+BANDS_PER_THREAD = 8
 PACKET_W = 4
 
 
