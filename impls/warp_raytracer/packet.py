@@ -73,7 +73,7 @@ def lane_permute(T: Types):
 
 @functools.lru_cache(maxsize=None)
 def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool = False,
-                    lane_updates: bool = False, slots: bool = False):
+                    slots: bool = False):
     """packet(v0, v1, v2, nodes, root, order, ox, oy, oz, dx, dy, dz, tmin, tmax)
     -> (found, t, u, v, slot): the wide BVH's (``bvh_wide.pack``) closest hits of 8 rays, lane by
     lane: found[l] the triangle (``order`` applied) or -1, t[l] its distance (tmax[l] on a miss),
@@ -83,10 +83,7 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     ``any_hit`` (static): found[l] is 1 where some triangle lies in (tmin, tmax[l]), else -1.
     ``one_origin`` (static): the caller guarantees every lane has the same origin (camera rays),
     so the interval test of a node's boxes against the whole packet needs no bounds of the
-    origins.
-    ``lane_updates`` (static, closest hit): a triangle's hit lanes update the closest hits lane by
-    lane instead of in vectors (the same bits; measured faster in the unlit kernel, slower in the
-    lit one: 1 thread, 512^2, the ant 52.0 vs 55.8 ns a pixel unlit, 100.1 vs 93.8 lit)."""
+    origins."""
     real, vec3 = T.real, T.vec3
     vl, vli = lane_types(T)
     _, vwi = vec_types(T)
@@ -94,7 +91,6 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
     setup, tri_fn = triangle_test_split(T, intersector)
     ANY = any_hit
     ONE_O = one_origin
-    LANE_UPD = lane_updates
     SLOTS = slots
     from .bvh import LEAF_BITS
     BITS = LEAF_BITS
@@ -413,21 +409,6 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                                 best = select(hm, vl(real(-1.0)), best)  # idle from now on
                                 live = live & (wp.static(ALL) ^ hm)
                                 msk = msk & (wp.static(ALL) ^ hm)
-                            elif wp.static(LANE_UPD):
-                                rr = hm
-                                while rr != 0:
-                                    l = ctz(rr)
-                                    rr = rr & (rr - 1)
-                                    t = tt[l]
-                                    if t <= best[l]:
-                                        tri = order[k]
-                                        if t < best[l] or (found[l] >= 0 and tri < found[l]):
-                                            best[l] = t
-                                            found[l] = tri
-                                            if wp.static(SLOTS):
-                                                slot[l] = k
-                                            bu[l] = ev[l] / det[l]
-                                            bv[l] = ew[l] / det[l]
                             else:
                                 # the new closest where nearer, or as near with a lower index
                                 tri = order[k]
@@ -490,4 +471,4 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
             ref = st_r[sp]
         return found, best, bu, bv, slot
 
-    return wp.func(named(fn, f"rt_packet{L}_{'any' if any_hit else 'closest'}{'_o1' if one_origin else ''}{'_lu' if lane_updates else ''}{'_sl' if slots else ''}_{intersector}_{T.sfx}"))
+    return wp.func(named(fn, f"rt_packet{L}_{'any' if any_hit else 'closest'}{'_o1' if one_origin else ''}{'_sl' if slots else ''}_{intersector}_{T.sfx}"))

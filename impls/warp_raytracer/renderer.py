@@ -124,7 +124,7 @@ def packet_kernel(spec: Spec):
     vl, vli = lane_types(T)
     G, M, A, LS, C = geom_struct(T), materials_struct(T), attributes_struct(T), lights_struct(T), cam_struct(T)
     surface = surface_func(spec, spec.lit)  # lit: vertices from the hit's leaf slot
-    pclosest = packet_traverse(T, spec.intersector, False, True, not spec.lit, spec.lit)  # camera rays: one origin
+    pclosest = packet_traverse(T, spec.intersector, False, True, spec.lit)  # camera rays: one origin
     pany = packet_traverse(T, spec.intersector, True)
     sph = sphere_test(T)
     sp = spawn(T, spec.offset)
