@@ -12,6 +12,14 @@ language (clang then keeps the whole test scalar: 5.5 ns per ray and box), and 3
 each) and :func:`hmin`: 0.58 ns per ray and box, 9.4x. The ray packets of
 ``rastray.impls.warp_raytracer.packet`` rest on them.
 
+How a mask is made matters as much as having one: written as ``r |= (m[i] & 1) << i`` over the
+lanes, the compare's bit mask compiled to one ``vmovmskps`` in a small kernel but, inlined in
+the raytracer's render kernel, to per-lane shifts and an or-tree (perf with line tables:
+``lanes_lt``/``lanes_eq``/``lanes_le`` 17% of a lit frame's samples). Converting the compare to
+a vector of bools (``ext_vector_type``) and storing its 8 bits gives the one instruction
+everywhere: the raytracer's lit frames 1 thread 16-18% faster (ant 94.8 -> 79.1 ns a pixel,
+box_room 93.5 -> 76.6, icosphere 1e5 163 -> 139), the same frames (both renderers).
+
 The functions are clang vector-extension snippets (``__attribute__((vector_size))``, element-wise
 compares and ``?:``, ``__builtin_shufflevector``): no intrinsics, so they compile for any x86 or
 ARM host clang targets; on a host without 256-bit vectors clang splits them. CPU only (the

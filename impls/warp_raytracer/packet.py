@@ -17,6 +17,16 @@ lane by lane, NaN-aware ``wp.min``), clang keeps the whole test scalar: the pack
 0.82-1.09x the one-ray kernel; with the lane operations it is 1.7-2.6x (unlit) and 1.8-2.4x
 (lit) on one thread (CPU time, 512^2; ``tests/bench/raytracer_speed.py``).
 
+A node's 8 boxes are first tested against the whole packet at once, SIMD over the children
+(an interval test: Boulos et al. 2006, "Geometric and arithmetic culling methods for entire ray
+packets"): bounds of each plane distance over the packet's live lanes, from the lanes' smallest
+and largest inverse direction and origin per axis (camera rays share one origin). IEEE
+rounding is monotone in each operand, so every lane's own (l - o) * i lies between the bounds'
+products: a box the interval test rejects is entered by no lane, and only the others get the
+8-lane test. A miss frame (every ray misses the root's boxes) went 32.2 -> 25.8 ns a pixel.
+A triangle's hit lanes then update the packet's closest (or any) hits in vectors
+(``simd.select_i``).
+
 Exactness: every lane's box planes are the single-ray code's arithmetic (the same widened slab
 test, the same operations in the same order; ``vmin``/``vmax`` differ from ``wp.min``/``wp.max``
 only for NaN, and no plane distance is NaN). A leaf's triangle is tested by
