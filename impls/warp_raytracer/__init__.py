@@ -44,10 +44,17 @@ Speed (issue 15; ``tests/bench/raytracer_speed.py`` for the issue's table,
   (8 rays x a node's 8 boxes: 351 ns per node, against 37 ns with a vector compare;
   ``raytracer_simd_micro.py``). Small ``wp.func_native`` snippets in clang's vector
   extensions (``rastray.impls.warp_common.simd``: a compare into a bit mask, min/max without
-  Warp's NaN handling, horizontal min/max) give Warp's CPU backend those operations, and with
-  them ray packets pay (``packet``): 4 x 2-pixel blocks of 8 rays, one node fetch and one
-  vector box test for the 8, the watertight test on 8 rays at once where they share a
-  permutation. Same frames to the bit (``tests/test_packets.py``).
+  Warp's NaN handling, horizontal min/max, lane selects) give Warp's CPU backend those
+  operations, and with them ray packets pay (``packet``): 4 x 2-pixel blocks of 8 rays, one
+  node fetch and one interval test of its 8 boxes against the whole packet, then the 8-lane box
+  test of the boxes it keeps, the watertight test on 8 rays at once where they share a
+  permutation. Same frames to the bit (``tests/test_packets.py``). How the mask is made
+  matters: a loop over the lanes compiled, inside the render kernel, to shifts and an or-tree
+  (17% of a lit frame's perf samples); a vector of bools stored as 8 bits is one ``movmsk``
+  (lit frames 16-18% faster). Tried and measured slower: the watertight permutation by vector
+  compares (+3-4%, also before the mask fix), the hits' barycentric divisions deferred to the
+  end of the traversal (+12%: three more vectors carried through the loop), a branch-free
+  flip of the shading normal (same).
 
 The BVH build is one compiled Warp kernel (``bvh_build``: 1e6 triangles in ~1.0 s, Mitsuba's
 scene build ~1.1-1.5 s, same process); bvh8 builds that tree and collapses it (one more
@@ -63,29 +70,43 @@ ant (914 triangles)            36.9 -> 23.8           96.8 -> 27.0         92.0 
 icosphere 1e6                  36.4 -> 23.8           259.5 -> 136.9       175.8 -> 105.1
 =============================  =====================  ===================  =====================
 
-Since then (the latest machine: AMD EPYC Zen 3, AVX2 only, 2 cores; same measurement, box_room
-/ ant / icosphere 1e6): the camera rays are computed as lane vectors (camera + miss + AOVs 38.7 ->
-32.1 ns; on the earlier Intel machine that measured no faster) and each triangle's unit normal is
-computed once at upload (``geometry.tri_normals_kernel``, the same bits: primary traversal +
-hit surface 30.7 -> 23.4 ns on box_room); total lit 116.3 -> 104.1, 120.1 -> 108.3 and 290.0 ->
-283.8 ns. Left per lit pixel on box_room: ~32 ns camera, miss test and AOV writes (the hit AOV
-stores alone ~6 ns: write-allocate misses on five frame arrays), ~23 ns primary traversal, ~22 ns
-the shadow packet (its ray setup ~8 ns) and ~25 ns the per-lane surface, albedo and Lambert sum.
+On the latest machine (AMD EPYC Zen 3, AVX2 only, 2 cores), per pixel and core (same
+measurement, the code at the start of the last round against the code now, interleaved in one
+process; ``raytracer_profile.py --old``):
+
+=======================  =====================  ===================  =====================  ==============
+ns per pixel, 1 thread   camera + miss + AOVs   primary traversal    shading + shadow ray   total lit
+=======================  =====================  ===================  =====================  ==============
+box_room (34 tris)       34.1 -> 26.6           23.1 -> 18.6         45.8 -> 33.4           103.0 -> 78.6
+ant (914)                34.2 -> 26.6           27.8 -> 19.6         45.1 -> 34.3           107.1 -> 80.5
+icosphere 1e5            34.0 -> 26.5           67.0 -> 50.4         76.5 -> 62.4           177.5 -> 139.4
+icosphere 1e6            34.3 -> 26.7           120.2 -> 110.7       122.5 -> 100.4         277.1 -> 237.9
+=======================  =====================  ===================  =====================  ==============
+
+What did it, each step with frames identical to the bit (``raytracer_ab_frames.py``): the
+interval test of a node's boxes (camera rays first: the miss frame 32.2 -> 25.8 ns; shadow rays
+too once the masks were one instruction), the masks themselves, hit lanes updated in vectors,
+a lit hit's vertices read from its leaf slot (the arrays the traversal just read) instead of
+``pos[tri[idx]]``. Earlier on this machine: camera rays as lane vectors (camera + miss + AOVs
+38.7 -> 32.1 ns) and each triangle's unit normal computed once at upload
+(``geometry.tri_normals_kernel``, the same bits). Left per lit pixel on the ant (perf with
+line tables, ``-debug-info-kind=line-tables-only`` in ``wp.config.cpu_compiler_flags``): the
+camera packet's traversal 35% of samples (the closest-hit updates' two divisions 6%), the
+kernel's own code 27% (camera rays, the first-hit lane loop, AOV and rgb stores), the shadow
+packets 16%, the hit surface 4%.
 
 Against the field (``raytracer_speed.py``, 512^2, one process, quiet machine, wall time, ours on
 2 threads; every timed call starts on an idle process, ``tests/bench/settle.py``): lit frames
-0.80x / 1.07x / 0.91x the speed of Mitsuba's ``direct`` integrator drawing rgb only (ant,
-box_room, icosphere 1e5; per core, CPU time: 0.76x / 1.16x / 0.93x); visibility 2.4x / 2.7x /
-1.6x Embree's speed (ant, box_room, icosphere 1e6; embreex traces on one thread; per core 1.5x /
-1.8x / 0.84x); the bvh8 build of 1e6 triangles 0.78 s against Mitsuba's scene build 0.61 s
-(1.28x); 2 threads against 1 (lit box_room) 1.92-1.95x, since the row bands run as
-``TilePool.map`` runs items (the calling thread takes bands too, the helper is woken off its CPU:
-with the caller waiting on two pool threads, Linux often put both on one vCPU, 1.1-1.8x).
+1.11x / 1.42x / 1.19x the speed of Mitsuba's ``direct`` integrator drawing rgb only (ant,
+box_room, icosphere 1e5: 10.9 / 10.8 / 18.5 ms against 12.2 / 15.4 / 22.0; per core, CPU time:
+0.99x / 1.35x / 1.16x); visibility 3.7x / 4.1x / 1.8x Embree's speed (ant, box_room, icosphere
+1e6; embreex traces on one thread; per core 1.9x / 2.2x / 0.99x); the bvh8 build of 1e6
+triangles 0.77 s against Mitsuba's scene build 0.61 s (1.27x); 2 threads against 1 (lit
+box_room) 1.88-1.96x: the row bands run as ``TilePool.map`` runs items (the calling thread takes
+bands too, the helper is woken off its CPU: with the caller waiting on two pool threads, Linux
+often put both on one vCPU, 1.1-1.8x), heaviest band first (``renderer.BANDS_PER_THREAD``).
 Earlier tables (0.40-0.51x lit) timed ours right after Mitsuba, whose Dr.Jit pool keeps
-spinning 15-20 ms of CPU after ``mi.render`` returns: ours then ran on one free core. On the ant
-the gap is the per-pixel fixed cost (18% of its pixels miss, which costs Mitsuba little); on the
-icosphere 1e6 neighbouring pixels meet different leaves, so packets split early (a node or leaf
-entered by at most 2 rays is tested ray by ray).
+spinning 15-20 ms of CPU after ``mi.render`` returns: ours then ran on one free core.
 
 Low-level API (stable, used by the stability suite)::
 
