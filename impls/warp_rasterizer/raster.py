@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from rastray.impls.warp_common import init, named
+from rastray.impls.warp_common import init, named, simd
 
 from .clip import GUARD_PX, clip_funcs
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
@@ -94,6 +94,68 @@ vec8f = wp.types.vector(length=8, dtype=wp.float32)
 VEC_MIN = wp.constant(4)  # fragments in a span from which the raster's vec8 path pays
 SPAN_SOLVE = wp.constant(8)  # box widths (pixels) above which a row's span is solved, not walked
 LANES8 = vec8d(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
+
+
+_, _, lanes_le8, lanes_lt8, lanes_eq8, _, _ = simd.ops(wp.float64)
+bit_count = simd.bit_count
+
+
+@wp.func_native("wp::vec_t<8, wp::float64> out;\n"
+                "__builtin_memcpy(&out, a.data + i, 64);\nreturn out;\n")
+def load8d(a: wp.array(dtype=wp.float64), i: int) -> vec8d:
+    """a[i], ..., a[i + 7] (a contiguous: RasterTarget's buffers)."""
+    ...
+
+
+@wp.func_native("""typedef double vd __attribute__((vector_size(64)));
+typedef long long vl __attribute__((vector_size(64)));
+typedef float vf __attribute__((vector_size(32)));
+typedef float vf16 __attribute__((vector_size(64)));
+typedef int vi __attribute__((vector_size(32)));
+typedef int vi16 __attribute__((vector_size(64)));
+vd vq, v1, v2;
+__builtin_memcpy(&vq, &q, 64);
+__builtin_memcpy(&v1, &b1, 64);
+__builtin_memcpy(&v2, &b2, 64);
+vf f1 = __builtin_convertvector(v1, vf);
+vf f2 = __builtin_convertvector(v2, vf);
+vf16 bb = __builtin_shufflevector(f1, f2, 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15);
+vi tv = {t, t, t, t, t, t, t, t};
+double* zp = zbuf.data + i;
+int* tp = tbuf.data + i;
+float* bp = (float*)(bbuf.data + i);
+if (m == 255) {
+    __builtin_memcpy(zp, &vq, 64);
+    __builtin_memcpy(tp, &tv, 32);
+    __builtin_memcpy(bp, &bb, 64);
+} else {
+    vl bl = {1, 2, 4, 8, 16, 32, 64, 128};
+    vl sl = (bl & (long long)m) != 0;
+    vd zo;
+    __builtin_memcpy(&zo, zp, 64);
+    vd zn = sl ? vq : zo;
+    __builtin_memcpy(zp, &zn, 64);
+    vi bi = {1, 2, 4, 8, 16, 32, 64, 128};
+    vi si = (bi & m) != 0;
+    vi to;
+    __builtin_memcpy(&to, tp, 32);
+    vi tn = si ? tv : to;
+    __builtin_memcpy(tp, &tn, 32);
+    vi16 b16 = {1, 1, 2, 2, 4, 4, 8, 8, 16, 16, 32, 32, 64, 64, 128, 128};
+    vi16 s16 = (b16 & m) != 0;
+    vf16 bo;
+    __builtin_memcpy(&bo, bp, 64);
+    vf16 bn = s16 ? bb : bo;
+    __builtin_memcpy(bp, &bn, 64);
+}
+""")
+def store_vis8(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
+               bbuf: wp.array(dtype=wp.vec2), i: int, m: int, q: vec8d, t: int, b1: vec8d,
+               b2: vec8d):
+    """The visibility buffer's samples i + l for the lanes l of mask m: zbuf = q[l], tbuf = t,
+    bbuf = (float32(b1[l]), float32(b2[l])). All eight lanes are loaded and stored (the others
+    with the values loaded: the caller's samples i..i+7 are its own row's); m == 255: stores only."""
+    ...
 
 
 @wp.func
@@ -367,6 +429,11 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         zA = (far + near) / (far - near)  # z_ndc = zA - zK / w (zfromw)
         zK = wp.float64(2.0) * far * near / (far - near)
         frags = int(0)
+        # the vector test and write (S == 1, no mask, no clip plane: the main view's)
+        fast = int(0)
+        if wp.static(not count):
+            if mask0 < 0 and use_plane == 0 and S == 1:
+                fast = 1
         for j in range(1, n - 1):
             a0 = CT(sx[0])
             b0 = CT(sy[0])
@@ -506,6 +573,21 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 zs8 = zf8
                             q8 = encode_depth8(wp.min(wp.max(bc8(wp.float64(0.5)) + zs8 * wp.float64(0.5), bc8(wp.float64(0.0))), bc8(wp.float64(1.0))), W8, near, far)
                             lo8 = wp.min(wp.min(g0, g1), g2)
+                            if fast == 1 and ix0 + base + 8 <= width:
+                                # the eight lanes tested and written as vectors (the chunk in
+                                # its row: lanes past the span are rewritten with their values)
+                                valid = (1 << wp.min(8, hi + 1 - base)) - 1
+                                sm = lanes_eq8(s8, bc8(wp.float64(0.0)))
+                                if wp.static(clip_near):
+                                    sm = sm | lanes_lt8(lo8, bc8(wp.float64(0.0)))
+                                if (sm & valid) == 0:  # no lane for frag_weights to decide
+                                    inr = lanes_le8(bc8(wp.float64(-1.000001)), zn8) & lanes_le8(zn8, bc8(wp.float64(1.000001))) & valid
+                                    frags += bit_count(inr)
+                                    i8 = py * width + ix0 + base
+                                    pm = lanes_lt8(q8, load8d(zbuf, i8)) & inr
+                                    if pm != 0:
+                                        store_vis8(zbuf, tbuf, bbuf, i8, pm, q8, t, g1, g2)
+                                    continue
                             for kk in range(wp.min(8, hi + 1 - base)):
                                 px = ix0 + base + kk
                                 if mask0 >= 0:
@@ -1105,6 +1187,8 @@ class RasterTarget:
         self.tbuf = tbuf if tbuf is not None else wp.empty(1 if depth_only else n, dtype=wp.int32)
         self.bbuf = bbuf if bbuf is not None else wp.empty(1 if depth_only else n, dtype=wp.vec2)
         self.cnt = wp.zeros(n if count else 1, dtype=wp.int32)
+        # the raster's vector path loads and stores eight consecutive samples
+        assert all(a.is_contiguous for a in (self.zbuf, self.tbuf, self.bbuf))
         self.depth_only = depth_only
         self.cmds = None  # a dict: launches recorded and replayed (``replay``)
         self._clears = {}  # (y0, y1) -> the buffers' views of those rows
