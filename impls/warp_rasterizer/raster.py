@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from rastray.impls.warp_common import init, named, simd
+from rastray.impls.warp_common import init, named
 
 from .clip import GUARD_PX, clip_funcs
 from .interpolate import DEPTH_CODES, encode_depth, inverse33, persp_weights
@@ -96,65 +96,126 @@ SPAN_SOLVE = wp.constant(8)  # box widths (pixels) above which a row's span is s
 LANES8 = vec8d(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
 
 
-_, _, lanes_le8, lanes_lt8, lanes_eq8, _, _ = simd.ops(wp.float64)
-bit_count = simd.bit_count
-
-
-@wp.func_native("wp::vec_t<8, wp::float64> out;\n"
-                "__builtin_memcpy(&out, a.data + i, 64);\nreturn out;\n")
-def load8d(a: wp.array(dtype=wp.float64), i: int) -> vec8d:
-    """a[i], ..., a[i + 7] (a contiguous: RasterTarget's buffers)."""
-    ...
-
-
-@wp.func_native("""typedef double vd __attribute__((vector_size(64)));
+_CHUNK8 = """#pragma clang fp contract(off)
+typedef double vd __attribute__((vector_size(64)));
 typedef long long vl __attribute__((vector_size(64)));
 typedef float vf __attribute__((vector_size(32)));
 typedef float vf16 __attribute__((vector_size(64)));
 typedef int vi __attribute__((vector_size(32)));
 typedef int vi16 __attribute__((vector_size(64)));
-vd vq, v1, v2;
-__builtin_memcpy(&vq, &q, 64);
-__builtin_memcpy(&v1, &b1, 64);
-__builtin_memcpy(&v2, &b2, 64);
-vf f1 = __builtin_convertvector(v1, vf);
-vf f2 = __builtin_convertvector(v2, vf);
-vf16 bb = __builtin_shufflevector(f1, f2, 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15);
-vi tv = {t, t, t, t, t, t, t, t};
-double* zp = zbuf.data + i;
-int* tp = tbuf.data + i;
-float* bp = (float*)(bbuf.data + i);
-if (m == 255) {
-    __builtin_memcpy(zp, &vq, 64);
-    __builtin_memcpy(tp, &tv, 32);
-    __builtin_memcpy(bp, &bb, 64);
+typedef bool vbits __attribute__((ext_vector_type(8)));
+const vd lanes = {0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0};
+const vd zero = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+const vd one = zero + 1.0;
+vd nx = ((lanes + X) + ox) * sxn - 1.0;
+vd u0 = (nx * minv.data[0][0] + minv.data[0][1] * ny) + minv.data[0][2];
+vd u1 = (nx * minv.data[1][0] + minv.data[1][1] * ny) + minv.data[1][2];
+vd u2 = (nx * minv.data[2][0] + minv.data[2][1] * ny) + minv.data[2][2];
+vd s = (u0 + u1) + u2;
+vd rs = one / s;
+vd g0 = u0 * rs;
+vd g1 = u1 * rs;
+vd g2 = u2 * rs;
+vd W = ((g0 * Ws.c[0]) + (g1 * Ws.c[1])) + (g2 * Ws.c[2]);
+vd iW = one / W;
+vd zn = (((g0 * Zs.c[0]) + (g1 * Zs.c[1])) + (g2 * Zs.c[2])) * iW;
+vd zs = zn;
+if (zfromw == 1) zs = (zero + zA) - iW * zK;
+vd zh = (zero + 0.5) + zs * 0.5;
+// wp.min / wp.max: C fmin / fmax as x86 lowers them (fmin(x, y) = isnan(x) ? y : y < x ? y : x)
+vd lo = g0 != g0 ? g1 : (g1 < g0 ? g1 : g0);
+lo = lo != lo ? g2 : (g2 < lo ? g2 : lo);
+vd zw = zh != zh ? zero : (zero > zh ? zero : zh);
+zw = zw != zw ? one : (one < zw ? one : zw);
+vd q;
+if (code == 0) {
+    q = __builtin_convertvector(__builtin_convertvector(zw, vf), vd);
+} else if (code == 1) {
+    vd zr = ((zero + far) - W) * near / (W * (far - near));
+    q = -__builtin_convertvector(__builtin_convertvector(zr, vf), vd);
+} else if (code == 2) {
+    vd e = zw * 16777215.0 + 0.5;
+    for (int l = 0; l < 8; ++l) q[l] = __builtin_floor(e[l]);
 } else {
-    vl bl = {1, 2, 4, 8, 16, 32, 64, 128};
-    vl sl = (bl & (long long)m) != 0;
-    vd zo;
-    __builtin_memcpy(&zo, zp, 64);
-    vd zn = sl ? vq : zo;
-    __builtin_memcpy(zp, &zn, 64);
-    vi bi = {1, 2, 4, 8, 16, 32, 64, 128};
-    vi si = (bi & m) != 0;
-    vi to;
-    __builtin_memcpy(&to, tp, 32);
-    vi tn = si ? tv : to;
-    __builtin_memcpy(tp, &tn, 32);
-    vi16 b16 = {1, 1, 2, 2, 4, 4, 8, 8, 16, 16, 32, 32, 64, 64, 128, 128};
-    vi16 s16 = (b16 & m) != 0;
-    vf16 bo;
-    __builtin_memcpy(&bo, bp, 64);
-    vf16 bn = s16 ? bb : bo;
-    __builtin_memcpy(bp, &bn, 64);
+    q = zw;
 }
-""")
-def store_vis8(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
-               bbuf: wp.array(dtype=wp.vec2), i: int, m: int, q: vec8d, t: int, b1: vec8d,
-               b2: vec8d):
-    """The visibility buffer's samples i + l for the lanes l of mask m: zbuf = q[l], tbuf = t,
-    bbuf = (float32(b1[l]), float32(b2[l])). All eight lanes are loaded and stored (the others
-    with the values loaded: the caller's samples i..i+7 are its own row's); m == 255: stores only."""
+unsigned char bits;
+vl slow = s == zero;
+if (clip == 1) slow = slow | (lo < zero);
+vbits sb = __builtin_convertvector(slow, vbits);
+__builtin_memcpy(&bits, &sb, 1);
+int valid = (1 << nv) - 1;
+if ((bits & valid) != 0) return -1;
+vl in = ((zero - 1.000001) <= zn) & (zn <= (zero + 1.000001));
+vbits ib = __builtin_convertvector(in, vbits);
+__builtin_memcpy(&bits, &ib, 1);
+int inr = bits & valid;
+double* zp = zbuf.data + i;
+vd zo = zero;
+if (inrow == 1) {
+    __builtin_memcpy(&zo, zp, 64);
+} else {
+    for (int l = 0; l < nv; ++l) zo[l] = zp[l];
+}
+vl pass = q < zo;
+vbits pb = __builtin_convertvector(pass, vbits);
+__builtin_memcpy(&bits, &pb, 1);
+int m = bits & inr;
+if (m != 0) {
+    vf f1 = __builtin_convertvector(g1, vf);
+    vf f2 = __builtin_convertvector(g2, vf);
+    vf16 bb = __builtin_shufflevector(f1, f2, 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15);
+    vi tv = {t, t, t, t, t, t, t, t};
+    int* tp = tbuf.data + i;
+    float* bp = (float*)(bbuf.data + i);
+    if (inrow == 0) {
+        for (int l = 0; l < nv; ++l) {
+            if ((m >> l) & 1) {
+                zp[l] = q[l];
+                tp[l] = t;
+                bp[2 * l] = f1[l];
+                bp[2 * l + 1] = f2[l];
+            }
+        }
+    } else if (m == 255) {
+        __builtin_memcpy(zp, &q, 64);
+        __builtin_memcpy(tp, &tv, 32);
+        __builtin_memcpy(bp, &bb, 64);
+    } else {
+        vl bl = {1, 2, 4, 8, 16, 32, 64, 128};
+        vl sl = (bl & (long long)m) != 0;
+        vd zn2 = sl ? q : zo;
+        __builtin_memcpy(zp, &zn2, 64);
+        vi bi = {1, 2, 4, 8, 16, 32, 64, 128};
+        vi si = (bi & m) != 0;
+        vi to;
+        __builtin_memcpy(&to, tp, 32);
+        vi tn = si ? tv : to;
+        __builtin_memcpy(tp, &tn, 32);
+        vi16 b16 = {1, 1, 2, 2, 4, 4, 8, 8, 16, 16, 32, 32, 64, 64, 128, 128};
+        vi16 s16 = (b16 & m) != 0;
+        vf16 bo;
+        __builtin_memcpy(&bo, bp, 64);
+        vf16 bn = s16 ? bb : bo;
+        __builtin_memcpy(bp, &bn, 64);
+    }
+}
+return __builtin_popcount((unsigned)inr);
+"""
+
+
+@wp.func_native(_CHUNK8)
+def frag_chunk8(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
+                bbuf: wp.array(dtype=wp.vec2), i: int, nv: int, inrow: int, t: int, X: wp.float64,
+                ox: wp.float64, sxn: wp.float64, minv: wp.mat33d, ny: wp.float64, Ws: wp.vec3d,
+                Zs: wp.vec3d, zA: wp.float64, zK: wp.float64, zfromw: int, near: wp.float64,
+                far: wp.float64, code: int, clip: int) -> int:
+    """Eight fragments of a span, samples i..i+7 of one row (S == 1, no mask or clip plane),
+    lanes [0, nv) covered (``inrow``: all eight in the row, which only this thread writes, so
+    the other lanes are rewritten with their values; else lane by lane): the vec8 span path's setup, depth test and writes in one function
+    of clang vector code (the same operations lane by lane as ``frag_weights``, no
+    contraction). Returns the lanes in the depth range (the fragments counted), or -1 when a
+    covered lane needs ``frag_weights``'s clamp (nothing written: the caller's lane loop)."""
     ...
 
 
@@ -326,6 +387,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
     INV_SCALE = 1.0 / SCALE
     # the vec8 span path: perspective weights, exact (snapped) spans, a visibility buffer
     VEC = (not affine) and subpixel_bits > 0 and depth_code != DEPTH_CODES["linear"]
+    CLIP = int(clip_near)
 
     @wp.func
     def encode_depth8(zw8: vec8d, W8: vec8d, near: wp.float64, far: wp.float64):
@@ -552,6 +614,15 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                         cc2 = bc8(minv[2, 2])
                         ox = bc8(wp.float64(o[0]))
                         for base in range(lo, hi + 1, 8):
+                            if fast == 1:
+                                # the main view's chunks: setup, test and writes in clang vector
+                                # code (frag_chunk8); -1: a lane for frag_weights (below)
+                                nf = frag_chunk8(zbuf, tbuf, bbuf, py * width + ix0 + base, wp.min(8, hi + 1 - base),
+                                                 int(ix0 + base + 8 <= width), t, wp.float64(ix0 + base), wp.float64(o[0]), sxn,
+                                                 minv, ny, Ws, Zs, zA, zK, zfromw, near, far, depth_code, CLIP)
+                                if nf >= 0:
+                                    frags += nf
+                                    continue
                             nx8 = wp.cw_mul(LANES8 + bc8(wp.float64(ix0 + base)) + ox, bc8(sxn)) - bc8(wp.float64(1.0))
                             u0 = nx8 * minv[0, 0] + cy0 + cc0
                             u1 = nx8 * minv[1, 0] + cy1 + cc1
@@ -573,21 +644,6 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
                                 zs8 = zf8
                             q8 = encode_depth8(wp.min(wp.max(bc8(wp.float64(0.5)) + zs8 * wp.float64(0.5), bc8(wp.float64(0.0))), bc8(wp.float64(1.0))), W8, near, far)
                             lo8 = wp.min(wp.min(g0, g1), g2)
-                            if fast == 1 and ix0 + base + 8 <= width:
-                                # the eight lanes tested and written as vectors (the chunk in
-                                # its row: lanes past the span are rewritten with their values)
-                                valid = (1 << wp.min(8, hi + 1 - base)) - 1
-                                sm = lanes_eq8(s8, bc8(wp.float64(0.0)))
-                                if wp.static(clip_near):
-                                    sm = sm | lanes_lt8(lo8, bc8(wp.float64(0.0)))
-                                if (sm & valid) == 0:  # no lane for frag_weights to decide
-                                    inr = lanes_le8(bc8(wp.float64(-1.000001)), zn8) & lanes_le8(zn8, bc8(wp.float64(1.000001))) & valid
-                                    frags += bit_count(inr)
-                                    i8 = py * width + ix0 + base
-                                    pm = lanes_lt8(q8, load8d(zbuf, i8)) & inr
-                                    if pm != 0:
-                                        store_vis8(zbuf, tbuf, bbuf, i8, pm, q8, t, g1, g2)
-                                    continue
                             for kk in range(wp.min(8, hi + 1 - base)):
                                 px = ix0 + base + kk
                                 if mask0 >= 0:
