@@ -808,3 +808,39 @@ def test_float64_depth_format_shades_far_from_the_origin_as_at_the_origin():
         np.testing.assert_allclose(f.depth, base64.depth, rtol=1e-6)
     f32, _ = _render(sc.translated((1e6, 1e6, 1e6)))
     assert psnr(base32.rgb, f32.rgb) < 28.0  # float32 world positions: the gate would fail it
+
+
+def test_vector_fragments_and_unlit_rows_keep_the_frame(monkeypatch):
+    """The main view's vec8 chunks (``raster.frag_chunk8``: setup, depth test and writes as
+    clang vectors) and the unlit row shading (``shade.unlit_rows_kernel``: runs of a triangle
+    along a row, eight pixels at a time) against the lane loop and the per-pixel shading
+    kernel: the same frames in every depth format, odd widths (chunks past a row's end, row
+    tails), with near clipping (the ant's frame cut by the near plane) and several bands."""
+    from rastray.impls.warp_rasterizer import raster, renderer
+
+    monkeypatch.setattr(renderer, "BAND_US", 1e-3)  # as many bands as allowed
+    rows_ok = renderer.unlit_rows_ok
+    scenes = [make("box_room", width=61, height=47).replace(lights=()),
+              make("pyvista_mesh", width=67, height=53, name="ant").replace(lights=())]
+    near = scenes[1].replace(camera=scenes[1].camera.replace(near=0.9 * float(np.linalg.norm(
+        np.asarray(scenes[1].camera.eye) - np.asarray(scenes[1].camera.target)))))
+    scenes.append(near)
+    for sc in scenes:
+        for fmt in ("float32", "reversed_float32", "unorm24", "float64"):
+            frames = []
+            for fast in (False, True):
+                monkeypatch.setattr(raster, "CHUNK8", fast)
+                monkeypatch.setattr(renderer, "unlit_rows_ok", rows_ok if fast else
+                                    (lambda *a: False))
+                r = WarpRasterizer(RS(threads=2, depth_format=fmt))
+                r.setup(sc)
+                assert (r.main.rows_k is not None) == fast
+                r.render()
+                frames.append((r.frame(), r.stats()["fragments"]))
+                if sc is near:
+                    assert r.stats()["triangles_clipped"] > 10
+                r.close()
+            (f0, n0), (f1, n1) = frames
+            assert n0 == n1 and (f0.prim_id >= 0).mean() > 0.2, (sc.name, fmt)
+            for aov in ("rgb", "depth", "normal", "prim_id"):
+                np.testing.assert_array_equal(getattr(f0, aov), getattr(f1, aov), err_msg=(sc.name, fmt, aov))

@@ -374,11 +374,19 @@ def prologue_func(f64: bool, subpixel_bits: int, clip_near: bool):
     return wp.func(named(prologue, f"raster_prologue_{int(f64)}_{subpixel_bits}_{int(clip_near)}"))
 
 
-@lru_cache(maxsize=None)
+CHUNK8 = True  # the main view's vec8 chunks in frag_chunk8 (False: the lane loop; tests compare)
+
+
 def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: bool,
                   count: bool, f64: bool = False):
     """The raster kernel specialised on the settings that change its code. ``f64``: clip-space
     positions (wp.vec4d), clipping and the divide by w in float64 (depth_format='float64')."""
+    return _raster_kernel(depth_code, affine, subpixel_bits, clip_near, count, f64, CHUNK8)
+
+
+@lru_cache(maxsize=None)
+def _raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: bool,
+                   count: bool, f64: bool, chunk8: bool):
     F = wp.float64 if f64 else wp.float32
     V4 = wp.vec4d if f64 else wp.vec4
     prologue = prologue_func(f64, subpixel_bits, clip_near)
@@ -493,7 +501,7 @@ def raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near: 
         frags = int(0)
         # the vector test and write (S == 1, no mask, no clip plane: the main view's)
         fast = int(0)
-        if wp.static(not count):
+        if wp.static(chunk8 and not count):
             if mask0 < 0 and use_plane == 0 and S == 1:
                 fast = 1
         for j in range(1, n - 1):

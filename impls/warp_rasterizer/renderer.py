@@ -45,7 +45,7 @@ from .reflections import (MIRROR_BLACK, MIRROR_CUBE, MIRROR_PLANAR, Mirrors, mir
                           stencil)
 from .settings import RasterizerSettings
 from .shade import (FLAT_MESH, SMOOTH_MESH, SPHERE, Geometry, mirror_request_kernel, shade_kernel,
-                    shadow_request_kernel, shadow_request_rows)
+                    shadow_request_kernel, shadow_request_rows, unlit_rows_kernel, unlit_rows_ok)
 from .shadow_map import TILE, ShadowMaps, shadow_faces, tile_lists
 from .vertex import cube_face_matrices, icosphere, transform_vertices, transform_vertices64
 
@@ -369,6 +369,8 @@ class WarpRasterizer(Renderer):
         for p in self.passes:
             if p.kind != "shadow":
                 p.shade_k = shade_kernel(*p.shade_spec, looked=looked, pcf=s.pcf)
+                feats_p, mode_p, affine_p, code_p = p.shade_spec[:4]
+                p.rows_k = unlit_rows_kernel(code_p) if unlit_rows_ok(feats_p, mode_p, affine_p, self.spp) else None
                 p.look = (wp.zeros(p.width * p.height * p.target.S * nl, dtype=wp.vec4) if looked
                           else self.dummy_look)
                 if p.kind == "aux" and looked:
@@ -899,6 +901,11 @@ class WarpRasterizer(Renderer):
             n, d, _ = p.plane
             plane = wp.vec4(float(n[0]), float(n[1]), float(n[2]), float(d))
         S = tgt.S
+        if main and p.rows_k is not None:  # unlit flat meshes: a thread per row (shade.py)
+            replay(self.cmds, ("shade", id(p), band, y0, y1), p.rows_k, y1 - y0, lambda: [
+                g, self.mats, tgt.zbuf, tgt.tbuf, p.width, y0, p.near, p.far, p.rgb, self.depth,
+                self.normal, self.prim])
+            return
         replay(self.cmds, ("shade", id(p), band, y0, y1), p.shade_k, (y1 - y0) * p.width, lambda: [
             g, self.mats, self.lights, self.maps, self.mirrors, tgt.zbuf, tgt.tbuf, tgt.bbuf, p.clip,
             S, self.spp if p.kind != "aux" else 1, self.aov_slot if main else 0, p.width, y0,

@@ -412,3 +412,128 @@ def shadow_request_rows(geo: Geometry, lights: Lights, maps: ShadowMaps,
         ib = idx
     if cur >= 0:
         request_run(geo, lights, maps, bbuf, cur, ia, ib, S, margin, slot, nfaces, rects)
+
+
+UNLIT_ROW_FEATURES = frozenset(("meshes", "unlit", "visibility"))
+
+
+def unlit_rows_ok(features: frozenset, mode: str, affine: bool, spp: int) -> bool:
+    """Whether ``unlit_rows_kernel`` shades this pass: the main view of an unlit scene of flat
+    meshes without textures, vertex colours or mirrors, one sample per pixel, perspective
+    weights (a pixel's outputs then depend on its triangle and stored depth only)."""
+    return mode == "main" and not affine and spp == 1 and features <= UNLIT_ROW_FEATURES
+
+
+_UNLIT8 = """#pragma clang fp contract(off)
+typedef double vd __attribute__((vector_size(64)));
+typedef float vf __attribute__((vector_size(32)));
+typedef int vi __attribute__((vector_size(32)));
+typedef bool vbits __attribute__((ext_vector_type(8)));
+const int* tp = tbuf.data + i;
+vi tv;
+__builtin_memcpy(&tv, tp, 32);
+vi eq = tv == t;
+vbits eb = __builtin_convertvector(eq, vbits);
+unsigned char bits;
+__builtin_memcpy(&bits, &eb, 1);
+int n = __builtin_ctz(~(unsigned)bits);  // the leading lanes of triangle t (lane 0 is)
+vf d;
+if (t < 0) {
+    d = (vf){} + __builtin_inff();
+} else {
+    vd q;
+    __builtin_memcpy(&q, zbuf.data + i, 64);
+    vd r;
+    if (code == 1) {
+        r = (near * far) / ((-q) * (far - near) + near);
+    } else {
+        vd zw = q;
+        if (code == 2) zw = q / 16777215.0;
+        r = (far * near) / (far - zw * (far - near));
+    }
+    d = __builtin_convertvector(r, vf);
+}
+float* rp = (float*)(rgb.data + i);
+float* np = (float*)(normal.data + i);
+float* dp = depth.data + i;
+int* pp = prim.data + i;
+if (n == 8) {
+    float ra[24], na[24];
+    for (int l = 0; l < 8; ++l) {
+        ra[3 * l] = alb.c[0]; ra[3 * l + 1] = alb.c[1]; ra[3 * l + 2] = alb.c[2];
+        na[3 * l] = nrm.c[0]; na[3 * l + 1] = nrm.c[1]; na[3 * l + 2] = nrm.c[2];
+    }
+    __builtin_memcpy(rp, ra, 96);
+    __builtin_memcpy(np, na, 96);
+    __builtin_memcpy(dp, &d, 32);
+    vi pv = (vi){} + pid;
+    __builtin_memcpy(pp, &pv, 32);
+} else {
+    for (int l = 0; l < n; ++l) {
+        rp[3 * l] = alb.c[0]; rp[3 * l + 1] = alb.c[1]; rp[3 * l + 2] = alb.c[2];
+        np[3 * l] = nrm.c[0]; np[3 * l + 1] = nrm.c[1]; np[3 * l + 2] = nrm.c[2];
+        dp[l] = d[l];
+        pp[l] = pid;
+    }
+}
+return n;
+"""
+
+
+@wp.func_native(_UNLIT8)
+def unlit8(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32), rgb: wp.array(dtype=wp.vec3),
+           depth: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3), prim: wp.array(dtype=wp.int32),
+           i: int, t: int, alb: wp.vec3, nrm: wp.vec3, pid: int, code: int, near: wp.float64,
+           far: wp.float64) -> int:
+    """Pixels i, i + 1, ... of triangle t (tbuf[i] == t) while they are (at most eight), shaded
+    as ``shade_kernel`` does an unlit flat mesh's (t < 0: empty) in clang vector code: rgb =
+    alb, normal = nrm, prim = pid, depth decoded (``interpolate.decode_depth``, the same
+    operations). Returns how many."""
+    ...
+
+
+@lru_cache(maxsize=None)
+def unlit_rows_kernel(depth_code: int):
+    """The main view's shading where ``unlit_rows_ok``: a thread per row, whose pixels reuse
+    the last pixel's triangle lookups (albedo, face normal, primitive id) while the triangle
+    is the same (a run of one triangle along a row: most of a 512^2 frame of large triangles);
+    the same values as ``shade_kernel``'s (rgb = 0 + albedo, its AOVs)."""
+    albedo = shading.albedo(F32, False, False, False)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def shade_unlit_rows(geo: Geometry, mats: Materials, zbuf: wp.array(dtype=wp.float64),
+                         tbuf: wp.array(dtype=wp.int32), width: int, y0: int, near: wp.float64,
+                         far: wp.float64, rgb: wp.array(dtype=wp.vec3), depth: wp.array(dtype=wp.float32),
+                         normal: wp.array(dtype=wp.vec3), prim: wp.array(dtype=wp.int32)):
+        pix0 = (y0 + wp.tid()) * width
+        tp = int(-1)
+        alb = wp.vec3(0.0)
+        nrm = wp.vec3(0.0)
+        pid = int(-1)
+        x = int(0)
+        while x < width:
+            pix = pix0 + x
+            t = tbuf[pix]
+            if t != tp:
+                tp = t
+                if t < 0:
+                    alb = wp.vec3(0.0)
+                    nrm = wp.vec3(0.0)
+                    pid = -1
+                else:
+                    alb = wp.vec3(0.0) + albedo(mats, geo.tri_shape[t], wp.vec2(), wp.vec3(0.0))
+                    nrm = geo.tri_fn[t]
+                    pid = geo.tri_prim[t]
+            if x + 8 <= width:
+                x += unlit8(zbuf, tbuf, rgb, depth, normal, prim, pix, t, alb, nrm, pid, depth_code, near, far)
+                continue
+            rgb[pix] = alb
+            normal[pix] = nrm
+            prim[pix] = pid
+            if t < 0:
+                depth[pix] = wp.inf
+            else:
+                depth[pix] = wp.float32(decode_depth(depth_code, zbuf[pix], near, far))
+            x += 1
+
+    return shade_unlit_rows
