@@ -96,16 +96,26 @@ SPAN_SOLVE = wp.constant(8)  # box widths (pixels) above which a row's span is s
 LANES8 = vec8d(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
 
 
-_CHUNK8 = """#pragma clang fp contract(off)
-typedef double vd __attribute__((vector_size(64)));
-typedef long long vl __attribute__((vector_size(64)));
-typedef float vf __attribute__((vector_size(32)));
-typedef float vf16 __attribute__((vector_size(64)));
-typedef int vi __attribute__((vector_size(32)));
-typedef int vi16 __attribute__((vector_size(64)));
-typedef bool vbits __attribute__((ext_vector_type(8)));
-const vd lanes = {0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0};
-const vd zero = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+PF = 64  # samples ahead that a chunk prefetches (zbuf, tbuf)
+
+
+def _chunk_src(n: int) -> str:
+    """frag_chunk8 / frag_chunk16: the C (clang vector extensions) of n lanes."""
+    lanes = ", ".join(f"{l}.0" for l in range(n))
+    bits = ", ".join(str(1 << l) for l in range(n))
+    bits2 = ", ".join(str(1 << (l // 2)) for l in range(2 * n))
+    inter = ", ".join(f"{l}, {l + n}" for l in range(n))
+    PF_ = PF
+    return f"""#pragma clang fp contract(off)
+typedef double vd __attribute__((vector_size({8 * n})));
+typedef long long vl __attribute__((vector_size({8 * n})));
+typedef float vf __attribute__((vector_size({4 * n})));
+typedef float vf2 __attribute__((vector_size({8 * n})));
+typedef int vi __attribute__((vector_size({4 * n})));
+typedef int vi2 __attribute__((vector_size({8 * n})));
+typedef bool vbits __attribute__((ext_vector_type({n})));
+const vd lanes = {{{lanes}}};
+const vd zero = (vd){{}} + 0.0;
 const vd one = zero + 1.0;
 vd nx = ((lanes + X) + ox) * sxn - 1.0;
 vd u0 = (nx * minv.data[0][0] + minv.data[0][1] * ny) + minv.data[0][2];
@@ -122,100 +132,115 @@ vd zn = (((g0 * Zs.c[0]) + (g1 * Zs.c[1])) + (g2 * Zs.c[2])) * iW;
 vd zs = zn;
 if (zfromw == 1) zs = (zero + zA) - iW * zK;
 vd zh = (zero + 0.5) + zs * 0.5;
-// wp.min / wp.max: C fmin / fmax as x86 lowers them (fmin(x, y) = isnan(x) ? y : y < x ? y : x)
-vd lo = g0 != g0 ? g1 : (g1 < g0 ? g1 : g0);
-lo = lo != lo ? g2 : (g2 < lo ? g2 : lo);
-vd zw = zh != zh ? zero : (zero > zh ? zero : zh);
-zw = zw != zw ? one : (one < zw ? one : zw);
+// clamp(zh, 0, 1): wp.min / wp.max are C fmin / fmax, which differ from these only where zh
+// is NaN, whose lane is out of the depth range (zn is NaN too): never written
+vd zw = zh > zero ? zh : zero;
+zw = zw < one ? zw : one;
 vd q;
-if (code == 0) {
+if (code == 0) {{
     q = __builtin_convertvector(__builtin_convertvector(zw, vf), vd);
-} else if (code == 1) {
+}} else if (code == 1) {{
     vd zr = ((zero + far) - W) * near / (W * (far - near));
     q = -__builtin_convertvector(__builtin_convertvector(zr, vf), vd);
-} else if (code == 2) {
+}} else if (code == 2) {{
     vd e = zw * 16777215.0 + 0.5;
-    for (int l = 0; l < 8; ++l) q[l] = __builtin_floor(e[l]);
-} else {
+    for (int l = 0; l < {n}; ++l) q[l] = __builtin_floor(e[l]);
+}} else {{
     q = zw;
-}
-unsigned char bits;
+}}
+#define BITS(v, out) {{ vbits b_ = __builtin_convertvector(v, vbits); out = 0; __builtin_memcpy(&out, &b_, {n // 8}); }}
+unsigned bits;
 vl slow = s == zero;
-if (clip == 1) slow = slow | (lo < zero);
-vbits sb = __builtin_convertvector(slow, vbits);
-__builtin_memcpy(&bits, &sb, 1);
-int valid = (1 << nv) - 1;
+// min(g0, g1, g2) < 0 (fmin: a NaN operand ignored) is any g < 0
+if (clip == 1) slow = slow | (g0 < zero) | (g1 < zero) | (g2 < zero);
+BITS(slow, bits);
+unsigned valid = (1u << nv) - 1u;
 if ((bits & valid) != 0) return -1;
 vl in = ((zero - 1.000001) <= zn) & (zn <= (zero + 1.000001));
-vbits ib = __builtin_convertvector(in, vbits);
-__builtin_memcpy(&bits, &ib, 1);
-int inr = bits & valid;
+BITS(in, bits);
+unsigned inr = bits & valid;
 double* zp = zbuf.data + i;
+__builtin_prefetch(zp + {PF_}, 1);
+__builtin_prefetch(tbuf.data + i + {PF_}, 1);
 vd zo = zero;
-if (inrow == 1) {
-    __builtin_memcpy(&zo, zp, 64);
-} else {
+if (inrow == 1) {{
+    __builtin_memcpy(&zo, zp, {8 * n});
+}} else {{
     for (int l = 0; l < nv; ++l) zo[l] = zp[l];
-}
+}}
 vl pass = q < zo;
-vbits pb = __builtin_convertvector(pass, vbits);
-__builtin_memcpy(&bits, &pb, 1);
-int m = bits & inr;
-if (m != 0) {
-    vf f1 = __builtin_convertvector(g1, vf);
-    vf f2 = __builtin_convertvector(g2, vf);
-    vf16 bb = __builtin_shufflevector(f1, f2, 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15);
-    vi tv = {t, t, t, t, t, t, t, t};
+BITS(pass, bits);
+unsigned m = bits & inr;
+#undef BITS
+if (m != 0) {{
+    vi tv = (vi){{}} + t;
     int* tp = tbuf.data + i;
     float* bp = (float*)(bbuf.data + i);
-    if (inrow == 0) {
-        for (int l = 0; l < nv; ++l) {
-            if ((m >> l) & 1) {
+    vf f1 = __builtin_convertvector(g1, vf);
+    vf f2 = __builtin_convertvector(g2, vf);
+    vf2 bb = __builtin_shufflevector(f1, f2, {inter});
+    if (inrow == 0) {{
+        for (int l = 0; l < nv; ++l) {{
+            if ((m >> l) & 1) {{
                 zp[l] = q[l];
                 tp[l] = t;
-                bp[2 * l] = f1[l];
-                bp[2 * l + 1] = f2[l];
-            }
-        }
-    } else if (m == 255) {
-        __builtin_memcpy(zp, &q, 64);
-        __builtin_memcpy(tp, &tv, 32);
-        __builtin_memcpy(bp, &bb, 64);
-    } else {
-        vl bl = {1, 2, 4, 8, 16, 32, 64, 128};
+                if (bary == 1) {{
+                    bp[2 * l] = f1[l];
+                    bp[2 * l + 1] = f2[l];
+                }}
+            }}
+        }}
+    }} else if (m == {(1 << n) - 1}u) {{
+        __builtin_memcpy(zp, &q, {8 * n});
+        __builtin_memcpy(tp, &tv, {4 * n});
+        if (bary == 1) __builtin_memcpy(bp, &bb, {8 * n});
+    }} else {{
+        const vl bl = {{{bits}}};
         vl sl = (bl & (long long)m) != 0;
         vd zn2 = sl ? q : zo;
-        __builtin_memcpy(zp, &zn2, 64);
-        vi bi = {1, 2, 4, 8, 16, 32, 64, 128};
-        vi si = (bi & m) != 0;
+        __builtin_memcpy(zp, &zn2, {8 * n});
+        const vi bi = {{{bits}}};
+        vi si = (bi & (int)m) != 0;
         vi to;
-        __builtin_memcpy(&to, tp, 32);
+        __builtin_memcpy(&to, tp, {4 * n});
         vi tn = si ? tv : to;
-        __builtin_memcpy(tp, &tn, 32);
-        vi16 b16 = {1, 1, 2, 2, 4, 4, 8, 8, 16, 16, 32, 32, 64, 64, 128, 128};
-        vi16 s16 = (b16 & m) != 0;
-        vf16 bo;
-        __builtin_memcpy(&bo, bp, 64);
-        vf16 bn = s16 ? bb : bo;
-        __builtin_memcpy(bp, &bn, 64);
-    }
-}
-return __builtin_popcount((unsigned)inr);
+        __builtin_memcpy(tp, &tn, {4 * n});
+        if (bary == 1) {{
+            const vi2 b2 = {{{bits2}}};
+            vi2 s2 = (b2 & (int)m) != 0;
+            vf2 bo;
+            __builtin_memcpy(&bo, bp, {8 * n});
+            vf2 bn = s2 ? bb : bo;
+            __builtin_memcpy(bp, &bn, {8 * n});
+        }}
+    }}
+}}
+return __builtin_popcount(inr);
 """
 
 
-@wp.func_native(_CHUNK8)
+@wp.func_native(_chunk_src(8))
 def frag_chunk8(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
                 bbuf: wp.array(dtype=wp.vec2), i: int, nv: int, inrow: int, t: int, X: wp.float64,
                 ox: wp.float64, sxn: wp.float64, minv: wp.mat33d, ny: wp.float64, Ws: wp.vec3d,
                 Zs: wp.vec3d, zA: wp.float64, zK: wp.float64, zfromw: int, near: wp.float64,
-                far: wp.float64, code: int, clip: int) -> int:
+                far: wp.float64, code: int, clip: int, bary: int) -> int:
     """Eight fragments of a span, samples i..i+7 of one row (S == 1, no mask or clip plane),
     lanes [0, nv) covered (``inrow``: all eight in the row, which only this thread writes, so
     the other lanes are rewritten with their values; else lane by lane): the vec8 span path's setup, depth test and writes in one function
     of clang vector code (the same operations lane by lane as ``frag_weights``, no
     contraction). Returns the lanes in the depth range (the fragments counted), or -1 when a
     covered lane needs ``frag_weights``'s clamp (nothing written: the caller's lane loop)."""
+    ...
+
+
+@wp.func_native(_chunk_src(16))
+def frag_chunk16(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32),
+                bbuf: wp.array(dtype=wp.vec2), i: int, nv: int, inrow: int, t: int, X: wp.float64,
+                ox: wp.float64, sxn: wp.float64, minv: wp.mat33d, ny: wp.float64, Ws: wp.vec3d,
+                Zs: wp.vec3d, zA: wp.float64, zK: wp.float64, zfromw: int, near: wp.float64,
+                far: wp.float64, code: int, clip: int, bary: int) -> int:
+    """frag_chunk8 for sixteen lanes (two chunks: their chains of divides overlap)."""
     ...
 
 
@@ -287,6 +312,7 @@ class View:
     mask0: int
     x0: int                             # the columns drawn: [x0, x1] (the scissor; rows: the launch's)
     x1: int
+    bary: int                           # 1: write bbuf (0: no reader: unlit flat meshes' rows)
 
 
 @lru_cache(maxsize=None)
@@ -472,6 +498,7 @@ def _raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near:
         mask0 = view.mask0
         cx0 = view.x0
         cx1 = view.x1
+        bary = view.bary
         ok, n, x, y, w, sx, sy = prologue(c0, c1, c2, W, H, noclip, stats, band)
         if ok == 0:
             return
@@ -621,13 +648,25 @@ def _raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near:
                         cc1 = bc8(minv[1, 2])
                         cc2 = bc8(minv[2, 2])
                         ox = bc8(wp.float64(o[0]))
+                        skip = int(0)
                         for base in range(lo, hi + 1, 8):
+                            if skip == 1:  # (done by frag_chunk16 with the chunk before)
+                                skip = 0
+                                continue
                             if fast == 1:
                                 # the main view's chunks: setup, test and writes in clang vector
-                                # code (frag_chunk8); -1: a lane for frag_weights (below)
+                                # code (frag_chunk8/16); -1: a lane for frag_weights (below)
+                                if hi + 1 - base > 8:
+                                    nf = frag_chunk16(zbuf, tbuf, bbuf, py * width + ix0 + base, wp.min(16, hi + 1 - base),
+                                                      int(ix0 + base + 16 <= width), t, wp.float64(ix0 + base), wp.float64(o[0]), sxn,
+                                                      minv, ny, Ws, Zs, zA, zK, zfromw, near, far, depth_code, CLIP, bary)
+                                    if nf >= 0:
+                                        frags += nf
+                                        skip = 1
+                                        continue
                                 nf = frag_chunk8(zbuf, tbuf, bbuf, py * width + ix0 + base, wp.min(8, hi + 1 - base),
                                                  int(ix0 + base + 8 <= width), t, wp.float64(ix0 + base), wp.float64(o[0]), sxn,
-                                                 minv, ny, Ws, Zs, zA, zK, zfromw, near, far, depth_code, CLIP)
+                                                 minv, ny, Ws, Zs, zA, zK, zfromw, near, far, depth_code, CLIP, bary)
                                 if nf >= 0:
                                     frags += nf
                                     continue
@@ -693,7 +732,8 @@ def _raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near:
                                 if q < zbuf[idx]:
                                     zbuf[idx] = q
                                     tbuf[idx] = t
-                                    bbuf[idx] = wp.vec2(float(lw1), float(lw2))
+                                    if bary == 1:
+                                        bbuf[idx] = wp.vec2(float(lw1), float(lw2))
                         continue
                     for mm in range(lo, hi + 1):
                         px = ix0 + mm
@@ -758,7 +798,8 @@ def _raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near:
                                 l1 = wp.float64(e1) / farea
                                 l2 = wp.float64(e2) / farea
                                 beta = l0 * B0 + l1 * B1 + l2 * B2
-                            bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
+                            if bary == 1:
+                                bbuf[idx] = wp.vec2(float(beta[1]), float(beta[2]))
         if frags > 0:
             stats[band * 4 + 2] += frags
 
@@ -1272,7 +1313,7 @@ class RasterTarget:
     def raster(self, kernel, clip, tri, rows, world, y0: int, y1: int, *, near: float,
                far: float, stats, band: int, ortho: int = 0, zfromw: int = 0,
                plane=(0.0, 0.0, 0.0, 0.0), plane_side: float = 0.0, plane_eps: float = 0.0,
-               ranges=None, mask=None, mask0: int = -1, cols=None) -> None:
+               ranges=None, mask=None, mask0: int = -1, cols=None, bary: int = 1) -> None:
         if mask is None:
             mask = self.cnt  # unused when mask0 < 0
         x0, x1 = cols if cols is not None else (0, self.width - 1)
@@ -1286,6 +1327,7 @@ class RasterTarget:
             v.plane_side, v.plane_eps = float(plane_side), float(plane_eps)
             v.zbuf, v.tbuf, v.bbuf, v.cnt, v.mask, v.mask0 = self.zbuf, self.tbuf, self.bbuf, self.cnt, mask, int(mask0)
             v.x0, v.x1 = int(x0), int(x1)
+            v.bary = int(bary)
             return v
 
         for t0, t1 in ranges if ranges is not None else [(0, tri.shape[0])]:

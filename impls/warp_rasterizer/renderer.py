@@ -810,7 +810,8 @@ class WarpRasterizer(Renderer):
             tgt.clear(y0, y1)
         tgt.raster(p.raster_k, p.rclip, g.tri, p.rows, g.pos, y0, y1, near=p.near, far=p.far,
                    stats=self.stats_arr, band=band, zfromw=1, ranges=p.ranges,
-                   mask=self.mirrors.cube_mask, mask0=p.mask0)
+                   mask=self.mirrors.cube_mask, mask0=p.mask0,
+                   bary=int(p.kind != "main" or p.rows_k is None))  # (the row shading reads no weights)
 
     def _requests(self, p: _Pass, band: int, y0: int, y1: int) -> None:
         tgt = p.target

@@ -428,19 +428,69 @@ _UNLIT8 = """#pragma clang fp contract(off)
 typedef double vd __attribute__((vector_size(64)));
 typedef float vf __attribute__((vector_size(32)));
 typedef int vi __attribute__((vector_size(32)));
+typedef long long vl __attribute__((vector_size(64)));
 typedef bool vbits __attribute__((ext_vector_type(8)));
-const int* tp = tbuf.data + i;
 vi tv;
-__builtin_memcpy(&tv, tp, 32);
+__builtin_memcpy(&tv, tbuf.data + i, 32);
 vi eq = tv == t;
 vbits eb = __builtin_convertvector(eq, vbits);
 unsigned char bits;
 __builtin_memcpy(&bits, &eb, 1);
-int n = __builtin_ctz(~(unsigned)bits);  // the leading lanes of triangle t (lane 0 is)
-vf d;
-if (t < 0) {
-    d = (vf){} + __builtin_inff();
-} else {
+float ra[24], na[24];
+int pa[8];
+if (bits == 255) {
+    vf d;
+    if (t < 0) {
+        d = (vf){} + __builtin_inff();
+    } else {
+        vd q;
+        __builtin_memcpy(&q, zbuf.data + i, 64);
+        vd r;
+        if (code == 1) {
+            r = (near * far) / ((-q) * (far - near) + near);
+        } else {
+            vd zw = q;
+            if (code == 2) zw = q / 16777215.0;
+            r = (far * near) / (far - zw * (far - near));
+        }
+        d = __builtin_convertvector(r, vf);
+    }
+    for (int l = 0; l < 8; ++l) {
+        ra[3 * l] = alb.c[0]; ra[3 * l + 1] = alb.c[1]; ra[3 * l + 2] = alb.c[2];
+        na[3 * l] = nrm.c[0]; na[3 * l + 1] = nrm.c[1]; na[3 * l + 2] = nrm.c[2];
+        pa[l] = pid;
+    }
+    __builtin_memcpy(rgb.data + i, ra, 96);
+    __builtin_memcpy(normal.data + i, na, 96);
+    __builtin_memcpy(depth.data + i, &d, 32);
+    __builtin_memcpy(prim.data + i, pa, 32);
+    return t;
+}
+{
+    // a triangle changes in these eight: its lookups, lane by lane (t < 0: empty)
+    float a0 = alb.c[0], a1 = alb.c[1], a2 = alb.c[2];
+    float n0 = nrm.c[0], n1 = nrm.c[1], n2 = nrm.c[2];
+    int cur = t, p = pid;
+    for (int l = 0; l < 8; ++l) {
+        int tl = tv[l];
+        if (tl != cur) {
+            cur = tl;
+            if (tl < 0) {
+                a0 = a1 = a2 = n0 = n1 = n2 = 0.0f;
+                p = -1;
+            } else {
+                int sh = tri_shape.data[tl];
+                a0 = 0.0f + kd.data[sh].c[0]; a1 = 0.0f + kd.data[sh].c[1]; a2 = 0.0f + kd.data[sh].c[2];
+                n0 = tri_fn.data[tl].c[0]; n1 = tri_fn.data[tl].c[1]; n2 = tri_fn.data[tl].c[2];
+                p = tri_prim.data[tl];
+            }
+        }
+        ra[3 * l] = a0; ra[3 * l + 1] = a1; ra[3 * l + 2] = a2;
+        na[3 * l] = n0; na[3 * l + 1] = n1; na[3 * l + 2] = n2;
+        pa[l] = p;
+    }
+    vi empty = tv < 0;
+    vf inf = (vf){} + __builtin_inff();
     vd q;
     __builtin_memcpy(&q, zbuf.data + i, 64);
     vd r;
@@ -451,54 +501,50 @@ if (t < 0) {
         if (code == 2) zw = q / 16777215.0;
         r = (far * near) / (far - zw * (far - near));
     }
-    d = __builtin_convertvector(r, vf);
+    vf d = __builtin_convertvector(r, vf);
+    d = empty ? inf : d;
+    __builtin_memcpy(depth.data + i, &d, 32);
 }
-float* rp = (float*)(rgb.data + i);
-float* np = (float*)(normal.data + i);
-float* dp = depth.data + i;
-int* pp = prim.data + i;
-if (n == 8) {
-    float ra[24], na[24];
-    for (int l = 0; l < 8; ++l) {
-        ra[3 * l] = alb.c[0]; ra[3 * l + 1] = alb.c[1]; ra[3 * l + 2] = alb.c[2];
-        na[3 * l] = nrm.c[0]; na[3 * l + 1] = nrm.c[1]; na[3 * l + 2] = nrm.c[2];
-    }
-    __builtin_memcpy(rp, ra, 96);
-    __builtin_memcpy(np, na, 96);
-    __builtin_memcpy(dp, &d, 32);
-    vi pv = (vi){} + pid;
-    __builtin_memcpy(pp, &pv, 32);
-} else {
-    for (int l = 0; l < n; ++l) {
-        rp[3 * l] = alb.c[0]; rp[3 * l + 1] = alb.c[1]; rp[3 * l + 2] = alb.c[2];
-        np[3 * l] = nrm.c[0]; np[3 * l + 1] = nrm.c[1]; np[3 * l + 2] = nrm.c[2];
-        dp[l] = d[l];
-        pp[l] = pid;
-    }
-}
-return n;
+__builtin_memcpy(rgb.data + i, ra, 96);
+__builtin_memcpy(normal.data + i, na, 96);
+__builtin_memcpy(prim.data + i, pa, 32);
+return tv[7];
 """
 
 
 @wp.func_native(_UNLIT8)
 def unlit8(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32), rgb: wp.array(dtype=wp.vec3),
            depth: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3), prim: wp.array(dtype=wp.int32),
-           i: int, t: int, alb: wp.vec3, nrm: wp.vec3, pid: int, code: int, near: wp.float64,
-           far: wp.float64) -> int:
-    """Pixels i, i + 1, ... of triangle t (tbuf[i] == t) while they are (at most eight), shaded
-    as ``shade_kernel`` does an unlit flat mesh's (t < 0: empty) in clang vector code: rgb =
-    alb, normal = nrm, prim = pid, depth decoded (``interpolate.decode_depth``, the same
-    operations). Returns how many."""
+           kd: wp.array(dtype=wp.vec3), tri_shape: wp.array(dtype=wp.int32), tri_fn: wp.array(dtype=wp.vec3),
+           tri_prim: wp.array(dtype=wp.int32), i: int, t: int, alb: wp.vec3, nrm: wp.vec3, pid: int,
+           code: int, near: wp.float64, far: wp.float64) -> int:
+    """Pixels i..i+7 shaded as ``shade_kernel`` shades an unlit flat mesh's, in clang vector
+    code: rgb = 0 + albedo (``Materials.kd``: no textures), normal = the face normal, prim, depth
+    decoded (``interpolate.decode_depth``, the same operations); inf, zeros and -1 where empty.
+    (alb, nrm, pid): the lookups of triangle t, the pixel before's, reused while the triangle
+    is the same. Returns the last pixel's triangle."""
     ...
 
 
 @lru_cache(maxsize=None)
 def unlit_rows_kernel(depth_code: int):
-    """The main view's shading where ``unlit_rows_ok``: a thread per row, whose pixels reuse
-    the last pixel's triangle lookups (albedo, face normal, primitive id) while the triangle
-    is the same (a run of one triangle along a row: most of a 512^2 frame of large triangles);
-    the same values as ``shade_kernel``'s (rgb = 0 + albedo, its AOVs)."""
+    """The main view's shading where ``unlit_rows_ok``: a thread per row, eight pixels at a
+    time (``unlit8``), each triangle's lookups (albedo, face normal, primitive id) made once
+    per run of it along the row (a 512^2 frame of large triangles: 7-8 runs a row) and the
+    outputs written as vectors; the steps are fixed (no address waits on the visibility
+    buffer's contents). The same values as ``shade_kernel``'s (rgb = 0 + albedo, its AOVs)."""
     albedo = shading.albedo(F32, False, False, False)
+
+    @wp.func
+    def lookups(geo: Geometry, mats: Materials, t: int):
+        alb = wp.vec3(0.0)
+        nrm = wp.vec3(0.0)
+        pid = int(-1)
+        if t >= 0:
+            alb = wp.vec3(0.0) + albedo(mats, geo.tri_shape[t], wp.vec2(), wp.vec3(0.0))
+            nrm = geo.tri_fn[t]
+            pid = geo.tri_prim[t]
+        return alb, nrm, pid
 
     @wp.kernel(enable_backward=False, module="unique")
     def shade_unlit_rows(geo: Geometry, mats: Materials, zbuf: wp.array(dtype=wp.float64),
@@ -510,23 +556,19 @@ def unlit_rows_kernel(depth_code: int):
         alb = wp.vec3(0.0)
         nrm = wp.vec3(0.0)
         pid = int(-1)
-        x = int(0)
-        while x < width:
+        w8 = width - width % 8
+        for x in range(0, w8, 8):
+            t = unlit8(zbuf, tbuf, rgb, depth, normal, prim, mats.kd, geo.tri_shape, geo.tri_fn, geo.tri_prim,
+                       pix0 + x, tp, alb, nrm, pid, depth_code, near, far)
+            if t != tp:
+                tp = t
+                alb, nrm, pid = lookups(geo, mats, t)
+        for x in range(w8, width):
             pix = pix0 + x
             t = tbuf[pix]
             if t != tp:
                 tp = t
-                if t < 0:
-                    alb = wp.vec3(0.0)
-                    nrm = wp.vec3(0.0)
-                    pid = -1
-                else:
-                    alb = wp.vec3(0.0) + albedo(mats, geo.tri_shape[t], wp.vec2(), wp.vec3(0.0))
-                    nrm = geo.tri_fn[t]
-                    pid = geo.tri_prim[t]
-            if x + 8 <= width:
-                x += unlit8(zbuf, tbuf, rgb, depth, normal, prim, pix, t, alb, nrm, pid, depth_code, near, far)
-                continue
+                alb, nrm, pid = lookups(geo, mats, t)
             rgb[pix] = alb
             normal[pix] = nrm
             prim[pix] = pid
@@ -534,6 +576,5 @@ def unlit_rows_kernel(depth_code: int):
                 depth[pix] = wp.inf
             else:
                 depth[pix] = wp.float32(decode_depth(depth_code, zbuf[pix], near, far))
-            x += 1
 
     return shade_unlit_rows
