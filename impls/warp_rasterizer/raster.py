@@ -96,6 +96,51 @@ SPAN_SOLVE = wp.constant(8)  # box widths (pixels) above which a row's span is s
 LANES8 = vec8d(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
 
 
+_TRIM = """#pragma clang fp contract(off)
+typedef double v4 __attribute__((vector_size(32)));
+typedef long long l4 __attribute__((vector_size(32)));
+typedef bool vb __attribute__((ext_vector_type(4)));
+const v4 steps = {0.0, 1.0, 2.0, 3.0};
+const v4 zero = {0.0, 0.0, 0.0, 0.0};
+const l4 t0 = (l4){} + (tl0 == 1 ? -1LL : 0LL);
+const l4 t1 = (l4){} + (tl1 == 1 ? -1LL : 0LL);
+const l4 t2 = (l4){} + (tl2 == 1 ? -1LL : 0LL);
+while (HI > LO) {
+    v4 m = (double)START DIR steps;
+    v4 e0 = f0 + m * d0;
+    v4 e1 = f1 + m * d1;
+    v4 e2 = f2 + m * d2;
+    l4 in = ((e0 > zero) | ((e0 == zero) & t0)) & ((e1 > zero) | ((e1 == zero) & t1)) & ((e2 > zero) | ((e2 == zero) & t2));
+    vb b = __builtin_convertvector(in, vb);
+    unsigned char bits = 0;
+    __builtin_memcpy(&bits, &b, 1);
+    int room = HI - LO;  // positions left to test
+    bits &= (unsigned char)(room >= 4 ? 15 : (1 << room) - 1);
+    if (bits != 0) return START DIR __builtin_ctz(bits);
+    if (room <= 4) return DONE;
+    START = START DIR 4;
+}
+return START;
+"""
+
+
+@wp.func_native(_TRIM.replace("HI", "(hi + 1)").replace("LO", "lo").replace("START", "lo").replace("DIR", "+")
+                .replace("DONE", "hi + 1"))
+def trim_lo(f0: wp.float64, d0: wp.float64, tl0: int, f1: wp.float64, d1: wp.float64, tl1: int,
+            f2: wp.float64, d2: wp.float64, tl2: int, lo: int, hi: int) -> int:
+    """``while lo <= hi and not inside(lo): lo += 1`` (the span's exact left end), four steps
+    at a time in clang vector code (the loop's branches on each edge's sign mispredicted)."""
+    ...
+
+
+@wp.func_native(_TRIM.replace("HI", "hi").replace("LO", "lo").replace("START", "hi").replace("DIR", "-")
+                .replace("DONE", "lo"))
+def trim_hi(f0: wp.float64, d0: wp.float64, tl0: int, f1: wp.float64, d1: wp.float64, tl1: int,
+            f2: wp.float64, d2: wp.float64, tl2: int, lo: int, hi: int) -> int:
+    """``while hi > lo and not inside(hi): hi -= 1``, four steps at a time."""
+    ...
+
+
 PF = 64  # samples ahead that a chunk prefetches (zbuf, tbuf)
 
 
@@ -606,10 +651,8 @@ def _raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near:
                         if nspan > SPAN_SOLVE:
                             # a wide box: solve the span (divides), then trim it exactly
                             lo, hi = row_span(f0, f1, f2, d0, d1, d2, nspan)
-                        while lo <= hi and inside(f0 + CT(lo) * d0, tl0) + inside(f1 + CT(lo) * d1, tl1) + inside(f2 + CT(lo) * d2, tl2) != 3:
-                            lo += 1
-                        while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
-                            hi -= 1
+                        lo = trim_lo(f0, d0, tl0, f1, d1, tl1, f2, d2, tl2, lo, hi)
+                        hi = trim_hi(f0, d0, tl0, f1, d1, tl1, f2, d2, tl2, lo, hi)
                     if mask0 >= 0:
                         # masked views: the span's ends moved in to its first and last masked
                         # pixels (a large triangle of a cube-map face that few lookups read

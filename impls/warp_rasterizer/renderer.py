@@ -447,6 +447,9 @@ class WarpRasterizer(Renderer):
         # (the faces' tile lists cost a pass over each face's tiles: those stay on the pool)
         self.serial_shadow_bin = (sum(p.ntris for p in self.passes if p.kind == "shadow") < SERIAL_TRIS
                                   and not self.maps.texel_level)
+        for p in self.passes:  # bins on the calling thread: one launch per range, not per chunk
+            if self.serial_bin if p.kind != "shadow" else self.serial_shadow_bin:
+                p.chunks = list(p.ranges)
         # fused band jobs: the main view and the planar passes (parents before children), band
         # by band (a band's stencils and shading read only its own rows of every view); cube
         # maps read across bands (no fusion)
