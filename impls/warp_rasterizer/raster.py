@@ -1094,10 +1094,8 @@ def shadow_kernel(subpixel_bits: int, clip_near: bool):
                     continue
                 if wp.static(SNAP):
                     # the exact ends of the span (a convex row: everything between is inside)
-                    while lo <= hi and inside(f0 + CT(lo) * d0, tl0) + inside(f1 + CT(lo) * d1, tl1) + inside(f2 + CT(lo) * d2, tl2) != 3:
-                        lo += 1
-                    while hi > lo and inside(f0 + CT(hi) * d0, tl0) + inside(f1 + CT(hi) * d1, tl1) + inside(f2 + CT(hi) * d2, tl2) != 3:
-                        hi -= 1
+                    lo = trim_lo(f0, d0, tl0, f1, d1, tl1, f2, d2, tl2, lo, hi)
+                    hi = trim_hi(f0, d0, tl0, f1, d1, tl1, f2, d2, tl2, lo, hi)
                 if lo > hi:
                     continue
                 if ready == 0:
