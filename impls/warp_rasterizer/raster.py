@@ -19,9 +19,14 @@ different threads, each triangle touching only the rows of its band. Per triangl
 4. visibility buffer per sample: stored depth (interpolate.py), triangle index, and the two
    barycentric weights (perspective or affine) of the original triangle. A fragment's setup
    (``frag_weights``: weights, w, z_ndc, z from w) costs two float64 divides; spans of at
-   least ``VEC_MIN`` fragments compute it eight at a time as ``vec8d`` (the same operations
-   per lane, so the same values: packed AVX code whose lanes overlap the divides' latency),
-   the stored depth too (``encode_depth8``), then test and write lane by lane. The shadow
+   least ``VEC_MIN`` fragments compute it sixteen or eight at a time. In the main view (one
+   sample, no mask, no clip plane, no write counter) ``frag_chunk16`` / ``frag_chunk8`` do a
+   chunk's setup, depth test and writes in one function of clang vector code (C snippets,
+   ``wp.func_native``: the same operations lane by lane, contraction off, so the same values;
+   lane masks by one movmsk, blend stores inside the thread's own row, no bbuf where nothing
+   reads it: ``View.bary``); elsewhere, or where a lane needs ``frag_weights``'s clamp, as
+   ``vec8d`` in Warp's language (``encode_depth8``), then test and write lane by lane. The
+   span's exact ends are found four steps at a time (``trim_lo`` / ``trim_hi``); the shadow
    raster does the same for its depth planes. A kernel thread takes ``TRI_CHUNK_N``
    triangles.
 
@@ -29,7 +34,7 @@ Why (``tests/bench/raster_simd_micro.py``, issue 14): a fragment's cost was a de
 chain -- nine float64 divides and a matrix carried from fragment to fragment -- not the edge
 functions (already stepped per span, so free inside it). Fewer divides, M^-1 out of the loop
 and vec8 lanes made the raster stage 1.5x faster at 512^2 (box_room, the ant), frames
-bit-identical.
+bit-identical; the clang vector chunks and trims another 2x (package docstring).
 
 Masked views (cube-map faces: the texels lookups read this frame; planar passes: the stencil)
 skip a triangle whose bin box (rows and columns, bin_kernel's ``r[3]``) holds no masked pixel

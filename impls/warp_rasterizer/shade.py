@@ -10,6 +10,11 @@ features and on the pass: ``main`` (writes the AOVs, looks mirrors up), ``planar
 pass: the view direction is mirrored back; its planar mirrors read the next level's pass, its
 curved ones are black; only the stencil's pixels are shaded), ``aux`` (cube-map faces: mirrors
 are black; a thread per texel listed as read this frame, for every face at once).
+
+The main view of an unlit scene of flat meshes without textures, vertex colours or mirrors
+at one sample per pixel (``unlit_rows_ok``: its pixels depend on their triangle and stored
+depth only) is shaded by ``unlit_rows_kernel`` instead: a thread per row, eight pixels at a
+time in clang vector code (``unlit8``), each triangle's lookups made once per run of it.
 """
 from __future__ import annotations
 
