@@ -538,6 +538,7 @@ def unlit_rows_kernel(depth_code: int):
     per run of it along the row (a 512^2 frame of large triangles: 7-8 runs a row) and the
     outputs written as vectors; the steps are fixed (no address waits on the visibility
     buffer's contents). The same values as ``shade_kernel``'s (rgb = 0 + albedo, its AOVs)."""
+    assert depth_code in (0, 1, 2, 3)  # (unlit8 decodes the main view's formats)
     albedo = shading.albedo(F32, False, False, False)
 
     @wp.func
