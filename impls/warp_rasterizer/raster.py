@@ -178,7 +178,9 @@ vd g1 = u1 * rs;
 vd g2 = u2 * rs;
 vd W = ((g0 * Ws.c[0]) + (g1 * Ws.c[1])) + (g2 * Ws.c[2]);
 vd iW = one / W;
-vd zn = (((g0 * Zs.c[0]) + (g1 * Zs.c[1])) + (g2 * Zs.c[2])) * iW;
+// zsafe: every lane of the chunk is in the depth range (below), so z_ndc is not needed there
+vd zn = zero;
+if (zsafe == 0 || zfromw != 1) zn = (((g0 * Zs.c[0]) + (g1 * Zs.c[1])) + (g2 * Zs.c[2])) * iW;
 vd zs = zn;
 if (zfromw == 1) zs = (zero + zA) - iW * zK;
 vd zh = (zero + 0.5) + zs * 0.5;
@@ -206,9 +208,12 @@ if (clip == 1) slow = slow | (g0 < zero) | (g1 < zero) | (g2 < zero);
 BITS(slow, bits);
 unsigned valid = (1u << nv) - 1u;
 if ((bits & valid) != 0) return -1;
-vl in = ((zero - 1.000001) <= zn) & (zn <= (zero + 1.000001));
-BITS(in, bits);
-unsigned inr = bits & valid;
+unsigned inr = valid;
+if (zsafe == 0) {{
+    vl in = ((zero - 1.000001) <= zn) & (zn <= (zero + 1.000001));
+    BITS(in, bits);
+    inr = bits & valid;
+}}
 double* zp = zbuf.data + i;
 __builtin_prefetch(zp + {PF_}, 1);
 __builtin_prefetch(tbuf.data + i + {PF_}, 1);
@@ -274,7 +279,7 @@ def frag_chunk8(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32)
                 bbuf: wp.array(dtype=wp.vec2), i: int, nv: int, inrow: int, t: int, X: wp.float64,
                 ox: wp.float64, sxn: wp.float64, minv: wp.mat33d, ny: wp.float64, Ws: wp.vec3d,
                 Zs: wp.vec3d, zA: wp.float64, zK: wp.float64, zfromw: int, near: wp.float64,
-                far: wp.float64, code: int, clip: int, bary: int) -> int:
+                far: wp.float64, code: int, clip: int, bary: int, zsafe: int) -> int:
     """Eight fragments of a span, samples i..i+7 of one row (S == 1, no mask or clip plane),
     lanes [0, nv) covered (``inrow``: all eight in the row, which only this thread writes, so
     the other lanes are rewritten with their values; else lane by lane): the vec8 span path's setup, depth test and writes in one function
@@ -289,7 +294,7 @@ def frag_chunk16(zbuf: wp.array(dtype=wp.float64), tbuf: wp.array(dtype=wp.int32
                 bbuf: wp.array(dtype=wp.vec2), i: int, nv: int, inrow: int, t: int, X: wp.float64,
                 ox: wp.float64, sxn: wp.float64, minv: wp.mat33d, ny: wp.float64, Ws: wp.vec3d,
                 Zs: wp.vec3d, zA: wp.float64, zK: wp.float64, zfromw: int, near: wp.float64,
-                far: wp.float64, code: int, clip: int, bary: int) -> int:
+                far: wp.float64, code: int, clip: int, bary: int, zsafe: int) -> int:
     """frag_chunk8 for sixteen lanes (two chunks: their chains of divides overlap)."""
     ...
 
@@ -562,6 +567,15 @@ def _raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near:
         ready = int(0)
         Zs = wp.vec3d(wp.float64(c0[2]), wp.float64(c1[2]), wp.float64(c2[2]))
         Ws = wp.vec3d(wp.float64(c0[3]), wp.float64(c1[3]), wp.float64(c2[3]))
+        # zsafe: every vertex in the depth range (w > 0, |z| <= w). A chunk lane not sent to
+        # frag_weights has weights >= 0 (clip_near) summing to 1, so its z_ndc, a mean of the
+        # vertices' z / w weighted by g w > 0, is in [-1, 1] up to rounding (~1e-15, the test's
+        # slack is 1e-6): frag_chunk skips computing and testing it
+        zsafe = int(0)
+        if wp.static(clip_near):
+            if Ws[0] > wp.float64(0.0) and Ws[1] > wp.float64(0.0) and Ws[2] > wp.float64(0.0):
+                if wp.abs(Zs[0]) <= Ws[0] and wp.abs(Zs[1]) <= Ws[1] and wp.abs(Zs[2]) <= Ws[2]:
+                    zsafe = 1
         # world positions: only for the user clip plane and linear depth (each load of a
         # small triangle's vertices is a likely cache miss)
         p0 = wp.vec3()
@@ -707,14 +721,14 @@ def _raster_kernel(depth_code: int, affine: bool, subpixel_bits: int, clip_near:
                                 if hi + 1 - base > 8:
                                     nf = frag_chunk16(zbuf, tbuf, bbuf, py * width + ix0 + base, wp.min(16, hi + 1 - base),
                                                       int(ix0 + base + 16 <= width), t, wp.float64(ix0 + base), wp.float64(o[0]), sxn,
-                                                      minv, ny, Ws, Zs, zA, zK, zfromw, near, far, depth_code, CLIP, bary)
+                                                      minv, ny, Ws, Zs, zA, zK, zfromw, near, far, depth_code, CLIP, bary, zsafe)
                                     if nf >= 0:
                                         frags += nf
                                         skip = 1
                                         continue
                                 nf = frag_chunk8(zbuf, tbuf, bbuf, py * width + ix0 + base, wp.min(8, hi + 1 - base),
                                                  int(ix0 + base + 8 <= width), t, wp.float64(ix0 + base), wp.float64(o[0]), sxn,
-                                                 minv, ny, Ws, Zs, zA, zK, zfromw, near, far, depth_code, CLIP, bary)
+                                                 minv, ny, Ws, Zs, zA, zK, zfromw, near, far, depth_code, CLIP, bary, zsafe)
                                 if nf >= 0:
                                     frags += nf
                                     continue
