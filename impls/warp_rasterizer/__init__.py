@@ -138,9 +138,8 @@ small box walked directly in ``shadow_tri`` (1.9x slower on phong: the kernel co
 a serial scan listing each cube face's marked texels (1.8 ns a texel: as dear as a thread
 per texel; the mirror requests list them as they mark instead).
 Visibility frames (issue 14, llvmpipe as the peer; 1 thread CPU ms, old and new interleaved,
-``raster_profile.py --threads 1 --cpu``): box_room 512^2 unlit 5.9 -> 2.2-2.5 (raster 3.6 ->
-1.5-1.8, shade 2.1 -> 0.5), the ant 4.9 -> 2.0-2.1 (raster 2.9 -> 1.4, shade 1.9 -> 0.5),
-frames identical. What did it, in order: the vec8 chunk's depth test and writes as vectors
+``raster_profile.py --threads 1 --cpu``): box_room 512^2 unlit 5.8 -> 2.0 (raster 3.6 -> 1.4,
+shade 2.1 -> 0.5), the ant 4.8 -> 2.0 (raster 2.8 -> 1.4, shade 1.9 -> 0.5), frames identical. What did it, in order: the vec8 chunk's depth test and writes as vectors
 in Warp's language with ``warp_common.simd``'s one-movmsk masks (raster box_room 3.9 -> 2.7);
 the whole chunk -- setup, test, blend stores -- as one C snippet of clang vector code
 (``raster.frag_chunk8``, 3.6 -> 1.9: Warp's vec8 code was split into odd lane groups with
@@ -149,11 +148,12 @@ slower, 4.9, so clamps are vector ``?:`` whose only difference from fmin, a NaN 
 lane outside the depth range, never written); no bbuf writes where nothing reads the
 weights (1.97 -> 1.80); sixteen lanes, prefetch and fewer blends (1.8 -> 1.7); the span ends
 trimmed four steps at a time (``trim_lo``: the loop's per-edge sign branches mispredicted;
-1.69 -> 1.50, the ant 1.46 -> 1.37; the shadow raster too). Unlit flat meshes are shaded a
+1.69 -> 1.50, the ant 1.46 -> 1.37; the shadow raster too); no z_ndc range test for a
+triangle whose vertices are all in the depth range (``zsafe``: 1.50 -> 1.38). Unlit flat meshes are shaded a
 row per thread (``shade.unlit_rows_kernel``): reusing a run's lookups 2.1 -> 1.06, eight
-pixels in clang vector code 0.54. Left (box_room): the chunks' work ~1.2 ms of the raster
-(their compute ~0.7: two divide pairs per chunk; the compare after the zbuf load, a cache
-miss, ~5% of a frame's samples in perf), the rest of the raster 0.35 (clear 0.08, per row and
+pixels in clang vector code 0.54. Left (box_room): the chunks' work ~1.0 ms of the raster
+(their compute: two divide pairs per chunk; the compare after the zbuf load, a cache miss,
+~5% of a frame's samples in perf), the rest of the raster 0.35 (clear 0.08, per row and
 triangle setup), shading 0.5 of which its stores (four AOVs, 32 B a pixel) 0.2 and the 12% of
 chunks where the triangle changes 0.14. Tried and dropped: fixed eight-pixel steps in shading
 (no change), two-run chunks picked as vectors (0.51 -> 0.48 ms: not worth the code),
