@@ -443,22 +443,26 @@ unsigned char bits;
 __builtin_memcpy(&bits, &eb, 1);
 float ra[24], na[24];
 int pa[8];
+// the eight stored depths decoded (interpolate.decode_depth's operations)
+auto decoded = [&]() -> vf {
+    vd q;
+    __builtin_memcpy(&q, zbuf.data + i, 64);
+    vd r;
+    if (code == 1) {
+        r = (near * far) / ((-q) * (far - near) + near);
+    } else {
+        vd zw = q;
+        if (code == 2) zw = q / 16777215.0;
+        r = (far * near) / (far - zw * (far - near));
+    }
+    return __builtin_convertvector(r, vf);
+};
 if (bits == 255) {
     vf d;
     if (t < 0) {
         d = (vf){} + __builtin_inff();
     } else {
-        vd q;
-        __builtin_memcpy(&q, zbuf.data + i, 64);
-        vd r;
-        if (code == 1) {
-            r = (near * far) / ((-q) * (far - near) + near);
-        } else {
-            vd zw = q;
-            if (code == 2) zw = q / 16777215.0;
-            r = (far * near) / (far - zw * (far - near));
-        }
-        d = __builtin_convertvector(r, vf);
+        d = decoded();
     }
     for (int l = 0; l < 8; ++l) {
         ra[3 * l] = alb.c[0]; ra[3 * l + 1] = alb.c[1]; ra[3 * l + 2] = alb.c[2];
@@ -496,17 +500,7 @@ if (bits == 255) {
     }
     vi empty = tv < 0;
     vf inf = (vf){} + __builtin_inff();
-    vd q;
-    __builtin_memcpy(&q, zbuf.data + i, 64);
-    vd r;
-    if (code == 1) {
-        r = (near * far) / ((-q) * (far - near) + near);
-    } else {
-        vd zw = q;
-        if (code == 2) zw = q / 16777215.0;
-        r = (far * near) / (far - zw * (far - near));
-    }
-    vf d = __builtin_convertvector(r, vf);
+    vf d = decoded();
     d = empty ? inf : d;
     __builtin_memcpy(depth.data + i, &d, 32);
 }

@@ -152,6 +152,18 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
 
     corners = wp.func(named(corners_fn, f"rt_packet_corners_{T.sfx}"))
 
+    def one_origin_fn(lo: vl, hi: vl, o: real, jl: vl, jh: vl):
+        # corners_fn with one origin: lo - o and hi - o are exact per box
+        a0 = lo - vl(o)
+        a1 = hi - vl(o)
+        p0 = wp.cw_mul(a0, jl)
+        q0 = wp.cw_mul(a0, jh)
+        p1 = wp.cw_mul(a1, jl)
+        q1 = wp.cw_mul(a1, jh)
+        return vmin(vmin(p0, q0), vmin(p1, q1)), vmax(vmax(p0, q0), vmax(p1, q1))
+
+    one_origin_planes = wp.func(named(one_origin_fn, f"rt_packet_planes_o1_{T.sfx}"))
+
     def fn(v0: wp.array(dtype=vec3), v1: wp.array(dtype=vec3), v2: wp.array(dtype=vec3),
            nodes: wp.array(dtype=Node), root: int, order: wp.array(dtype=wp.int32),
            ox: vl, oy: vl, oz: vl, dx: vl, dy: vl, dz: vl, tmin: real, tmax: vl):
@@ -296,45 +308,17 @@ def packet_traverse(T: Types, intersector: str, any_hit: bool, one_origin: bool 
                     # several): a box the test rejects no live lane enters (a NaN never
                     # rejects), and the others get the lanes' own test below, so the hits are the
                     # same to the bit
-                    cand = int(wp.static(ALL))
                     if wp.static(ONE_O):
-                        o0x = vl(ox[0])
-                        o0y = vl(oy[0])
-                        o0z = vl(oz[0])
-                        a0 = lx - o0x
-                        a1 = hx - o0x
-                        p0 = wp.cw_mul(a0, jxl)
-                        q0 = wp.cw_mul(a0, jxh)
-                        p1 = wp.cw_mul(a1, jxl)
-                        q1 = wp.cw_mul(a1, jxh)
-                        nx_ = vmin(vmin(p0, q0), vmin(p1, q1))
-                        fx_ = vmax(vmax(p0, q0), vmax(p1, q1))
-                        a0 = ly - o0y
-                        a1 = hy - o0y
-                        p0 = wp.cw_mul(a0, jyl)
-                        q0 = wp.cw_mul(a0, jyh)
-                        p1 = wp.cw_mul(a1, jyl)
-                        q1 = wp.cw_mul(a1, jyh)
-                        ny_ = vmin(vmin(p0, q0), vmin(p1, q1))
-                        fy_ = vmax(vmax(p0, q0), vmax(p1, q1))
-                        a0 = lz - o0z
-                        a1 = hz - o0z
-                        p0 = wp.cw_mul(a0, jzl)
-                        q0 = wp.cw_mul(a0, jzh)
-                        p1 = wp.cw_mul(a1, jzl)
-                        q1 = wp.cw_mul(a1, jzh)
-                        nz_ = vmin(vmin(p0, q0), vmin(p1, q1))
-                        fz_ = vmax(vmax(p0, q0), vmax(p1, q1))
-                        tnb = vmax(vmax(nx_, ny_), nz_)
-                        tfb = vmin(vmin(fx_, fy_), fz_) * real(widen)
-                        cand = wp.static(ALL) ^ lanes_lt(vmin(tfb, vl(hmax(best))), vmax(tnb, vtmin))
+                        nx_, fx_ = one_origin_planes(lx, hx, ox[0], jxl, jxh)
+                        ny_, fy_ = one_origin_planes(ly, hy, oy[0], jyl, jyh)
+                        nz_, fz_ = one_origin_planes(lz, hz, oz[0], jzl, jzh)
                     else:
                         nx_, fx_ = corners(lx, hx, oxl, oxh, jxl, jxh)
                         ny_, fy_ = corners(ly, hy, oyl, oyh, jyl, jyh)
                         nz_, fz_ = corners(lz, hz, ozl, ozh, jzl, jzh)
-                        tnb = vmax(vmax(nx_, ny_), nz_)
-                        tfb = vmin(vmin(fx_, fy_), fz_) * real(widen)
-                        cand = wp.static(ALL) ^ lanes_lt(vmin(tfb, vl(hmax(best))), vmax(tnb, vtmin))
+                    tnb = vmax(vmax(nx_, ny_), nz_)
+                    tfb = vmin(vmin(fx_, fy_), fz_) * real(widen)
+                    cand = wp.static(ALL) ^ lanes_lt(vmin(tfb, vl(hmax(best))), vmax(tnb, vtmin))
                     while cand != 0:
                         c = ctz(cand)
                         cand = cand & (cand - 1)
