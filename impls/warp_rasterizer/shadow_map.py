@@ -156,17 +156,11 @@ def shadow_depth(lights: Lights, maps: ShadowMaps, li: int, face: int, p: wp.vec
 
 
 @wp.func
-def shadow_test(maps: ShadowMaps, look: wp.vec4) -> float:
-    """The fraction of the pcf x pcf texels (clamped to the face) at which a lookup
-    (``shadow_depth``) is lit."""
+def pcf_fraction(maps: ShadowMaps, base: int, ix: int, iy: int, Db: float, pcf: int) -> float:
+    """The fraction of the pcf x pcf texels from (ix, iy) (clamped to the face whose texels
+    start at ``base``) whose stored depth is >= Db: lit."""
     size = maps.sm_size
-    pcf = maps.pcf
-    Db = look[0]
-    face = int(look[1])
-    ix = int(look[2])
-    iy = int(look[3])
     lit = float(0.0)
-    base = face * size * size
     for dy in range(pcf):
         for dx in range(pcf):
             X = wp.clamp(ix + dx, 0, size - 1)
@@ -174,6 +168,14 @@ def shadow_test(maps: ShadowMaps, look: wp.vec4) -> float:
             if Db <= maps.sm_depth[base + Y * size + X]:
                 lit += 1.0
     return lit / float(pcf * pcf)
+
+
+@wp.func
+def shadow_test(maps: ShadowMaps, look: wp.vec4) -> float:
+    """The fraction of the pcf x pcf texels (clamped to the face) at which a lookup
+    (``shadow_depth``) is lit."""
+    size = maps.sm_size
+    return pcf_fraction(maps, int(look[1]) * size * size, int(look[2]), int(look[3]), look[0], maps.pcf)
 
 
 @wp.func
@@ -266,13 +268,7 @@ def visibility_func(point: bool | None, pcf: int | None):
             if Db <= maps.sm_depth[base + Y * size + X]:
                 lit = 1.0
         else:
-            for dy in range(pcf):
-                for dx in range(pcf):
-                    X = wp.clamp(ix + dx, 0, size - 1)
-                    Y = wp.clamp(iy + dy, 0, size - 1)
-                    if Db <= maps.sm_depth[base + Y * size + X]:
-                        lit += 1.0
-            lit = lit / float(pcf * pcf)
+            lit = pcf_fraction(maps, base, ix, iy, Db, pcf)
         return lit
 
     return visibility
